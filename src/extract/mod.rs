@@ -1,1 +1,7 @@
-//! (module under construction)
+//! Surface extraction: layer SDFs, the coarse-to-fine proposal and FlexiCubes.
+
+pub mod grid;
+pub mod mesh;
+
+pub use grid::GridSpec;
+pub use mesh::{Layer, Mesh};

@@ -1,1 +1,50 @@
-//! (module under construction)
+//! Semantic fields: what the extraction asks about space.
+//!
+//! A field answers, for batches of points, the signed distance (inside < 0), four semantic class
+//! probabilities (0 hair, 1 face skin, 2 body skin, 3 cloth), a colour and a deformation offset; and, for
+//! batches of cubes of a FlexiCubes grid, the 21 raw FlexiCubes weights (12 beta, 8 alpha, 1 gamma, before
+//! the tanh/sigmoid normalisation). A field without learned weights returns zeros, which normalise to the
+//! unit weights of plain dual marching cubes.
+
+use crate::extract::grid::GridSpec;
+
+/// Number of semantic classes.
+pub const N_CLASSES: usize = 4;
+/// Class index of hair.
+pub const CLASS_HAIR: usize = 0;
+/// Class index of face skin.
+pub const CLASS_FACE: usize = 1;
+/// Class index of body skin.
+pub const CLASS_BODY: usize = 2;
+/// Class index of cloth.
+pub const CLASS_CLOTH: usize = 3;
+/// FlexiCubes weights per cube: 12 beta (edges), 8 alpha (corners), 1 gamma.
+pub const N_CUBE_WEIGHTS: usize = 21;
+
+/// One field sample, laid out exactly as the GPU kernels write it (12 floats, 48 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FieldSample {
+    /// Signed distance, negative inside.
+    pub sdf: f32,
+    /// Softmax class probabilities (hair, face skin, body skin, cloth).
+    pub semantics: [f32; N_CLASSES],
+    /// Colour (not clamped).
+    pub rgb: [f32; 3],
+    /// Offset added to the grid vertex before extraction (model frame).
+    pub deformation: [f32; 3],
+    /// Padding to 48 bytes.
+    pub pad: f32,
+}
+
+/// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
+pub trait Field: Send + Sync {
+    /// Short name for logs and debug labels.
+    fn name(&self) -> &str;
+
+    /// Evaluates the field at `points` (model frame, z up) on the CPU.
+    fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]);
+
+    /// Raw FlexiCubes weights for the cubes `cubes` (linear cube indices of `grid`) on the CPU.
+    fn cube_weights_cpu(&self, grid: &GridSpec, cubes: &[u32], out: &mut [[f32; N_CUBE_WEIGHTS]]);
+}
