@@ -12,6 +12,7 @@ pub mod ffi;
 pub mod field;
 pub mod gpu;
 pub mod kernels;
+pub mod log;
 pub mod nn;
 
 pub use error::{Error, Result};

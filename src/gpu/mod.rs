@@ -1,1 +1,25 @@
-//! (module under construction)
+//! The Vulkan compute runtime: device choice, memory, pipelines from build.rs's SPIR-V, and recorded
+//! submissions with per-dispatch GPU timestamps.
+//!
+//! `unsafe` lives here and in `ffi/` only. Environment:
+//! - `STDGEN_DEVICE=<index or name substring>` picks the device (default: discrete > integrated > virtual > CPU).
+//! - `STDGEN_VALIDATION=1` enables the Khronos validation layer; every warning/error it emits is counted
+//!   ([`Gpu::validation_messages`]) and logged.
+
+mod buffer;
+mod command;
+pub mod conv;
+mod device;
+mod instance;
+mod pipeline;
+
+/// The kernels build.rs compiled from `shaders/*.wgsl`: one module per file, one sub-module per entry point.
+pub mod shaders {
+    include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
+}
+
+pub use buffer::{Budget, Buffer, BufferSlice};
+pub use command::{Recorder, Timings};
+pub use device::{Gpu, GpuOptions, MemoryStats};
+pub use instance::{DeviceChoice, DeviceInfo, DeviceLimits, ValidationCounter};
+pub use pipeline::{KernelDef, Pipeline};

@@ -1,1 +1,21 @@
-//! (module under construction)
+//! Host side of each WGSL kernel: parameter structs (checked against naga's reflection) and recording
+//! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
+
+pub mod cpu;
+pub mod scan;
+
+/// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.
+pub fn groups_for(n: u64, per_group: u64, max: [u32; 3]) -> crate::Result<[u32; 3]> {
+    let groups = n.div_ceil(per_group).max(1);
+    if groups <= max[0] as u64 {
+        return Ok([groups as u32, 1, 1]);
+    }
+    let gx = max[0] as u64;
+    let gy = groups.div_ceil(gx);
+    if gy > max[1] as u64 {
+        return Err(crate::Error::OverBudget(format!(
+            "{n} items exceed the device's dispatch limits {max:?}"
+        )));
+    }
+    Ok([gx as u32, gy as u32, 1])
+}

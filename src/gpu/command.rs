@@ -1,0 +1,520 @@
+//! GPU work recorded as data: a list of dispatches, fills and copies that becomes one submission with a
+//! barrier between steps and a timestamp after each dispatch.
+
+use super::buffer::{Buffer, BufferSlice};
+use super::conv::VkResultExt;
+use super::device::Gpu;
+use super::pipeline::{KernelDef, Pipeline};
+use crate::{Error, Result};
+use ash::vk;
+use std::sync::Arc;
+
+enum Op {
+    Dispatch {
+        pipeline: Arc<Pipeline>,
+        bindings: Vec<(u32, vk::Buffer, u64, u64)>,
+        push: Vec<u8>,
+        groups: [u32; 3],
+    },
+    Fill {
+        buffer: vk::Buffer,
+        offset: u64,
+        size: u64,
+        value: u32,
+    },
+    Copy {
+        src: vk::Buffer,
+        dst: vk::Buffer,
+        region: vk::BufferCopy,
+    },
+}
+
+/// GPU time per kernel, accumulated over a submission (or several, with [`Timings::merge`]).
+#[derive(Debug, Clone, Default)]
+pub struct Timings {
+    /// (kernel name, dispatches, nanoseconds), in first-seen order.
+    pub kernels: Vec<(&'static str, u32, u64)>,
+    /// Sum of all dispatch times (nanoseconds).
+    pub total_ns: u64,
+    /// Dispatches recorded.
+    pub dispatches: u32,
+    /// Submissions.
+    pub submissions: u32,
+}
+
+impl Timings {
+    fn add(&mut self, name: &'static str, ns: u64) {
+        self.total_ns += ns;
+        match self.kernels.iter_mut().find(|k| k.0 == name) {
+            Some(k) => {
+                k.1 += 1;
+                k.2 += ns;
+            }
+            None => self.kernels.push((name, 1, ns)),
+        }
+    }
+
+    /// Adds `other` into `self`.
+    pub fn merge(&mut self, other: &Timings) {
+        for &(name, n, ns) in &other.kernels {
+            match self.kernels.iter_mut().find(|k| k.0 == name) {
+                Some(k) => {
+                    k.1 += n;
+                    k.2 += ns;
+                }
+                None => self.kernels.push((name, n, ns)),
+            }
+        }
+        self.total_ns += other.total_ns;
+        self.dispatches += other.dispatches;
+        self.submissions += other.submissions;
+    }
+}
+
+/// Records GPU work; nothing runs until [`Recorder::submit`]. Bound buffers must outlive the recorder.
+pub struct Recorder<'a> {
+    gpu: &'a Gpu,
+    ops: Vec<Op>,
+    label: &'static str,
+    _buffers: std::marker::PhantomData<&'a Buffer>,
+}
+
+impl Gpu {
+    /// Starts recording a submission named `label` (its command buffer's debug name).
+    pub fn record(&self, label: &'static str) -> Recorder<'_> {
+        Recorder {
+            gpu: self,
+            ops: Vec::new(),
+            label,
+            _buffers: std::marker::PhantomData,
+        }
+    }
+
+    /// Copies `size` bytes between buffers and waits.
+    pub(crate) fn copy_now(
+        &self,
+        src: &Buffer,
+        src_off: u64,
+        dst: &Buffer,
+        dst_off: u64,
+        size: u64,
+    ) -> Result<()> {
+        let mut r = self.record("copy");
+        r.ops.push(Op::Copy {
+            src: src.raw,
+            dst: dst.raw,
+            region: vk::BufferCopy {
+                src_offset: src_off,
+                dst_offset: dst_off,
+                size,
+            },
+        });
+        r.submit().map(|_| ())
+    }
+}
+
+impl<'a> Recorder<'a> {
+    /// The device this recorder submits to.
+    pub fn gpu(&self) -> &'a Gpu {
+        self.gpu
+    }
+
+    /// Number of recorded steps.
+    pub fn len(&self) -> usize {
+        self.ops.len()
+    }
+
+    /// Whether nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.ops.is_empty()
+    }
+
+    /// Records `kernel` over `invocations` threads (1-D; spread over a 2-D grid of workgroups when the count
+    /// exceeds the device's per-dimension limit: kernels index with `gid.x + gid.y * nwg.x * wg_x`).
+    pub fn dispatch<P: bytemuck::Pod>(
+        &mut self,
+        kernel: &KernelDef,
+        bindings: &[BufferSlice<'a>],
+        params: &P,
+        invocations: u64,
+    ) -> Result<()> {
+        let wg = kernel.workgroup_size[0] as u64;
+        let groups = invocations.div_ceil(wg);
+        let max = self.gpu.info().limits.max_compute_work_group_count;
+        let (gx, gy) = if groups <= max[0] as u64 {
+            (groups as u32, 1u32)
+        } else {
+            let gx = max[0] as u64;
+            let gy = groups.div_ceil(gx);
+            if gy > max[1] as u64 {
+                return Err(Error::OverBudget(format!(
+                    "kernel {} over {invocations} invocations exceeds the device's dispatch limits {max:?}",
+                    kernel.name
+                )));
+            }
+            (gx as u32, gy as u32)
+        };
+        self.dispatch_groups(kernel, bindings, params, [gx, gy, 1])
+    }
+
+    /// Records `kernel` with an explicit workgroup count.
+    pub fn dispatch_groups<P: bytemuck::Pod>(
+        &mut self,
+        kernel: &KernelDef,
+        bindings: &[BufferSlice<'a>],
+        params: &P,
+        groups: [u32; 3],
+    ) -> Result<()> {
+        if groups.contains(&0) {
+            return Ok(());
+        }
+        let push: Vec<u8> = bytemuck::bytes_of(params).to_vec();
+        if push.len() != kernel.params_size {
+            return Err(Error::internal(format!(
+                "kernel {}: parameters are {} bytes, the WGSL block is {}",
+                kernel.name,
+                push.len(),
+                kernel.params_size
+            )));
+        }
+        if bindings.len() != kernel.bindings.len() {
+            return Err(Error::internal(format!(
+                "kernel {}: {} buffers bound, the kernel uses {}",
+                kernel.name,
+                bindings.len(),
+                kernel.bindings.len()
+            )));
+        }
+        let limits = &self.gpu.info().limits;
+        let mut b = Vec::with_capacity(bindings.len());
+        for (slice, &(binding, _)) in bindings.iter().zip(kernel.bindings) {
+            if slice.size > self.gpu.max_binding_bytes() {
+                return Err(Error::OverBudget(format!(
+                    "kernel {} binding {binding} ('{}') covers {} bytes; the device binds at most {}",
+                    kernel.name,
+                    slice.buffer.name(),
+                    slice.size,
+                    self.gpu.max_binding_bytes()
+                )));
+            }
+            if slice.offset % limits.min_storage_buffer_offset_alignment.max(1) != 0 {
+                return Err(Error::internal(format!(
+                    "kernel {} binding {binding}: offset {} not aligned to {}",
+                    kernel.name, slice.offset, limits.min_storage_buffer_offset_alignment
+                )));
+            }
+            b.push((binding, slice.buffer.raw, slice.offset, slice.size));
+        }
+        let pipeline = self.gpu.pipeline(kernel)?;
+        self.ops.push(Op::Dispatch {
+            pipeline,
+            bindings: b,
+            push,
+            groups,
+        });
+        Ok(())
+    }
+
+    /// Fills a buffer with a repeated 32-bit word.
+    pub fn fill(&mut self, buffer: &'a Buffer, value: u32) {
+        self.ops.push(Op::Fill {
+            buffer: buffer.raw,
+            offset: 0,
+            size: vk::WHOLE_SIZE,
+            value,
+        });
+    }
+
+    /// Copies `size` bytes from `src` to `dst`.
+    pub fn copy(
+        &mut self,
+        src: &'a Buffer,
+        src_offset: u64,
+        dst: &'a Buffer,
+        dst_offset: u64,
+        size: u64,
+    ) -> Result<()> {
+        if src_offset + size > src.size() || dst_offset + size > dst.size() {
+            return Err(Error::internal(format!(
+                "copy of {size} bytes out of range ({} -> {})",
+                src.name(),
+                dst.name()
+            )));
+        }
+        if size > 0 {
+            self.ops.push(Op::Copy {
+                src: src.raw,
+                dst: dst.raw,
+                region: vk::BufferCopy {
+                    src_offset,
+                    dst_offset,
+                    size,
+                },
+            });
+        }
+        Ok(())
+    }
+
+    /// Runs everything recorded as one submission and waits for it; returns the GPU time per kernel.
+    pub fn submit(self) -> Result<Timings> {
+        let mut timings = Timings::default();
+        if self.ops.is_empty() {
+            return Ok(timings);
+        }
+        let shared = &self.gpu.shared;
+        let dev = &shared.raw;
+        let n_dispatch = self
+            .ops
+            .iter()
+            .filter(|o| matches!(o, Op::Dispatch { .. }))
+            .count() as u32;
+        let n_desc: u32 = self
+            .ops
+            .iter()
+            .map(|o| {
+                if let Op::Dispatch { bindings, .. } = o {
+                    bindings.len() as u32
+                } else {
+                    0
+                }
+            })
+            .sum();
+        let mut res = Resources {
+            dev,
+            pool: vk::CommandPool::null(),
+            desc_pool: vk::DescriptorPool::null(),
+            query: vk::QueryPool::null(),
+            fence: vk::Fence::null(),
+            submitted: false,
+        };
+
+        // SAFETY: plain object creation on a valid device; `res` destroys everything on every exit path.
+        unsafe {
+            res.pool = dev
+                .create_command_pool(
+                    &vk::CommandPoolCreateInfo::default()
+                        .queue_family_index(shared.queue_family)
+                        .flags(vk::CommandPoolCreateFlags::TRANSIENT),
+                    None,
+                )
+                .vk("vkCreateCommandPool")?;
+            if n_dispatch > 0 {
+                let sizes = [vk::DescriptorPoolSize {
+                    ty: vk::DescriptorType::STORAGE_BUFFER,
+                    descriptor_count: n_desc.max(1),
+                }];
+                res.desc_pool = dev
+                    .create_descriptor_pool(
+                        &vk::DescriptorPoolCreateInfo::default()
+                            .max_sets(n_dispatch)
+                            .pool_sizes(&sizes),
+                        None,
+                    )
+                    .vk("vkCreateDescriptorPool")?;
+            }
+            let timestamps = shared.timestamps && n_dispatch > 0;
+            if timestamps {
+                res.query = dev
+                    .create_query_pool(
+                        &vk::QueryPoolCreateInfo::default()
+                            .query_type(vk::QueryType::TIMESTAMP)
+                            .query_count(n_dispatch + 1),
+                        None,
+                    )
+                    .vk("vkCreateQueryPool")?;
+            }
+            let cmd = dev
+                .allocate_command_buffers(
+                    &vk::CommandBufferAllocateInfo::default()
+                        .command_pool(res.pool)
+                        .level(vk::CommandBufferLevel::PRIMARY)
+                        .command_buffer_count(1),
+                )
+                .vk("vkAllocateCommandBuffers")?[0];
+            shared.set_name(cmd, self.label);
+            dev.begin_command_buffer(
+                cmd,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+            .vk("vkBeginCommandBuffer")?;
+            if timestamps {
+                dev.cmd_reset_query_pool(cmd, res.query, 0, n_dispatch + 1);
+                dev.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, res.query, 0);
+            }
+            // Every step depends on the one before: a full memory barrier between steps keeps the recorded
+            // order the execution order (the graphs here are chains; finer barriers have not paid off yet).
+            let barrier = [vk::MemoryBarrier::default()
+                .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+                .dst_access_mask(
+                    vk::AccessFlags::SHADER_READ
+                        | vk::AccessFlags::SHADER_WRITE
+                        | vk::AccessFlags::TRANSFER_READ
+                        | vk::AccessFlags::TRANSFER_WRITE,
+                )];
+            let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+            let mut names = Vec::with_capacity(n_dispatch as usize);
+            let mut qi = 1u32;
+            for (i, op) in self.ops.iter().enumerate() {
+                if i > 0 {
+                    dev.cmd_pipeline_barrier(
+                        cmd,
+                        stages,
+                        stages,
+                        vk::DependencyFlags::empty(),
+                        &barrier,
+                        &[],
+                        &[],
+                    );
+                }
+                match op {
+                    Op::Dispatch {
+                        pipeline,
+                        bindings,
+                        push,
+                        groups,
+                    } => {
+                        let layouts = [pipeline.set_layout];
+                        let set = dev
+                            .allocate_descriptor_sets(
+                                &vk::DescriptorSetAllocateInfo::default()
+                                    .descriptor_pool(res.desc_pool)
+                                    .set_layouts(&layouts),
+                            )
+                            .vk("vkAllocateDescriptorSets")?[0];
+                        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bindings
+                            .iter()
+                            .map(|&(_, buf, off, size)| {
+                                [vk::DescriptorBufferInfo {
+                                    buffer: buf,
+                                    offset: off,
+                                    range: size,
+                                }]
+                            })
+                            .collect();
+                        let writes: Vec<vk::WriteDescriptorSet> = bindings
+                            .iter()
+                            .zip(&infos)
+                            .map(|(&(binding, ..), info)| {
+                                vk::WriteDescriptorSet::default()
+                                    .dst_set(set)
+                                    .dst_binding(binding)
+                                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                                    .buffer_info(info)
+                            })
+                            .collect();
+                        dev.update_descriptor_sets(&writes, &[]);
+                        dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+                        dev.cmd_bind_descriptor_sets(
+                            cmd,
+                            vk::PipelineBindPoint::COMPUTE,
+                            pipeline.layout,
+                            0,
+                            &[set],
+                            &[],
+                        );
+                        if !push.is_empty() {
+                            dev.cmd_push_constants(
+                                cmd,
+                                pipeline.layout,
+                                vk::ShaderStageFlags::COMPUTE,
+                                0,
+                                push,
+                            );
+                        }
+                        dev.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
+                        if timestamps {
+                            dev.cmd_write_timestamp(
+                                cmd,
+                                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                                res.query,
+                                qi,
+                            );
+                        }
+                        qi += 1;
+                        names.push(pipeline.def.name);
+                    }
+                    Op::Fill {
+                        buffer,
+                        offset,
+                        size,
+                        value,
+                    } => dev.cmd_fill_buffer(cmd, *buffer, *offset, *size, *value),
+                    Op::Copy { src, dst, region } => {
+                        dev.cmd_copy_buffer(cmd, *src, *dst, std::slice::from_ref(region))
+                    }
+                }
+            }
+            dev.end_command_buffer(cmd).vk("vkEndCommandBuffer")?;
+            res.fence = dev
+                .create_fence(&vk::FenceCreateInfo::default(), None)
+                .vk("vkCreateFence")?;
+            let cmds = [cmd];
+            let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+            {
+                let queue = shared.queue.lock();
+                dev.queue_submit(*queue, &submit, res.fence)
+                    .vk("vkQueueSubmit")?;
+                res.submitted = true;
+            }
+            dev.wait_for_fences(&[res.fence], true, u64::MAX)
+                .vk("vkWaitForFences")?;
+            timings.dispatches = n_dispatch;
+            timings.submissions = 1;
+            if timestamps {
+                let mut stamps = vec![0u64; n_dispatch as usize + 1];
+                dev.get_query_pool_results(
+                    res.query,
+                    0,
+                    &mut stamps,
+                    vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+                )
+                .vk("vkGetQueryPoolResults")?;
+                let period = shared.info.limits.timestamp_period_ns as f64;
+                for (i, name) in names.iter().enumerate() {
+                    let ticks = stamps[i + 1].saturating_sub(stamps[i]);
+                    timings.add(name, (ticks as f64 * period) as u64);
+                }
+            } else {
+                for name in &names {
+                    timings.add(name, 0);
+                }
+            }
+        }
+        Ok(timings)
+    }
+}
+
+/// Per-submission objects, destroyed however `submit` exits.
+struct Resources<'d> {
+    dev: &'d ash::Device,
+    pool: vk::CommandPool,
+    desc_pool: vk::DescriptorPool,
+    query: vk::QueryPool,
+    fence: vk::Fence,
+    submitted: bool,
+}
+
+impl Drop for Resources<'_> {
+    fn drop(&mut self) {
+        // SAFETY: `submit` waited for the fence (or never submitted), so nothing here is in use.
+        unsafe {
+            if self.fence != vk::Fence::null() {
+                // If we bail out between submit and wait, wait now rather than free objects in flight.
+                if self.submitted {
+                    let _ = self.dev.wait_for_fences(&[self.fence], true, u64::MAX);
+                }
+                self.dev.destroy_fence(self.fence, None);
+            }
+            if self.query != vk::QueryPool::null() {
+                self.dev.destroy_query_pool(self.query, None);
+            }
+            if self.desc_pool != vk::DescriptorPool::null() {
+                self.dev.destroy_descriptor_pool(self.desc_pool, None);
+            }
+            if self.pool != vk::CommandPool::null() {
+                self.dev.destroy_command_pool(self.pool, None);
+            }
+        }
+    }
+}

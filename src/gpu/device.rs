@@ -1,0 +1,287 @@
+//! The logical device, its queue, the allocator and the pipeline cache: everything a [`Gpu`] shares.
+
+use super::conv::VkResultExt;
+use super::instance::{DeviceChoice, DeviceInfo, Instance, ValidationCounter};
+use super::pipeline::Pipeline;
+use crate::{Error, Result};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use parking_lot::Mutex;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// How to open a [`Gpu`].
+#[derive(Debug, Clone, Default)]
+pub struct GpuOptions {
+    /// Which device; `Auto` honours `STDGEN_DEVICE`.
+    pub device: DeviceChoice,
+    /// Enable the Khronos validation layer; `None` reads `STDGEN_VALIDATION=1`.
+    pub validation: Option<bool>,
+}
+
+/// Device-memory accounting: what is allocated now, the peak, and an optional budget.
+#[derive(Debug, Default)]
+pub struct MemoryStats {
+    pub(crate) current: AtomicU64,
+    pub(crate) peak: AtomicU64,
+}
+
+impl MemoryStats {
+    /// Bytes of buffers alive now.
+    pub fn current(&self) -> u64 {
+        self.current.load(Ordering::Relaxed)
+    }
+
+    /// Highest `current` seen since the last [`MemoryStats::reset_peak`].
+    pub fn peak(&self) -> u64 {
+        self.peak.load(Ordering::Relaxed)
+    }
+
+    /// Restarts peak tracking from the current level.
+    pub fn reset_peak(&self) {
+        self.peak.store(self.current(), Ordering::Relaxed);
+    }
+
+    pub(crate) fn add(&self, bytes: u64) {
+        let now = self.current.fetch_add(bytes, Ordering::Relaxed) + bytes;
+        self.peak.fetch_max(now, Ordering::Relaxed);
+    }
+
+    pub(crate) fn sub(&self, bytes: u64) {
+        self.current.fetch_sub(bytes, Ordering::Relaxed);
+    }
+}
+
+/// State shared by every object made from one device.
+pub struct DeviceShared {
+    pub(crate) raw: ash::Device,
+    pub(crate) queue: Mutex<vk::Queue>,
+    pub(crate) queue_family: u32,
+    pub(crate) timestamps: bool,
+    pub(crate) allocator: Mutex<Option<Allocator>>,
+    pub(crate) pipelines: Mutex<HashMap<&'static str, Arc<Pipeline>>>,
+    pub(crate) debug_utils: Option<ash::ext::debug_utils::Device>,
+    pub(crate) info: DeviceInfo,
+    pub(crate) memory: MemoryStats,
+    // Dropped last: the device must go before the instance.
+    pub(crate) instance: Instance,
+}
+
+impl DeviceShared {
+    /// Gives a Vulkan object a debug name (no-op without VK_EXT_debug_utils).
+    pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(du) = &self.debug_utils {
+            let Ok(cname) = std::ffi::CString::new(name.replace('\0', " ")) else {
+                return;
+            };
+            let info = vk::DebugUtilsObjectNameInfoEXT::default()
+                .object_handle(handle)
+                .object_name(&cname);
+            // SAFETY: the handle belongs to this device; the name outlives the call. Naming is best-effort.
+            let _ = unsafe { du.set_debug_utils_object_name(&info) };
+        }
+    }
+}
+
+impl Drop for DeviceShared {
+    fn drop(&mut self) {
+        // SAFETY: every object holding an `Arc<DeviceShared>` is gone, so nothing uses the device any more.
+        unsafe {
+            let _ = self.raw.device_wait_idle();
+            for (_, p) in self.pipelines.lock().drain() {
+                p.destroy(&self.raw);
+            }
+            // The allocator frees its memory blocks when dropped; it must go before the device.
+            drop(self.allocator.lock().take());
+            self.raw.destroy_device(None);
+        }
+    }
+}
+
+/// An open Vulkan device: cheap to clone, shareable between threads.
+#[derive(Clone)]
+pub struct Gpu {
+    pub(crate) shared: Arc<DeviceShared>,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Gpu({} [{}])",
+            self.shared.info.name, self.shared.info.device_type
+        )
+    }
+}
+
+fn env_flag(name: &str) -> bool {
+    std::env::var(name).is_ok_and(|v| v == "1" || v.eq_ignore_ascii_case("true"))
+}
+
+impl Gpu {
+    /// Lists the Vulkan devices of this machine.
+    pub fn devices() -> Result<Vec<DeviceInfo>> {
+        let instance = Instance::new(false)?;
+        Ok(instance
+            .physical_devices()?
+            .into_iter()
+            .map(|(_, i)| i)
+            .collect())
+    }
+
+    /// Opens a device.
+    pub fn new(opts: &GpuOptions) -> Result<Gpu> {
+        let validation = opts
+            .validation
+            .unwrap_or_else(|| env_flag("STDGEN_VALIDATION"));
+        let instance = Instance::new(validation)?;
+        let list = instance.physical_devices()?;
+        let infos: Vec<DeviceInfo> = list.iter().map(|(_, i)| i.clone()).collect();
+        let choice = if opts.device == DeviceChoice::Auto {
+            DeviceChoice::from_env()
+        } else {
+            opts.device.clone()
+        };
+        let picked = choice.select(&infos)?;
+        let (physical, mut info) = list[picked].clone();
+
+        // SAFETY: `physical` belongs to `instance`.
+        let families = unsafe {
+            instance
+                .raw
+                .get_physical_device_queue_family_properties(physical)
+        };
+        // Prefer a compute-only family (async compute on discrete GPUs), else any compute family.
+        let family = families
+            .iter()
+            .position(|q| {
+                q.queue_flags.contains(vk::QueueFlags::COMPUTE)
+                    && !q.queue_flags.contains(vk::QueueFlags::GRAPHICS)
+            })
+            .or_else(|| {
+                families
+                    .iter()
+                    .position(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            })
+            .ok_or_else(|| Error::NoDevice(format!("device {} has no compute queue", info.name)))?;
+        let timestamps =
+            families[family].timestamp_valid_bits > 0 && info.limits.timestamp_period_ns > 0.0;
+
+        let mut maint3 = vk::PhysicalDeviceMaintenance3Properties::default();
+        let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut maint3);
+        // SAFETY: Vulkan 1.1 query; chained struct outlives the call.
+        unsafe {
+            instance
+                .raw
+                .get_physical_device_properties2(physical, &mut p2)
+        };
+        info.limits.max_memory_allocation_size = maint3.max_memory_allocation_size;
+
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(family as u32)
+            .queue_priorities(&priorities)];
+        let features = vk::PhysicalDeviceFeatures::default();
+        let device_info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_features(&features);
+        // SAFETY: valid physical device and create info.
+        let raw = unsafe { instance.raw.create_device(physical, &device_info, None) }
+            .vk("vkCreateDevice")?;
+        // SAFETY: family/queue index 0 were requested above.
+        let queue = unsafe { raw.get_device_queue(family as u32, 0) };
+
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.raw.clone(),
+            device: raw.clone(),
+            physical_device: physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        });
+        let allocator = match allocator {
+            Ok(a) => a,
+            Err(e) => {
+                // SAFETY: nothing was created from the device yet.
+                unsafe { raw.destroy_device(None) };
+                return Err(Error::Vulkan(format!("gpu-allocator: {e}")));
+            }
+        };
+        let debug_utils = instance
+            .debug_utils
+            .as_ref()
+            .map(|_| ash::ext::debug_utils::Device::new(&instance.raw, &raw));
+        let shared = DeviceShared {
+            raw,
+            queue: Mutex::new(queue),
+            queue_family: family as u32,
+            timestamps,
+            allocator: Mutex::new(Some(allocator)),
+            pipelines: Mutex::new(HashMap::new()),
+            debug_utils,
+            info,
+            memory: MemoryStats::default(),
+            instance,
+        };
+        shared.set_name(shared.raw.handle(), "stdgen device");
+        shared.set_name(queue, "stdgen compute queue");
+        crate::log!(
+            Info,
+            "using device {} '{}' ({}, Vulkan {}){}",
+            shared.info.index,
+            shared.info.name,
+            shared.info.device_type,
+            shared.info.api_version,
+            if validation { " with validation" } else { "" }
+        );
+        Ok(Gpu {
+            shared: Arc::new(shared),
+        })
+    }
+
+    /// The device's description and limits.
+    pub fn info(&self) -> &DeviceInfo {
+        &self.shared.info
+    }
+
+    /// Device-memory accounting of buffers made by this device.
+    pub fn memory(&self) -> &MemoryStats {
+        &self.shared.memory
+    }
+
+    /// Whether the validation layer is on.
+    pub fn validation_enabled(&self) -> bool {
+        self.shared.instance.validation_enabled
+    }
+
+    /// The validation-message counter; keep a clone to read it after the device is gone (leak reports).
+    pub fn validation_counter(&self) -> Arc<ValidationCounter> {
+        self.shared.instance.validation.clone()
+    }
+
+    /// Validation messages (warnings + errors) seen so far.
+    pub fn validation_messages(&self) -> u64 {
+        self.shared.instance.validation.count()
+    }
+
+    /// Fails if the validation layer reported anything, naming the count (the messages went to the log).
+    pub fn check_validation(&self) -> Result<()> {
+        match self.validation_messages() {
+            0 => Ok(()),
+            n => Err(Error::internal(format!(
+                "the Vulkan validation layer reported {n} message(s)"
+            ))),
+        }
+    }
+
+    /// Largest byte range one storage binding may cover, respecting the device's limit.
+    pub fn max_binding_bytes(&self) -> u64 {
+        let l = &self.shared.info.limits;
+        let mut m = l.max_storage_buffer_range;
+        if l.max_memory_allocation_size > 0 {
+            m = m.min(l.max_memory_allocation_size);
+        }
+        m
+    }
+}

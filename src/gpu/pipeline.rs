@@ -1,0 +1,216 @@
+//! Compute pipelines made from the SPIR-V that build.rs generates, cached per kernel entry point.
+
+use super::conv::VkResultExt;
+use super::device::Gpu;
+use crate::{Error, Result};
+use ash::vk;
+use std::sync::Arc;
+
+/// What build.rs knows about one kernel entry point (see the generated `shaders` module).
+#[derive(Debug, Clone, Copy)]
+pub struct KernelDef {
+    /// `<file>.<entry>`: the pipeline's debug name and cache key.
+    pub name: &'static str,
+    /// Entry point name.
+    pub entry: &'static str,
+    /// SPIR-V words as little-endian bytes.
+    pub spirv: &'static [u8],
+    /// Storage bindings the entry point uses: (binding, read-only).
+    pub bindings: &'static [(u32, bool)],
+    /// Bytes of the push-constant block (0 = none).
+    pub params_size: usize,
+    /// Workgroup size.
+    pub workgroup_size: [u32; 3],
+}
+
+/// Builds a [`KernelDef`] from a generated entry-point module: `kernel_def!(reference_character::main)`.
+#[macro_export]
+macro_rules! kernel_def {
+    ($file:ident :: $ep:ident) => {
+        $crate::gpu::KernelDef {
+            name: $crate::gpu::shaders::$file::$ep::NAME,
+            entry: $crate::gpu::shaders::$file::$ep::ENTRY,
+            spirv: $crate::gpu::shaders::$file::$ep::SPIRV,
+            bindings: $crate::gpu::shaders::$file::$ep::BINDINGS,
+            params_size: $crate::gpu::shaders::$file::$ep::PARAMS_SIZE,
+            workgroup_size: $crate::gpu::shaders::$file::$ep::WORKGROUP_SIZE,
+        }
+    };
+}
+
+/// Checks at compile time that a `#[repr(C)]` parameter struct matches the WGSL `var<immediate>` struct
+/// that naga reflected: same size and the same offset for every listed field.
+/// `check_params!(reference_character::main, RefParams { count, base });`
+#[macro_export]
+macro_rules! check_params {
+    ($file:ident :: $ep:ident, $ty:ty { $($field:ident),* $(,)? }) => {
+        const _: () = {
+            assert!(::core::mem::size_of::<$ty>() == $crate::gpu::shaders::$file::$ep::PARAMS_SIZE,
+                "parameter struct size differs from the WGSL struct");
+            $(assert!(::core::mem::offset_of!($ty, $field) == $crate::gpu::shaders::$file::$ep::params::$field,
+                concat!("parameter field `", stringify!($field), "` has a different offset in WGSL"));)*
+        };
+    };
+}
+
+/// A created compute pipeline.
+pub struct Pipeline {
+    pub(crate) def: KernelDef,
+    pub(crate) module: vk::ShaderModule,
+    pub(crate) set_layout: vk::DescriptorSetLayout,
+    pub(crate) layout: vk::PipelineLayout,
+    pub(crate) raw: vk::Pipeline,
+}
+
+impl Pipeline {
+    /// # Safety
+    /// No submission using the pipeline may be in flight.
+    pub(crate) unsafe fn destroy(&self, dev: &ash::Device) {
+        dev.destroy_pipeline(self.raw, None);
+        dev.destroy_pipeline_layout(self.layout, None);
+        dev.destroy_descriptor_set_layout(self.set_layout, None);
+        dev.destroy_shader_module(self.module, None);
+    }
+}
+
+impl Gpu {
+    /// The pipeline of `def`, created on first use and cached for the device's lifetime.
+    pub fn pipeline(&self, def: &KernelDef) -> Result<Arc<Pipeline>> {
+        if let Some(p) = self.shared.pipelines.lock().get(def.name) {
+            return Ok(p.clone());
+        }
+        let p = Arc::new(self.create_pipeline(def)?);
+        let mut cache = self.shared.pipelines.lock();
+        // Another thread may have raced us; keep the first and destroy ours.
+        if let Some(existing) = cache.get(def.name) {
+            // SAFETY: our pipeline was never used.
+            unsafe { p.destroy(&self.shared.raw) };
+            return Ok(existing.clone());
+        }
+        cache.insert(def.name, p.clone());
+        Ok(p)
+    }
+
+    fn create_pipeline(&self, def: &KernelDef) -> Result<Pipeline> {
+        let limits = &self.shared.info.limits;
+        let wg: u32 = def.workgroup_size.iter().product();
+        if wg > limits.max_compute_work_group_invocations {
+            return Err(Error::NoDevice(format!(
+                "kernel {} needs {wg} invocations per workgroup; the device allows {}",
+                def.name, limits.max_compute_work_group_invocations
+            )));
+        }
+        if def.params_size as u32 > limits.max_push_constants_size {
+            return Err(Error::NoDevice(format!(
+                "kernel {} needs {} push-constant bytes; the device allows {}",
+                def.name, def.params_size, limits.max_push_constants_size
+            )));
+        }
+        if def.spirv.len() % 4 != 0 {
+            return Err(Error::internal(format!(
+                "kernel {}: SPIR-V length not a multiple of 4",
+                def.name
+            )));
+        }
+        let words: Vec<u32> = def
+            .spirv
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let dev = &self.shared.raw;
+        let mut guard = Guard {
+            dev,
+            module: None,
+            set_layout: None,
+            layout: None,
+        };
+        // SAFETY: naga produced and validated the SPIR-V at build time.
+        let module = unsafe {
+            dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
+        }
+        .vk("vkCreateShaderModule")?;
+        guard.module = Some(module);
+        self.shared.set_name(module, def.name);
+        let bindings: Vec<vk::DescriptorSetLayoutBinding> = def
+            .bindings
+            .iter()
+            .map(|&(b, _)| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(b)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        // SAFETY: valid create infos; objects are destroyed by `guard` on failure.
+        let set_layout = unsafe {
+            dev.create_descriptor_set_layout(
+                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
+                None,
+            )
+        }
+        .vk("vkCreateDescriptorSetLayout")?;
+        guard.set_layout = Some(set_layout);
+        self.shared.set_name(set_layout, def.name);
+        let ranges = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            .offset(0)
+            .size(def.params_size as u32)];
+        let set_layouts = [set_layout];
+        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+        if def.params_size > 0 {
+            layout_info = layout_info.push_constant_ranges(&ranges);
+        }
+        let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }
+            .vk("vkCreatePipelineLayout")?;
+        guard.layout = Some(layout);
+        self.shared.set_name(layout, def.name);
+        let entry = std::ffi::CString::new(def.entry)
+            .map_err(|_| Error::internal("entry point name with NUL"))?;
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module)
+            .name(&entry);
+        let info = [vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(layout)];
+        let raw = unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
+            .map_err(|(_, e)| super::conv::map_err("vkCreateComputePipelines", e))?[0];
+        self.shared.set_name(raw, def.name);
+        guard.module = None;
+        guard.set_layout = None;
+        guard.layout = None;
+        Ok(Pipeline {
+            def: *def,
+            module,
+            set_layout,
+            layout,
+            raw,
+        })
+    }
+}
+
+/// Destroys partially created pipeline objects when creation fails half-way.
+struct Guard<'a> {
+    dev: &'a ash::Device,
+    module: Option<vk::ShaderModule>,
+    set_layout: Option<vk::DescriptorSetLayout>,
+    layout: Option<vk::PipelineLayout>,
+}
+
+impl Drop for Guard<'_> {
+    fn drop(&mut self) {
+        // SAFETY: these objects were created by this device and never used by a submission.
+        unsafe {
+            if let Some(l) = self.layout {
+                self.dev.destroy_pipeline_layout(l, None);
+            }
+            if let Some(s) = self.set_layout {
+                self.dev.destroy_descriptor_set_layout(s, None);
+            }
+            if let Some(m) = self.module {
+                self.dev.destroy_shader_module(m, None);
+            }
+        }
+    }
+}
