@@ -4,7 +4,8 @@
 //! entry point uses (with read-only flags) and the reflected layout of its push-constant (`var<immediate>`)
 //! struct. Host-side parameter structs are checked against that layout at compile time (see `gpu::kernel!`),
 //! so a WGSL/Rust mismatch fails the build instead of corrupting parameters at run time.
-//! An invalid WGSL file fails the build with the file, line and column of the error.
+//! An invalid WGSL file fails the build with the file, line and column of the error (line numbers count the
+//! expanded text when the file uses `#include "shared/<name>.wgsl"`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -68,8 +69,7 @@ fn preprocess(path: &Path, shader_dir: &Path) -> Result<String, String> {
             let inc = shader_dir.join(name);
             let text = std::fs::read_to_string(&inc)
                 .map_err(|e| format!("{}: include {}: {e}", path.display(), inc.display()))?;
-            // Keep line numbers of the including file meaningful: the included text replaces one line.
-            outp.push_str(&text.replace('\n', " "));
+            outp.push_str(&text);
             outp.push('\n');
         } else {
             outp.push_str(line);

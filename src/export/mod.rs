@@ -1,1 +1,3 @@
-//! (module under construction)
+//! Files for engines: GLB with one named node and mesh per layer.
+
+pub mod glb;

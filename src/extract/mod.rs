@@ -5,3 +5,4 @@ pub mod mesh;
 
 pub use grid::GridSpec;
 pub use mesh::{Layer, Mesh};
+pub mod pipeline;

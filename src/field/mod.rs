@@ -7,6 +7,8 @@
 //! unit weights of plain dual marching cubes.
 
 use crate::extract::grid::GridSpec;
+use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
+use crate::Result;
 
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
@@ -47,4 +49,31 @@ pub trait Field: Send + Sync {
 
     /// Raw FlexiCubes weights for the cubes `cubes` (linear cube indices of `grid`) on the CPU.
     fn cube_weights_cpu(&self, grid: &GridSpec, cubes: &[u32], out: &mut [[f32; N_CUBE_WEIGHTS]]);
+
+    /// The field's device-side resources on `gpu` (tables, weights), made once per extraction.
+    fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>>;
+}
+
+/// A field bound to a device: records its evaluation into a submission.
+pub trait DeviceField {
+    /// Records the evaluation of `count` points (`vec4<f32>` each, xyz used) from `points` into `samples`
+    /// ([`FieldSample`] each). `count` never exceeds what the slices hold.
+    fn record_points<'a>(
+        &'a self,
+        rec: &mut Recorder<'a>,
+        points: BufferSlice<'a>,
+        samples: BufferSlice<'a>,
+        count: u32,
+    ) -> Result<()>;
+
+    /// Records the raw FlexiCubes weights of `count` cubes of `grid` (linear ids in `cubes`, u32 each) into
+    /// `weights` ([`N_CUBE_WEIGHTS`] f32 per cube, the whole buffer may be written).
+    fn record_cube_weights<'a>(
+        &'a self,
+        rec: &mut Recorder<'a>,
+        grid: &GridSpec,
+        cubes: BufferSlice<'a>,
+        weights: &'a Buffer,
+        count: u32,
+    ) -> Result<()>;
 }

@@ -2,6 +2,7 @@
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
 
 pub mod cpu;
+pub mod lattice;
 pub mod scan;
 
 /// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.

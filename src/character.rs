@@ -1,0 +1,189 @@
+//! The top-level operation: a field in, a layered character out (meshes in the output frame, GLB export).
+
+use crate::export::glb::{self, GlbMesh};
+use crate::extract::grid::{GridSpec, MAX_RES};
+use crate::extract::mesh::{model_to_output, Layer, Mesh};
+use crate::extract::pipeline::{self, ExtractOptions, ExtractStats, Progress};
+use crate::field::Field;
+use crate::gpu::Gpu;
+use crate::{Error, Result};
+use std::path::Path;
+
+/// The StdGEN++ grid, the default: 256 x 256 x 384 cubes over the 1.4 x 1.4 x 2.1 box.
+pub const DEFAULT_GRID: [u32; 3] = [256, 256, 384];
+/// The default device-memory budget: 4 GiB.
+pub const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct GenerateOptions {
+    /// FlexiCubes grid resolution (x, y, z in the model frame: z is the character's height).
+    pub grid: [u32; 3],
+    /// Layers, in output order.
+    pub layers: Vec<Layer>,
+    /// Coarse-to-fine proposal (true) or dense evaluation of every grid vertex.
+    pub coarse_to_fine: bool,
+    /// Device-memory budget in bytes.
+    pub memory_budget: u64,
+}
+
+impl Default for GenerateOptions {
+    fn default() -> Self {
+        GenerateOptions {
+            grid: DEFAULT_GRID,
+            layers: Layer::DEFAULT.to_vec(),
+            coarse_to_fine: true,
+            memory_budget: DEFAULT_MEMORY_BUDGET,
+        }
+    }
+}
+
+impl GenerateOptions {
+    /// Checks every value, naming the offending one.
+    pub fn validate(&self) -> Result<()> {
+        for (axis, &r) in ["x", "y", "z"].iter().zip(&self.grid) {
+            if r < 2 || r > MAX_RES {
+                return Err(Error::invalid(format!(
+                    "grid {}x{}x{}: {axis} = {r} is out of range (2..={MAX_RES})",
+                    self.grid[0], self.grid[1], self.grid[2]
+                )));
+            }
+        }
+        if self.layers.is_empty() {
+            return Err(Error::invalid("no layers requested"));
+        }
+        for (i, l) in self.layers.iter().enumerate() {
+            if self.layers[..i].contains(l) {
+                return Err(Error::invalid(format!("layer '{}' requested twice", l.name())));
+            }
+        }
+        if self.memory_budget == 0 {
+            return Err(Error::invalid("memory budget of 0 bytes"));
+        }
+        Ok(())
+    }
+
+    fn extract_options(&self) -> ExtractOptions {
+        let mut o = ExtractOptions::new(GridSpec::stdgen(self.grid));
+        o.layers = self.layers.clone();
+        o.coarse_to_fine = self.coarse_to_fine;
+        o.memory_budget = self.memory_budget;
+        o
+    }
+}
+
+/// Parses a comma-separated layer list such as `body,cloth,hair`; errors name the unknown layer.
+pub fn parse_layers(s: &str) -> Result<Vec<Layer>> {
+    let mut out = Vec::new();
+    for name in s.split(',').map(str::trim) {
+        let l = Layer::from_name(name).ok_or_else(|| {
+            Error::invalid(format!(
+                "unknown layer '{name}' (known: {})",
+                Layer::ALL.iter().map(|l| l.name()).collect::<Vec<_>>().join(", ")
+            ))
+        })?;
+        out.push(l);
+    }
+    Ok(out)
+}
+
+/// Parses `XxYxZ` (e.g. `256x256x384`); errors name the offending text.
+pub fn parse_grid(s: &str) -> Result<[u32; 3]> {
+    let parts: Vec<&str> = s.split(['x', 'X']).collect();
+    if parts.len() != 3 {
+        return Err(Error::invalid(format!("grid '{s}' is not of the form XxYxZ")));
+    }
+    let mut g = [0u32; 3];
+    for (i, p) in parts.iter().enumerate() {
+        g[i] = p
+            .trim()
+            .parse::<u32>()
+            .map_err(|_| Error::invalid(format!("grid '{s}': '{p}' is not a non-negative integer")))?;
+    }
+    Ok(g)
+}
+
+/// One layer of a generated character.
+#[derive(Debug, Clone)]
+pub struct CharacterLayer {
+    /// Which layer.
+    pub layer: Layer,
+    /// The mesh in the output frame (glTF: +Y up, facing +Z, CCW front faces).
+    pub mesh: Mesh,
+    /// Axis-aligned bounds of `mesh`.
+    pub bounds: ([f32; 3], [f32; 3]),
+    /// Whether the field had nothing of this layer (the mesh is then empty).
+    pub empty: bool,
+}
+
+/// A generated layered character.
+#[derive(Debug, Clone)]
+pub struct Character {
+    /// The layers, in the requested order.
+    pub layers: Vec<CharacterLayer>,
+    /// What the extraction did and how long it took.
+    pub stats: ExtractStats,
+}
+
+impl Character {
+    /// The layer `layer`, if it was requested.
+    pub fn layer(&self, layer: Layer) -> Option<&CharacterLayer> {
+        self.layers.iter().find(|l| l.layer == layer)
+    }
+
+    /// Encodes the character as GLB (one node/mesh per non-empty layer).
+    pub fn to_glb(&self) -> Result<Vec<u8>> {
+        glb::encode(&self.glb_meshes())
+    }
+
+    /// Writes the character as GLB to `path` (atomically: no partial file on failure).
+    pub fn save_glb(&self, path: &Path) -> Result<()> {
+        glb::write(path, &self.glb_meshes())
+    }
+
+    fn glb_meshes(&self) -> Vec<GlbMesh<'_>> {
+        self.layers
+            .iter()
+            .map(|l| GlbMesh {
+                name: l.layer.name(),
+                positions: &l.mesh.positions,
+                normals: &l.mesh.normals,
+                colors: &l.mesh.colors,
+                indices: &l.mesh.indices,
+            })
+            .collect()
+    }
+}
+
+/// Converts a model-frame mesh to the output frame.
+pub fn to_output_frame(mut mesh: Mesh) -> Mesh {
+    for p in &mut mesh.positions {
+        *p = model_to_output(*p);
+    }
+    for n in &mut mesh.normals {
+        *n = model_to_output(*n);
+    }
+    mesh
+}
+
+/// Generates a layered character from `field`.
+pub fn generate(gpu: &Gpu, field: &dyn Field, opts: &GenerateOptions, progress: Progress<'_>) -> Result<Character> {
+    opts.validate()?;
+    let ex = pipeline::extract(gpu, field, &opts.extract_options(), progress)?;
+    let layers = ex
+        .layers
+        .into_iter()
+        .map(|l| {
+            let mesh = to_output_frame(l.mesh);
+            let bounds = mesh.bounds();
+            CharacterLayer { layer: l.layer, mesh, bounds, empty: l.empty }
+        })
+        .collect();
+    Ok(Character { layers, stats: ex.stats })
+}
+
+/// Generates the built-in analytic reference character (no model needed).
+pub fn generate_reference(gpu: &Gpu, opts: &GenerateOptions, progress: Progress<'_>) -> Result<Character> {
+    let field = crate::field::reference::ReferenceCharacter::default();
+    generate(gpu, &field, opts, progress)
+}

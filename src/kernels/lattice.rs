@@ -1,0 +1,102 @@
+//! Host side of the extraction kernels that share `shaders/shared/lattice.wgsl`'s parameter block:
+//! `proposal`, `brick_samples`, `layer_sdf` and `flexicubes`.
+
+use crate::check_params;
+use crate::extract::GridSpec;
+
+/// Vertices per brick edge.
+pub const BRICK: u32 = 8;
+/// Vertices (and cube slots) per brick.
+pub const BRICK_VERTS: u64 = 512;
+
+/// The shared push-constant block (`Params` in `shaders/shared/lattice.wgsl`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LatticeParams {
+    /// Cubes along x.
+    pub res_x: u32,
+    /// Cubes along y.
+    pub res_y: u32,
+    /// Cubes along z.
+    pub res_z: u32,
+    /// Items of this dispatch.
+    pub count: u32,
+    /// Bricks along x.
+    pub nb_x: u32,
+    /// Bricks along y.
+    pub nb_y: u32,
+    /// Bricks along z.
+    pub nb_z: u32,
+    /// First item of this dispatch (batching).
+    pub base: u32,
+    /// Coarse vertices along x.
+    pub cres_x: u32,
+    /// Coarse vertices along y.
+    pub cres_y: u32,
+    /// Coarse vertices along z.
+    pub cres_z: u32,
+    /// Layer level (0-4).
+    pub level: u32,
+    /// Proposal threshold: a coarse sample with sdf below it counts as inside.
+    pub margin: f32,
+    /// 1 when every brick is active.
+    pub dense: u32,
+    /// Kernel-specific word.
+    pub aux0: u32,
+    /// Kernel-specific word.
+    pub aux1: u32,
+}
+
+check_params!(proposal::coarse_points, LatticeParams { res_x, res_y, res_z, count, nb_x, nb_y, nb_z, base, cres_x, cres_y, cres_z, level, margin, dense, aux0, aux1 });
+check_params!(proposal::coarse_inside, LatticeParams { count, base, margin });
+check_params!(proposal::mark_bricks, LatticeParams { count, nb_y, nb_z, cres_x, cres_y, cres_z });
+check_params!(proposal::compact_bricks, LatticeParams { count });
+check_params!(brick_samples::brick_points, LatticeParams { res_x, res_y, res_z, count, nb_y, nb_z, base });
+check_params!(brick_samples::scatter_samples, LatticeParams { count, base });
+check_params!(layer_sdf::layer_sdf, LatticeParams { res_x, res_y, res_z, count, nb_y, nb_z, base, level });
+check_params!(layer_sdf::empty_fix, LatticeParams { count, base, aux0, aux1 });
+check_params!(flexicubes::surface_cubes, LatticeParams { res_x, res_y, res_z, count });
+check_params!(flexicubes::dual_vertices, LatticeParams { count });
+check_params!(flexicubes::vertex_normals, LatticeParams { count });
+
+impl LatticeParams {
+    /// Parameters for a fine `grid` stored in bricks of `nb` per axis.
+    pub fn new(grid: &GridSpec, nb: [u32; 3]) -> LatticeParams {
+        LatticeParams {
+            res_x: grid.res[0],
+            res_y: grid.res[1],
+            res_z: grid.res[2],
+            nb_x: nb[0],
+            nb_y: nb[1],
+            nb_z: nb[2],
+            ..Default::default()
+        }
+    }
+
+    /// A copy covering items `base..base+count`.
+    pub fn items(&self, base: u64, count: u64) -> LatticeParams {
+        LatticeParams { base: base as u32, count: count as u32, ..*self }
+    }
+}
+
+/// Bricks per axis for `grid` (vertex dims rounded up to whole bricks).
+pub fn brick_dims(grid: &GridSpec) -> [u32; 3] {
+    let d = grid.vertex_dims();
+    [d[0].div_ceil(BRICK), d[1].div_ceil(BRICK), d[2].div_ceil(BRICK)]
+}
+
+/// Coarse vertices per axis: coarse vertex c sits on fine vertex `min(2c, res)`.
+pub fn coarse_dims(grid: &GridSpec) -> [u32; 3] {
+    [grid.res[0].div_ceil(2) + 1, grid.res[1].div_ceil(2) + 1, grid.res[2].div_ceil(2) + 1]
+}
+
+/// The grid's axis coordinates, x then y then z, computed exactly as the reference does.
+pub fn axis_table(grid: &GridSpec) -> Vec<f32> {
+    let mut t = Vec::new();
+    for a in 0..3 {
+        for i in 0..=grid.res[a] {
+            t.push(grid.axis_coord(a, i));
+        }
+    }
+    t
+}
