@@ -1,5 +1,7 @@
 //! Surface extraction: layer SDFs, the coarse-to-fine proposal and FlexiCubes.
 
+pub mod cpu;
+pub mod dmc_table;
 pub mod grid;
 pub mod mesh;
 

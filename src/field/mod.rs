@@ -8,6 +8,10 @@
 
 use crate::extract::grid::GridSpec;
 
+pub mod grid;
+
+pub use grid::GridField;
+
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
 /// Class index of hair.

@@ -1,0 +1,4 @@
+//! CPU references of the extraction stage, written to read like the GPU kernels they check.
+
+pub mod flexicubes;
+pub mod layer_sdf;
