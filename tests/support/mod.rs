@@ -1,0 +1,79 @@
+//! Shared test helpers: reading golden safetensors files.
+#![allow(dead_code)]
+
+use safetensors::{Dtype, SafeTensors};
+
+/// A golden file kept in memory.
+pub struct Golden {
+    bytes: Vec<u8>,
+}
+
+/// Path of a file under the project's `shared/golden` folder (next to the crate).
+pub fn golden_path(rel: &str) -> String {
+    format!("{}/../shared/golden/{rel}", env!("CARGO_MANIFEST_DIR"))
+}
+
+impl Golden {
+    /// Reads `shared/golden/<rel>`.
+    pub fn open(rel: &str) -> Golden {
+        let path = golden_path(rel);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("reading {path}: {e}"));
+        Golden { bytes }
+    }
+
+    fn st(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).expect("valid safetensors")
+    }
+
+    /// Shape of tensor `name`.
+    pub fn shape(&self, name: &str) -> Vec<usize> {
+        self.st()
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .shape()
+            .to_vec()
+    }
+
+    fn raw(&self, name: &str, dtype: Dtype) -> Vec<u8> {
+        let st = self.st();
+        let t = st.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(t.dtype(), dtype, "{name}: dtype");
+        t.data().to_vec()
+    }
+
+    /// Tensor `name` as f32 (must be F32).
+    pub fn f32(&self, name: &str) -> Vec<f32> {
+        self.raw(name, Dtype::F32)
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+
+    /// Tensor `name` as i64 (must be I64).
+    pub fn i64(&self, name: &str) -> Vec<i64> {
+        self.raw(name, Dtype::I64)
+            .chunks_exact(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+
+    /// Tensor `name` as i32 (must be I32).
+    pub fn i32(&self, name: &str) -> Vec<i32> {
+        self.raw(name, Dtype::I32)
+            .chunks_exact(4)
+            .map(|c| i32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+
+    /// Tensor `name` as u8 (must be U8).
+    pub fn u8(&self, name: &str) -> Vec<u8> {
+        self.raw(name, Dtype::U8)
+    }
+
+    /// Tensor `name` (F32) grouped into rows of `N`.
+    pub fn rows<const N: usize>(&self, name: &str) -> Vec<[f32; N]> {
+        let v = self.f32(name);
+        assert_eq!(v.len() % N, 0, "{name}: not a multiple of {N}");
+        v.chunks_exact(N).map(|c| c.try_into().unwrap()).collect()
+    }
+}
