@@ -205,29 +205,26 @@ fn flexicubes_output_order_matches_golden() {
 }
 
 #[test]
-fn quarter_gamma_and_joined_rule_do_not_match() {
-    // The alternatives we rejected must actually be distinguishable by the golden data.
+fn inside_joined_rule_does_not_match_golden() {
+    // The rejected ambiguity rule must be distinguishable by the golden data, or the match proves nothing.
     let g = Golden::open(CASE);
-    let mut quarter_ok = true;
-    let mut joined_ok = true;
     let x = g.rows::<3>("grid_v_deformed");
     let w = g.rows::<21>("grid_weight");
     let joined = DmcTable::derive(AmbiguityRule::InsideJoined);
+    let mut n_levels_matching = 0;
     for l in 0..5 {
         let sdf = g.f32(&format!("flexi_level{l}_sdf"));
-        let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
-        let c = compare(&run_flexi(&g, &sdf, GammaRule::Quarter), &gv, &gf);
-        quarter_ok &= c.faces_equal;
+        let (gv, _) = golden_mesh(&g, &format!("flexi_level{l}"));
         let lat = DenseLattice::new(grid(), &x, &sdf, Some(&w)).unwrap();
-        let c = compare(
-            &flexicubes::extract_with(&lat, &joined, GammaRule::Half),
-            &gv,
-            &gf,
+        let mesh = flexicubes::extract_with(&lat, &joined, GammaRule::Half);
+        println!(
+            "level {l}: inside-joined gives {} vertices, golden {}",
+            mesh.vertices.len(),
+            gv.len()
         );
-        joined_ok &= c.n_vertices.0 == c.n_vertices.1;
+        n_levels_matching += usize::from(mesh.vertices.len() == gv.len());
     }
-    println!("quarter gamma matches: {quarter_ok}; inside-joined rule matches: {joined_ok}");
-    assert!(!joined_ok);
+    assert_eq!(n_levels_matching, 0);
 }
 
 #[test]

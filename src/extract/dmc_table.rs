@@ -160,24 +160,34 @@ pub fn derive_config(config: u8, rule: AmbiguityRule) -> DualConfig {
         };
         union(&mut parent, joined.0, joined.1);
     }
-    // A patch is named by (component of the inside end, component of the outside end); dual vertices are
-    // numbered in order of their lowest edge.
+    // A patch is named by (component of the inside end, component of the outside end), each component by
+    // its lowest corner. Dual vertices are numbered in ascending (inside, outside) name: that is the order
+    // the reference emits them in (checked on every two-vertex cube of the golden meshes).
+    let mut lowest = [usize::MAX; 8];
+    for k in 0..8 {
+        let r = find(&mut parent, k);
+        lowest[r] = lowest[r].min(k);
+    }
+    let mut patch_of_edge = [None; 12];
     let mut patches: Vec<(usize, usize)> = Vec::new();
-    let mut edge_vertex = [NO_VERTEX; 12];
     for (e, &[a, b]) in CUBE_EDGES.iter().enumerate() {
         if inside(a) == inside(b) {
             continue;
         }
         let (i, o) = if inside(a) { (a, b) } else { (b, a) };
-        let key = (find(&mut parent, i), find(&mut parent, o));
-        let v = match patches.iter().position(|&p| p == key) {
-            Some(v) => v,
-            None => {
-                patches.push(key);
-                patches.len() - 1
-            }
-        };
-        edge_vertex[e] = v as u8;
+        let key = (lowest[find(&mut parent, i)], lowest[find(&mut parent, o)]);
+        patch_of_edge[e] = Some(key);
+        if !patches.contains(&key) {
+            patches.push(key);
+        }
+    }
+    patches.sort_unstable();
+    let mut edge_vertex = [NO_VERTEX; 12];
+    for (ev, key) in edge_vertex.iter_mut().zip(patch_of_edge) {
+        if let Some(key) = key {
+            // Every key was pushed above, so the search always succeeds.
+            *ev = patches.iter().position(|&p| p == key).unwrap_or(0) as u8;
+        }
     }
     DualConfig {
         n_vertices: patches.len() as u8,

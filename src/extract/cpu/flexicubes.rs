@@ -115,7 +115,8 @@ impl Lattice for DenseLattice<'_> {
 pub enum GammaRule {
     /// `sigmoid(w)*0.5 + 0.25` (weight_scale 0.5, the reference).
     Half,
-    /// `sigmoid(w)*0.25 + 0.25`, an alternative reading kept to show the golden data rules it out.
+    /// `sigmoid(w)*0.25 + 0.25`, an alternative reading. The golden meshes do not tell the two apart (no
+    /// quad's split changes there); [`GammaRule::Half`] is what weight_scale 0.5 gives in the reference.
     Quarter,
 }
 
