@@ -10,6 +10,10 @@ use crate::extract::grid::GridSpec;
 use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
 use crate::Result;
 
+pub mod grid;
+
+pub use grid::GridField;
+
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
 /// Class index of hair.
