@@ -54,7 +54,10 @@ impl GenerateOptions {
         }
         for (i, l) in self.layers.iter().enumerate() {
             if self.layers[..i].contains(l) {
-                return Err(Error::invalid(format!("layer '{}' requested twice", l.name())));
+                return Err(Error::invalid(format!(
+                    "layer '{}' requested twice",
+                    l.name()
+                )));
             }
         }
         if self.memory_budget == 0 {
@@ -79,7 +82,11 @@ pub fn parse_layers(s: &str) -> Result<Vec<Layer>> {
         let l = Layer::from_name(name).ok_or_else(|| {
             Error::invalid(format!(
                 "unknown layer '{name}' (known: {})",
-                Layer::ALL.iter().map(|l| l.name()).collect::<Vec<_>>().join(", ")
+                Layer::ALL
+                    .iter()
+                    .map(|l| l.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))
         })?;
         out.push(l);
@@ -91,14 +98,15 @@ pub fn parse_layers(s: &str) -> Result<Vec<Layer>> {
 pub fn parse_grid(s: &str) -> Result<[u32; 3]> {
     let parts: Vec<&str> = s.split(['x', 'X']).collect();
     if parts.len() != 3 {
-        return Err(Error::invalid(format!("grid '{s}' is not of the form XxYxZ")));
+        return Err(Error::invalid(format!(
+            "grid '{s}' is not of the form XxYxZ"
+        )));
     }
     let mut g = [0u32; 3];
     for (i, p) in parts.iter().enumerate() {
-        g[i] = p
-            .trim()
-            .parse::<u32>()
-            .map_err(|_| Error::invalid(format!("grid '{s}': '{p}' is not a non-negative integer")))?;
+        g[i] = p.trim().parse::<u32>().map_err(|_| {
+            Error::invalid(format!("grid '{s}': '{p}' is not a non-negative integer"))
+        })?;
     }
     Ok(g)
 }
@@ -167,7 +175,12 @@ pub fn to_output_frame(mut mesh: Mesh) -> Mesh {
 }
 
 /// Generates a layered character from `field`.
-pub fn generate(gpu: &Gpu, field: &dyn Field, opts: &GenerateOptions, progress: Progress<'_>) -> Result<Character> {
+pub fn generate(
+    gpu: &Gpu,
+    field: &dyn Field,
+    opts: &GenerateOptions,
+    progress: Progress<'_>,
+) -> Result<Character> {
     opts.validate()?;
     let ex = pipeline::extract(gpu, field, &opts.extract_options(), progress)?;
     let layers = ex
@@ -176,14 +189,27 @@ pub fn generate(gpu: &Gpu, field: &dyn Field, opts: &GenerateOptions, progress: 
         .map(|l| {
             let mesh = to_output_frame(l.mesh);
             let bounds = mesh.bounds();
-            CharacterLayer { layer: l.layer, mesh, bounds, empty: l.empty }
+            CharacterLayer {
+                layer: l.layer,
+                mesh,
+                bounds,
+                empty: l.empty,
+            }
         })
         .collect();
-    Ok(Character { layers, stats: ex.stats })
+    Ok(Character {
+        layers,
+        stats: ex.stats,
+    })
 }
 
 /// Generates the built-in analytic reference character (no model needed).
-pub fn generate_reference(gpu: &Gpu, opts: &GenerateOptions, progress: Progress<'_>) -> Result<Character> {
+#[cfg(any())]
+pub fn generate_reference(
+    gpu: &Gpu,
+    opts: &GenerateOptions,
+    progress: Progress<'_>,
+) -> Result<Character> {
     let field = crate::field::reference::ReferenceCharacter::default();
     generate(gpu, &field, opts, progress)
 }

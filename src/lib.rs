@@ -5,6 +5,7 @@
 //! FlexiCubes ([`extract`]), then handed to the engine as borrowed views through the C ABI ([`ffi`])
 //! or written as GLB ([`export`]).
 
+pub mod character;
 pub mod error;
 pub mod export;
 pub mod extract;

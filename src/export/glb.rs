@@ -49,14 +49,20 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             continue;
         }
         if let Some(&bad) = m.indices.iter().find(|&&i| i as usize >= n) {
-            return Err(Error::internal(format!("mesh '{}': index {bad} >= {n} vertices", m.name)));
+            return Err(Error::internal(format!(
+                "mesh '{}': index {bad} >= {n} vertices",
+                m.name
+            )));
         }
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
         for p in m.positions {
             for a in 0..3 {
                 if !p[a].is_finite() {
-                    return Err(Error::internal(format!("mesh '{}': non-finite position {p:?}", m.name)));
+                    return Err(Error::internal(format!(
+                        "mesh '{}': non-finite position {p:?}",
+                        m.name
+                    )));
                 }
                 lo[a] = lo[a].min(p[a]);
                 hi[a] = hi[a].max(p[a]);
@@ -96,7 +102,9 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         let idx_view = add_view(bytemuck::cast_slice(m.indices), 34963, None);
         let a0 = accessors.len();
         accessors.push(json!({"bufferView": pos_view, "componentType": 5126, "count": n, "type": "VEC3", "min": lo, "max": hi}));
-        accessors.push(json!({"bufferView": nrm_view, "componentType": 5126, "count": n, "type": "VEC3"}));
+        accessors.push(
+            json!({"bufferView": nrm_view, "componentType": 5126, "count": n, "type": "VEC3"}),
+        );
         accessors.push(json!({"bufferView": col_view, "componentType": 5121, "normalized": true, "count": n, "type": "VEC4"}));
         accessors.push(json!({"bufferView": idx_view, "componentType": 5125, "count": m.indices.len(), "type": "SCALAR"}));
         gl_meshes.push(json!({
@@ -123,10 +131,12 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         doc["bufferViews"] = json!(views);
         doc["buffers"] = json!([{"byteLength": bin.len()}]);
     }
-    let mut text = serde_json::to_vec(&doc).map_err(|e| Error::internal(format!("glTF JSON: {e}")))?;
+    let mut text =
+        serde_json::to_vec(&doc).map_err(|e| Error::internal(format!("glTF JSON: {e}")))?;
     pad4(&mut text, b' ');
     let total = 12 + 8 + text.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
-    let total32 = u32::try_from(total).map_err(|_| Error::OverBudget(format!("GLB of {total} bytes exceeds 4 GiB")))?;
+    let total32 = u32::try_from(total)
+        .map_err(|_| Error::OverBudget(format!("GLB of {total} bytes exceeds 4 GiB")))?;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"glTF");
     out.extend_from_slice(&2u32.to_le_bytes());
@@ -151,8 +161,14 @@ pub fn write(path: &Path, meshes: &[GlbMesh<'_>]) -> Result<()> {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().ok_or_else(|| Error::invalid(format!("output path '{}' has no file name", path.display())))?;
-    let tmp = path.with_file_name(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    let name = path.file_name().ok_or_else(|| {
+        Error::invalid(format!("output path '{}' has no file name", path.display()))
+    })?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
     std::fs::write(&tmp, bytes).map_err(|e| Error::io(tmp.display(), e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
@@ -175,18 +191,30 @@ mod tests {
         };
         let b = encode(&[m]).unwrap();
         assert_eq!(&b[0..4], b"glTF");
-        assert_eq!(u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize, b.len());
+        assert_eq!(
+            u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize,
+            b.len()
+        );
         let jlen = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
         let doc: serde_json::Value = serde_json::from_slice(&b[20..20 + jlen]).unwrap();
         assert_eq!(doc["nodes"][0]["name"], "body");
         assert_eq!(doc["accessors"][0]["max"][0], 1.0);
         let blen = u32::from_le_bytes(b[20 + jlen..24 + jlen].try_into().unwrap()) as usize;
-        assert_eq!(blen, doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize);
+        assert_eq!(
+            blen,
+            doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize
+        );
     }
 
     #[test]
     fn out_of_range_index_is_an_error() {
-        let m = GlbMesh { name: "x", positions: &[[0.0; 3]], normals: &[[0.0; 3]], colors: &[[0.0; 4]], indices: &[0, 0, 5] };
+        let m = GlbMesh {
+            name: "x",
+            positions: &[[0.0; 3]],
+            normals: &[[0.0; 3]],
+            colors: &[[0.0; 4]],
+            indices: &[0, 0, 5],
+        };
         assert!(encode(&[m]).is_err());
     }
 }

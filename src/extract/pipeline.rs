@@ -9,7 +9,7 @@
 use super::grid::GridSpec;
 use super::mesh::{Layer, Mesh};
 use crate::field::{DeviceField, Field, FieldSample, N_CUBE_WEIGHTS};
-use crate::gpu::{Budget, Buffer, Gpu, Recorder, Timings};
+use crate::gpu::{Budget, Buffer, Gpu, Timings};
 use crate::kernels::lattice::{axis_table, brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
 use crate::kernels::scan::Scan;
 use crate::{kernel_def, Error, Result};
@@ -106,7 +106,11 @@ impl ExtractStats {
                 s.wall_s += wall_s;
                 s.gpu_s += gpu_s;
             }
-            None => self.stages.push(StageTime { name, wall_s, gpu_s }),
+            None => self.stages.push(StageTime {
+                name,
+                wall_s,
+                gpu_s,
+            }),
         }
     }
 }
@@ -151,7 +155,10 @@ pub fn validate(opts: &ExtractOptions) -> Result<()> {
         return Err(Error::invalid("no layers requested"));
     }
     if !(opts.margin_voxels.is_finite() && opts.margin_voxels >= 0.0) {
-        return Err(Error::invalid(format!("proposal margin {} must be >= 0", opts.margin_voxels)));
+        return Err(Error::invalid(format!(
+            "proposal margin {} must be >= 0",
+            opts.margin_voxels
+        )));
     }
     if opts.memory_budget == 0 {
         return Err(Error::invalid("memory budget 0"));
@@ -169,7 +176,6 @@ pub fn dense_bytes(grid: &GridSpec) -> u64 {
 }
 
 struct Lattice {
-    nb: [u32; 3],
     n_bricks: u64,
     params: LatticeParams,
     axes: Buffer,
@@ -196,7 +202,12 @@ fn cancelled(progress: &mut Progress<'_>, stage: Stage, f: f32) -> Result<()> {
 }
 
 /// Extracts the requested layers of `field` on the GPU.
-pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress: Progress<'_>) -> Result<Extraction> {
+pub fn extract(
+    gpu: &Gpu,
+    field: &dyn Field,
+    opts: &ExtractOptions,
+    mut progress: Progress<'_>,
+) -> Result<Extraction> {
     validate(opts)?;
     let grid = &opts.grid;
     let budget = Budget::new(opts.memory_budget);
@@ -229,7 +240,11 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
     let brick_scan = gpu.buffer_in(&budget, "brick scan", (stats.total_bricks + 1) * 4)?;
     let brick_slot = gpu.buffer_in(&budget, "brick slot", stats.total_bricks * 4)?;
     let points = gpu.buffer_in(&budget, "field points", BATCH_POINTS * 16)?;
-    let samples = gpu.buffer_in(&budget, "field samples", BATCH_POINTS * std::mem::size_of::<FieldSample>() as u64)?;
+    let samples = gpu.buffer_in(
+        &budget,
+        "field samples",
+        BATCH_POINTS * std::mem::size_of::<FieldSample>() as u64,
+    )?;
 
     // Proposal: coarse field, inside flags, dilation + upsampling to bricks.
     let t0 = Instant::now();
@@ -240,7 +255,9 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
         params.cres_x = cd[0];
         params.cres_y = cd[1];
         params.cres_z = cd[2];
-        let voxel = (0..3).map(|a| grid.scale[a] / grid.res[a] as f32 * 2.0).fold(0.0f32, f32::max);
+        let voxel = (0..3)
+            .map(|a| grid.scale[a] / grid.res[a] as f32 * 2.0)
+            .fold(0.0f32, f32::max);
         params.margin = opts.margin_voxels * voxel;
         let coarse_flags = gpu.buffer_in(&budget, "coarse flags", n_coarse * 4)?;
         let mut done = 0u64;
@@ -248,13 +265,27 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
             let n = (n_coarse - done).min(BATCH_POINTS);
             let p = params.items(done, n);
             let mut rec = gpu.record("coarse field");
-            rec.dispatch(&kernel_def!(proposal::coarse_points), &[axes.all(), points.all()], &p, n)?;
+            rec.dispatch(
+                &kernel_def!(proposal::coarse_points),
+                &[axes.all(), points.all()],
+                &p,
+                n,
+            )?;
             dev_field.record_points(&mut rec, points.all(), samples.all(), n as u32)?;
-            rec.dispatch(&kernel_def!(proposal::coarse_inside), &[samples.all(), coarse_flags.all()], &p, n)?;
+            rec.dispatch(
+                &kernel_def!(proposal::coarse_inside),
+                &[samples.all(), coarse_flags.all()],
+                &p,
+                n,
+            )?;
             timings.merge(&rec.submit()?);
             done += n;
             stats.field_evals += n;
-            cancelled(&mut progress, Stage::Proposal, done as f32 / n_coarse as f32)?;
+            cancelled(
+                &mut progress,
+                Stage::Proposal,
+                done as f32 / n_coarse as f32,
+            )?;
         }
         let mut rec = gpu.record("mark bricks");
         rec.dispatch(
@@ -279,7 +310,12 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
     let mut rec = gpu.record("compact bricks");
     rec.dispatch(
         &kernel_def!(proposal::compact_bricks),
-        &[brick_flags.all(), brick_scan.all(), bricks.all(), brick_slot.all()],
+        &[
+            brick_flags.all(),
+            brick_scan.all(),
+            bricks.all(),
+            brick_slot.all(),
+        ],
         &params.items(0, stats.total_bricks),
         stats.total_bricks,
     )?;
@@ -287,7 +323,13 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
     drop((brick_flags, brick_scan, scan_bricks));
     stats.stage("proposal", t0, &timings);
 
-    let lat = Lattice { nb, n_bricks: n_active, params, axes, bricks, brick_slot };
+    let lat = Lattice {
+        n_bricks: n_active,
+        params,
+        axes,
+        bricks,
+        brick_slot,
+    };
     let slots = lat.slots();
     if slots * 16 > max_binding {
         return Err(Error::OverBudget(format!(
@@ -314,34 +356,74 @@ pub fn extract(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions, mut progress
         let n = (slots - done).min(BATCH_POINTS);
         let p = lat.params.items(done, n);
         let mut rec = gpu.record("fine field");
-        rec.dispatch(&kernel_def!(brick_samples::brick_points), &[lat.axes.all(), lat.bricks.all(), points.all()], &p, n)?;
+        rec.dispatch(
+            &kernel_def!(brick_samples::brick_points),
+            &[lat.axes.all(), lat.bricks.all(), points.all()],
+            &p,
+            n,
+        )?;
         dev_field.record_points(&mut rec, points.all(), samples.all(), n as u32)?;
         rec.dispatch(
             &kernel_def!(brick_samples::scatter_samples),
-            &[lat.bricks.all(), samples.all(), vsdf.all(), vsem.all(), vdef.all()],
+            &[
+                lat.bricks.all(),
+                samples.all(),
+                vsdf.all(),
+                vsem.all(),
+                vdef.all(),
+            ],
             &p,
             n,
         )?;
         timings.merge(&rec.submit()?);
         done += n;
         stats.field_evals += n;
-        cancelled(&mut progress, Stage::Field, done as f32 / slots.max(1) as f32)?;
+        cancelled(
+            &mut progress,
+            Stage::Field,
+            done as f32 / slots.max(1) as f32,
+        )?;
     }
     stats.stage("field", t0, &timings);
 
-    let dmc = gpu.buffer_from_in(&budget, "dmc table", &super::dmc_table::gpu_table())?;
+    let dmc = gpu.buffer_from_in(
+        &budget,
+        "dmc table",
+        &super::dmc_table::DmcTable::reference().packed(),
+    )?;
     let scan = Scan::new(gpu, &budget, slots.max(1))?;
     let lsdf = gpu.buffer_in(&budget, "level sdf", slots.max(1) * 4)?;
     let surf_flags = gpu.buffer_in(&budget, "surface flags", slots.max(1) * 4)?;
     let surf_scan = gpu.buffer_in(&budget, "surface scan", (slots + 1) * 4)?;
     let cube_surf = gpu.buffer_in(&budget, "cube to surface", slots.max(1) * 4)?;
     let counters = gpu.buffer_in(&budget, "layer counters", 16)?;
-    let res = Resident { gpu, budget: &budget, lat: &lat, vsdf: &vsdf, vsem: &vsem, vdef: &vdef, dmc: &dmc, scan: &scan, lsdf: &lsdf, surf_flags: &surf_flags, surf_scan: &surf_scan, cube_surf: &cube_surf, counters: &counters, points: &points, samples: &samples, field: dev_field };
+    let res = Resident {
+        gpu,
+        budget: &budget,
+        lat: &lat,
+        vsdf: &vsdf,
+        vsem: &vsem,
+        vdef: &vdef,
+        dmc: &dmc,
+        scan: &scan,
+        lsdf: &lsdf,
+        surf_flags: &surf_flags,
+        surf_scan: &surf_scan,
+        cube_surf: &cube_surf,
+        counters: &counters,
+        points: &points,
+        samples: &samples,
+        field: dev_field,
+    };
     let mut layers = Vec::new();
     for (i, &layer) in opts.layers.iter().enumerate() {
         let out = res.layer(layer, opts, &mut stats)?;
         layers.push(out);
-        cancelled(&mut progress, Stage::Extract, (i + 1) as f32 / opts.layers.len() as f32)?;
+        cancelled(
+            &mut progress,
+            Stage::Extract,
+            (i + 1) as f32 / opts.layers.len() as f32,
+        )?;
     }
     stats.peak_device_bytes = budget.peak();
     Ok(Extraction { layers, stats })
@@ -368,7 +450,12 @@ struct Resident<'r> {
 }
 
 impl Resident<'_> {
-    fn layer(&self, layer: Layer, opts: &ExtractOptions, stats: &mut ExtractStats) -> Result<LayerMesh> {
+    fn layer(
+        &self,
+        layer: Layer,
+        opts: &ExtractOptions,
+        stats: &mut ExtractStats,
+    ) -> Result<LayerMesh> {
         let gpu = self.gpu;
         let lat = self.lat;
         let slots = lat.slots();
@@ -381,7 +468,14 @@ impl Resident<'_> {
         let mut rec = gpu.record("layer sdf");
         rec.dispatch(
             &kernel_def!(layer_sdf::layer_sdf),
-            &[lat.bricks.all(), lat.brick_slot.all(), self.vsdf.all(), self.vsem.all(), self.lsdf.all(), self.counters.all()],
+            &[
+                lat.bricks.all(),
+                lat.brick_slot.all(),
+                self.vsdf.all(),
+                self.vsem.all(),
+                self.lsdf.all(),
+                self.counters.all(),
+            ],
             &p,
             slots,
         )?;
@@ -391,13 +485,20 @@ impl Resident<'_> {
         // Unevaluated vertices are outside, so a sparse lattice always has a positive side somewhere.
         let interior = {
             let r = opts.grid.res;
-            (r[0].saturating_sub(1) as u64) * (r[1].saturating_sub(1) as u64) * (r[2].saturating_sub(1) as u64)
+            (r[0].saturating_sub(1) as u64)
+                * (r[1].saturating_sub(1) as u64)
+                * (r[2].saturating_sub(1) as u64)
         };
-        let pos_exists = pos > 0 || (lat.n_bricks < stats.total_bricks && (pos as u64 + neg as u64) < interior);
+        let pos_exists =
+            pos > 0 || (lat.n_bricks < stats.total_bricks && (pos as u64 + neg as u64) < interior);
         let empty = neg == 0 || !pos_exists;
         let empty_mesh = |stats: &mut ExtractStats, timings: &Timings| {
             stats.stage("extract", t0, timings);
-            Ok(LayerMesh { layer, mesh: Mesh::default(), empty: true })
+            Ok(LayerMesh {
+                layer,
+                mesh: Mesh::default(),
+                empty: true,
+            })
         };
         if empty {
             if !(dense && opts.reference_empty_fix) {
@@ -409,7 +510,12 @@ impl Resident<'_> {
             fp.aux0 = (1.0f32 - min).to_bits();
             fp.aux1 = (-1.0f32 - max).to_bits();
             let mut rec = gpu.record("empty fix");
-            rec.dispatch(&kernel_def!(layer_sdf::empty_fix), &[lat.bricks.all(), self.lsdf.all()], &fp, slots)?;
+            rec.dispatch(
+                &kernel_def!(layer_sdf::empty_fix),
+                &[lat.bricks.all(), self.lsdf.all()],
+                &fp,
+                slots,
+            )?;
             timings.merge(&rec.submit()?);
         }
 
@@ -417,11 +523,17 @@ impl Resident<'_> {
         let mut rec = gpu.record("surface cubes");
         rec.dispatch(
             &kernel_def!(flexicubes::surface_cubes),
-            &[lat.bricks.all(), lat.brick_slot.all(), self.lsdf.all(), self.surf_flags.all()],
+            &[
+                lat.bricks.all(),
+                lat.brick_slot.all(),
+                self.lsdf.all(),
+                self.surf_flags.all(),
+            ],
             &p,
             slots,
         )?;
-        self.scan.record(&mut rec, self.surf_flags, self.surf_scan, slots)?;
+        self.scan
+            .record(&mut rec, self.surf_flags, self.surf_scan, slots)?;
         timings.merge(&rec.submit()?);
         let n_surf = read_u32(self.surf_scan, slots)? as u64;
         if n_surf == 0 {
@@ -441,14 +553,35 @@ impl Resident<'_> {
         let mut rec = gpu.record("dual vertex count");
         rec.dispatch(
             &kernel_def!(flexicubes::compact_cubes),
-            &[lat.bricks.all(), self.surf_flags.all(), self.surf_scan.all(), surf_cubes.all(), self.cube_surf.all(), surf_ids.all()],
+            &[
+                lat.bricks.all(),
+                self.surf_flags.all(),
+                self.surf_scan.all(),
+                surf_cubes.all(),
+                self.cube_surf.all(),
+                surf_ids.all(),
+            ],
             &p,
             slots,
         )?;
-        self.field.record_cube_weights(&mut rec, &opts.grid, surf_ids.all(), &weights, n_surf as u32)?;
+        self.field.record_cube_weights(
+            &mut rec,
+            &opts.grid,
+            surf_ids.all(),
+            &weights,
+            n_surf as u32,
+        )?;
         rec.dispatch(
             &kernel_def!(flexicubes::count_vd),
-            &[lat.bricks.all(), lat.brick_slot.all(), self.lsdf.all(), self.dmc.all(), surf_cubes.all(), surf_case.all(), counts.all()],
+            &[
+                lat.bricks.all(),
+                lat.brick_slot.all(),
+                self.lsdf.all(),
+                self.dmc.all(),
+                surf_cubes.all(),
+                surf_case.all(),
+                counts.all(),
+            ],
             &ps,
             n_surf,
         )?;
@@ -480,7 +613,13 @@ impl Resident<'_> {
         )?;
         rec.dispatch(
             &kernel_def!(flexicubes::count_quads),
-            &[lat.bricks.all(), lat.brick_slot.all(), self.lsdf.all(), surf_cubes.all(), counts.all()],
+            &[
+                lat.bricks.all(),
+                lat.brick_slot.all(),
+                self.lsdf.all(),
+                surf_cubes.all(),
+                counts.all(),
+            ],
             &ps,
             n_surf,
         )?;
@@ -504,16 +643,26 @@ impl Resident<'_> {
             ]
         };
         let mut rec = gpu.record("quads");
-        rec.dispatch(&kernel_def!(flexicubes::emit_quads), &{
-            let mut v = quad_bindings(quad_scan.all()).to_vec();
-            v.push(indices.all());
-            v
-        }, &ps, n_surf)?;
-        rec.dispatch(&kernel_def!(flexicubes::vertex_normals), &{
-            let mut v = quad_bindings(vd_cube.all()).to_vec();
-            v.push(normals.all());
-            v
-        }, &lat.params.items(0, n_vd), n_vd)?;
+        rec.dispatch(
+            &kernel_def!(flexicubes::emit_quads),
+            &{
+                let mut v = quad_bindings(quad_scan.all()).to_vec();
+                v.push(indices.all());
+                v
+            },
+            &ps,
+            n_surf,
+        )?;
+        rec.dispatch(
+            &kernel_def!(flexicubes::vertex_normals),
+            &{
+                let mut v = quad_bindings(vd_cube.all()).to_vec();
+                v.push(normals.all());
+                v
+            },
+            &lat.params.items(0, n_vd),
+            n_vd,
+        )?;
         timings.merge(&rec.submit()?);
         stats.stage("extract", t0, &timings);
 
@@ -526,11 +675,17 @@ impl Resident<'_> {
             let n = (n_vd - done).min(BATCH_POINTS);
             let mut rec = gpu.record("vertex colours");
             rec.copy(&vd_pos, done * 16, self.points, 0, n * 16)?;
-            self.field.record_points(&mut rec, self.points.all(), self.samples.all(), n as u32)?;
+            self.field
+                .record_points(&mut rec, self.points.all(), self.samples.all(), n as u32)?;
             timings.merge(&rec.submit()?);
             let s: Vec<FieldSample> = self.samples.read(0, n as usize)?;
             colors.extend(s.iter().map(|s| {
-                [s.rgb[0].clamp(0.0, 1.0), s.rgb[1].clamp(0.0, 1.0), s.rgb[2].clamp(0.0, 1.0), 1.0]
+                [
+                    s.rgb[0].clamp(0.0, 1.0),
+                    s.rgb[1].clamp(0.0, 1.0),
+                    s.rgb[2].clamp(0.0, 1.0),
+                    1.0,
+                ]
             }));
             done += n;
             stats.field_evals += n;
@@ -551,7 +706,11 @@ impl Resident<'_> {
 }
 
 fn from_order_key(k: u32) -> f32 {
-    let b = if k & 0x8000_0000 != 0 { k & 0x7fff_ffff } else { !k };
+    let b = if k & 0x8000_0000 != 0 {
+        k & 0x7fff_ffff
+    } else {
+        !k
+    };
     f32::from_bits(b)
 }
 
@@ -563,7 +722,11 @@ mod tests {
     fn order_key_round_trips() {
         for f in [-3.5f32, -0.0, 0.0, 1e-30, 2.0, -1e30] {
             let b = f.to_bits();
-            let k = if b & 0x8000_0000 != 0 { !b } else { b | 0x8000_0000 };
+            let k = if b & 0x8000_0000 != 0 {
+                !b
+            } else {
+                b | 0x8000_0000
+            };
             assert_eq!(from_order_key(k).to_bits(), f.to_bits());
         }
     }

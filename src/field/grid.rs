@@ -95,4 +95,16 @@ impl Field for GridField {
                 .unwrap_or([0.0; N_CUBE_WEIGHTS]);
         }
     }
+
+    fn device<'f>(
+        &'f self,
+        gpu: &crate::gpu::Gpu,
+    ) -> crate::Result<Box<dyn crate::field::DeviceField + 'f>> {
+        Ok(Box::new(crate::kernels::grid_field::DeviceGridField::new(
+            gpu,
+            self.grid,
+            &self.samples,
+            &self.weights,
+        )?))
+    }
 }

@@ -47,15 +47,94 @@ pub struct LatticeParams {
     pub aux1: u32,
 }
 
-check_params!(proposal::coarse_points, LatticeParams { res_x, res_y, res_z, count, nb_x, nb_y, nb_z, base, cres_x, cres_y, cres_z, level, margin, dense, aux0, aux1 });
-check_params!(proposal::coarse_inside, LatticeParams { count, base, margin });
-check_params!(proposal::mark_bricks, LatticeParams { count, nb_y, nb_z, cres_x, cres_y, cres_z });
+check_params!(
+    proposal::coarse_points,
+    LatticeParams {
+        res_x,
+        res_y,
+        res_z,
+        count,
+        nb_x,
+        nb_y,
+        nb_z,
+        base,
+        cres_x,
+        cres_y,
+        cres_z,
+        level,
+        margin,
+        dense,
+        aux0,
+        aux1
+    }
+);
+check_params!(
+    proposal::coarse_inside,
+    LatticeParams {
+        count,
+        base,
+        margin
+    }
+);
+check_params!(
+    proposal::mark_bricks,
+    LatticeParams {
+        count,
+        nb_y,
+        nb_z,
+        cres_x,
+        cres_y,
+        cres_z
+    }
+);
 check_params!(proposal::compact_bricks, LatticeParams { count });
-check_params!(brick_samples::brick_points, LatticeParams { res_x, res_y, res_z, count, nb_y, nb_z, base });
-check_params!(brick_samples::scatter_samples, LatticeParams { count, base });
-check_params!(layer_sdf::layer_sdf, LatticeParams { res_x, res_y, res_z, count, nb_y, nb_z, base, level });
-check_params!(layer_sdf::empty_fix, LatticeParams { count, base, aux0, aux1 });
-check_params!(flexicubes::surface_cubes, LatticeParams { res_x, res_y, res_z, count });
+check_params!(
+    brick_samples::brick_points,
+    LatticeParams {
+        res_x,
+        res_y,
+        res_z,
+        count,
+        nb_y,
+        nb_z,
+        base
+    }
+);
+check_params!(
+    brick_samples::scatter_samples,
+    LatticeParams { count, base }
+);
+check_params!(
+    layer_sdf::layer_sdf,
+    LatticeParams {
+        res_x,
+        res_y,
+        res_z,
+        count,
+        nb_y,
+        nb_z,
+        base,
+        level
+    }
+);
+check_params!(
+    layer_sdf::empty_fix,
+    LatticeParams {
+        count,
+        base,
+        aux0,
+        aux1
+    }
+);
+check_params!(
+    flexicubes::surface_cubes,
+    LatticeParams {
+        res_x,
+        res_y,
+        res_z,
+        count
+    }
+);
 check_params!(flexicubes::dual_vertices, LatticeParams { count });
 check_params!(flexicubes::vertex_normals, LatticeParams { count });
 
@@ -75,19 +154,31 @@ impl LatticeParams {
 
     /// A copy covering items `base..base+count`.
     pub fn items(&self, base: u64, count: u64) -> LatticeParams {
-        LatticeParams { base: base as u32, count: count as u32, ..*self }
+        LatticeParams {
+            base: base as u32,
+            count: count as u32,
+            ..*self
+        }
     }
 }
 
 /// Bricks per axis for `grid` (vertex dims rounded up to whole bricks).
 pub fn brick_dims(grid: &GridSpec) -> [u32; 3] {
     let d = grid.vertex_dims();
-    [d[0].div_ceil(BRICK), d[1].div_ceil(BRICK), d[2].div_ceil(BRICK)]
+    [
+        d[0].div_ceil(BRICK),
+        d[1].div_ceil(BRICK),
+        d[2].div_ceil(BRICK),
+    ]
 }
 
 /// Coarse vertices per axis: coarse vertex c sits on fine vertex `min(2c, res)`.
 pub fn coarse_dims(grid: &GridSpec) -> [u32; 3] {
-    [grid.res[0].div_ceil(2) + 1, grid.res[1].div_ceil(2) + 1, grid.res[2].div_ceil(2) + 1]
+    [
+        grid.res[0].div_ceil(2) + 1,
+        grid.res[1].div_ceil(2) + 1,
+        grid.res[2].div_ceil(2) + 1,
+    ]
 }
 
 /// The grid's axis coordinates, x then y then z, computed exactly as the reference does.

@@ -2,6 +2,7 @@
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
 
 pub mod cpu;
+pub mod grid_field;
 pub mod lattice;
 pub mod scan;
 

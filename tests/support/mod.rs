@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod gpu;
+pub mod meshcmp;
 
 use safetensors::{Dtype, SafeTensors};
 
