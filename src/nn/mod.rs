@@ -1,1 +1,4 @@
-//! (module under construction)
+//! Neural-network side of the S-LRM: the model configuration and its state_dict layout, PyTorch checkpoint
+//! reading, safetensors weights and the `.pth` -> safetensors converter.
+
+pub mod config;
