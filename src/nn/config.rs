@@ -151,7 +151,9 @@ impl ModelConfig {
         let v = |k: &str| get_usize(vit_config, "vit_config", k);
         let rank = m("lora_rank")?;
         if rank == 0 {
-            return Err(Error::invalid("meshslrm_kwargs.lora_rank is 0; stdgen needs the LoRA model"));
+            return Err(Error::invalid(
+                "meshslrm_kwargs.lora_rank is 0; stdgen needs the LoRA model",
+            ));
         }
         let hidden = v("hidden_size")?;
         let feat = m("encoder_feat_dim")?;
@@ -245,8 +247,8 @@ impl ModelConfig {
                 "model config version {version:?} is not supported (this build reads version {CONFIG_VERSION})"
             )));
         }
-        let cfg: ModelConfig = serde_json::from_value(v)
-            .map_err(|e| Error::format(format!("model config: {e}")))?;
+        let cfg: ModelConfig =
+            serde_json::from_value(v).map_err(|e| Error::format(format!("model config: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -282,13 +284,30 @@ impl ModelConfig {
         }
         let divides = [
             ("vit_hidden", self.vit_hidden, "vit_heads", self.vit_heads),
-            ("transformer_dim", self.transformer_dim, "transformer_heads", self.transformer_heads),
-            ("vit_native_image_size", self.vit_native_image_size, "vit_patch_size", self.vit_patch_size),
-            ("input_image_size", self.input_image_size, "vit_patch_size", self.vit_patch_size),
+            (
+                "transformer_dim",
+                self.transformer_dim,
+                "transformer_heads",
+                self.transformer_heads,
+            ),
+            (
+                "vit_native_image_size",
+                self.vit_native_image_size,
+                "vit_patch_size",
+                self.vit_patch_size,
+            ),
+            (
+                "input_image_size",
+                self.input_image_size,
+                "vit_patch_size",
+                self.vit_patch_size,
+            ),
         ];
         for (a, av, b, bv) in divides {
             if av % bv != 0 {
-                return Err(Error::invalid(format!("model config: {a} {av} is not a multiple of {b} {bv}")));
+                return Err(Error::invalid(format!(
+                    "model config: {a} {av} is not a multiple of {b} {bv}"
+                )));
             }
         }
         if self.triplane_high_res != 2 * self.triplane_low_res {
@@ -333,9 +352,18 @@ impl ModelConfig {
         let native = self.vit_native_image_size / p;
         let e = "encoder.model";
         add(format!("{e}.embeddings.cls_token"), &[1, 1, h]);
-        add(format!("{e}.embeddings.position_embeddings"), &[1, native * native + 1, h]);
-        add(format!("{e}.embeddings.patch_embeddings.projection.weight"), &[h, self.vit_channels, p, p]);
-        add(format!("{e}.embeddings.patch_embeddings.projection.bias"), &[h]);
+        add(
+            format!("{e}.embeddings.position_embeddings"),
+            &[1, native * native + 1, h],
+        );
+        add(
+            format!("{e}.embeddings.patch_embeddings.projection.weight"),
+            &[h, self.vit_channels, p, p],
+        );
+        add(
+            format!("{e}.embeddings.patch_embeddings.projection.bias"),
+            &[h],
+        );
         let im = self.vit_intermediate;
         for l in 0..self.vit_layers {
             let b = format!("{e}.encoder.layer.{l}");
@@ -358,7 +386,10 @@ impl ModelConfig {
         }
         add(format!("{e}.layernorm.weight"), &[h]);
         add(format!("{e}.layernorm.bias"), &[h]);
-        add("encoder.camera_embedder.0.weight".into(), &[h, self.camera_dim]);
+        add(
+            "encoder.camera_embedder.0.weight".into(),
+            &[h, self.camera_dim],
+        );
         add("encoder.camera_embedder.0.bias".into(), &[h]);
         add("encoder.camera_embedder.2.weight".into(), &[h, h]);
         add("encoder.camera_embedder.2.bias".into(), &[h]);
@@ -402,7 +433,10 @@ impl ModelConfig {
         }
         add("transformer.norm.weight".into(), &[d]);
         add("transformer.norm.bias".into(), &[d]);
-        add("transformer.deconv.weight".into(), &[d, self.triplane_dim, 2, 2]);
+        add(
+            "transformer.deconv.weight".into(),
+            &[d, self.triplane_dim, 2, 2],
+        );
         add("transformer.deconv.bias".into(), &[self.triplane_dim]);
 
         let feat = 3 * self.triplane_dim;
@@ -412,8 +446,15 @@ impl ModelConfig {
             let input = if net == "net_weight" { 8 * feat } else { feat };
             for i in 0..self.decoder_layers {
                 let fin = if i == 0 { input } else { hid };
-                let fout = if i + 1 == self.decoder_layers { out } else { hid };
-                add(format!("synthesizer.decoder.{net}.{}.weight", 2 * i), &[fout, fin]);
+                let fout = if i + 1 == self.decoder_layers {
+                    out
+                } else {
+                    hid
+                };
+                add(
+                    format!("synthesizer.decoder.{net}.{}.weight", 2 * i),
+                    &[fout, fin],
+                );
                 add(format!("synthesizer.decoder.{net}.{}.bias", 2 * i), &[fout]);
             }
         }
@@ -423,7 +464,9 @@ impl ModelConfig {
 
 fn get_usize(obj: &Value, what: &str, key: &str) -> Result<usize> {
     opt_usize(obj, key).ok_or_else(|| {
-        Error::format(format!("{what}.{key} is missing or not a non-negative integer"))
+        Error::format(format!(
+            "{what}.{key} is missing or not a non-negative integer"
+        ))
     })
 }
 
@@ -454,7 +497,11 @@ mod tests {
             .unwrap()
             .iter()
             .map(|e| {
-                let shape = e["shape"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as usize);
+                let shape = e["shape"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_u64().unwrap() as usize);
                 (e["key"].as_str().unwrap().to_string(), shape.collect())
             })
             .collect();
@@ -469,13 +516,16 @@ mod tests {
     fn released_reference_json_gives_stdgen_config() {
         let text = std::fs::read_to_string(format!("{GOLDEN}/stdgen_full_layout.json")).unwrap();
         let v: Value = serde_json::from_str(&text).unwrap();
-        let cfg = ModelConfig::from_reference_json(&v["meshslrm_kwargs"], &v["vit_config"]).unwrap();
+        let cfg =
+            ModelConfig::from_reference_json(&v["meshslrm_kwargs"], &v["vit_config"]).unwrap();
         assert_eq!(cfg, ModelConfig::stdgen());
     }
 
     #[test]
     fn tiny_config_file_reads_input_size_from_pos_grid() {
-        let cfg = ModelConfig::from_config_file(Path::new(&format!("{GOLDEN}/slrm_tiny/config.json"))).unwrap();
+        let cfg =
+            ModelConfig::from_config_file(Path::new(&format!("{GOLDEN}/slrm_tiny/config.json")))
+                .unwrap();
         assert_eq!(cfg.input_image_size, 64);
         assert_eq!(cfg.vit_native_image_size, 32);
         assert_eq!(cfg.lora_scale, 0.25);
@@ -491,6 +541,9 @@ mod tests {
         let err = ModelConfig::from_json_str(&bad).unwrap_err();
         assert!(err.message().contains("version"), "{err}");
         let bad = s.replace(CONFIG_FORMAT, "other");
-        assert!(ModelConfig::from_json_str(&bad).unwrap_err().message().contains("format"));
+        assert!(ModelConfig::from_json_str(&bad)
+            .unwrap_err()
+            .message()
+            .contains("format"));
     }
 }

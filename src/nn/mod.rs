@@ -2,3 +2,6 @@
 //! reading, safetensors weights and the `.pth` -> safetensors converter.
 
 pub mod config;
+pub mod convert;
+pub mod pth;
+pub mod weights;
