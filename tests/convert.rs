@@ -250,9 +250,7 @@ fn merge_lora_output_equals_w_plus_ba_over_r() {
 
 fn expect_err(input: &Path, cfg: Option<ModelConfig>, dir: &Path) -> Error {
     let out = dir.join("out.safetensors");
-    let err = convert(input, &out, &opts(cfg, false, false))
-        .err()
-        .expect("conversion must fail");
+    let err = convert(input, &out, &opts(cfg, false, false)).expect_err("conversion must fail");
     assert!(!out.exists(), "a failed conversion left {}", out.display());
     err
 }

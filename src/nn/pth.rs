@@ -313,8 +313,11 @@ enum Val {
     Dict(Rc<Vec<(Val, Val)>>, usize),
     Global(Rc<str>),
     Storage(Rc<StorageRef>),
-    Tensor(Rc<(Rc<StorageRef>, usize, Vec<usize>, Vec<usize>)>),
+    Tensor(Rc<TensorRef>),
 }
+
+/// A tensor as the pickle built it: storage, offset, size, stride.
+type TensorRef = (Rc<StorageRef>, usize, Vec<usize>, Vec<usize>);
 
 #[derive(Debug)]
 struct StorageRef {
