@@ -251,6 +251,12 @@ impl PthCheckpoint {
 
     /// The tensor's values as f32 in row-major order, gathered through its strides and offset.
     pub fn read_f32(&self, t: &PthTensor) -> Result<Vec<f32>> {
+        if t.shape.len() != t.strides.len() {
+            return Err(Error::invalid(format!(
+                "tensor {}: shape {:?} and strides {:?} differ in rank",
+                t.name, t.shape, t.strides
+            )));
+        }
         let needed = t
             .needed_bytes()
             .ok_or_else(|| Error::format(format!("tensor {}: size overflows", t.name)))?;
