@@ -4,4 +4,5 @@
 pub mod config;
 pub mod convert;
 pub mod pth;
+pub mod tensor;
 pub mod weights;
