@@ -21,3 +21,18 @@ pub fn groups_for(n: u64, per_group: u64, max: [u32; 3]) -> crate::Result<[u32; 
     }
     Ok([gx as u32, gy as u32, 1])
 }
+
+/// Activation applied in a kernel's epilogue (values match the WGSL `act` parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u32)]
+pub enum Act {
+    /// Identity.
+    #[default]
+    None = 0,
+    /// Exact (erf) GELU.
+    Gelu = 1,
+    /// SiLU (x * sigmoid(x)).
+    Silu = 2,
+    /// ReLU.
+    Relu = 3,
+}
