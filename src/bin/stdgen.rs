@@ -1,1 +1,236 @@
-fn main() {}
+//! `stdgen`: the headless command line of the SDK (the same operations as the C ABI).
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+use stdgen::character::{self, GenerateOptions};
+use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
+use stdgen::{Error, Result};
+
+#[derive(Parser)]
+#[command(name = "stdgen", version, about = "Layered 3D anime characters on Vulkan compute")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate a layered character and write it as GLB. Without --model the built-in analytic reference
+    /// character is used.
+    Generate {
+        /// Output GLB file.
+        #[arg(long, default_value = "character.glb")]
+        out: PathBuf,
+        /// FlexiCubes grid XxYxZ (Z is the height).
+        #[arg(long, default_value = "256x256x384")]
+        grid: String,
+        /// Evaluate every grid vertex instead of the coarse-to-fine proposal.
+        #[arg(long)]
+        dense: bool,
+        /// Comma-separated layers: body, cloth, hair, whole, nohair.
+        #[arg(long, default_value = "body,cloth,hair")]
+        layers: String,
+        /// Device index or name substring (see `stdgen devices`).
+        #[arg(long)]
+        device: Option<String>,
+        /// Device-memory budget in MiB.
+        #[arg(long, default_value_t = 4096)]
+        budget_mib: u64,
+    },
+    /// List the Vulkan devices and their limits.
+    Devices,
+    /// Benchmarks (programs that print numbers).
+    Bench {
+        /// What to measure: `extract`.
+        what: String,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
+    },
+}
+
+fn init_log() {
+    stdgen::log::set_sink(
+        stdgen::log::Level::Info,
+        Some(Box::new(|level, msg| eprintln!("[{}] {msg}", format!("{level:?}").to_lowercase()))),
+    );
+}
+
+fn open_gpu(device: &Option<String>) -> Result<Gpu> {
+    let device = device.as_deref().map(DeviceChoice::parse).unwrap_or_default();
+    Gpu::new(&GpuOptions { device, validation: None })
+}
+
+/// Peak resident set size of this process in bytes (VmHWM), where the OS reports it.
+fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn mib(b: u64) -> f64 {
+    b as f64 / (1024.0 * 1024.0)
+}
+
+fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
+    eprintln!("stage        wall [s]   gpu [s]");
+    for s in &stats.stages {
+        eprintln!("{:<12} {:>8.3}  {:>8.3}", s.name, s.wall_s, s.gpu_s);
+    }
+    eprintln!("total wall   {wall:>8.3} s");
+    eprintln!(
+        "field evaluations {}  cube weights {}  active bricks {}/{}",
+        stats.field_evals, stats.cube_weight_evals, stats.active_bricks, stats.total_bricks
+    );
+    eprintln!(
+        "peak device memory {:.1} MiB  peak host RSS {}",
+        mib(stats.peak_device_bytes),
+        peak_rss().map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into())
+    );
+}
+
+fn generate(
+    out: PathBuf,
+    grid: String,
+    dense: bool,
+    layers: String,
+    device: Option<String>,
+    budget_mib: u64,
+) -> Result<()> {
+    let opts = GenerateOptions {
+        grid: character::parse_grid(&grid)?,
+        layers: character::parse_layers(&layers)?,
+        coarse_to_fine: !dense,
+        memory_budget: budget_mib
+            .checked_mul(1 << 20)
+            .ok_or_else(|| Error::invalid(format!("--budget-mib {budget_mib} is too large")))?,
+    };
+    opts.validate()?;
+    eprintln!("no --model given: generating the built-in analytic reference character");
+    let gpu = open_gpu(&device)?;
+    let t0 = Instant::now();
+    let mut last = (0u32, -1.0f32);
+    let mut progress = |stage: stdgen::extract::pipeline::Stage, f: f32| {
+        let s = stage as u32;
+        if s != last.0 || f - last.1 >= 0.25 || f >= 1.0 && last.1 < 1.0 {
+            eprintln!("{stage:?}: {:>3.0}%", f * 100.0);
+            last = (s, f);
+        }
+        true
+    };
+    let c = character::generate_reference(&gpu, &opts, &mut progress)?;
+    c.save_glb(&out)?;
+    let wall = t0.elapsed().as_secs_f64();
+    for l in &c.layers {
+        eprintln!(
+            "layer {:<6} {:>8} vertices {:>8} triangles{}",
+            l.layer.name(),
+            l.mesh.positions.len(),
+            l.mesh.n_triangles(),
+            if l.empty { " (empty)" } else { "" }
+        );
+    }
+    print_stats(&c.stats, wall);
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+fn devices() -> Result<()> {
+    let list = Gpu::devices()?;
+    if list.is_empty() {
+        println!("no Vulkan devices");
+    }
+    for d in list {
+        let l = &d.limits;
+        println!("{}: {} ({}, Vulkan {}){}", d.index, d.name, d.device_type, d.api_version, if d.usable() { "" } else { " [unusable]" });
+        println!(
+            "   device-local {:.0} MiB, max storage binding {:.0} MiB, shared memory {} KiB, workgroups {:?}, invocations {}, push constants {} B, subgroup {}, timestamp {} ns",
+            mib(l.device_local_bytes),
+            mib(l.max_storage_buffer_range),
+            l.max_compute_shared_memory_size / 1024,
+            l.max_compute_work_group_count,
+            l.max_compute_work_group_invocations,
+            l.max_push_constants_size,
+            l.subgroup_size,
+            l.timestamp_period_ns
+        );
+    }
+    Ok(())
+}
+
+fn bench(what: &str, device: Option<String>) -> Result<()> {
+    match what {
+        "extract" => bench_extract(device),
+        other => Err(Error::invalid(format!("unknown benchmark '{other}' (known: extract)"))),
+    }
+}
+
+fn bench_extract(device: Option<String>) -> Result<()> {
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    let cases: [(&str, [u32; 3], bool); 3] = [
+        ("dense 100x100x150", [100, 100, 150], true),
+        ("dense 256x256x384", [256, 256, 384], true),
+        ("coarse-to-fine 256x256x384", [256, 256, 384], false),
+    ];
+    println!("{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10}", "case", "field evals", "proposal", "field", "extract", "colors", "wall [s]", "device MiB");
+    for (name, grid, dense) in cases {
+        let opts = GenerateOptions { grid, coarse_to_fine: !dense, ..Default::default() };
+        let t0 = Instant::now();
+        match character::generate_reference(&gpu, &opts, &mut |_, _| true) {
+            Ok(c) => {
+                let wall = t0.elapsed().as_secs_f64();
+                let st = |n: &str| {
+                    c.stats
+                        .stages
+                        .iter()
+                        .find(|s| s.name == n)
+                        .map(|s| format!("{:.2}/{:.2}", s.wall_s, s.gpu_s))
+                        .unwrap_or_else(|| "-".into())
+                };
+                println!(
+                    "{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10.2} {:>10.1}",
+                    name,
+                    c.stats.field_evals,
+                    st("proposal"),
+                    st("field"),
+                    st("extract"),
+                    st("colors"),
+                    wall,
+                    mib(c.stats.peak_device_bytes)
+                );
+            }
+            Err(e) => println!("{name:<28} refused: {e}"),
+        }
+    }
+    println!("(stage columns: wall/gpu seconds)");
+    println!("peak host RSS {}", peak_rss().map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into()));
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_log();
+    let r = match cli.command {
+        Command::Generate { out, grid, dense, layers, device, budget_mib } => {
+            generate(out, grid, dense, layers, device, budget_mib)
+        }
+        Command::Devices => devices(),
+        Command::Bench { what, device } => bench(&what, device),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(match e {
+                Error::InvalidArgument(_) => 2,
+                Error::OverBudget(_) => 3,
+                Error::NoDevice(_) => 4,
+                _ => 1,
+            })
+        }
+    }
+}
