@@ -2,6 +2,7 @@
 
 pub mod grid;
 pub mod mesh;
+pub mod quality;
 
 pub use grid::GridSpec;
 pub use mesh::{Layer, Mesh};

@@ -8,6 +8,10 @@
 
 use crate::extract::grid::GridSpec;
 
+pub mod reference;
+
+pub use reference::{ReferenceCharacter, ReferenceParams};
+
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
 /// Class index of hair.
