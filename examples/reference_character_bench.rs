@@ -5,6 +5,7 @@
 
 use std::time::Instant;
 
+use stdgen::extract::quality::chamfer_f1;
 use stdgen::extract::Layer;
 use stdgen::field::reference::SplitMix64;
 use stdgen::field::{Field, FieldSample, ReferenceCharacter};
@@ -33,6 +34,7 @@ fn main() {
         dt,
         n as f64 / dt / 1e6
     );
+    let mut sets = Vec::new();
     for layer in [Layer::Body, Layer::Cloth, Layer::Hair] {
         let t = Instant::now();
         let s = c.sample_surface(layer, 200_000, 2);
@@ -42,5 +44,15 @@ fn main() {
             s.len(),
             t.elapsed().as_secs_f64()
         );
+        sets.push(s);
     }
+    let other = c.sample_surface(Layer::Body, 200_000, 3);
+    let t = Instant::now();
+    let m = chamfer_f1(&other, &sets[0], 0.005);
+    println!(
+        "chamfer_f1(200000 x 200000): {:.2} s (two body samplings: chamfer {:.6}, F1@0.005 {:.4})",
+        t.elapsed().as_secs_f64(),
+        m.chamfer,
+        m.f1
+    );
 }

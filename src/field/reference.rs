@@ -206,9 +206,10 @@ reference_params! {
     /// Ahoge, tip.
     ahoge_c: [f32; 3] = [0.06, 0.0, 0.895];
     /// Left side lock, root (inside the cap).
-    lock_a: [f32; 3] = [0.1, 0.105, 0.72];
-    /// Left side lock, tip.
-    lock_b: [f32; 3] = [0.115, 0.125, 0.52];
+    lock_a: [f32; 3] = [0.1, 0.112, 0.72];
+    /// Left side lock, tip. The lock passes through the centre of a 100-grid lattice cell column,
+    /// (0.119, 0.133) at z = 0.59, where it is 0.0099 from every lattice line: that grid breaks it.
+    lock_b: [f32; 3] = [0.1322, 0.1475, 0.5];
     /// Left eye centre (colour only).
     eye_c: [f32; 3] = [0.125, 0.045, 0.62];
     /// Eye radius (colour only).
