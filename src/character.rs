@@ -204,7 +204,6 @@ pub fn generate(
 }
 
 /// Generates the built-in analytic reference character (no model needed).
-#[cfg(any())]
 pub fn generate_reference(
     gpu: &Gpu,
     opts: &GenerateOptions,

@@ -14,6 +14,10 @@ pub mod grid;
 
 pub use grid::GridField;
 
+pub mod reference;
+
+pub use reference::{ReferenceCharacter, ReferenceParams};
+
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
 /// Class index of hair.

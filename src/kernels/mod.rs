@@ -4,6 +4,7 @@
 pub mod cpu;
 pub mod grid_field;
 pub mod lattice;
+pub mod reference_character;
 pub mod scan;
 
 /// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.
