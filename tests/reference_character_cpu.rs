@@ -60,6 +60,9 @@ fn layer_field(layer: Layer, s: &FieldSample) -> f32 {
     }
 }
 
+/// A scalar function of a model-frame point.
+type ScalarField<'a> = dyn Fn([f32; 3]) -> f32 + 'a;
+
 fn grad_norm(f: &dyn Fn([f32; 3]) -> f32, p: [f32; 3]) -> f32 {
     const H: f32 = 5e-4;
     let mut g2 = 0.0f32;
@@ -78,7 +81,7 @@ fn part_sdfs_are_1_lipschitz() {
     let c = ReferenceCharacter::new();
     let mut pts = box_points(20_000, 11);
     pts.extend(near_surface_points(&c, 4000, 0.05, 12));
-    let parts: [(&str, Box<dyn Fn([f32; 3]) -> f32>); 4] = [
+    let parts: [(&str, Box<ScalarField>); 4] = [
         ("body", Box::new(|p| c.parts(p).body)),
         ("cloth", Box::new(|p| c.parts(p).cloth)),
         ("hair", Box::new(|p| c.parts(p).hair)),
