@@ -8,3 +8,4 @@ pub mod mesh;
 pub use grid::GridSpec;
 pub use mesh::{Layer, Mesh};
 pub mod pipeline;
+pub mod rules;

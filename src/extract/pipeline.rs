@@ -215,14 +215,8 @@ pub fn extract(
     let mut stats = ExtractStats::default();
     let nb = brick_dims(grid);
     stats.total_bricks = nb.iter().map(|&n| n as u64).product();
+    super::rules::check_dense_budget(opts)?;
     if !opts.coarse_to_fine {
-        let need = dense_bytes(grid);
-        if need > opts.memory_budget {
-            return Err(Error::OverBudget(format!(
-                "dense extraction of grid {}x{}x{} needs about {need} bytes of device memory, over the budget of {} bytes (use coarse-to-fine)",
-                grid.res[0], grid.res[1], grid.res[2], opts.memory_budget
-            )));
-        }
         let per_binding = stats.total_bricks * BRICK_VERTS * 16;
         if per_binding > max_binding {
             return Err(Error::OverBudget(format!(
@@ -255,10 +249,7 @@ pub fn extract(
         params.cres_x = cd[0];
         params.cres_y = cd[1];
         params.cres_z = cd[2];
-        let voxel = (0..3)
-            .map(|a| grid.scale[a] / grid.res[a] as f32 * 2.0)
-            .fold(0.0f32, f32::max);
-        params.margin = opts.margin_voxels * voxel;
+        params.margin = super::rules::proposal_margin(opts);
         let coarse_flags = gpu.buffer_in(&budget, "coarse flags", n_coarse * 4)?;
         let mut done = 0u64;
         while done < n_coarse {
@@ -482,16 +473,8 @@ impl Resident<'_> {
         timings.merge(&rec.submit()?);
         let c: Vec<u32> = self.counters.read(0, 4)?;
         let (pos, neg) = (c[0], c[1]);
-        // Unevaluated vertices are outside, so a sparse lattice always has a positive side somewhere.
-        let interior = {
-            let r = opts.grid.res;
-            (r[0].saturating_sub(1) as u64)
-                * (r[1].saturating_sub(1) as u64)
-                * (r[2].saturating_sub(1) as u64)
-        };
-        let pos_exists =
-            pos > 0 || (lat.n_bricks < stats.total_bricks && (pos as u64 + neg as u64) < interior);
-        let empty = neg == 0 || !pos_exists;
+        let empty =
+            super::rules::layer_is_empty(&opts.grid, pos, neg, lat.n_bricks, stats.total_bricks);
         let empty_mesh = |stats: &mut ExtractStats, timings: &Timings| {
             stats.stage("extract", t0, timings);
             Ok(LayerMesh {
@@ -504,11 +487,8 @@ impl Resident<'_> {
             if !(dense && opts.reference_empty_fix) {
                 return empty_mesh(stats, &timings);
             }
-            let min = from_order_key(c[2]);
-            let max = from_order_key(c[3]);
             let mut fp = p;
-            fp.aux0 = (1.0f32 - min).to_bits();
-            fp.aux1 = (-1.0f32 - max).to_bits();
+            (fp.aux0, fp.aux1) = super::rules::empty_fix_words(c[2], c[3]);
             let mut rec = gpu.record("empty fix");
             rec.dispatch(
                 &kernel_def!(layer_sdf::empty_fix),
@@ -679,14 +659,7 @@ impl Resident<'_> {
                 .record_points(&mut rec, self.points.all(), self.samples.all(), n as u32)?;
             timings.merge(&rec.submit()?);
             let s: Vec<FieldSample> = self.samples.read(0, n as usize)?;
-            colors.extend(s.iter().map(|s| {
-                [
-                    s.rgb[0].clamp(0.0, 1.0),
-                    s.rgb[1].clamp(0.0, 1.0),
-                    s.rgb[2].clamp(0.0, 1.0),
-                    1.0,
-                ]
-            }));
+            colors.extend(s.iter().map(|s| super::rules::vertex_color(s.rgb)));
             done += n;
             stats.field_evals += n;
         }
@@ -702,32 +675,5 @@ impl Resident<'_> {
             indices,
         };
         Ok(LayerMesh { layer, mesh, empty })
-    }
-}
-
-fn from_order_key(k: u32) -> f32 {
-    let b = if k & 0x8000_0000 != 0 {
-        k & 0x7fff_ffff
-    } else {
-        !k
-    };
-    f32::from_bits(b)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn order_key_round_trips() {
-        for f in [-3.5f32, -0.0, 0.0, 1e-30, 2.0, -1e30] {
-            let b = f.to_bits();
-            let k = if b & 0x8000_0000 != 0 {
-                !b
-            } else {
-                b | 0x8000_0000
-            };
-            assert_eq!(from_order_key(k).to_bits(), f.to_bits());
-        }
     }
 }

@@ -23,7 +23,7 @@ pub struct LayerSdf {
 }
 
 /// Lowest class index with the largest probability (`torch.argmax` semantics).
-fn argmax(p: &[f32; N_CLASSES]) -> usize {
+pub fn argmax(p: &[f32; N_CLASSES]) -> usize {
     let mut best = 0;
     for c in 1..N_CLASSES {
         if p[c] > p[best] {
@@ -34,7 +34,7 @@ fn argmax(p: &[f32; N_CLASSES]) -> usize {
 }
 
 /// The semantic-equivalent SDF of `layer` before the restore and the fix.
-fn equivalent_sdf(layer: Layer, f: f32, p: &[f32; N_CLASSES]) -> f32 {
+pub fn equivalent_sdf(layer: Layer, f: f32, p: &[f32; N_CLASSES]) -> f32 {
     if layer == Layer::Whole {
         return f;
     }
@@ -51,7 +51,7 @@ fn equivalent_sdf(layer: Layer, f: f32, p: &[f32; N_CLASSES]) -> f32 {
 }
 
 /// The class whose dilated argmax mask gets the raw sdf back, for the layers that have one.
-fn restore_class(layer: Layer) -> Option<usize> {
+pub fn restore_class(layer: Layer) -> Option<usize> {
     match layer {
         Layer::Cloth => Some(CLASS_CLOTH),
         Layer::Hair => Some(CLASS_HAIR),

@@ -2,3 +2,4 @@
 
 pub mod flexicubes;
 pub mod layer_sdf;
+pub mod sparse;
