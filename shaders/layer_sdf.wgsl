@@ -104,7 +104,8 @@ fn layer_sdf(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
 }
 
 // The reference's empty-shape fix: centre vertex (res/2+1 per axis) <- aux0 (= 1 - min), the two-vertex-thick
-// boundary shell <- aux1 (= -1 - max), both as f32 bits. Only meaningful on dense lattices.
+// boundary shell <- aux1 (= -1 - max), both as f32 bits, an exact 0 leaving the old value. Only meaningful on
+// dense lattices.
 @compute @workgroup_size(64)
 fn empty_fix(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = thread_index(gid, nwg, 64u);
@@ -117,9 +118,13 @@ fn empty_fix(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
         return;
     }
     let res = vec3<i32>(i32(params.res_x), i32(params.res_y), i32(params.res_z));
-    if all(v == res / 2 + vec3<i32>(1)) {
-        lsdf[s] = bitcast<f32>(params.aux0);
-    } else if any(v < vec3<i32>(2)) || any(v > res - vec3<i32>(2)) {
-        lsdf[s] = bitcast<f32>(params.aux1);
+    let centre = bitcast<f32>(params.aux0);
+    let shell = bitcast<f32>(params.aux1);
+    // The reference writes the centre, then the shell (which wins where the centre lies in it, i.e. an axis
+    // of at most 4 cubes), each through a `new == 0` mask: an update that is exactly 0 is not written.
+    if (any(v < vec3<i32>(2)) || any(v > res - vec3<i32>(2))) && shell != 0.0 {
+        lsdf[s] = shell;
+    } else if all(v == res / 2 + vec3<i32>(1)) && centre != 0.0 {
+        lsdf[s] = centre;
     }
 }

@@ -186,9 +186,20 @@ fn all_finite<const N: usize>(a: &[[f32; N]]) -> bool {
     a.iter().all(|x| x.iter().all(|v| v.is_finite()))
 }
 
-/// Asserts the CPU extraction matches the GPU one within the bounds; returns the largest position, normal
-/// and colour differences.
+/// Asserts the CPU extraction matches the GPU one within the bounds and that some layer has a surface;
+/// returns the largest position, normal and colour differences.
 fn assert_same(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f32) -> [f32; 3] {
+    let w = assert_same_meshes(name, cpu, gpu, col_tol);
+    let any_faces = cpu.layers.iter().any(|l| !l.mesh.indices.is_empty());
+    assert!(
+        any_faces,
+        "{name}: no layer has a surface, the comparison says nothing"
+    );
+    w
+}
+
+/// [`assert_same`] without requiring a surface (for cases where "no surface" is the expected answer).
+fn assert_same_meshes(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f32) -> [f32; 3] {
     let (sc, sg) = (&cpu.stats, &gpu.stats);
     assert_eq!(sc.total_bricks, sg.total_bricks, "{name}: total bricks");
     assert_eq!(sc.active_bricks, sg.active_bricks, "{name}: active bricks");
@@ -199,7 +210,6 @@ fn assert_same(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f32) -> 
     );
     assert_eq!(cpu.layers.len(), gpu.layers.len(), "{name}: layers");
     let mut worst = [0.0f32; 3];
-    let mut any_faces = false;
     for (c, g) in cpu.layers.iter().zip(&gpu.layers) {
         let l = format!("{name} {}", c.layer.name());
         assert_eq!(c.layer, g.layer, "{l}");
@@ -215,7 +225,6 @@ fn assert_same(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f32) -> 
                 "{l}: NaN/inf"
             );
         }
-        any_faces |= !mc.indices.is_empty();
         let d = [
             max_diff(&mc.positions, &mg.positions),
             max_diff(&mc.normals, &mg.normals),
@@ -248,10 +257,6 @@ fn assert_same(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f32) -> 
             worst[a] = worst[a].max(d[a]);
         }
     }
-    assert!(
-        any_faces,
-        "{name}: no layer has a surface, the comparison says nothing"
-    );
     worst
 }
 
@@ -415,6 +420,39 @@ fn gpu_coarse_to_fine_equals_dense_for_lipschitz_field() {
                 "{:?}",
                 d.layer
             );
+        }
+    });
+}
+
+/// The empty-shape fix's edge cases on the GPU, checked against the dense CPU reference through the CPU
+/// port (whose `empty_fix` is unit-tested against `extract::cpu::layer_sdf::apply_empty_fix`): a truncated
+/// sdf whose maximum is exactly -1 (the shell update is 0, so the reference leaves the shell alone), and a
+/// 4-cube axis (the centre lies in the shell and the shell's value wins).
+#[test]
+fn gpu_empty_fix_follows_the_reference_edge_cases() {
+    with_gpu(|gpu| {
+        for (res, value) in [([7, 6, 9], -1.0f32), ([4, 6, 9], -0.5), ([4, 6, 9], -1.0)] {
+            let grid = GridSpec::stdgen(res);
+            let samples = (0..grid.n_vertices())
+                .map(|v| FieldSample {
+                    sdf: value - (v % 3) as f32 * 0.25,
+                    semantics: [0.25; 4],
+                    rgb: [0.5; 3],
+                    ..Default::default()
+                })
+                .collect();
+            let field = GridField::new(grid, samples, Vec::new()).unwrap();
+            let mut opts = options(grid, false);
+            opts.layers = vec![Layer::Whole];
+            let cpu = extract_cpu(&field, &opts).unwrap();
+            assert!(cpu.layers[0].empty);
+            let gpu_ex = run_gpu(gpu, &field, &opts);
+            // With a 4-cube axis the shell covers the centre: every vertex is inside, so no surface,
+            // unless the shell update is 0 (maximum -1) and the centre keeps its own update.
+            let n_faces = cpu.layers[0].mesh.indices.len();
+            let none = res[0] == 4 && value != -1.0;
+            assert_eq!(n_faces == 0, none, "{res:?} {value}: {n_faces} indices");
+            assert_same_meshes(&format!("empty fix {res:?} {value}"), &cpu, &gpu_ex, 0.0);
         }
     });
 }
