@@ -132,7 +132,7 @@ fn compile(path: &Path, shader_dir: &Path, spv_dir: &Path) -> Result<String, Str
 
         let ep_info = info.get_entry_point(ep_index);
         let mut bindings: BTreeMap<u32, bool> = BTreeMap::new();
-        let mut params: Option<(String, u32, Vec<(String, u32)>)> = None;
+        let mut params: Option<ParamBlock> = None;
         for (handle, var) in module.global_variables.iter() {
             if ep_info[handle].is_empty() {
                 continue;
@@ -220,3 +220,6 @@ fn compile(path: &Path, shader_dir: &Path, spv_dir: &Path) -> Result<String, Str
     writeln!(rs, "}}").unwrap();
     Ok(rs)
 }
+
+/// A reflected push-constant block: struct name, size in bytes, and each member's name and offset.
+type ParamBlock = (String, u32, Vec<(String, u32)>);

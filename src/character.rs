@@ -42,7 +42,7 @@ impl GenerateOptions {
     /// Checks every value, naming the offending one.
     pub fn validate(&self) -> Result<()> {
         for (axis, &r) in ["x", "y", "z"].iter().zip(&self.grid) {
-            if r < 2 || r > MAX_RES {
+            if !(2..=MAX_RES).contains(&r) {
                 return Err(Error::invalid(format!(
                     "grid {}x{}x{}: {axis} = {r} is out of range (2..={MAX_RES})",
                     self.grid[0], self.grid[1], self.grid[2]

@@ -14,6 +14,8 @@ mod instance;
 mod pipeline;
 
 /// The kernels build.rs compiled from `shaders/*.wgsl`: one module per file, one sub-module per entry point.
+// An entry point may share its file's name (`layer_sdf::layer_sdf`): the kernel keeps one name everywhere.
+#[allow(clippy::module_inception)]
 pub mod shaders {
     include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
 }
