@@ -9,3 +9,4 @@ pub mod quality;
 pub use grid::GridSpec;
 pub use mesh::{Layer, Mesh};
 pub mod pipeline;
+pub mod rules;
