@@ -5,15 +5,24 @@
 //! FlexiCubes ([`extract`]), then handed to the engine as borrowed views through the C ABI ([`ffi`])
 //! or written as GLB ([`export`]).
 
+/// cbindgen:ignore
 pub mod character;
+/// cbindgen:ignore
 pub mod error;
+/// cbindgen:ignore
 pub mod export;
+/// cbindgen:ignore
 pub mod extract;
 pub mod ffi;
+/// cbindgen:ignore
 pub mod field;
+/// cbindgen:ignore
 pub mod gpu;
+/// cbindgen:ignore
 pub mod kernels;
+/// cbindgen:ignore
 pub mod log;
+/// cbindgen:ignore
 pub mod nn;
 
 pub use error::{Error, Result};
