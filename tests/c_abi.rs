@@ -12,7 +12,12 @@ fn lib_dir() -> PathBuf {
 }
 
 fn compiler(name: &str) -> Option<String> {
-    Command::new(name).arg("--version").output().ok().filter(|o| o.status.success()).map(|_| name.to_string())
+    Command::new(name)
+        .arg("--version")
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|_| name.to_string())
 }
 
 #[test]
@@ -22,9 +27,19 @@ fn header_compiles_as_c99_and_cpp17() {
     std::fs::create_dir_all(&tmp).unwrap();
     let src_c = tmp.join("h.c");
     std::fs::write(&src_c, "#include \"stdgen.h\"\nint main(void) { return (int)stdgen_abi_version() - STDGEN_ABI_VERSION; }\n").unwrap();
-    let cc = compiler("cc").or_else(|| compiler("gcc")).expect("a C compiler (cc/gcc) is required");
+    let cc = compiler("cc")
+        .or_else(|| compiler("gcc"))
+        .expect("a C compiler (cc/gcc) is required");
     let st = Command::new(&cc)
-        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fsyntax-only", "-I"])
+        .args([
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-fsyntax-only",
+            "-I",
+        ])
         .arg(format!("{root}/include"))
         .arg(&src_c)
         .status()
@@ -34,7 +49,14 @@ fn header_compiles_as_c99_and_cpp17() {
     std::fs::write(&src_cpp, "#include \"stdgen.h\"\nint main() { return stdgen_abi_version() == STDGEN_ABI_VERSION ? 0 : 1; }\n").unwrap();
     if let Some(cxx) = compiler("c++").or_else(|| compiler("g++")) {
         let st = Command::new(cxx)
-            .args(["-std=c++17", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I"])
+            .args([
+                "-std=c++17",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-fsyntax-only",
+                "-I",
+            ])
             .arg(format!("{root}/include"))
             .arg(&src_cpp)
             .status()
@@ -47,13 +69,28 @@ fn header_compiles_as_c99_and_cpp17() {
 fn c_smoke_test_under_address_sanitizer() {
     let root = env!("CARGO_MANIFEST_DIR");
     let lib = lib_dir();
-    assert!(lib.join("libstdgen.so").exists(), "libstdgen.so not found in {}", lib.display());
+    assert!(
+        lib.join("libstdgen.so").exists(),
+        "libstdgen.so not found in {}",
+        lib.display()
+    );
     let tmp = std::env::temp_dir().join(format!("stdgen-c-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
     let exe = tmp.join("smoke");
-    let cc = compiler("cc").or_else(|| compiler("gcc")).expect("a C compiler (cc/gcc) is required");
+    let cc = compiler("cc")
+        .or_else(|| compiler("gcc"))
+        .expect("a C compiler (cc/gcc) is required");
     let out = Command::new(cc)
-        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-g", "-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-I"])
+        .args([
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-g",
+            "-fsanitize=address,undefined",
+            "-fno-omit-frame-pointer",
+            "-I",
+        ])
         .arg(format!("{root}/include"))
         .arg(format!("{root}/tests/c/smoke.c"))
         .arg("-L")
@@ -64,7 +101,11 @@ fn c_smoke_test_under_address_sanitizer() {
         .arg(&exe)
         .output()
         .unwrap();
-    assert!(out.status.success(), "compiling smoke.c failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "compiling smoke.c failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let glb = tmp.join("smoke.glb");
     let run = Command::new(&exe)
         .arg(&glb)
@@ -80,6 +121,9 @@ fn c_smoke_test_under_address_sanitizer() {
         "smoke test failed:\n{}\n{stderr}",
         String::from_utf8_lossy(&run.stdout)
     );
-    assert!(!stderr.contains("stdgen log 1") && !stderr.contains("validation"), "warnings or validation messages:\n{stderr}");
+    assert!(
+        !stderr.contains("stdgen log 1") && !stderr.contains("validation"),
+        "warnings or validation messages:\n{stderr}"
+    );
     assert!(glb.exists());
 }

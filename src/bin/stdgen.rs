@@ -9,7 +9,11 @@ use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
 use stdgen::{Error, Result};
 
 #[derive(Parser)]
-#[command(name = "stdgen", version, about = "Layered 3D anime characters on Vulkan compute")]
+#[command(
+    name = "stdgen",
+    version,
+    about = "Layered 3D anime characters on Vulkan compute"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -39,6 +43,23 @@ enum Command {
         #[arg(long, default_value_t = 4096)]
         budget_mib: u64,
     },
+    /// Convert a PyTorch checkpoint (.pth state_dict) to stdgen's safetensors weights, checking every tensor
+    /// against the model layout. No Python needed.
+    Convert {
+        /// Input .pth checkpoint.
+        input: PathBuf,
+        /// Output .safetensors file.
+        output: PathBuf,
+        /// JSON with the `meshslrm_kwargs` and `vit_config` objects of the model (default: released StdGEN).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Store float16 instead of float32.
+        #[arg(long)]
+        half: bool,
+        /// Merge the LoRA adapter into the weights (W + B A / r) instead of keeping it separate.
+        #[arg(long)]
+        merge_lora: bool,
+    },
     /// List the Vulkan devices and their limits.
     Devices,
     /// Benchmarks (programs that print numbers).
@@ -54,13 +75,21 @@ enum Command {
 fn init_log() {
     stdgen::log::set_sink(
         stdgen::log::Level::Info,
-        Some(Box::new(|level, msg| eprintln!("[{}] {msg}", format!("{level:?}").to_lowercase()))),
+        Some(Box::new(|level, msg| {
+            eprintln!("[{}] {msg}", format!("{level:?}").to_lowercase())
+        })),
     );
 }
 
 fn open_gpu(device: &Option<String>) -> Result<Gpu> {
-    let device = device.as_deref().map(DeviceChoice::parse).unwrap_or_default();
-    Gpu::new(&GpuOptions { device, validation: None })
+    let device = device
+        .as_deref()
+        .map(DeviceChoice::parse)
+        .unwrap_or_default();
+    Gpu::new(&GpuOptions {
+        device,
+        validation: None,
+    })
 }
 
 /// Peak resident set size of this process in bytes (VmHWM), where the OS reports it.
@@ -88,7 +117,9 @@ fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
     eprintln!(
         "peak device memory {:.1} MiB  peak host RSS {}",
         mib(stats.peak_device_bytes),
-        peak_rss().map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into())
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
     );
 }
 
@@ -122,6 +153,8 @@ fn generate(
         true
     };
     let c = character::generate_reference(&gpu, &opts, &mut progress)?;
+    // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
+    gpu.check_validation()?;
     c.save_glb(&out)?;
     let wall = t0.elapsed().as_secs_f64();
     for l in &c.layers {
@@ -138,6 +171,44 @@ fn generate(
     Ok(())
 }
 
+fn convert(
+    input: PathBuf,
+    output: PathBuf,
+    config: Option<PathBuf>,
+    half: bool,
+    merge_lora: bool,
+) -> Result<()> {
+    use stdgen::nn::{config::ModelConfig, convert};
+    let config = config
+        .map(|p| ModelConfig::from_config_file(&p))
+        .transpose()?;
+    let t0 = Instant::now();
+    let r = convert::convert(
+        &input,
+        &output,
+        &convert::ConvertOptions {
+            config,
+            half,
+            merge_lora,
+        },
+    )?;
+    eprintln!(
+        "wrote {}: {} tensors, {} parameters, {:.1} MiB ({}{}) in {:.2} s",
+        output.display(),
+        r.tensors,
+        r.parameters,
+        mib(r.bytes),
+        if r.half { "float16" } else { "float32" },
+        if r.lora_merged {
+            ", LoRA merged"
+        } else {
+            ", LoRA separate"
+        },
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn devices() -> Result<()> {
     let list = Gpu::devices()?;
     if list.is_empty() {
@@ -145,7 +216,14 @@ fn devices() -> Result<()> {
     }
     for d in list {
         let l = &d.limits;
-        println!("{}: {} ({}, Vulkan {}){}", d.index, d.name, d.device_type, d.api_version, if d.usable() { "" } else { " [unusable]" });
+        println!(
+            "{}: {} ({}, Vulkan {}){}",
+            d.index,
+            d.name,
+            d.device_type,
+            d.api_version,
+            if d.usable() { "" } else { " [unusable]" }
+        );
         println!(
             "   device-local {:.0} MiB, max storage binding {:.0} MiB, shared memory {} KiB, workgroups {:?}, invocations {}, push constants {} B, subgroup {}, timestamp {} ns",
             mib(l.device_local_bytes),
@@ -164,7 +242,9 @@ fn devices() -> Result<()> {
 fn bench(what: &str, device: Option<String>) -> Result<()> {
     match what {
         "extract" => bench_extract(device),
-        other => Err(Error::invalid(format!("unknown benchmark '{other}' (known: extract)"))),
+        other => Err(Error::invalid(format!(
+            "unknown benchmark '{other}' (known: extract)"
+        ))),
     }
 }
 
@@ -176,9 +256,16 @@ fn bench_extract(device: Option<String>) -> Result<()> {
         ("dense 256x256x384", [256, 256, 384], true),
         ("coarse-to-fine 256x256x384", [256, 256, 384], false),
     ];
-    println!("{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10}", "case", "field evals", "proposal", "field", "extract", "colors", "wall [s]", "device MiB");
+    println!(
+        "{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10}",
+        "case", "field evals", "proposal", "field", "extract", "colors", "wall [s]", "device MiB"
+    );
     for (name, grid, dense) in cases {
-        let opts = GenerateOptions { grid, coarse_to_fine: !dense, ..Default::default() };
+        let opts = GenerateOptions {
+            grid,
+            coarse_to_fine: !dense,
+            ..Default::default()
+        };
         let t0 = Instant::now();
         match character::generate_reference(&gpu, &opts, &mut |_, _| true) {
             Ok(c) => {
@@ -207,7 +294,12 @@ fn bench_extract(device: Option<String>) -> Result<()> {
         }
     }
     println!("(stage columns: wall/gpu seconds)");
-    println!("peak host RSS {}", peak_rss().map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into()));
+    println!(
+        "peak host RSS {}",
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
+    );
     Ok(())
 }
 
@@ -215,9 +307,21 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
     let r = match cli.command {
-        Command::Generate { out, grid, dense, layers, device, budget_mib } => {
-            generate(out, grid, dense, layers, device, budget_mib)
-        }
+        Command::Generate {
+            out,
+            grid,
+            dense,
+            layers,
+            device,
+            budget_mib,
+        } => generate(out, grid, dense, layers, device, budget_mib),
+        Command::Convert {
+            input,
+            output,
+            config,
+            half,
+            merge_lora,
+        } => convert(input, output, config, half, merge_lora),
         Command::Devices => devices(),
         Command::Bench { what, device } => bench(&what, device),
     };

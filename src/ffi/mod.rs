@@ -127,7 +127,10 @@ impl From<Error> for Failure {
 }
 
 pub(crate) fn null(what: &str) -> Failure {
-    Failure(STDGEN_STATUS_NULL_POINTER, format!("null pointer: {what} is NULL"))
+    Failure(
+        STDGEN_STATUS_NULL_POINTER,
+        format!("null pointer: {what} is NULL"),
+    )
 }
 
 /// Runs `f` at the C boundary: a panic becomes `STDGEN_STATUS_INTERNAL`, an error sets the thread's last
@@ -164,7 +167,10 @@ pub(crate) unsafe fn read_desc<T: Copy>(p: *const T, what: &str) -> Result<T, Fa
     if size < std::mem::size_of::<T>() {
         return Err(Failure(
             STDGEN_STATUS_STRUCT_SIZE,
-            format!("{what}.struct_size = {size} is smaller than {} (this version's layout)", std::mem::size_of::<T>()),
+            format!(
+                "{what}.struct_size = {size} is smaller than {} (this version's layout)",
+                std::mem::size_of::<T>()
+            ),
         ));
     }
     // SAFETY: at least size_of::<T>() bytes are readable; fields added later (beyond T) are ignored.
@@ -224,7 +230,8 @@ pub extern "C" fn stdgen_last_error_message() -> *const c_char {
 
 /// Log callback: `user_data` first, then the level (`STDGEN_LOG_*`) and a NUL-terminated message valid
 /// only during the call. Called on whichever thread logs (the thread running a stdgen call).
-pub type stdgen_log_fn = Option<unsafe extern "C" fn(user_data: *mut c_void, level: u32, message: *const c_char)>;
+pub type stdgen_log_fn =
+    Option<unsafe extern "C" fn(user_data: *mut c_void, level: u32, message: *const c_char)>;
 
 struct LogTarget(unsafe extern "C" fn(*mut c_void, u32, *const c_char), usize);
 
@@ -233,14 +240,23 @@ struct LogTarget(unsafe extern "C" fn(*mut c_void, u32, *const c_char), usize);
 ///
 /// Thread-safe; the callback may be called concurrently from several threads.
 #[no_mangle]
-pub extern "C" fn stdgen_set_log_callback(callback: stdgen_log_fn, user_data: *mut c_void, max_level: u32) -> stdgen_status {
+pub extern "C" fn stdgen_set_log_callback(
+    callback: stdgen_log_fn,
+    user_data: *mut c_void,
+    max_level: u32,
+) -> stdgen_status {
     boundary(|| {
         let level = match max_level {
             STDGEN_LOG_ERROR => crate::log::Level::Error,
             STDGEN_LOG_WARN => crate::log::Level::Warn,
             STDGEN_LOG_INFO => crate::log::Level::Info,
             STDGEN_LOG_DEBUG => crate::log::Level::Debug,
-            other => return Err(Error::invalid(format!("log level {other} is not one of STDGEN_LOG_ERROR..STDGEN_LOG_DEBUG (1..4)")).into()),
+            other => {
+                return Err(Error::invalid(format!(
+                    "log level {other} is not one of STDGEN_LOG_ERROR..STDGEN_LOG_DEBUG (1..4)"
+                ))
+                .into())
+            }
         };
         match callback {
             None => crate::log::set_sink(level, None),
@@ -285,7 +301,10 @@ pub struct stdgen_context {
 ///
 /// Thread-safe. The context may be shared between threads afterwards.
 #[no_mangle]
-pub unsafe extern "C" fn stdgen_context_create(desc: *const stdgen_context_desc, out: *mut *mut stdgen_context) -> stdgen_status {
+pub unsafe extern "C" fn stdgen_context_create(
+    desc: *const stdgen_context_desc,
+    out: *mut *mut stdgen_context,
+) -> stdgen_status {
     boundary(|| {
         // SAFETY: per the header, desc is NULL or points to a descriptor of struct_size bytes.
         let d = unsafe { read_desc(desc, "desc") }?;
@@ -301,7 +320,12 @@ pub unsafe extern "C" fn stdgen_context_create(desc: *const stdgen_context_desc,
         let device = match d.device_index {
             -1 => DeviceChoice::Auto,
             i if i >= 0 => DeviceChoice::Index(i as u32),
-            i => return Err(Error::invalid(format!("device_index {i} is neither -1 nor a device index")).into()),
+            i => {
+                return Err(Error::invalid(format!(
+                    "device_index {i} is neither -1 nor a device index"
+                ))
+                .into())
+            }
         };
         let validation = (d.flags & STDGEN_CONTEXT_VALIDATION != 0).then_some(true);
         let gpu = Gpu::new(&GpuOptions { device, validation })?;
@@ -351,7 +375,11 @@ pub struct stdgen_device_info {
 ///
 /// Thread-safe.
 #[no_mangle]
-pub unsafe extern "C" fn stdgen_device_list(out: *mut stdgen_device_info, capacity: u32, count: *mut u32) -> stdgen_status {
+pub unsafe extern "C" fn stdgen_device_list(
+    out: *mut stdgen_device_info,
+    capacity: u32,
+    count: *mut u32,
+) -> stdgen_status {
     boundary(|| {
         if count.is_null() {
             return Err(null("count"));
@@ -393,7 +421,8 @@ pub unsafe extern "C" fn stdgen_device_list(out: *mut stdgen_device_info, capaci
 /// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours) and
 /// the fraction done in [0, 1]. Return non-zero to cancel: the call then returns `STDGEN_STATUS_CANCELLED`.
 /// Called on the thread that made the call, between GPU submissions.
-pub type stdgen_progress_fn = Option<unsafe extern "C" fn(user_data: *mut c_void, stage: u32, fraction: f32) -> i32>;
+pub type stdgen_progress_fn =
+    Option<unsafe extern "C" fn(user_data: *mut c_void, stage: u32, fraction: f32) -> i32>;
 
 /// What to generate. Zero-initialise, set `struct_size = sizeof(stdgen_generate_desc)`; zeros mean defaults.
 #[repr(C)]
@@ -425,12 +454,28 @@ pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptio
     if d.grid_x != 0 || d.grid_y != 0 || d.grid_z != 0 {
         o.grid = [d.grid_x, d.grid_y, d.grid_z];
     }
-    let bits = if d.layers == 0 { STDGEN_LAYERS_DEFAULT } else { d.layers };
-    let known = STDGEN_LAYER_WHOLE | STDGEN_LAYER_NOHAIR | STDGEN_LAYER_BODY | STDGEN_LAYER_CLOTH | STDGEN_LAYER_HAIR;
+    let bits = if d.layers == 0 {
+        STDGEN_LAYERS_DEFAULT
+    } else {
+        d.layers
+    };
+    let known = STDGEN_LAYER_WHOLE
+        | STDGEN_LAYER_NOHAIR
+        | STDGEN_LAYER_BODY
+        | STDGEN_LAYER_CLOTH
+        | STDGEN_LAYER_HAIR;
     if bits & !known != 0 {
-        return Err(Error::invalid(format!("layers = {bits:#x} has unknown bits {:#x}", bits & !known)).into());
+        return Err(Error::invalid(format!(
+            "layers = {bits:#x} has unknown bits {:#x}",
+            bits & !known
+        ))
+        .into());
     }
-    o.layers = Layer::ALL.iter().copied().filter(|l| bits & (1 << l.level()) != 0).collect();
+    o.layers = Layer::ALL
+        .iter()
+        .copied()
+        .filter(|l| bits & (1 << l.level()) != 0)
+        .collect();
     if d.flags & !STDGEN_GENERATE_DENSE != 0 {
         return Err(Error::invalid(format!("flags = {:#x} has unknown bits", d.flags)).into());
     }

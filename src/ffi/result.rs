@@ -14,7 +14,11 @@ pub struct stdgen_result {
 
 impl stdgen_result {
     pub(crate) fn new(character: Character) -> Self {
-        let names = character.layers.iter().map(|l| CString::new(l.layer.name()).unwrap_or_default()).collect();
+        let names = character
+            .layers
+            .iter()
+            .map(|l| CString::new(l.layer.name()).unwrap_or_default())
+            .collect();
         stdgen_result { character, names }
     }
 }
@@ -55,7 +59,10 @@ pub struct stdgen_layer_view {
 ///
 /// Use a result from one thread at a time.
 #[no_mangle]
-pub unsafe extern "C" fn stdgen_result_layer_count(result: *const stdgen_result, count: *mut u32) -> stdgen_status {
+pub unsafe extern "C" fn stdgen_result_layer_count(
+    result: *const stdgen_result,
+    count: *mut u32,
+) -> stdgen_status {
     boundary(|| {
         if result.is_null() {
             return Err(null("result"));
@@ -74,24 +81,38 @@ pub unsafe extern "C" fn stdgen_result_layer_count(result: *const stdgen_result,
 ///
 /// Use a result from one thread at a time.
 #[no_mangle]
-pub unsafe extern "C" fn stdgen_result_layer(result: *const stdgen_result, index: u32, view: *mut stdgen_layer_view) -> stdgen_status {
+pub unsafe extern "C" fn stdgen_result_layer(
+    result: *const stdgen_result,
+    index: u32,
+    view: *mut stdgen_layer_view,
+) -> stdgen_status {
     boundary(|| {
         if result.is_null() {
             return Err(null("result"));
         }
         // SAFETY: per the header the caller set struct_size in *view.
-        let size = if view.is_null() { return Err(null("view")) } else { unsafe { (*view).struct_size } } as usize;
+        let size = if view.is_null() {
+            return Err(null("view"));
+        } else {
+            unsafe { (*view).struct_size }
+        } as usize;
         if size < std::mem::size_of::<stdgen_layer_view>() {
             return Err(Failure(
                 super::STDGEN_STATUS_STRUCT_SIZE,
-                format!("view.struct_size = {size} is smaller than {}", std::mem::size_of::<stdgen_layer_view>()),
+                format!(
+                    "view.struct_size = {size} is smaller than {}",
+                    std::mem::size_of::<stdgen_layer_view>()
+                ),
             ));
         }
         // SAFETY: live result.
         let r = unsafe { &*result };
         let n = r.character.layers.len();
         let l = r.character.layers.get(index as usize).ok_or_else(|| {
-            Failure(STDGEN_STATUS_INVALID_ARGUMENT, format!("layer index {index} out of range (the result has {n} layers)"))
+            Failure(
+                STDGEN_STATUS_INVALID_ARGUMENT,
+                format!("layer index {index} out of range (the result has {n} layers)"),
+            )
         })?;
         let m = &l.mesh;
         let v = stdgen_layer_view {
@@ -119,7 +140,10 @@ pub unsafe extern "C" fn stdgen_result_layer(result: *const stdgen_result, index
 ///
 /// Use a result from one thread at a time.
 #[no_mangle]
-pub unsafe extern "C" fn stdgen_result_save_glb(result: *const stdgen_result, path: *const c_char) -> stdgen_status {
+pub unsafe extern "C" fn stdgen_result_save_glb(
+    result: *const stdgen_result,
+    path: *const c_char,
+) -> stdgen_status {
     boundary(|| {
         if result.is_null() {
             return Err(null("result"));
@@ -151,5 +175,3 @@ pub unsafe extern "C" fn stdgen_result_destroy(result: *mut stdgen_result) {
         drop(unsafe { Box::from_raw(result) });
     }));
 }
-
-

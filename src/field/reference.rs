@@ -665,13 +665,18 @@ impl Field for ReferenceCharacter {
     }
 
     /// The WGSL kernel hard-codes the default parameters, so only the default character runs on the GPU.
-    fn device<'f>(&'f self, _gpu: &crate::gpu::Gpu) -> crate::Result<Box<dyn crate::field::DeviceField + 'f>> {
+    fn device<'f>(
+        &'f self,
+        _gpu: &crate::gpu::Gpu,
+    ) -> crate::Result<Box<dyn crate::field::DeviceField + 'f>> {
         if self.params != ReferenceParams::default() {
             return Err(crate::Error::invalid(
                 "the GPU reference character implements the default parameters only; use the CPU path for others",
             ));
         }
-        Ok(Box::new(crate::kernels::reference_character::DeviceReference))
+        Ok(Box::new(
+            crate::kernels::reference_character::DeviceReference,
+        ))
     }
 }
 

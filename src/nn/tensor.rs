@@ -23,14 +23,26 @@ impl Tensor {
     /// An uninitialised tensor.
     pub fn new(gpu: &Gpu, budget: &Arc<Budget>, name: &str, shape: &[usize]) -> Result<Tensor> {
         let n: usize = shape.iter().product();
-        Ok(Tensor { buf: gpu.buffer_in(budget, name, (n.max(1) * 4) as u64)?, shape: shape.to_vec() })
+        Ok(Tensor {
+            buf: gpu.buffer_in(budget, name, (n.max(1) * 4) as u64)?,
+            shape: shape.to_vec(),
+        })
     }
 
     /// A tensor holding `data` (length must equal the shape's element count).
-    pub fn from_slice(gpu: &Gpu, budget: &Arc<Budget>, name: &str, shape: &[usize], data: &[f32]) -> Result<Tensor> {
+    pub fn from_slice(
+        gpu: &Gpu,
+        budget: &Arc<Budget>,
+        name: &str,
+        shape: &[usize],
+        data: &[f32],
+    ) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         if n != data.len() {
-            return Err(Error::internal(format!("tensor '{name}': shape {shape:?} needs {n} values, got {}", data.len())));
+            return Err(Error::internal(format!(
+                "tensor '{name}': shape {shape:?} needs {n} values, got {}",
+                data.len()
+            )));
         }
         let t = Tensor::new(gpu, budget, name, shape)?;
         t.buf.write(0, data)?;

@@ -252,12 +252,22 @@ pub fn check_layout_lists(
         }
     }
     if problems.is_empty() {
-        Ok(())
-    } else {
-        Err(Error::WeightMismatch(format!(
-            "{} tensor(s) do not match the model layout: {}",
-            problems.len(),
-            problems.join("; ")
-        )))
+        return Ok(());
     }
+    // Name every problem when there are few; a wholly different model would give hundreds of lines, so then
+    // the first ones and the counts per kind say enough.
+    const SHOWN: usize = 24;
+    let count = |p: &str| problems.iter().filter(|x| x.starts_with(p)).count();
+    let mut msg = format!(
+        "{} tensor(s) do not match the model layout ({} missing, {} unexpected, {} mis-shaped): {}",
+        problems.len(),
+        count("missing"),
+        count("unexpected"),
+        count("mis-shaped"),
+        problems[..problems.len().min(SHOWN)].join("; ")
+    );
+    if problems.len() > SHOWN {
+        msg.push_str(&format!("; ... and {} more", problems.len() - SHOWN));
+    }
+    Err(Error::WeightMismatch(msg))
 }
