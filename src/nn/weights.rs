@@ -256,7 +256,7 @@ pub fn check_layout_lists(
     }
     // Name every problem when there are few; a wholly different model would give hundreds of lines, so then
     // the first ones and the counts per kind say enough.
-    const SHOWN: usize = 24;
+    const SHOWN: usize = 64;
     let count = |p: &str| problems.iter().filter(|x| x.starts_with(p)).count();
     let mut msg = format!(
         "{} tensor(s) do not match the model layout ({} missing, {} unexpected, {} mis-shaped): {}",
