@@ -111,6 +111,28 @@ fn compile(path: &Path, shader_dir: &Path, spv_dir: &Path) -> Result<String, Str
 
     let mut rs = String::new();
     writeln!(rs, "/// Kernel module `{shown}`.\n#[allow(non_snake_case, non_upper_case_globals, dead_code)]\npub mod {name} {{").unwrap();
+    // Sizes of the named structs, so host-side structs shared with the GPU (e.g. `Sample`) are checked at
+    // compile time against naga's layout.
+    let mut layouter = naga::proc::Layouter::default();
+    layouter
+        .update(module.to_ctx())
+        .map_err(|e| format!("{shown}: layout: {e}"))?;
+    writeln!(
+        rs,
+        "    /// Byte sizes of the module's named structs (naga's layout).\n    pub mod structs {{"
+    )
+    .unwrap();
+    for (handle, ty) in module.types.iter() {
+        if let (Some(n), naga::TypeInner::Struct { .. }) = (&ty.name, &ty.inner) {
+            writeln!(
+                rs,
+                "        pub const {n}: usize = {};",
+                layouter[handle].size
+            )
+            .unwrap();
+        }
+    }
+    writeln!(rs, "    }}").unwrap();
     for (ep_index, ep) in module.entry_points.iter().enumerate() {
         if ep.stage != naga::ShaderStage::Compute {
             continue;

@@ -47,6 +47,16 @@ pub struct FieldSample {
     pub pad: f32,
 }
 
+// Every kernel that reads or writes samples declares `struct Sample` with this exact layout.
+const _: () = {
+    use crate::gpu::shaders;
+    let n = std::mem::size_of::<FieldSample>();
+    assert!(shaders::reference_character::structs::Sample == n);
+    assert!(shaders::grid_field::structs::Sample == n);
+    assert!(shaders::proposal::structs::Sample == n);
+    assert!(shaders::brick_samples::structs::Sample == n);
+};
+
 /// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
 pub trait Field: Send + Sync {
     /// Short name for logs and debug labels.
