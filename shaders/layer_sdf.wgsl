@@ -54,17 +54,11 @@ fn is_interior(v: vec3<i32>) -> bool {
     return all(v >= vec3<i32>(1)) && v.x < i32(params.res_x) && v.y < i32(params.res_y) && v.z < i32(params.res_z);
 }
 
-@compute @workgroup_size(64)
-fn layer_sdf(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let t = thread_index(gid, nwg, 64u);
-    if t >= params.count {
-        return;
-    }
-    let s = params.base + t;
+// The level sdf of slot s (1.0 off the lattice).
+fn level_value(s: u32) -> f32 {
     let v = slot_vertex(s);
     if !in_lattice(v) {
-        lsdf[s] = 1.0;
-        return;
+        return 1.0;
     }
     let f = vsdf[s];
     let p = vsem[s];
@@ -91,16 +85,42 @@ fn layer_sdf(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
             }
         }
     }
-    lsdf[s] = l;
-    if is_interior(v) {
-        if l > 0.0 {
-            atomicAdd(&counters[0], 1u);
-        } else if l < 0.0 {
-            atomicAdd(&counters[1], 1u);
+    return l;
+}
+
+@compute @workgroup_size(64)
+fn layer_sdf(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_index(gid, nwg, 64u);
+    var pos = 0u;
+    var neg = 0u;
+    var kmin = 0xffffffffu;
+    var kmax = 0u;
+    if t < params.count {
+        let s = params.base + t;
+        let v = slot_vertex(s);
+        let l = level_value(s);
+        lsdf[s] = l;
+        if in_lattice(v) {
+            if is_interior(v) {
+                pos = select(0u, 1u, l > 0.0);
+                neg = select(0u, 1u, l < 0.0);
+            }
+            kmin = order_key(l);
+            kmax = kmin;
         }
     }
-    atomicMin(&counters[2], order_key(l));
-    atomicMax(&counters[3], order_key(l));
+    // One atomic per subgroup instead of one per vertex: the four counters are shared by every thread.
+    let sp = subgroupAdd(pos);
+    let sn = subgroupAdd(neg);
+    let smin = subgroupMin(kmin);
+    let smax = subgroupMax(kmax);
+    if lane == 0u {
+        atomicAdd(&counters[0], sp);
+        atomicAdd(&counters[1], sn);
+        atomicMin(&counters[2], smin);
+        atomicMax(&counters[3], smax);
+    }
 }
 
 // The reference's empty-shape fix: centre vertex (res/2+1 per axis) <- aux0 (= 1 - min), the two-vertex-thick

@@ -289,6 +289,11 @@ fn bench_extract(device: Option<String>) -> Result<()> {
                     wall,
                     mib(c.stats.peak_device_bytes)
                 );
+                let mut k = c.stats.kernels.kernels.clone();
+                k.sort_by_key(|x| std::cmp::Reverse(x.2));
+                let top: Vec<String> =
+                    k.iter().take(5).map(|(n, d, ns)| format!("{n} {:.2} s/{d}", *ns as f64 * 1e-9)).collect();
+                println!("{:<28}   slowest kernels: {}", "", top.join(", "));
             }
             Err(e) => println!("{name:<28} refused: {e}"),
         }

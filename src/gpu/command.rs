@@ -298,6 +298,7 @@ impl<'a> Recorder<'a> {
                     None,
                 )
                 .vk("vkCreateCommandPool")?;
+            shared.set_name(res.pool, self.label);
             if n_dispatch > 0 {
                 let sizes = [vk::DescriptorPoolSize {
                     ty: vk::DescriptorType::STORAGE_BUFFER,
@@ -311,6 +312,7 @@ impl<'a> Recorder<'a> {
                         None,
                     )
                     .vk("vkCreateDescriptorPool")?;
+                shared.set_name(res.desc_pool, self.label);
             }
             let timestamps = shared.timestamps && n_dispatch > 0;
             if timestamps {
@@ -322,6 +324,7 @@ impl<'a> Recorder<'a> {
                         None,
                     )
                     .vk("vkCreateQueryPool")?;
+                shared.set_name(res.query, self.label);
             }
             let cmd = dev
                 .allocate_command_buffers(
@@ -382,6 +385,7 @@ impl<'a> Recorder<'a> {
                                     .set_layouts(&layouts),
                             )
                             .vk("vkAllocateDescriptorSets")?[0];
+                        shared.set_name(set, pipeline.def.name);
                         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bindings
                             .iter()
                             .map(|&(_, buf, off, size)| {
