@@ -1,10 +1,17 @@
 //! Host side of each WGSL kernel: parameter structs (checked against naga's reflection) and recording
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
 
+pub mod add;
+pub mod conv_transpose;
 pub mod cpu;
 pub mod grid_field;
 pub mod lattice;
+pub mod layernorm;
+pub mod patch_embed;
+pub mod pos_resize;
 pub mod scan;
+pub mod triplane_sample;
+pub mod unary;
 
 /// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.
 pub fn groups_for(n: u64, per_group: u64, max: [u32; 3]) -> crate::Result<[u32; 3]> {
