@@ -265,10 +265,10 @@ fn activation_reference_matches_known_values() {
     // erf-based GELU at points with known values (float64 references).
     let cases = [
         (0.0f32, 0.0f32),
-        (1.0, 0.841_344_74),
+        (1.0, 0.841_344_7),
         (-1.0, -0.158_655_25),
         (3.0, 2.995_950_5),
-        (-3.0, -0.004_049_5),
+        (-3.0, -0.004_049_694),
         (5.0, 4.999_998_6),
         (-5.0, -1.433_257e-6),
     ];
