@@ -221,7 +221,7 @@ fn add_matches_cpu_reference_exactly() {
     });
 }
 
-// GELU: the kernel's erf (Abramowitz-Stegun 7.1.26, |error| <= 1.5e-7) scaled by |x|/2 <= 50;
+// GELU: the shared erfc fit (fractional error < 1.2e-7) scaled by |x|/2 <= 50;
 // SiLU/none/ReLU: f32 exp rounding only.
 const UNARY_BOUND: Bound = Bound {
     nse: 1e-12,
