@@ -4,12 +4,17 @@
 //! iterator rewrite would hide the correspondence).
 
 #[allow(clippy::needless_range_loop)]
+pub mod activation;
+pub mod add;
 pub mod brick_samples;
-#[allow(clippy::needless_range_loop)]
+pub mod conv_transpose;
 pub mod flexicubes;
 pub mod lattice;
-#[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;
-#[allow(clippy::needless_range_loop)]
+pub mod layernorm;
+pub mod patch_embed;
+pub mod pos_resize;
 pub mod proposal;
 pub mod scan;
+pub mod triplane_sample;
+pub mod unary;
