@@ -3,17 +3,20 @@
 //! Entry points loop over their thread index and index the arrays with it, as the WGSL does (clippy's
 //! iterator rewrite would hide the correspondence).
 
-#[allow(clippy::needless_range_loop)]
 pub mod activation;
 pub mod add;
+#[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
 pub mod conv_transpose;
+#[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
 pub mod lattice;
+#[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;
 pub mod layernorm;
 pub mod patch_embed;
 pub mod pos_resize;
+#[allow(clippy::needless_range_loop)]
 pub mod proposal;
 pub mod scan;
 pub mod triplane_sample;
