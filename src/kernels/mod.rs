@@ -1,9 +1,11 @@
 //! Host side of each WGSL kernel: parameter structs (checked against naga's reflection) and recording
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
 
+pub mod attention;
 pub mod cpu;
 pub mod grid_field;
 pub mod lattice;
+pub mod matmul;
 pub mod scan;
 
 /// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.

@@ -1,0 +1,119 @@
+// y = act(x · Wᵀ + b) (+ r) with W in PyTorch Linear layout [n, k]. CPU reference: src/kernels/cpu/matmul.rs.
+//
+// Each workgroup computes a 64x64 tile of y; each of its 16x16 threads a 4x4 block whose rows and columns are
+// 16 apart, so a warp's reads of the W tile are consecutive and its stores of y coalesce. x and W tiles
+// (64 x 16 each) are staged through workgroup memory, stored k-major so the inner loop reads one column of
+// each; the row pitch is 66, not 64, so the transposing stores of the staging step do not all hit one bank.
+// Rows of x and y have their own strides and element offsets (ldx/x_off, ldy/y_off), so y can be a column
+// slice of a wider tensor and x a column slice of a packed one.
+// Sums are f32 in k order per thread (fma is not guaranteed fused).
+
+#include "shared/activation.wgsl"
+
+struct Params {
+    m: u32,
+    n: u32,
+    k: u32,
+    ldx: u32,
+    x_off: u32,
+    ldy: u32,
+    y_off: u32,
+    ldr: u32,
+    r_off: u32,
+    // bit 0: add bias; bit 1: add r; bit 2: add the previous value of y (in-place residual `y += ...`).
+    flags: u32,
+    act: u32,
+    _p0: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> w: array<f32>;
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var<storage, read> res: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+
+var<immediate> params: Params;
+
+const BM: u32 = 64u;
+const BN: u32 = 64u;
+const BK: u32 = 16u;
+const PITCH: u32 = 66u;
+
+var<workgroup> xs: array<f32, 1056>; // [BK][PITCH]
+var<workgroup> ws: array<f32, 1056>; // [BK][PITCH]
+
+@compute @workgroup_size(16, 16)
+fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let tx = lid.x;
+    let ty = lid.y;
+    let t = ty * 16u + tx;
+    let row0 = wid.y * BM;
+    let col0 = wid.x * BN;
+    // Staging: thread t loads 4 consecutive k of tile row t/4, so 4 threads read one row's 16 k contiguously.
+    let lr = t / 4u;
+    let lk = (t % 4u) * 4u;
+    let xrow = row0 + lr;
+    let wrow = col0 + lr;
+
+    var acc: array<f32, 16>;
+    for (var i = 0u; i < 16u; i++) {
+        acc[i] = 0.0;
+    }
+    for (var k0 = 0u; k0 < params.k; k0 += BK) {
+        for (var e = 0u; e < 4u; e++) {
+            let kk = lk + e;
+            let gk = k0 + kk;
+            var xv = 0.0;
+            if xrow < params.m && gk < params.k {
+                xv = x[params.x_off + xrow * params.ldx + gk];
+            }
+            xs[kk * PITCH + lr] = xv;
+            var wv = 0.0;
+            if wrow < params.n && gk < params.k {
+                wv = w[wrow * params.k + gk];
+            }
+            ws[kk * PITCH + lr] = wv;
+        }
+        workgroupBarrier();
+        for (var kk = 0u; kk < BK; kk++) {
+            var a: array<f32, 4>;
+            var b: array<f32, 4>;
+            for (var i = 0u; i < 4u; i++) {
+                a[i] = xs[kk * PITCH + ty + 16u * i];
+                b[i] = ws[kk * PITCH + tx + 16u * i];
+            }
+            for (var i = 0u; i < 4u; i++) {
+                for (var j = 0u; j < 4u; j++) {
+                    acc[i * 4u + j] = acc[i * 4u + j] + a[i] * b[j];
+                }
+            }
+        }
+        workgroupBarrier();
+    }
+
+    for (var i = 0u; i < 4u; i++) {
+        let r = row0 + ty + 16u * i;
+        if r >= params.m {
+            continue;
+        }
+        for (var j = 0u; j < 4u; j++) {
+            let c = col0 + tx + 16u * j;
+            if c >= params.n {
+                continue;
+            }
+            var v = acc[i * 4u + j];
+            if (params.flags & 1u) != 0u {
+                v = v + bias[c];
+            }
+            v = apply_act(params.act, v);
+            if (params.flags & 2u) != 0u {
+                v = v + res[params.r_off + r * params.ldr + c];
+            }
+            let yi = params.y_off + r * params.ldy + c;
+            if (params.flags & 4u) != 0u {
+                v = v + y[yi];
+            }
+            y[yi] = v;
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! Fused multi-head attention on the GPU (`shaders/attention.wgsl`): `softmax(q kᵀ / sqrt(dh)) v` with an
+//! online softmax over key tiles, so memory stays O(tokens) at any sequence length. q, k and v are read as
+//! strided column slices (a packed `[L, 3E]` projection is bound once, three times, at element offsets).
+
+use crate::gpu::{Buffer, Gpu, Recorder};
+use crate::kernels::cpu::attention::AttnShape;
+use crate::nn::tensor::Tensor;
+use crate::{check_params, kernel_def, Error, Result};
+
+/// Query rows per workgroup (one per thread).
+pub const QUERY_TILE: u64 = 64;
+/// Largest head_dim the kernel holds in registers.
+pub const MAX_HEAD_DIM: usize = 64;
+
+/// Push constants of `attention.main`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct AttentionParams {
+    /// Query tokens per sequence.
+    pub lq: u32,
+    /// Key tokens per sequence.
+    pub lk: u32,
+    /// Channels per head.
+    pub head_dim: u32,
+    /// Elements between query rows.
+    pub q_stride: u32,
+    /// Elements between key/value rows.
+    pub kv_stride: u32,
+    /// Elements between output rows.
+    pub o_stride: u32,
+    /// Element offset of q(0, 0, 0, 0).
+    pub q_off: u32,
+    /// Element offset of k(0, 0, 0, 0).
+    pub k_off: u32,
+    /// Element offset of v(0, 0, 0, 0).
+    pub v_off: u32,
+    /// Element offset of out(0, 0, 0, 0).
+    pub o_off: u32,
+    /// Score scale, `1/sqrt(head_dim)`.
+    pub scale: f32,
+    /// Padding.
+    pub _p0: u32,
+}
+check_params!(
+    attention::main,
+    AttentionParams {
+        lq,
+        lk,
+        head_dim,
+        q_stride,
+        kv_stride,
+        o_stride,
+        q_off,
+        k_off,
+        v_off,
+        o_off,
+        scale,
+        _p0
+    }
+);
+
+/// Element offsets of q, k, v and the output inside their buffers, and the output's row stride
+/// (`heads*head_dim` for the contiguous `[batch, lq, E]` output of the CPU reference).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttnOffsets {
+    /// Offset of q(0, 0, 0, 0).
+    pub q_off: usize,
+    /// Offset of k(0, 0, 0, 0).
+    pub k_off: usize,
+    /// Offset of v(0, 0, 0, 0).
+    pub v_off: usize,
+    /// Offset of out(0, 0, 0, 0).
+    pub o_off: usize,
+    /// Elements between output rows.
+    pub o_stride: usize,
+}
+
+fn u32_of(what: &str, v: usize) -> Result<u32> {
+    u32::try_from(v).map_err(|_| Error::OverBudget(format!("attention: {what} = {v} exceeds u32")))
+}
+
+/// Elements needed by `rows` rows of stride `stride` whose used part ends `width` in: `off + (rows-1)*stride + width`.
+fn span(rows: usize, width: usize, stride: usize, off: usize) -> usize {
+    if rows == 0 {
+        0
+    } else {
+        off + (rows - 1) * stride + width
+    }
+}
+
+/// Records attention over raw buffers (q, k, v may be the same buffer). Checks head_dim, strides and every
+/// operand's extent, returning `Error::internal` naming the shape.
+pub fn record_attention_strided<'a>(
+    rec: &mut Recorder<'a>,
+    q: &'a Buffer,
+    k: &'a Buffer,
+    v: &'a Buffer,
+    out: &'a Buffer,
+    s: &AttnShape,
+    o: &AttnOffsets,
+) -> Result<()> {
+    let bad = |what: &str| Error::internal(format!("attention {s:?} {o:?}: {what}"));
+    let e = s.heads * s.head_dim;
+    if s.head_dim == 0 || s.head_dim > MAX_HEAD_DIM {
+        return Err(bad(&format!("head_dim must be in 1..={MAX_HEAD_DIM}")));
+    }
+    if s.lk == 0 && s.lq > 0 {
+        return Err(bad("no keys to attend to"));
+    }
+    if s.q_stride < e || s.kv_stride < e || o.o_stride < e {
+        return Err(bad("row stride smaller than heads*head_dim"));
+    }
+    let fits = |b: &Buffer, elems: usize| (elems as u64) * 4 <= b.size();
+    let checks = [
+        ("q", q, span(s.batch * s.lq, e, s.q_stride, o.q_off)),
+        ("k", k, span(s.batch * s.lk, e, s.kv_stride, o.k_off)),
+        ("v", v, span(s.batch * s.lk, e, s.kv_stride, o.v_off)),
+        ("out", out, span(s.batch * s.lq, e, o.o_stride, o.o_off)),
+    ];
+    for (what, b, need) in checks {
+        if !fits(b, need) {
+            return Err(bad(&format!(
+                "{what} buffer '{}' of {} bytes is smaller than the {need} elements addressed",
+                b.name(),
+                b.size()
+            )));
+        }
+    }
+    if s.batch == 0 || s.heads == 0 || s.lq == 0 {
+        return Ok(());
+    }
+    let p = AttentionParams {
+        lq: u32_of("lq", s.lq)?,
+        lk: u32_of("lk", s.lk)?,
+        head_dim: u32_of("head_dim", s.head_dim)?,
+        q_stride: u32_of("q_stride", s.q_stride)?,
+        kv_stride: u32_of("kv_stride", s.kv_stride)?,
+        o_stride: u32_of("o_stride", o.o_stride)?,
+        q_off: u32_of("q_off", o.q_off)?,
+        k_off: u32_of("k_off", o.k_off)?,
+        v_off: u32_of("v_off", o.v_off)?,
+        o_off: u32_of("o_off", o.o_off)?,
+        scale: 1.0 / (s.head_dim as f32).sqrt(),
+        _p0: 0,
+    };
+    // Element indices are u32 in the kernel: the largest must fit (it does for every buffer < 16 GiB).
+    for (what, _, need) in checks {
+        u32_of(what, need)?;
+    }
+    let max = rec.gpu().info().limits.max_compute_work_group_count;
+    let groups = [(s.lq as u64).div_ceil(QUERY_TILE), s.heads as u64, s.batch as u64];
+    if groups.iter().zip(max).any(|(&g, m)| g > m as u64) {
+        return Err(Error::OverBudget(format!(
+            "attention {s:?} needs {groups:?} workgroups; the device allows {max:?}"
+        )));
+    }
+    rec.dispatch_groups(
+        &kernel_def!(attention::main),
+        &[q.all(), k.all(), v.all(), out.all()],
+        &p,
+        [groups[0] as u32, groups[1] as u32, groups[2] as u32],
+    )
+}
+
+/// Records `out = attention(q, k, v)` with q, k, v read from tensors at element offsets `q_off`, `k_off`,
+/// `v_off` and strides from `s` (pass the same packed tensor three times for a fused q|k|v projection);
+/// `out` is contiguous `[batch, lq, heads*head_dim]` (any shape with that many elements).
+#[allow(clippy::too_many_arguments)]
+pub fn record_attention<'a>(
+    rec: &mut Recorder<'a>,
+    q: &'a Tensor,
+    k: &'a Tensor,
+    v: &'a Tensor,
+    s: &AttnShape,
+    q_off: usize,
+    k_off: usize,
+    v_off: usize,
+    out: &'a Tensor,
+) -> Result<()> {
+    let e = s.heads * s.head_dim;
+    if out.numel() != s.batch * s.lq * e {
+        return Err(Error::internal(format!(
+            "attention {s:?}: out {:?} is not [{}, {}, {e}]",
+            out.shape, s.batch, s.lq
+        )));
+    }
+    let o = AttnOffsets { q_off, k_off, v_off, o_off: 0, o_stride: e };
+    record_attention_strided(rec, &q.buf, &k.buf, &v.buf, &out.buf, s, &o)
+}
+
+/// Times `iters` self-attention-shaped calls (separate contiguous q, k, v of `batch x lq|lk x heads*dh`) with
+/// GPU timestamps after one warm-up. Returns seconds per call and GFLOP/s counting `4 lq lk dh` per head
+/// and sequence (the two matrix products; exp and the softmax bookkeeping are not counted).
+pub fn bench_attention(gpu: &Gpu, s: &AttnShape, iters: u32) -> Result<(f64, f64)> {
+    let budget = crate::gpu::Budget::new(u64::MAX);
+    let e = s.heads * s.head_dim;
+    let s = AttnShape { q_stride: e, kv_stride: e, ..*s };
+    let q = Tensor::new(gpu, &budget, "bench attention q", &[s.batch, s.lq, e])?;
+    let k = Tensor::new(gpu, &budget, "bench attention k", &[s.batch, s.lk, e])?;
+    let v = Tensor::new(gpu, &budget, "bench attention v", &[s.batch, s.lk, e])?;
+    let out = Tensor::new(gpu, &budget, "bench attention out", &[s.batch, s.lq, e])?;
+    for t in [&q, &k, &v] {
+        let mut rec = gpu.record("bench attention clear");
+        rec.fill(&t.buf, 0);
+        rec.submit()?;
+    }
+    let mut rec = gpu.record("bench attention warm-up");
+    record_attention(&mut rec, &q, &k, &v, &s, 0, 0, 0, &out)?;
+    rec.submit()?;
+    let iters = iters.max(1);
+    let start = std::time::Instant::now();
+    let mut rec = gpu.record("bench attention");
+    for _ in 0..iters {
+        record_attention(&mut rec, &q, &k, &v, &s, 0, 0, 0, &out)?;
+    }
+    let t = rec.submit()?;
+    let wall = start.elapsed().as_secs_f64();
+    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
+    let total = if t.total_ns > 0 { t.total_ns as f64 * 1e-9 } else { wall };
+    let secs = total / iters as f64;
+    let flops = 4.0 * (s.batch * s.heads) as f64 * s.lq as f64 * s.lk as f64 * s.head_dim as f64;
+    Ok((secs, flops / secs.max(1e-12) * 1e-9))
+}

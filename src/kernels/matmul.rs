@@ -1,0 +1,297 @@
+//! `y = act(x · Wᵀ + b) (+ r)` on the GPU (`shaders/matmul.wgsl`), W in PyTorch Linear layout `[out, in]`:
+//! every linear layer of the encoder and the transformer. Bias, activation and a residual add are epilogue
+//! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
+
+use crate::gpu::{Buffer, Gpu, Recorder};
+use crate::kernels::Act;
+use crate::nn::tensor::Tensor;
+use crate::{check_params, kernel_def, Error, Result};
+
+/// Rows and columns of y computed by one workgroup.
+pub const TILE: u64 = 64;
+
+/// Push constants of `matmul.main`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct MatmulParams {
+    /// Rows of x and y.
+    pub m: u32,
+    /// Columns of y (rows of W).
+    pub n: u32,
+    /// Inner dimension (columns of W).
+    pub k: u32,
+    /// Elements between rows of x.
+    pub ldx: u32,
+    /// Element offset of x(0, 0).
+    pub x_off: u32,
+    /// Elements between rows of y.
+    pub ldy: u32,
+    /// Element offset of y(0, 0).
+    pub y_off: u32,
+    /// Elements between rows of the residual.
+    pub ldr: u32,
+    /// Element offset of r(0, 0).
+    pub r_off: u32,
+    /// [`FLAG_BIAS`] | [`FLAG_RESIDUAL`] | [`FLAG_ACCUMULATE`].
+    pub flags: u32,
+    /// [`Act`] as u32.
+    pub act: u32,
+    /// Padding.
+    pub _p0: u32,
+}
+check_params!(
+    matmul::main,
+    MatmulParams {
+        m,
+        n,
+        k,
+        ldx,
+        x_off,
+        ldy,
+        y_off,
+        ldr,
+        r_off,
+        flags,
+        act,
+        _p0
+    }
+);
+
+/// Adds `bias[col]` before the activation.
+pub const FLAG_BIAS: u32 = 1;
+/// Adds `r(row, col)` after the activation.
+pub const FLAG_RESIDUAL: u32 = 2;
+/// Adds the previous `y(row, col)` after the activation (in-place residual: no second binding of y).
+pub const FLAG_ACCUMULATE: u32 = 4;
+
+/// Where a matmul reads and writes inside its buffers, for column slices of wider tensors.
+/// `x(i, kk) = x[x_off + i*ldx + kk]`, `y(i, j) = y[y_off + i*ldy + j]`, `r(i, j) = r[r_off + i*ldr + j]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatmulLayout {
+    /// Rows.
+    pub m: usize,
+    /// Inner dimension.
+    pub k: usize,
+    /// Output columns.
+    pub n: usize,
+    /// Row stride of x (elements).
+    pub ldx: usize,
+    /// Element offset of x.
+    pub x_off: usize,
+    /// Row stride of y (elements).
+    pub ldy: usize,
+    /// Element offset of y.
+    pub y_off: usize,
+    /// Row stride of the residual (elements).
+    pub ldr: usize,
+    /// Element offset of the residual.
+    pub r_off: usize,
+}
+
+impl MatmulLayout {
+    /// Contiguous `x[m, k]`, `y[m, n]`, `r[m, n]`.
+    pub fn dense(m: usize, k: usize, n: usize) -> MatmulLayout {
+        MatmulLayout { m, k, n, ldx: k, x_off: 0, ldy: n, y_off: 0, ldr: n, r_off: 0 }
+    }
+}
+
+/// What the residual epilogue adds.
+#[derive(Debug, Clone, Copy)]
+pub enum Residual<'a> {
+    /// Nothing.
+    None,
+    /// A separate buffer laid out by `ldr`/`r_off`.
+    Buffer(&'a Buffer),
+    /// The output's previous contents (`y += ...`).
+    InPlace,
+}
+
+fn u32_of(what: &str, v: usize) -> Result<u32> {
+    u32::try_from(v).map_err(|_| Error::OverBudget(format!("matmul: {what} = {v} exceeds u32")))
+}
+
+/// Elements a strided operand must hold: last element `off + (rows-1)*ld + cols - 1`.
+fn span(rows: usize, cols: usize, ld: usize, off: usize) -> usize {
+    if rows == 0 || cols == 0 {
+        0
+    } else {
+        off + (rows - 1) * ld + cols
+    }
+}
+
+/// Records a matmul over raw buffers with an explicit layout. `w` is `[n, k]` contiguous, `bias` `[n]`.
+/// Checks every operand's extent against its buffer and returns `Error::internal` naming the layout.
+#[allow(clippy::too_many_arguments)]
+pub fn record_matmul_strided<'a>(
+    rec: &mut Recorder<'a>,
+    x: &'a Buffer,
+    w: &'a Buffer,
+    bias: Option<&'a Buffer>,
+    residual: Residual<'a>,
+    act: Act,
+    out: &'a Buffer,
+    l: &MatmulLayout,
+) -> Result<()> {
+    let bad = |what: &str| Error::internal(format!("matmul {l:?}: {what}"));
+    if l.ldx < l.k || l.ldy < l.n {
+        return Err(bad("row stride smaller than the row"));
+    }
+    let fits = |b: &Buffer, elems: usize| (elems as u64) * 4 <= b.size();
+    if !fits(x, span(l.m, l.k, l.ldx, l.x_off)) {
+        return Err(bad(&format!("x buffer '{}' of {} bytes is too small", x.name(), x.size())));
+    }
+    if !fits(w, l.n * l.k) {
+        return Err(bad(&format!("w buffer '{}' of {} bytes is too small", w.name(), w.size())));
+    }
+    if !fits(out, span(l.m, l.n, l.ldy, l.y_off)) {
+        return Err(bad(&format!("y buffer '{}' of {} bytes is too small", out.name(), out.size())));
+    }
+    let mut flags = 0;
+    if let Some(b) = bias {
+        if !fits(b, l.n) {
+            return Err(bad(&format!("bias buffer '{}' of {} bytes is too small", b.name(), b.size())));
+        }
+        flags |= FLAG_BIAS;
+    }
+    // Absent optional operands bind x: it is read-only and always large enough to be a valid binding.
+    let res_buf = match residual {
+        Residual::None => x,
+        Residual::InPlace => {
+            flags |= FLAG_ACCUMULATE;
+            x
+        }
+        Residual::Buffer(r) => {
+            if l.ldr < l.n || !fits(r, span(l.m, l.n, l.ldr, l.r_off)) {
+                return Err(bad(&format!("residual buffer '{}' of {} bytes does not fit", r.name(), r.size())));
+            }
+            flags |= FLAG_RESIDUAL;
+            r
+        }
+    };
+    if l.m == 0 || l.n == 0 {
+        return Ok(());
+    }
+    let p = MatmulParams {
+        m: u32_of("m", l.m)?,
+        n: u32_of("n", l.n)?,
+        k: u32_of("k", l.k)?,
+        ldx: u32_of("ldx", l.ldx)?,
+        x_off: u32_of("x_off", l.x_off)?,
+        ldy: u32_of("ldy", l.ldy)?,
+        y_off: u32_of("y_off", l.y_off)?,
+        ldr: u32_of("ldr", l.ldr)?,
+        r_off: u32_of("r_off", l.r_off)?,
+        flags,
+        act: act as u32,
+        _p0: 0,
+    };
+    // y columns on x, y rows on y: both stay far below the 65535 limit for every layer of the model.
+    let max = rec.gpu().info().limits.max_compute_work_group_count;
+    let gx = (l.n as u64).div_ceil(TILE);
+    let gy = (l.m as u64).div_ceil(TILE);
+    if gx > max[0] as u64 || gy > max[1] as u64 {
+        return Err(Error::OverBudget(format!(
+            "matmul {l:?} needs {gx}x{gy} workgroups; the device allows {max:?}"
+        )));
+    }
+    let b = bias.unwrap_or(x);
+    rec.dispatch_groups(
+        &kernel_def!(matmul::main),
+        &[x.all(), w.all(), b.all(), res_buf.all(), out.all()],
+        &p,
+        [gx as u32, gy as u32, 1],
+    )
+}
+
+/// Records `out = act(x · wᵀ + bias) (+ residual)`. x is `[.., k]` (leading dimensions flattened into m rows),
+/// w `[n, k]`, bias `[n]`, residual and out `[.., n]` with m rows. Passing `out` itself as `residual`
+/// adds to the previous contents of `out` (`x += proj(h)` without a second binding).
+pub fn record_matmul<'a>(
+    rec: &mut Recorder<'a>,
+    x: &'a Tensor,
+    w: &'a Tensor,
+    bias: Option<&'a Tensor>,
+    residual: Option<&'a Tensor>,
+    act: Act,
+    out: &'a Tensor,
+) -> Result<()> {
+    let shapes = || {
+        format!(
+            "x {:?}, w {:?}, bias {:?}, residual {:?}, out {:?}",
+            x.shape,
+            w.shape,
+            bias.map(|b| &b.shape),
+            residual.map(|r| &r.shape),
+            out.shape
+        )
+    };
+    let bad = |why: &str| Error::internal(format!("matmul: {why}: {}", shapes()));
+    let (&k, xlead) = x.shape.split_last().ok_or_else(|| bad("x has no dimensions"))?;
+    if w.shape.len() != 2 || w.shape[1] != k {
+        return Err(bad("w must be [n, k]"));
+    }
+    let n = w.shape[0];
+    let m: usize = xlead.iter().product();
+    let (&on, olead) = out.shape.split_last().ok_or_else(|| bad("out has no dimensions"))?;
+    if on != n || olead.iter().product::<usize>() != m {
+        return Err(bad("out must be [m, n]"));
+    }
+    if let Some(b) = bias {
+        if b.shape != [n] {
+            return Err(bad("bias must be [n]"));
+        }
+    }
+    let res = match residual {
+        None => Residual::None,
+        Some(r) if std::ptr::eq(r, out) => Residual::InPlace,
+        Some(r) => {
+            if r.shape != out.shape {
+                return Err(bad("residual must have out's shape"));
+            }
+            Residual::Buffer(&r.buf)
+        }
+    };
+    record_matmul_strided(
+        rec,
+        &x.buf,
+        &w.buf,
+        bias.map(|b| &b.buf),
+        res,
+        act,
+        &out.buf,
+        &MatmulLayout::dense(m, k, n),
+    )
+}
+
+/// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on uninitialised data with
+/// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch). Returns the
+/// seconds per matmul and GFLOP/s (2 m n k flops each).
+pub fn bench_matmul(gpu: &Gpu, m: usize, k: usize, n: usize, iters: u32) -> Result<(f64, f64)> {
+    let budget = crate::gpu::Budget::new(u64::MAX);
+    let x = Tensor::new(gpu, &budget, "bench matmul x", &[m, k])?;
+    let w = Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?;
+    let b = Tensor::new(gpu, &budget, "bench matmul bias", &[n])?;
+    let y = Tensor::new(gpu, &budget, "bench matmul y", &[m, n])?;
+    // Zeros rather than whatever the allocator left: denormal or NaN garbage can change the timing.
+    for t in [&x, &w, &b] {
+        let mut rec = gpu.record("bench matmul clear");
+        rec.fill(&t.buf, 0);
+        rec.submit()?;
+    }
+    let mut rec = gpu.record("bench matmul warm-up");
+    record_matmul(&mut rec, &x, &w, Some(&b), None, Act::None, &y)?;
+    rec.submit()?;
+    let iters = iters.max(1);
+    let start = std::time::Instant::now();
+    let mut rec = gpu.record("bench matmul");
+    for _ in 0..iters {
+        record_matmul(&mut rec, &x, &w, Some(&b), None, Act::None, &y)?;
+    }
+    let t = rec.submit()?;
+    let wall = start.elapsed().as_secs_f64();
+    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
+    let total = if t.total_ns > 0 { t.total_ns as f64 * 1e-9 } else { wall };
+    let secs = total / iters as f64;
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    Ok((secs, flops / secs.max(1e-12) * 1e-9))
+}
