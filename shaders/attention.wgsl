@@ -3,8 +3,7 @@
 // CPU reference: src/kernels/cpu/attention.rs.
 //
 // One workgroup per (64-query tile, head, batch); one thread per query row keeps its scaled q and its output
-// accumulator in registers as 16 vec4 (head_dim <= 64; unused lanes are zero, so every loop has a constant
-// trip count and the arrays stay in registers instead of being indexed dynamically). Keys and values come
+// accumulator in registers as up to 16 vec4 (head_dim <= 64; lanes past head_dim are zero). Keys and values come
 // through workgroup memory 32 at a time; every thread then reads the same key, which is a broadcast on GPUs
 // and a uniform (fast) load on lavapipe. Per tile: all 32 scores first, one rescale of the accumulator by
 // exp(old max - new max), then the weighted sum of the tile's values.
@@ -82,6 +81,9 @@ fn main(@builtin(local_invocation_index) t: u32, @builtin(workgroup_id) wid: vec
         qr[c] = qv * params.scale;
         acc[c] = vec4<f32>(0.0);
     }
+    // Dynamic trip counts on purpose: fully unrolled constant loops made lavapipe's LLVM spend minutes
+    // building the coroutine frames it uses for barriers; on GPUs the arrays stay small either way.
+    let nd4 = (params.head_dim + 3u) / 4u;
     var m_run = NEG;
     var l_run = 0.0;
 
@@ -99,30 +101,28 @@ fn main(@builtin(local_invocation_index) t: u32, @builtin(workgroup_id) wid: vec
         }
         workgroupBarrier();
 
+        let nk = min(BKV, params.lk - j0);
         var s: array<f32, 32>;
         var tmax = NEG;
-        for (var jj = 0u; jj < BKV; jj++) {
+        for (var jj = 0u; jj < nk; jj++) {
             var dot4 = vec4<f32>(0.0);
-            for (var c = 0u; c < D4; c++) {
+            for (var c = 0u; c < nd4; c++) {
                 dot4 = dot4 + qr[c] * ks[jj * D4 + c];
             }
-            var sc = dot4.x + dot4.y + dot4.z + dot4.w;
-            if j0 + jj >= params.lk {
-                sc = NEG;
-            }
+            let sc = dot4.x + dot4.y + dot4.z + dot4.w;
             s[jj] = sc;
             tmax = max(tmax, sc);
         }
         let m_new = max(m_run, tmax);
         let corr = exp(m_run - m_new);
         l_run = l_run * corr;
-        for (var c = 0u; c < D4; c++) {
+        for (var c = 0u; c < nd4; c++) {
             acc[c] = acc[c] * corr;
         }
-        for (var jj = 0u; jj < BKV; jj++) {
+        for (var jj = 0u; jj < nk; jj++) {
             let p = exp(s[jj] - m_new);
             l_run = l_run + p;
-            for (var c = 0u; c < D4; c++) {
+            for (var c = 0u; c < nd4; c++) {
                 acc[c] = acc[c] + p * vs[jj * D4 + c];
             }
         }
@@ -133,7 +133,7 @@ fn main(@builtin(local_invocation_index) t: u32, @builtin(workgroup_id) wid: vec
     if qvalid {
         let obase = params.o_off + (batch * params.lq + i) * params.o_stride + hd;
         let inv = 1.0 / l_run;
-        for (var c = 0u; c < D4; c++) {
+        for (var c = 0u; c < nd4; c++) {
             let o = acc[c] * inv;
             for (var e = 0u; e < 4u; e++) {
                 if c * 4u + e < params.head_dim {

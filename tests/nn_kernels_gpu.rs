@@ -1,0 +1,390 @@
+//! The nn kernels (matmul, attention) against their CPU references over odd shapes, on the GPU with
+//! validation on. Errors are ggml-style normalised squared errors `sum((gpu-cpu)^2) / sum(cpu^2)` plus a
+//! max-abs bound; the CPU references accumulate in f64, so the bounds measure the kernels' f32 rounding.
+
+mod support;
+
+use stdgen::gpu::{Budget, Gpu};
+use stdgen::kernels::attention::{record_attention, record_attention_strided, AttnOffsets};
+use stdgen::kernels::cpu::attention::{attention, AttnShape};
+use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
+use stdgen::kernels::matmul::{record_matmul, record_matmul_strided, MatmulLayout, Residual};
+use stdgen::kernels::Act;
+use stdgen::nn::tensor::Tensor;
+use support::gpu::{with_gpu, Rng};
+
+const GUARD: f32 = -7.75e33;
+const GUARDS: usize = 16;
+
+fn rand_vec(rng: &mut Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.uniform(lo, hi)).collect()
+}
+
+/// An output tensor of `shape` whose buffer holds `GUARDS` extra floats, everything filled with `GUARD`.
+fn guarded_output(
+    gpu: &Gpu,
+    budget: &std::sync::Arc<Budget>,
+    name: &str,
+    shape: &[usize],
+) -> Tensor {
+    let n: usize = shape.iter().product();
+    let t = Tensor {
+        buf: gpu
+            .buffer_in(budget, name, ((n + GUARDS) * 4) as u64)
+            .unwrap(),
+        shape: shape.to_vec(),
+    };
+    t.buf.write(0, &vec![GUARD; n + GUARDS]).unwrap();
+    t
+}
+
+/// Checks the guard words after `n` outputs (and returns the outputs).
+fn read_guarded(t: &Tensor, what: &str) -> Vec<f32> {
+    let n = t.numel();
+    let all: Vec<f32> = t.buf.read(0, n + GUARDS).unwrap();
+    assert!(
+        all[n..].iter().all(|&g| g == GUARD),
+        "{what}: wrote past its output"
+    );
+    all[..n].to_vec()
+}
+
+/// (normalised squared error, max abs error); panics on NaN/inf in either.
+fn errors(got: &[f32], want: &[f32], what: &str) -> (f64, f64) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let (mut num, mut den, mut maxabs) = (0.0f64, 0.0f64, 0.0f64);
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        assert!(g.is_finite(), "{what}: gpu[{i}] = {g} (cpu {w})");
+        assert!(w.is_finite(), "{what}: cpu[{i}] = {w}");
+        let d = g as f64 - w as f64;
+        num += d * d;
+        den += w as f64 * w as f64;
+        maxabs = maxabs.max(d.abs());
+    }
+    (if den > 0.0 { num / den } else { num }, maxabs)
+}
+
+/// Matmul shapes (m, k, n): 1, primes, workgroup tile +-1, a ViT layer and a large one.
+const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
+    (1, 1, 1),
+    (13, 7, 5),
+    (63, 65, 64),
+    (65, 129, 127),
+    (401, 48, 192),
+    (600, 768, 3072),
+];
+
+/// NMSE bound for matmul: f32 sums of k terms of ~unit products have relative rounding ~sqrt(k)*6e-8,
+/// so NMSE ~ k * 3.6e-15; 1e-10 leaves headroom for k = 768 and is still far below a wrong-index error.
+const MATMUL_NMSE: f64 = 1e-10;
+
+#[test]
+fn matmul_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(11);
+        let mut worst = (0.0f64, 0.0f64);
+        for (si, &(m, k, n)) in MATMUL_SHAPES.iter().enumerate() {
+            let x = rand_vec(&mut rng, m * k, -1.0, 1.0);
+            // Weights scaled like a trained layer (1/sqrt(k)) so activations see values of order one.
+            let s = 1.0 / (k as f32).sqrt();
+            let w = rand_vec(&mut rng, n * k, -s, s);
+            let b = rand_vec(&mut rng, n, -0.5, 0.5);
+            let r = rand_vec(&mut rng, m * n, -1.0, 1.0);
+            let xt = Tensor::from_slice(gpu, &budget, "x", &[m, k], &x).unwrap();
+            let wt = Tensor::from_slice(gpu, &budget, "w", &[n, k], &w).unwrap();
+            let bt = Tensor::from_slice(gpu, &budget, "b", &[n], &b).unwrap();
+            let rt = Tensor::from_slice(gpu, &budget, "r", &[m, n], &r).unwrap();
+            // The big shape runs one combination: its CPU reference alone takes seconds.
+            let cases: Vec<(bool, bool, Act)> = if m * n * k > 100_000_000 {
+                vec![(true, true, Act::Gelu)]
+            } else {
+                let mut v = Vec::new();
+                for act in [Act::None, Act::Gelu, Act::Silu, Act::Relu] {
+                    for (bias, res) in [(false, false), (true, false), (false, true), (true, true)]
+                    {
+                        v.push((bias, res, act));
+                    }
+                }
+                v
+            };
+            for (ci, &(bias, res, act)) in cases.iter().enumerate() {
+                let what =
+                    format!("matmul m={m} k={k} n={n} bias={bias} residual={res} act={act:?}");
+                let yt = guarded_output(gpu, &budget, "y", &[m, n]);
+                let mut rec = gpu.record("matmul test");
+                record_matmul(
+                    &mut rec,
+                    &xt,
+                    &wt,
+                    bias.then_some(&bt),
+                    res.then_some(&rt),
+                    act,
+                    &yt,
+                )
+                .unwrap();
+                rec.submit().unwrap();
+                let got = read_guarded(&yt, &what);
+                let bref = bias.then_some(&b[..]);
+                let want = if res {
+                    matmul_residual(&x, &w, bref, &r, m, k, n, act)
+                } else {
+                    matmul(&x, &w, bref, m, k, n, act)
+                };
+                let (nmse, maxabs) = errors(&got, &want, &what);
+                assert!(
+                    nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+                );
+                worst = (worst.0.max(nmse), worst.1.max(maxabs));
+                // In-place residual (`y += ...`): same result as a separate residual buffer.
+                if res && si % 2 == 0 && ci % 3 == 0 {
+                    let yt = guarded_output(gpu, &budget, "y in place", &[m, n]);
+                    yt.buf.write(0, &r).unwrap();
+                    let mut rec = gpu.record("matmul test in place");
+                    record_matmul(&mut rec, &xt, &wt, bias.then_some(&bt), Some(&yt), act, &yt)
+                        .unwrap();
+                    rec.submit().unwrap();
+                    let got = read_guarded(&yt, &what);
+                    let (nmse, maxabs) = errors(&got, &want, &format!("{what} in place"));
+                    assert!(
+                        nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                        "{what} in place: nmse {nmse:e}, max {maxabs:e}"
+                    );
+                }
+            }
+        }
+        eprintln!("matmul worst: nmse {:e}, max abs {:e}", worst.0, worst.1);
+    });
+}
+
+#[test]
+fn matmul_strided_writes_only_its_column_slice() {
+    with_gpu(|gpu| {
+        let mut rng = Rng(5);
+        // x is columns 3..3+k of a [m, 50] tensor; y is columns 7..7+n of a [m, 61] tensor; r likewise in [m, 40].
+        let (m, k, n) = (67, 37, 29);
+        let (ldx, ldy, ldr) = (50, 61, 40);
+        let big_x = rand_vec(&mut rng, m * ldx, -1.0, 1.0);
+        let w = rand_vec(&mut rng, n * k, -0.2, 0.2);
+        let b = rand_vec(&mut rng, n, -0.5, 0.5);
+        let big_r = rand_vec(&mut rng, m * ldr, -1.0, 1.0);
+        let xb = gpu.buffer_from("x", &big_x).unwrap();
+        let wb = gpu.buffer_from("w", &w).unwrap();
+        let bb = gpu.buffer_from("b", &b).unwrap();
+        let rb = gpu.buffer_from("r", &big_r).unwrap();
+        let init = vec![GUARD; m * ldy + GUARDS];
+        let yb = gpu.buffer_from("y", &init).unwrap();
+        let l = MatmulLayout {
+            m,
+            k,
+            n,
+            ldx,
+            x_off: 3,
+            ldy,
+            y_off: 7,
+            ldr,
+            r_off: 5,
+        };
+        let mut rec = gpu.record("matmul strided test");
+        record_matmul_strided(
+            &mut rec,
+            &xb,
+            &wb,
+            Some(&bb),
+            Residual::Buffer(&rb),
+            Act::Silu,
+            &yb,
+            &l,
+        )
+        .unwrap();
+        rec.submit().unwrap();
+        let got: Vec<f32> = yb.read(0, m * ldy + GUARDS).unwrap();
+        let x: Vec<f32> = (0..m)
+            .flat_map(|i| big_x[i * ldx + 3..i * ldx + 3 + k].to_vec())
+            .collect();
+        let r: Vec<f32> = (0..m)
+            .flat_map(|i| big_r[i * ldr + 5..i * ldr + 5 + n].to_vec())
+            .collect();
+        let want = matmul_residual(&x, &w, Some(&b), &r, m, k, n, Act::Silu);
+        let mut inside = Vec::new();
+        for (idx, &g) in got.iter().enumerate() {
+            let (i, c) = (idx / ldy, idx % ldy);
+            if i < m && (7..7 + n).contains(&c) {
+                inside.push(g);
+            } else {
+                assert_eq!(
+                    g, GUARD,
+                    "strided matmul wrote element {idx} outside its slice"
+                );
+            }
+        }
+        let (nmse, maxabs) = errors(&inside, &want, "strided matmul");
+        assert!(
+            nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+            "strided matmul: nmse {nmse:e}, max {maxabs:e}"
+        );
+    });
+}
+
+#[test]
+fn matmul_rejects_mismatched_shapes() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let x = Tensor::new(gpu, &budget, "x", &[4, 8]).unwrap();
+        let w = Tensor::new(gpu, &budget, "w", &[5, 9]).unwrap();
+        let y = Tensor::new(gpu, &budget, "y", &[4, 5]).unwrap();
+        let mut rec = gpu.record("matmul bad");
+        let e = record_matmul(&mut rec, &x, &w, None, None, Act::None, &y).unwrap_err();
+        assert!(e.message().contains("[5, 9]"), "{}", e.message());
+        assert!(rec.is_empty());
+    });
+}
+
+/// (batch, heads, lq, lk, head_dim).
+const ATTN_SHAPES: &[(usize, usize, usize, usize, usize)] = &[
+    (6, 4, 65, 65, 12),  // tiny encoder: 6 views, 65 tokens, 48/4
+    (1, 4, 48, 390, 16), // tiny cross-attention: 48 plane tokens over 6x65 condition tokens
+    (1, 1, 1, 1, 1),
+    (2, 3, 1, 1, 7),
+    (1, 2, 127, 129, 64),
+    (1, 2, 64, 33, 63),
+    (2, 1, 130, 31, 5),
+];
+
+/// NMSE bound for attention: the output is a convex combination of v rows, computed in f32 with exp errors
+/// of a few ulp; 1e-11 is ~100x the measured error and far below any indexing or rescaling bug.
+const ATTN_NMSE: f64 = 1e-11;
+
+#[test]
+fn attention_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(3);
+        let mut worst = (0.0f64, 0.0f64);
+        for &(batch, heads, lq, lk, dh) in ATTN_SHAPES {
+            let e = heads * dh;
+            // Scores up to ~|q||k| = 3*3*dh/sqrt(dh): large enough that the max subtraction matters.
+            let q = rand_vec(&mut rng, batch * lq * e, -3.0, 3.0);
+            let k = rand_vec(&mut rng, batch * lk * e, -3.0, 3.0);
+            let v = rand_vec(&mut rng, batch * lk * e, -1.0, 1.0);
+            let s = AttnShape {
+                batch,
+                heads,
+                lq,
+                lk,
+                head_dim: dh,
+                q_stride: e,
+                kv_stride: e,
+            };
+            let what = format!("attention {s:?}");
+            let qt = Tensor::from_slice(gpu, &budget, "q", &[batch, lq, e], &q).unwrap();
+            let kt = Tensor::from_slice(gpu, &budget, "k", &[batch, lk, e], &k).unwrap();
+            let vt = Tensor::from_slice(gpu, &budget, "v", &[batch, lk, e], &v).unwrap();
+            let ot = guarded_output(gpu, &budget, "out", &[batch, lq, e]);
+            let mut rec = gpu.record("attention test");
+            record_attention(&mut rec, &qt, &kt, &vt, &s, 0, 0, 0, &ot).unwrap();
+            rec.submit().unwrap();
+            let got = read_guarded(&ot, &what);
+            let want = attention(&q, &k, &v, &s);
+            let (nmse, maxabs) = errors(&got, &want, &what);
+            assert!(
+                nmse <= ATTN_NMSE && maxabs <= 1e-5,
+                "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+            );
+            worst = (worst.0.max(nmse), worst.1.max(maxabs));
+        }
+        eprintln!("attention worst: nmse {:e}, max abs {:e}", worst.0, worst.1);
+    });
+}
+
+#[test]
+fn attention_reads_packed_qkv_columns() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(9);
+        // A packed [batch*L, 3E] projection output, as the transformer's self-attention produces it.
+        for &(batch, heads, l, dh) in &[(6, 4, 65, 12), (1, 16, 70, 64), (2, 3, 17, 10)] {
+            let e = heads * dh;
+            let qkv = rand_vec(&mut rng, batch * l * 3 * e, -2.0, 2.0);
+            let s = AttnShape {
+                batch,
+                heads,
+                lq: l,
+                lk: l,
+                head_dim: dh,
+                q_stride: 3 * e,
+                kv_stride: 3 * e,
+            };
+            let what = format!("packed attention {s:?}");
+            let t = Tensor::from_slice(gpu, &budget, "qkv", &[batch, l, 3 * e], &qkv).unwrap();
+            let ot = guarded_output(gpu, &budget, "out", &[batch, l, e]);
+            let mut rec = gpu.record("attention packed test");
+            record_attention(&mut rec, &t, &t, &t, &s, 0, e, 2 * e, &ot).unwrap();
+            rec.submit().unwrap();
+            let got = read_guarded(&ot, &what);
+            let want = attention(&qkv, &qkv[e..], &qkv[2 * e..], &s);
+            let (nmse, maxabs) = errors(&got, &want, &what);
+            assert!(
+                nmse <= ATTN_NMSE && maxabs <= 1e-5,
+                "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+            );
+        }
+    });
+}
+
+#[test]
+fn attention_strided_output_stays_in_its_columns() {
+    with_gpu(|gpu| {
+        let mut rng = Rng(21);
+        let (batch, heads, lq, lk, dh) = (2, 2, 9, 40, 6);
+        let e = heads * dh;
+        let q = rand_vec(&mut rng, batch * lq * e, -2.0, 2.0);
+        let k = rand_vec(&mut rng, batch * lk * e, -2.0, 2.0);
+        let v = rand_vec(&mut rng, batch * lk * e, -1.0, 1.0);
+        let s = AttnShape {
+            batch,
+            heads,
+            lq,
+            lk,
+            head_dim: dh,
+            q_stride: e,
+            kv_stride: e,
+        };
+        let qb = gpu.buffer_from("q", &q).unwrap();
+        let kb = gpu.buffer_from("k", &k).unwrap();
+        let vb = gpu.buffer_from("v", &v).unwrap();
+        let ostride = e + 5;
+        let ob = gpu
+            .buffer_from("out", &vec![GUARD; batch * lq * ostride + GUARDS])
+            .unwrap();
+        let o = AttnOffsets {
+            q_off: 0,
+            k_off: 0,
+            v_off: 0,
+            o_off: 3,
+            o_stride: ostride,
+        };
+        let mut rec = gpu.record("attention strided test");
+        record_attention_strided(&mut rec, &qb, &kb, &vb, &ob, &s, &o).unwrap();
+        rec.submit().unwrap();
+        let got: Vec<f32> = ob.read(0, batch * lq * ostride + GUARDS).unwrap();
+        let want = attention(&q, &k, &v, &s);
+        let mut inside = Vec::new();
+        for (idx, &g) in got.iter().enumerate() {
+            if idx >= 3 && (idx - 3) / ostride < batch * lq && (idx - 3) % ostride < e {
+                inside.push(g);
+            } else {
+                assert_eq!(
+                    g, GUARD,
+                    "strided attention wrote element {idx} outside its rows"
+                );
+            }
+        }
+        let (nmse, maxabs) = errors(&inside, &want, "strided attention");
+        assert!(
+            nmse <= ATTN_NMSE && maxabs <= 1e-5,
+            "strided attention: nmse {nmse:e}, max {maxabs:e}"
+        );
+    });
+}
