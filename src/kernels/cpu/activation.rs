@@ -13,13 +13,14 @@ pub fn erf64(x: f64) -> f64 {
         let a2 = a * a;
         let mut term = a; // (-1)^n a^(2n+1) / n!
         let mut sum = a;
-        let mut n = 0.0f64;
-        loop {
-            n += 1.0;
+        // At a < 2.5 the terms fall below 1e-17 of the sum within ~45 terms; 200 is a hard stop (and a = 0
+        // stops at once since every term is 0).
+        for n in 1..200 {
+            let n = n as f64;
             term *= -a2 / n;
             let t = term / (2.0 * n + 1.0);
             sum += t;
-            if t.abs() < 1e-17 * sum.abs() {
+            if t.abs() <= 1e-17 * sum.abs() {
                 break;
             }
         }
