@@ -2,11 +2,13 @@
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
 
 pub mod add;
+pub mod attention;
 pub mod conv_transpose;
 pub mod cpu;
 pub mod grid_field;
 pub mod lattice;
 pub mod layernorm;
+pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
 pub mod reference_character;

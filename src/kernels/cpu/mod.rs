@@ -5,6 +5,7 @@
 
 pub mod activation;
 pub mod add;
+pub mod attention;
 #[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
 pub mod conv_transpose;
@@ -14,6 +15,7 @@ pub mod lattice;
 #[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;
 pub mod layernorm;
+pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
 #[allow(clippy::needless_range_loop)]
