@@ -55,10 +55,12 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     let xrow = row0 + lr;
     let wrow = col0 + lr;
 
-    var acc: array<f32, 16>;
-    for (var i = 0u; i < 16u; i++) {
-        acc[i] = 0.0;
-    }
+    // The 4x4 block lives in four vec4 registers: dynamically indexed private arrays stay in memory on
+    // some compilers (llvmpipe among them), which made the inner loop ~30x slower there.
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
     for (var k0 = 0u; k0 < params.k; k0 += BK) {
         for (var e = 0u; e < 4u; e++) {
             let kk = lk + e;
@@ -76,21 +78,18 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         }
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk++) {
-            var a: array<f32, 4>;
-            var b: array<f32, 4>;
-            for (var i = 0u; i < 4u; i++) {
-                a[i] = xs[kk * PITCH + ty + 16u * i];
-                b[i] = ws[kk * PITCH + tx + 16u * i];
-            }
-            for (var i = 0u; i < 4u; i++) {
-                for (var j = 0u; j < 4u; j++) {
-                    acc[i * 4u + j] = acc[i * 4u + j] + a[i] * b[j];
-                }
-            }
+            let base = kk * PITCH;
+            let a = vec4<f32>(xs[base + ty], xs[base + ty + 16u], xs[base + ty + 32u], xs[base + ty + 48u]);
+            let b = vec4<f32>(ws[base + tx], ws[base + tx + 16u], ws[base + tx + 32u], ws[base + tx + 48u]);
+            acc0 = acc0 + a.x * b;
+            acc1 = acc1 + a.y * b;
+            acc2 = acc2 + a.z * b;
+            acc3 = acc3 + a.w * b;
         }
         workgroupBarrier();
     }
 
+    let accs = array<vec4<f32>, 4>(acc0, acc1, acc2, acc3);
     for (var i = 0u; i < 4u; i++) {
         let r = row0 + ty + 16u * i;
         if r >= params.m {
@@ -101,7 +100,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             if c >= params.n {
                 continue;
             }
-            var v = acc[i * 4u + j];
+            var v = accs[i][j];
             if (params.flags & 1u) != 0u {
                 v = v + bias[c];
             }

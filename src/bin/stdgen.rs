@@ -64,7 +64,7 @@ enum Command {
     Devices,
     /// Benchmarks (programs that print numbers).
     Bench {
-        /// What to measure: `extract`.
+        /// What to measure: `extract` (surface extraction) or `nn` (matmul and attention kernels).
         what: String,
         /// Device index or name substring.
         #[arg(long)]
@@ -242,10 +242,29 @@ fn devices() -> Result<()> {
 fn bench(what: &str, device: Option<String>) -> Result<()> {
     match what {
         "extract" => bench_extract(device),
+        "nn" => bench_nn(device),
         other => Err(Error::invalid(format!(
-            "unknown benchmark '{other}' (known: extract)"
+            "unknown benchmark '{other}' (known: extract, nn)"
         ))),
     }
+}
+
+fn bench_nn(device: Option<String>) -> Result<()> {
+    use stdgen::kernels::{attention, cpu::attention::AttnShape, matmul};
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    // Shapes of the released model: ViT qkv/MLP on 6 x 401 tokens, transformer MLP on 3072 tokens. Set
+    // STDGEN_BENCH_SCALE=full for those; the default divides the row counts by 8 so lavapipe finishes.
+    let full = std::env::var("STDGEN_BENCH_SCALE").is_ok_and(|v| v == "full");
+    let rows = |m: usize| if full { m } else { m.div_ceil(8) };
+    for (name, m, k, n) in [("vit mlp up", rows(2406), 768, 3072), ("transformer mlp up", rows(3072), 1024, 4096)] {
+        let (s, gflops) = matmul::bench_matmul(&gpu, m, k, n, 2)?;
+        println!("matmul {name:<20} {m}x{k}x{n}: {s:.3} s, {gflops:.2} GFLOP/s");
+    }
+    let s = AttnShape { batch: 1, heads: 16, lq: rows(3072), lk: 2406, head_dim: 64, q_stride: 1024, kv_stride: 1024 };
+    let (t, gflops) = attention::bench_attention(&gpu, &s, 1)?;
+    println!("attention cross 16 heads {}x{} dh 64: {t:.3} s, {gflops:.2} GFLOP/s", s.lq, s.lk);
+    Ok(())
 }
 
 fn bench_extract(device: Option<String>) -> Result<()> {
