@@ -247,7 +247,9 @@ mod tests {
     use super::*;
 
     fn ramp(h: usize, w: usize) -> Vec<f32> {
-        (0..3 * h * w).map(|i| ((i * 37) % 101) as f32 / 100.0).collect()
+        (0..3 * h * w)
+            .map(|i| ((i * 37) % 101) as f32 / 100.0)
+            .collect()
     }
 
     #[test]
@@ -262,7 +264,12 @@ mod tests {
 
     #[test]
     fn constant_stays_constant() {
-        for (h, w, oh, ow) in [(40, 40, 16, 16), (5, 9, 17, 23), (64, 48, 64, 13), (1, 1, 4, 4)] {
+        for (h, w, oh, ow) in [
+            (40, 40, 16, 16),
+            (5, 9, 17, 23),
+            (64, 48, 64, 13),
+            (1, 1, 4, 4),
+        ] {
             let src = vec![0.375f32; 3 * h * w];
             let out = resize_bicubic_aa(&src, 3, h, w, oh, ow).unwrap();
             for v in out {
@@ -321,7 +328,9 @@ mod tests {
         assert_eq!(px(0), [1.0, 0.0, 0.0]);
         assert_eq!(px(1), [1.0, 1.0, 1.0]);
         let p = px(2);
-        assert!((p[0] - 0.8).abs() < 1e-6 && (p[1] - 0.8).abs() < 1e-6 && (p[2] - 1.0).abs() < 1e-6);
+        assert!(
+            (p[0] - 0.8).abs() < 1e-6 && (p[1] - 0.8).abs() < 1e-6 && (p[2] - 1.0).abs() < 1e-6
+        );
     }
 
     #[test]

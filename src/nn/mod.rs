@@ -1,10 +1,12 @@
 //! Neural-network side of the S-LRM: the model configuration and its state_dict layout, PyTorch checkpoint
-//! reading, safetensors weights and the `.pth` -> safetensors converter.
+//! reading, safetensors weights and the `.pth` -> safetensors converter, input views and cameras, and the
+//! CPU reference graph of the model.
 
 pub mod cameras;
 pub mod config;
 pub mod convert;
 pub mod image;
 pub mod pth;
+pub mod reference;
 pub mod tensor;
 pub mod weights;
