@@ -2,8 +2,10 @@
 
 pub mod activation;
 pub mod add;
+pub mod attention;
 pub mod conv_transpose;
 pub mod layernorm;
+pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
 pub mod scan;
