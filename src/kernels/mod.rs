@@ -11,6 +11,7 @@ pub mod layernorm;
 pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
+pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;

@@ -19,7 +19,8 @@ pub fn erf64(x: f64) -> f64 {
             term *= -a2 / n;
             let t = term / (2.0 * n + 1.0);
             sum += t;
-            if t.abs() < 1e-17 * sum.abs() {
+            // `<=` so that x = 0 (t = sum = 0) stops at once.
+            if t.abs() <= 1e-17 * sum.abs() {
                 break;
             }
         }

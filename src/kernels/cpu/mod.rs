@@ -1,13 +1,22 @@
 //! CPU references of the WGSL kernels, one module per kernel with the kernel's name.
+//!
+//! Entry points loop over their thread index and index the arrays with it, as the WGSL does (clippy's
+//! iterator rewrite would hide the correspondence).
 
+#[allow(clippy::needless_range_loop)]
 pub mod activation;
 pub mod add;
 pub mod attention;
+pub mod brick_samples;
 pub mod conv_transpose;
+pub mod flexicubes;
+pub mod lattice;
+pub mod layer_sdf;
 pub mod layernorm;
 pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
+pub mod proposal;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
