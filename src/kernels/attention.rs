@@ -148,7 +148,11 @@ pub fn record_attention_strided<'a>(
         u32_of(what, need)?;
     }
     let max = rec.gpu().info().limits.max_compute_work_group_count;
-    let groups = [(s.lq as u64).div_ceil(QUERY_TILE), s.heads as u64, s.batch as u64];
+    let groups = [
+        (s.lq as u64).div_ceil(QUERY_TILE),
+        s.heads as u64,
+        s.batch as u64,
+    ];
     if groups.iter().zip(max).any(|(&g, m)| g > m as u64) {
         return Err(Error::OverBudget(format!(
             "attention {s:?} needs {groups:?} workgroups; the device allows {max:?}"
@@ -184,7 +188,13 @@ pub fn record_attention<'a>(
             out.shape, s.batch, s.lq
         )));
     }
-    let o = AttnOffsets { q_off, k_off, v_off, o_off: 0, o_stride: e };
+    let o = AttnOffsets {
+        q_off,
+        k_off,
+        v_off,
+        o_off: 0,
+        o_stride: e,
+    };
     record_attention_strided(rec, &q.buf, &k.buf, &v.buf, &out.buf, s, &o)
 }
 
@@ -194,7 +204,11 @@ pub fn record_attention<'a>(
 pub fn bench_attention(gpu: &Gpu, s: &AttnShape, iters: u32) -> Result<(f64, f64)> {
     let budget = crate::gpu::Budget::new(u64::MAX);
     let e = s.heads * s.head_dim;
-    let s = AttnShape { q_stride: e, kv_stride: e, ..*s };
+    let s = AttnShape {
+        q_stride: e,
+        kv_stride: e,
+        ..*s
+    };
     let q = Tensor::new(gpu, &budget, "bench attention q", &[s.batch, s.lq, e])?;
     let k = Tensor::new(gpu, &budget, "bench attention k", &[s.batch, s.lk, e])?;
     let v = Tensor::new(gpu, &budget, "bench attention v", &[s.batch, s.lk, e])?;
@@ -216,7 +230,11 @@ pub fn bench_attention(gpu: &Gpu, s: &AttnShape, iters: u32) -> Result<(f64, f64
     let t = rec.submit()?;
     let wall = start.elapsed().as_secs_f64();
     // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
-    let total = if t.total_ns > 0 { t.total_ns as f64 * 1e-9 } else { wall };
+    let total = if t.total_ns > 0 {
+        t.total_ns as f64 * 1e-9
+    } else {
+        wall
+    };
     let secs = total / iters as f64;
     let flops = 4.0 * (s.batch * s.heads) as f64 * s.lq as f64 * s.lk as f64 * s.head_dim as f64;
     Ok((secs, flops / secs.max(1e-12) * 1e-9))

@@ -91,7 +91,17 @@ pub struct MatmulLayout {
 impl MatmulLayout {
     /// Contiguous `x[m, k]`, `y[m, n]`, `r[m, n]`.
     pub fn dense(m: usize, k: usize, n: usize) -> MatmulLayout {
-        MatmulLayout { m, k, n, ldx: k, x_off: 0, ldy: n, y_off: 0, ldr: n, r_off: 0 }
+        MatmulLayout {
+            m,
+            k,
+            n,
+            ldx: k,
+            x_off: 0,
+            ldy: n,
+            y_off: 0,
+            ldr: n,
+            r_off: 0,
+        }
     }
 }
 
@@ -138,18 +148,34 @@ pub fn record_matmul_strided<'a>(
     }
     let fits = |b: &Buffer, elems: usize| (elems as u64) * 4 <= b.size();
     if !fits(x, span(l.m, l.k, l.ldx, l.x_off)) {
-        return Err(bad(&format!("x buffer '{}' of {} bytes is too small", x.name(), x.size())));
+        return Err(bad(&format!(
+            "x buffer '{}' of {} bytes is too small",
+            x.name(),
+            x.size()
+        )));
     }
     if !fits(w, l.n * l.k) {
-        return Err(bad(&format!("w buffer '{}' of {} bytes is too small", w.name(), w.size())));
+        return Err(bad(&format!(
+            "w buffer '{}' of {} bytes is too small",
+            w.name(),
+            w.size()
+        )));
     }
     if !fits(out, span(l.m, l.n, l.ldy, l.y_off)) {
-        return Err(bad(&format!("y buffer '{}' of {} bytes is too small", out.name(), out.size())));
+        return Err(bad(&format!(
+            "y buffer '{}' of {} bytes is too small",
+            out.name(),
+            out.size()
+        )));
     }
     let mut flags = 0;
     if let Some(b) = bias {
         if !fits(b, l.n) {
-            return Err(bad(&format!("bias buffer '{}' of {} bytes is too small", b.name(), b.size())));
+            return Err(bad(&format!(
+                "bias buffer '{}' of {} bytes is too small",
+                b.name(),
+                b.size()
+            )));
         }
         flags |= FLAG_BIAS;
     }
@@ -162,7 +188,11 @@ pub fn record_matmul_strided<'a>(
         }
         Residual::Buffer(r) => {
             if l.ldr < l.n || !fits(r, span(l.m, l.n, l.ldr, l.r_off)) {
-                return Err(bad(&format!("residual buffer '{}' of {} bytes does not fit", r.name(), r.size())));
+                return Err(bad(&format!(
+                    "residual buffer '{}' of {} bytes does not fit",
+                    r.name(),
+                    r.size()
+                )));
             }
             flags |= FLAG_RESIDUAL;
             r
@@ -226,13 +256,19 @@ pub fn record_matmul<'a>(
         )
     };
     let bad = |why: &str| Error::internal(format!("matmul: {why}: {}", shapes()));
-    let (&k, xlead) = x.shape.split_last().ok_or_else(|| bad("x has no dimensions"))?;
+    let (&k, xlead) = x
+        .shape
+        .split_last()
+        .ok_or_else(|| bad("x has no dimensions"))?;
     if w.shape.len() != 2 || w.shape[1] != k {
         return Err(bad("w must be [n, k]"));
     }
     let n = w.shape[0];
     let m: usize = xlead.iter().product();
-    let (&on, olead) = out.shape.split_last().ok_or_else(|| bad("out has no dimensions"))?;
+    let (&on, olead) = out
+        .shape
+        .split_last()
+        .ok_or_else(|| bad("out has no dimensions"))?;
     if on != n || olead.iter().product::<usize>() != m {
         return Err(bad("out must be [m, n]"));
     }
@@ -290,7 +326,11 @@ pub fn bench_matmul(gpu: &Gpu, m: usize, k: usize, n: usize, iters: u32) -> Resu
     let t = rec.submit()?;
     let wall = start.elapsed().as_secs_f64();
     // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
-    let total = if t.total_ns > 0 { t.total_ns as f64 * 1e-9 } else { wall };
+    let total = if t.total_ns > 0 {
+        t.total_ns as f64 * 1e-9
+    } else {
+        wall
+    };
     let secs = total / iters as f64;
     let flops = 2.0 * m as f64 * n as f64 * k as f64;
     Ok((secs, flops / secs.max(1e-12) * 1e-9))

@@ -5,6 +5,8 @@ pub mod add;
 pub mod attention;
 pub mod conv_transpose;
 pub mod cpu;
+pub mod decoder_out;
+pub mod field_points;
 pub mod grid_field;
 pub mod lattice;
 pub mod layernorm;

@@ -66,3 +66,54 @@ pub fn triplane_sample<'a>(
         out.numel() as u64,
     )
 }
+
+/// Like [`triplane_sample`] for the first `m` rows of scratch buffers: `points` holds at least `[m, 3]`,
+/// `out` at least `[m, 3c]` (the field decoder reuses one pair of buffers for every sub-batch).
+pub fn triplane_sample_rows<'a>(
+    rec: &mut Recorder<'a>,
+    planes: &'a Tensor,
+    points: &'a crate::gpu::Buffer,
+    out: &'a crate::gpu::Buffer,
+    m: usize,
+) -> Result<()> {
+    let dims = planes.shape.as_slice();
+    let &[3, c, r, r2] = &dims[dims.len().saturating_sub(4)..] else {
+        return Err(Error::internal(format!(
+            "triplane_sample_rows: planes {:?} are not [3,c,r,r]",
+            planes.shape
+        )));
+    };
+    let n_out = m * 3 * c;
+    if r != r2
+        || c == 0
+        || r == 0
+        || points.size() < (m * 12) as u64
+        || out.size() < (n_out * 4) as u64
+    {
+        return Err(Error::internal(format!(
+            "triplane_sample_rows: {m} rows of planes {:?} do not fit points '{}' ({} bytes) or out '{}' \
+             ({} bytes)",
+            planes.shape,
+            points.name(),
+            points.size(),
+            out.name(),
+            out.size()
+        )));
+    }
+    let to32 = |v: usize| {
+        u32::try_from(v).map_err(|_| Error::OverBudget(format!("triplane_sample: {v} exceeds u32")))
+    };
+    to32(n_out)?;
+    let params = TriplaneSampleParams {
+        m: to32(m)?,
+        c: to32(c)?,
+        r: to32(r)?,
+        _p0: 0,
+    };
+    rec.dispatch(
+        &kernel_def!(triplane_sample::main),
+        &[planes.buf.all(), points.all(), out.all()],
+        &params,
+        n_out as u64,
+    )
+}

@@ -5,7 +5,9 @@
 pub mod cameras;
 pub mod config;
 pub mod convert;
+pub mod gpu_field;
 pub mod image;
+pub mod model;
 pub mod pth;
 pub mod reference;
 pub mod tensor;

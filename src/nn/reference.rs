@@ -70,7 +70,7 @@ impl Trace {
         self.tensors.is_empty()
     }
 
-    fn record(&mut self, name: impl Into<String>, shape: &[usize], data: &[f32]) {
+    pub(crate) fn record(&mut self, name: impl Into<String>, shape: &[usize], data: &[f32]) {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
         self.tensors.insert(
             name.into(),
@@ -84,11 +84,11 @@ impl Trace {
 
 /// A Linear layer in PyTorch layout (`weight [out, in]`).
 #[derive(Debug, Clone)]
-struct Linear {
-    w: Vec<f32>,
-    b: Option<Vec<f32>>,
-    inp: usize,
-    out: usize,
+pub(crate) struct Linear {
+    pub(crate) w: Vec<f32>,
+    pub(crate) b: Option<Vec<f32>>,
+    pub(crate) inp: usize,
+    pub(crate) out: usize,
 }
 
 impl Linear {
@@ -128,10 +128,10 @@ impl Linear {
 
 /// LayerNorm affine parameters.
 #[derive(Debug, Clone)]
-struct Norm {
-    gamma: Vec<f32>,
-    beta: Vec<f32>,
-    eps: f32,
+pub(crate) struct Norm {
+    pub(crate) gamma: Vec<f32>,
+    pub(crate) beta: Vec<f32>,
+    pub(crate) eps: f32,
 }
 
 impl Norm {
@@ -152,59 +152,59 @@ impl Norm {
 /// One camera-modulated ViT layer; q, k, v are packed into one `[3D, D]` projection (rows q | k | v) so one
 /// matmul feeds the strided attention.
 #[derive(Debug, Clone)]
-struct VitLayer {
-    ada: Linear,
-    ln_before: Norm,
-    qkv: Linear,
-    attn_out: Linear,
-    ln_after: Norm,
-    fc1: Linear,
-    fc2: Linear,
+pub(crate) struct VitLayer {
+    pub(crate) ada: Linear,
+    pub(crate) ln_before: Norm,
+    pub(crate) qkv: Linear,
+    pub(crate) attn_out: Linear,
+    pub(crate) ln_after: Norm,
+    pub(crate) fc1: Linear,
+    pub(crate) fc2: Linear,
 }
 
 /// The DINO ViT encoder with its camera embedder.
 #[derive(Debug, Clone)]
-struct Encoder {
-    cls: Vec<f32>,
-    pos: Vec<f32>,
-    patch_w: Vec<f32>,
-    patch_b: Vec<f32>,
-    cam0: Linear,
-    cam2: Linear,
-    layers: Vec<VitLayer>,
-    final_norm: Norm,
+pub(crate) struct Encoder {
+    pub(crate) cls: Vec<f32>,
+    pub(crate) pos: Vec<f32>,
+    pub(crate) patch_w: Vec<f32>,
+    pub(crate) patch_b: Vec<f32>,
+    pub(crate) cam0: Linear,
+    pub(crate) cam2: Linear,
+    pub(crate) layers: Vec<VitLayer>,
+    pub(crate) final_norm: Norm,
 }
 
 /// One triplane transformer block with LoRA merged into its attention weights.
 #[derive(Debug, Clone)]
-struct Block {
-    norm1: Norm,
-    cross_q: Linear,
+pub(crate) struct Block {
+    pub(crate) norm1: Norm,
+    pub(crate) cross_q: Linear,
     /// k | v projections of the condition packed as `[2E, Dc]`.
-    cross_kv: Linear,
-    cross_out: Linear,
-    norm2: Norm,
-    self_qkv: Linear,
-    self_out: Linear,
-    norm3: Norm,
-    mlp0: Linear,
-    mlp3: Linear,
+    pub(crate) cross_kv: Linear,
+    pub(crate) cross_out: Linear,
+    pub(crate) norm2: Norm,
+    pub(crate) self_qkv: Linear,
+    pub(crate) self_out: Linear,
+    pub(crate) norm3: Norm,
+    pub(crate) mlp0: Linear,
+    pub(crate) mlp3: Linear,
 }
 
 /// The triplane transformer and its deconvolution.
 #[derive(Debug, Clone)]
-struct Transformer {
-    pos_embed: Vec<f32>,
-    blocks: Vec<Block>,
-    norm: Norm,
-    deconv_w: Vec<f32>,
-    deconv_b: Vec<f32>,
+pub(crate) struct Transformer {
+    pub(crate) pos_embed: Vec<f32>,
+    pub(crate) blocks: Vec<Block>,
+    pub(crate) norm: Norm,
+    pub(crate) deconv_w: Vec<f32>,
+    pub(crate) deconv_b: Vec<f32>,
 }
 
 /// A decoder MLP: Linear layers with ReLU between them.
 #[derive(Debug, Clone)]
-struct Mlp {
-    layers: Vec<Linear>,
+pub(crate) struct Mlp {
+    pub(crate) layers: Vec<Linear>,
 }
 
 impl Mlp {
@@ -236,19 +236,19 @@ impl Mlp {
 /// The five decoder MLPs of the triplane field (OSGDecoder).
 #[derive(Debug, Clone)]
 pub struct Decoder {
-    sdf: Mlp,
-    rgb: Mlp,
-    deformation: Mlp,
-    weight: Mlp,
-    semantic: Mlp,
+    pub(crate) sdf: Mlp,
+    pub(crate) rgb: Mlp,
+    pub(crate) deformation: Mlp,
+    pub(crate) weight: Mlp,
+    pub(crate) semantic: Mlp,
     /// Channels per plane.
-    channels: usize,
+    pub(crate) channels: usize,
     /// `1 / (grid_res_z * 4)` as the reference computes it (a Python float cast to f32).
-    deformation_scale: f32,
+    pub(crate) deformation_scale: f32,
 }
 
 impl Decoder {
-    fn load(w: &Weights, cfg: &ModelConfig) -> Result<Self> {
+    pub(crate) fn load(w: &Weights, cfg: &ModelConfig) -> Result<Self> {
         let n = cfg.decoder_layers;
         let d = Decoder {
             sdf: Mlp::load(w, "net_sdf", n)?,
@@ -583,7 +583,7 @@ fn owned(w: &Weights, key: &str) -> Result<Vec<f32>> {
     Ok(w.f32(key)?.into_owned())
 }
 
-fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
+pub(crate) fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
     let e = "encoder.model";
     let mut layers = Vec::with_capacity(cfg.vit_layers);
     let eps = cfg.vit_layer_norm_eps;
@@ -626,7 +626,7 @@ fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
 }
 
 /// Loads the transformer, taking every LoRA-adapted weight from `merged(key)`.
-fn load_transformer(
+pub(crate) fn load_transformer(
     w: &Weights,
     cfg: &ModelConfig,
     merged: &dyn Fn(&str) -> Result<Vec<f32>>,
@@ -664,7 +664,12 @@ fn load_transformer(
 }
 
 /// Base weight `key` of `base` with the LoRA factors of `adapter` (for LoRA targets; others unchanged).
-fn adapter_merged(base: &Weights, adapter: &Weights, key: &str, scale: f64) -> Result<Vec<f32>> {
+pub(crate) fn adapter_merged(
+    base: &Weights,
+    adapter: &Weights,
+    key: &str,
+    scale: f64,
+) -> Result<Vec<f32>> {
     let w = base.f32(key)?;
     let Some(t) = base
         .config()

@@ -9,6 +9,10 @@ pub mod add;
 pub mod attention;
 pub mod brick_samples;
 pub mod conv_transpose;
+#[allow(clippy::needless_range_loop)]
+pub mod decoder_out;
+#[allow(clippy::needless_range_loop)]
+pub mod field_points;
 pub mod flexicubes;
 pub mod lattice;
 pub mod layer_sdf;

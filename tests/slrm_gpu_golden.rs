@@ -1,0 +1,413 @@
+//! The GPU graph of the S-LRM against the reference run in `golden/slrm_tiny`, on lavapipe with validation
+//! on: every forward intermediate, the GPU triplane field at the golden points and grid, its new kernels
+//! against their CPU references, and the five per-level meshes extracted end to end on the GPU.
+
+mod support;
+
+use std::path::Path;
+use stdgen::extract::pipeline::{extract, ExtractOptions};
+use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
+use stdgen::gpu::Gpu;
+use stdgen::kernels::cpu;
+use stdgen::kernels::lattice::axis_table;
+use stdgen::kernels::{decoder_out, field_points};
+use stdgen::nn::config::ModelConfig;
+use stdgen::nn::model::{Model, Planes};
+use stdgen::nn::reference::{Branch, Trace};
+use stdgen::nn::weights::Weights;
+use stdgen::Error;
+use support::gpu::{with_gpu, Rng};
+use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
+use support::{golden_path, Golden};
+
+const CASE: &str = "slrm_tiny/case.safetensors";
+/// Relative L2 error allowed per tensor, as for the CPU graph.
+const REL_TOL: f64 = 1e-4;
+
+fn tiny_config() -> ModelConfig {
+    ModelConfig::from_config_file(Path::new(&golden_path("slrm_tiny/config.json"))).unwrap()
+}
+
+fn tiny_weights() -> Weights {
+    Weights::open_with_config(
+        Path::new(&golden_path("slrm_tiny/weights.safetensors")),
+        tiny_config(),
+    )
+    .unwrap()
+}
+
+/// `||a - b||_2 / ||b||_2` in f64, NaN/inf in `a` failing.
+fn rel_err(name: &str, a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len(), "{name}: length");
+    assert!(a.iter().all(|v| v.is_finite()), "{name}: non-finite value");
+    let (mut num, mut den) = (0f64, 0f64);
+    for (&x, &y) in a.iter().zip(b) {
+        num += (f64::from(x) - f64::from(y)).powi(2);
+        den += f64::from(y).powi(2);
+    }
+    (num / den.max(1e-300)).sqrt()
+}
+
+fn check(name: &str, got: &[f32], want: &[f32]) -> f64 {
+    let e = rel_err(name, got, want);
+    println!("{name:32} rel err {e:.3e}");
+    assert!(e <= REL_TOL, "{name}: rel err {e:.3e} over {REL_TOL}");
+    e
+}
+
+fn forward_names(cfg: &ModelConfig) -> Vec<String> {
+    let mut n: Vec<String> = [
+        "enc_pixel_values",
+        "enc_patch_proj",
+        "enc_pos_embed_interp",
+        "enc_embeddings",
+        "enc_camera_embeddings",
+        "enc_adaln_input",
+    ]
+    .map(String::from)
+    .to_vec();
+    for i in 0..cfg.vit_layers {
+        n.push(format!("enc_layer{i}_adaln"));
+        n.push(format!("enc_layer{i}_out"));
+    }
+    n.push("enc_last_hidden_state".into());
+    n.push("tr_image_feats".into());
+    for s in ["norm1", "cross_attn", "norm2", "self_attn", "norm3", "mlp"] {
+        n.push(format!("tr_layer0_{s}"));
+    }
+    for i in 0..cfg.transformer_layers {
+        n.push(format!("tr_layer{i}_out"));
+    }
+    for s in ["tr_norm_out", "tr_deconv_out", "planes"] {
+        n.push(s.into());
+    }
+    n
+}
+
+fn grid() -> GridSpec {
+    GridSpec::stdgen([8, 8, 12])
+}
+
+fn forward(model: &Model, g: &Golden, trace: Option<&mut Trace>) -> Planes {
+    model
+        .forward(
+            &g.f32("images"),
+            &g.f32("cameras"),
+            Branch::Main,
+            trace,
+            &mut |_| true,
+        )
+        .unwrap()
+}
+
+#[test]
+fn gpu_forward_intermediates_match_golden() {
+    with_gpu(|gpu| {
+        let g = Golden::open(CASE);
+        let cfg = tiny_config();
+        let model = Model::load(gpu, &tiny_weights(), None).unwrap();
+        let mut trace = Trace::default();
+        let t0 = std::time::Instant::now();
+        let planes = forward(&model, &g, Some(&mut trace));
+        println!(
+            "forward with trace: {:.1} ms",
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+        let t0 = std::time::Instant::now();
+        let again = forward(&model, &g, None);
+        println!("forward: {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
+        let mut worst = 0f64;
+        for name in forward_names(&cfg) {
+            let t = trace
+                .get(&name)
+                .unwrap_or_else(|| panic!("{name}: not recorded"));
+            assert_eq!(t.shape, g.shape(&name), "{name}: shape");
+            worst = worst.max(check(&name, &t.data, &g.f32(&name)));
+        }
+        println!("worst: {worst:.3e}");
+        assert_eq!(planes.download().unwrap(), again.download().unwrap());
+    });
+}
+
+#[test]
+fn gpu_forward_cancels_and_refuses_bad_inputs() {
+    with_gpu(|gpu| {
+        let g = Golden::open(CASE);
+        let w = tiny_weights();
+        let model = Model::load(gpu, &w, None).unwrap();
+        let (img, cams) = (g.f32("images"), g.f32("cameras"));
+        let mut calls = 0;
+        let r = model.forward(&img, &cams, Branch::Main, None, &mut |_| {
+            calls += 1;
+            calls < 2
+        });
+        assert!(matches!(r, Err(Error::Cancelled)));
+        assert_eq!(calls, 2);
+        let none = &mut |_| true;
+        assert!(model
+            .forward(&img[1..], &cams, Branch::Main, None, none)
+            .is_err());
+        assert!(model
+            .forward(&img, &cams[1..], Branch::Main, None, none)
+            .is_err());
+        assert!(model
+            .forward(&img, &cams, Branch::Adapter, None, none)
+            .is_err());
+        // The main file's own LoRA as the adapter reproduces the main branch.
+        let both = Model::load(gpu, &w, Some(&w)).unwrap();
+        assert!(both.has_adapter() && !model.has_adapter());
+        let a = both.forward(&img, &cams, Branch::Main, None, none).unwrap();
+        let b = both
+            .forward(&img, &cams, Branch::Adapter, None, none)
+            .unwrap();
+        assert_eq!(a.download().unwrap(), b.download().unwrap());
+    });
+}
+
+/// Samples of `points` from the field's device path.
+fn gpu_samples(gpu: &Gpu, field: &dyn Field, points: &[[f32; 3]]) -> Vec<FieldSample> {
+    let p4: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 1.0]).collect();
+    let pb = gpu.buffer_from("test points", &p4).unwrap();
+    let sb = gpu
+        .buffer("test samples", (points.len() * 48) as u64)
+        .unwrap();
+    let dev = field.device(gpu).unwrap();
+    let mut rec = gpu.record("test field points");
+    dev.record_points(&mut rec, pb.all(), sb.all(), points.len() as u32)
+        .unwrap();
+    rec.submit().unwrap();
+    sb.read(0, points.len()).unwrap()
+}
+
+fn gpu_weights(gpu: &Gpu, field: &dyn Field, spec: &GridSpec, cubes: &[u32]) -> Vec<f32> {
+    let cb = gpu.buffer_from("test cubes", cubes).unwrap();
+    let wb = gpu
+        .buffer("test weights", (cubes.len() * 84) as u64)
+        .unwrap();
+    let dev = field.device(gpu).unwrap();
+    let mut rec = gpu.record("test cube weights");
+    dev.record_cube_weights(&mut rec, spec, cb.all(), &wb, cubes.len() as u32)
+        .unwrap();
+    rec.submit().unwrap();
+    wb.read(0, cubes.len() * N_CUBE_WEIGHTS).unwrap()
+}
+
+#[test]
+fn gpu_field_matches_golden_at_points_and_grid() {
+    with_gpu(|gpu| {
+        let g = Golden::open(CASE);
+        let cfg = tiny_config();
+        let model = Model::load(gpu, &tiny_weights(), None).unwrap();
+        // On the golden planes, so the decoder's error is not the transformer's.
+        let planes = Planes::from_host(
+            gpu,
+            &g.f32("planes"),
+            cfg.triplane_dim,
+            cfg.triplane_high_res,
+        )
+        .unwrap();
+        let field = model.field(planes).unwrap();
+        let s = gpu_samples(gpu, &field, &g.rows::<3>("points"));
+        check(
+            "points_sdf",
+            &s.iter().map(|s| s.sdf).collect::<Vec<_>>(),
+            &g.f32("points_sdf"),
+        );
+        let rgb: Vec<f32> = s.iter().flat_map(|s| s.rgb).collect();
+        check("points_rgb", &rgb, &g.f32("points_rgb"));
+        let dfm: Vec<f32> = s.iter().flat_map(|s| s.deformation).collect();
+        check("points_deformation", &dfm, &g.f32("points_deformation"));
+        let sem: Vec<f32> = s.iter().flat_map(|s| s.semantics).collect();
+        check("points_semantic", &sem, &g.f32("points_semantic"));
+        assert!(s.iter().all(|s| s.pad == 0.0));
+
+        let spec = grid();
+        let s = gpu_samples(gpu, &field, &g.rows::<3>("grid_verts"));
+        check(
+            "grid_sdf_raw",
+            &s.iter().map(|s| s.sdf).collect::<Vec<_>>(),
+            &g.f32("grid_sdf_raw"),
+        );
+        let sem: Vec<f32> = s.iter().flat_map(|s| s.semantics).collect();
+        check("grid_semantics", &sem, &g.f32("grid_semantics"));
+        let dfm: Vec<f32> = s.iter().flat_map(|s| s.deformation).collect();
+        check("grid_deformation", &dfm, &g.f32("grid_deformation"));
+        let mut cubes: Vec<u32> = (0..spec.n_cubes() as u32).collect();
+        let w = gpu_weights(gpu, &field, &spec, &cubes);
+        check("grid_weight", &w, &g.f32("grid_weight"));
+        // Ids past the grid get zeros, as on the CPU; the others do not depend on their neighbours.
+        cubes.reverse();
+        cubes.insert(5, u32::MAX);
+        let w = gpu_weights(gpu, &field, &spec, &cubes);
+        let mut cpu_w = vec![[0f32; N_CUBE_WEIGHTS]; cubes.len()];
+        field.cube_weights_cpu(&spec, &cubes, &mut cpu_w);
+        assert!(w[5 * 21..6 * 21].iter().all(|&v| v == 0.0));
+        let cpu_flat: Vec<f32> = cpu_w.iter().flatten().copied().collect();
+        check("cube weights GPU vs CPU", &w, &cpu_flat);
+    });
+}
+
+#[test]
+fn gpu_meshes_from_images_match_golden_every_level() {
+    with_gpu(|gpu| {
+        let g = Golden::open(CASE);
+        let model = Model::load(gpu, &tiny_weights(), None).unwrap();
+        let planes = forward(&model, &g, None);
+        let field = model.field(planes).unwrap();
+        let mut o = ExtractOptions::new(grid());
+        o.layers = Layer::ALL.to_vec();
+        o.coarse_to_fine = false;
+        o.reference_empty_fix = true;
+        let t0 = std::time::Instant::now();
+        let ex = extract(gpu, &field, &o, &mut |_, _| true).unwrap();
+        println!("extract: {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
+        for (l, out) in ex.layers.iter().enumerate() {
+            let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
+            let faces: Vec<[u32; 3]> = out
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect();
+            let c = compare_meshes(&out.mesh.positions, &faces, &gv, &gf);
+            println!(
+                "level {l}: {} vertices, {} faces",
+                out.mesh.positions.len(),
+                faces.len()
+            );
+            assert_matches(&format!("gpu end to end level {l}"), &c);
+        }
+    });
+}
+
+// decoder_out: exp/tanh/division differ from the host's libm by a few ulp; bound 2e-6 absolute (outputs
+// are O(1)).
+const DECODER_OUT_BOUND: f32 = 2e-6;
+
+#[test]
+fn decoder_out_matches_cpu_reference_odd_sizes() {
+    with_gpu(|gpu| {
+        let mut rng = Rng(0x5eed);
+        for n in [1usize, 13, 63, 65, 127, 1000] {
+            let base = 3usize;
+            let heads: Vec<f32> = (0..n * 11)
+                .map(|i| {
+                    // Large logits exercise the overflow-free tanh and the softmax max-subtraction.
+                    if i % 17 == 0 {
+                        rng.uniform(-80.0, 80.0)
+                    } else {
+                        rng.uniform(-4.0, 4.0)
+                    }
+                })
+                .collect();
+            let hb = gpu.buffer_from("heads", &heads).unwrap();
+            let total = n + base + 2;
+            let sb = gpu.buffer("samples", (total * 48) as u64).unwrap();
+            let guard = vec![
+                FieldSample {
+                    sdf: 7.0,
+                    ..Default::default()
+                };
+                total
+            ];
+            sb.write(0, &guard).unwrap();
+            let mut rec = gpu.record("decoder_out test");
+            decoder_out::record_samples(&mut rec, &hb, sb.all(), base as u32, n as u32, 0.02)
+                .unwrap();
+            rec.submit().unwrap();
+            let got: Vec<FieldSample> = sb.read(0, total).unwrap();
+            let mut want = guard.clone();
+            cpu::decoder_out::samples(&heads, base, 0.02, &mut want);
+            let flat = |s: &[FieldSample]| -> Vec<f32> { bytemuck::cast_slice(s).to_vec() };
+            let (g, w) = (flat(&got), flat(&want));
+            let err = g
+                .iter()
+                .zip(&w)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            println!("decoder_out samples n {n}: max abs err {err:.2e}");
+            assert!(g.iter().all(|v| v.is_finite()), "n {n}: non-finite");
+            assert!(err <= DECODER_OUT_BOUND, "n {n}: {err}");
+
+            let raw: Vec<f32> = (0..n * 21).map(|_| rng.uniform(-3.0, 3.0)).collect();
+            let cubes: Vec<u32> = (0..total)
+                .map(|i| if i % 7 == 3 { 999 } else { i as u32 })
+                .collect();
+            let rb = gpu.buffer_from("raw", &raw).unwrap();
+            let cb = gpu.buffer_from("cubes", &cubes).unwrap();
+            let wb = gpu.buffer_from("weights", &vec![5f32; total * 21]).unwrap();
+            let mut rec = gpu.record("decoder_out weights test");
+            decoder_out::record_weights(&mut rec, &rb, cb.all(), &wb, base as u32, n as u32, 500)
+                .unwrap();
+            rec.submit().unwrap();
+            let got: Vec<f32> = wb.read(0, total * 21).unwrap();
+            let mut want = vec![[5f32; 21]; total];
+            cpu::decoder_out::weights(&raw, &cubes, base, 500, &mut want);
+            let want: Vec<f32> = want.iter().flatten().copied().collect();
+            assert_eq!(
+                got, want,
+                "decoder_out weights n {n} (exact: one f32 product)"
+            );
+        }
+    });
+}
+
+#[test]
+fn field_points_match_cpu_reference_odd_sizes() {
+    with_gpu(|gpu| {
+        let mut rng = Rng(0xc0be);
+        let spec = GridSpec::stdgen([7, 7, 11]);
+        let axes = gpu.buffer_from("axes", &axis_table(&spec)).unwrap();
+        for n in [1usize, 13, 255, 257, 1000] {
+            let base = 2usize;
+            let pts: Vec<[f32; 4]> = (0..n + base)
+                .map(|_| {
+                    [
+                        rng.uniform(-2.0, 2.0),
+                        rng.uniform(-2.0, 2.0),
+                        rng.uniform(-2.0, 2.0),
+                        9.0,
+                    ]
+                })
+                .collect();
+            let pb = gpu.buffer_from("points", &pts).unwrap();
+            let out = gpu.buffer_from("xyz", &vec![7f32; n * 3 + 4]).unwrap();
+            let mut rec = gpu.record("field_points pack test");
+            field_points::record_pack(&mut rec, pb.all(), &out, base as u32, n as u32).unwrap();
+            rec.submit().unwrap();
+            let got: Vec<f32> = out.read(0, n * 3 + 4).unwrap();
+            let mut want = cpu::field_points::pack(&pts, base, n);
+            want.extend([7.0; 4]);
+            assert_eq!(got, want, "pack n {n} (exact copy, guard words kept)");
+
+            let cubes: Vec<u32> = (0..n + base)
+                .map(|i| {
+                    if i % 11 == 4 {
+                        u32::MAX
+                    } else {
+                        (rng.next_u64() % spec.n_cubes()) as u32
+                    }
+                })
+                .collect();
+            let cb = gpu.buffer_from("cubes", &cubes).unwrap();
+            let out = gpu.buffer_from("corners", &vec![7f32; n * 24 + 4]).unwrap();
+            let mut rec = gpu.record("field_points corners test");
+            field_points::record_cube_corners(
+                &mut rec,
+                &spec,
+                cb.all(),
+                &axes,
+                &out,
+                base as u32,
+                n as u32,
+            )
+            .unwrap();
+            rec.submit().unwrap();
+            let got: Vec<f32> = out.read(0, n * 24 + 4).unwrap();
+            let mut want = cpu::field_points::cube_corners(&spec, &cubes, base, n);
+            want.extend([7.0; 4]);
+            assert_eq!(got, want, "cube_corners n {n} (exact: table lookups)");
+        }
+    });
+}
