@@ -13,6 +13,7 @@ pub mod conv_transpose;
 pub mod decoder_out;
 #[allow(clippy::needless_range_loop)]
 pub mod field_points;
+#[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
 pub mod lattice;
 pub mod layer_sdf;
