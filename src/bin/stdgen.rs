@@ -257,13 +257,27 @@ fn bench_nn(device: Option<String>) -> Result<()> {
     // STDGEN_BENCH_SCALE=full for those; the default divides the row counts by 8 so lavapipe finishes.
     let full = std::env::var("STDGEN_BENCH_SCALE").is_ok_and(|v| v == "full");
     let rows = |m: usize| if full { m } else { m.div_ceil(8) };
-    for (name, m, k, n) in [("vit mlp up", rows(2406), 768, 3072), ("transformer mlp up", rows(3072), 1024, 4096)] {
+    for (name, m, k, n) in [
+        ("vit mlp up", rows(2406), 768, 3072),
+        ("transformer mlp up", rows(3072), 1024, 4096),
+    ] {
         let (s, gflops) = matmul::bench_matmul(&gpu, m, k, n, 2)?;
         println!("matmul {name:<20} {m}x{k}x{n}: {s:.3} s, {gflops:.2} GFLOP/s");
     }
-    let s = AttnShape { batch: 1, heads: 16, lq: rows(3072), lk: 2406, head_dim: 64, q_stride: 1024, kv_stride: 1024 };
+    let s = AttnShape {
+        batch: 1,
+        heads: 16,
+        lq: rows(3072),
+        lk: 2406,
+        head_dim: 64,
+        q_stride: 1024,
+        kv_stride: 1024,
+    };
     let (t, gflops) = attention::bench_attention(&gpu, &s, 1)?;
-    println!("attention cross 16 heads {}x{} dh 64: {t:.3} s, {gflops:.2} GFLOP/s", s.lq, s.lk);
+    println!(
+        "attention cross 16 heads {}x{} dh 64: {t:.3} s, {gflops:.2} GFLOP/s",
+        s.lq, s.lk
+    );
     Ok(())
 }
 

@@ -9,6 +9,8 @@ pub mod attention;
 #[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
 pub mod conv_transpose;
+pub mod decoder_out;
+pub mod field_points;
 #[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
 pub mod lattice;
