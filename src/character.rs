@@ -203,6 +203,106 @@ pub fn generate(
     })
 }
 
+/// Loads S-LRM weights (safetensors written by `stdgen convert`) and, optionally, the StdGEN++ face adapter
+/// (a safetensors holding LoRA tensors only; it gets its own merged copy of the transformer weights).
+pub fn load_model(gpu: &Gpu, path: &Path, face: Option<&Path>) -> Result<crate::nn::model::Model> {
+    let weights = crate::nn::weights::Weights::open(path)?;
+    weights.check_layout(weights.config())?;
+    let adapter = match face {
+        None => None,
+        // An adapter file written without metadata borrows the base model's configuration.
+        Some(f) => Some(match crate::nn::weights::Weights::open(f) {
+            Ok(w) => w,
+            Err(Error::Format(_)) | Err(Error::WeightMismatch(_)) => {
+                crate::nn::weights::Weights::open_with_config(f, weights.config().clone())?
+            }
+            Err(e) => return Err(e),
+        }),
+    };
+    crate::nn::model::Model::load(gpu, &weights, adapter.as_ref())
+}
+
+/// Reads six input views (PNG/JPEG) and prepares them for `model`: composited on white, resized to the
+/// model's input size like the reference (antialiased bicubic), clamped to [0, 1]; `[6, 3, S, S]`.
+pub fn read_views(paths: &[std::path::PathBuf], size: usize) -> Result<Vec<f32>> {
+    if paths.len() != crate::nn::cameras::N_VIEWS {
+        return Err(Error::invalid(format!(
+            "{} input views given; the model takes exactly {} (azimuth 0, 45, 90, 180, 270, 315)",
+            paths.len(),
+            crate::nn::cameras::N_VIEWS
+        )));
+    }
+    let mut out = Vec::with_capacity(paths.len() * 3 * size * size);
+    for p in paths {
+        out.extend(crate::nn::image::input_view_from_file(p, size)?);
+    }
+    Ok(out)
+}
+
+/// The six views of a folder: files whose names start with the view index 0-5 (e.g. `0.png` ... `5.png`).
+pub fn views_in_dir(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut found: Vec<Option<std::path::PathBuf>> = vec![None; crate::nn::cameras::N_VIEWS];
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir.display(), e))?;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let stem = name.split('.').next().unwrap_or("");
+        if let Ok(i) = stem
+            .trim_start_matches(|c: char| !c.is_ascii_digit())
+            .parse::<usize>()
+        {
+            if i < found.len() && found[i].is_none() {
+                found[i] = Some(e.path());
+            }
+        }
+    }
+    found
+        .into_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            p.ok_or_else(|| {
+                Error::invalid(format!(
+                    "{}: no image for view {i} (expected {i}.png or {i}.jpg)",
+                    dir.display()
+                ))
+            })
+        })
+        .collect()
+}
+
+/// Generates a layered character from six prepared views (`[6, 3, S, S]` in [0, 1], the order of the
+/// built-in StdGEN cameras) with `model`: the network, then the layered extraction of its triplane field.
+pub fn generate_from_views(
+    gpu: &Gpu,
+    model: &crate::nn::model::Model,
+    views: &[f32],
+    opts: &GenerateOptions,
+    progress: Progress<'_>,
+) -> Result<Character> {
+    opts.validate()?;
+    let cameras = crate::nn::cameras::input_cameras_flat();
+    let t0 = std::time::Instant::now();
+    let planes = model.forward(
+        views,
+        &cameras,
+        crate::nn::reference::Branch::Main,
+        None,
+        &mut |f| progress(pipeline::Stage::Network, f),
+    )?;
+    let network_s = t0.elapsed().as_secs_f64();
+    let field = model.field(planes)?;
+    let mut c = generate(gpu, &field, opts, progress)?;
+    // The network's submissions are not timestamped per stage yet: its GPU time is reported as unknown (NaN).
+    c.stats.stages.insert(
+        0,
+        pipeline::StageTime {
+            name: "network",
+            wall_s: network_s,
+            gpu_s: f64::NAN,
+        },
+    );
+    Ok(c)
+}
+
 /// Generates the built-in analytic reference character (no model needed).
 pub fn generate_reference(
     gpu: &Gpu,

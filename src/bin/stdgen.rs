@@ -42,6 +42,15 @@ enum Command {
         /// Device-memory budget in MiB.
         #[arg(long, default_value_t = 4096)]
         budget_mib: u64,
+        /// S-LRM weights (safetensors from `stdgen convert`); without it the reference character is used.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// StdGEN++ face adapter weights (LoRA tensors only), loaded into their own transformer copy.
+        #[arg(long)]
+        face_model: Option<PathBuf>,
+        /// The six input views: one folder holding 0.png ... 5.png, or six image paths in camera order.
+        #[arg(long, num_args = 1..)]
+        views: Vec<PathBuf>,
     },
     /// Convert a PyTorch checkpoint (.pth state_dict) to stdgen's safetensors weights, checking every tensor
     /// against the model layout. No Python needed.
@@ -107,7 +116,12 @@ fn mib(b: u64) -> f64 {
 fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
     eprintln!("stage        wall [s]   gpu [s]");
     for s in &stats.stages {
-        eprintln!("{:<12} {:>8.3}  {:>8.3}", s.name, s.wall_s, s.gpu_s);
+        let gpu = if s.gpu_s.is_nan() {
+            "     n/a".to_string()
+        } else {
+            format!("{:>8.3}", s.gpu_s)
+        };
+        eprintln!("{:<12} {:>8.3}  {gpu}", s.name, s.wall_s);
     }
     eprintln!("total wall   {wall:>8.3} s");
     eprintln!(
@@ -123,6 +137,13 @@ fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
     );
 }
 
+/// The model inputs of `generate`.
+struct Inputs {
+    model: Option<PathBuf>,
+    face_model: Option<PathBuf>,
+    views: Vec<PathBuf>,
+}
+
 fn generate(
     out: PathBuf,
     grid: String,
@@ -130,6 +151,7 @@ fn generate(
     layers: String,
     device: Option<String>,
     budget_mib: u64,
+    inputs: Inputs,
 ) -> Result<()> {
     let opts = GenerateOptions {
         grid: character::parse_grid(&grid)?,
@@ -140,7 +162,22 @@ fn generate(
             .ok_or_else(|| Error::invalid(format!("--budget-mib {budget_mib} is too large")))?,
     };
     opts.validate()?;
-    eprintln!("no --model given: generating the built-in analytic reference character");
+    let view_paths = match inputs.views.as_slice() {
+        [] => vec![],
+        [dir] if dir.is_dir() => character::views_in_dir(dir)?,
+        paths => paths.to_vec(),
+    };
+    if inputs.model.is_none() && (!view_paths.is_empty() || inputs.face_model.is_some()) {
+        return Err(Error::invalid("--views and --face-model need --model"));
+    }
+    if inputs.model.is_some() && view_paths.is_empty() {
+        return Err(Error::invalid(
+            "--model needs --views (a folder with 0.png ... 5.png, or six images)",
+        ));
+    }
+    if inputs.model.is_none() {
+        eprintln!("no --model given: generating the built-in analytic reference character");
+    }
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
     let mut last = (0u32, -1.0f32);
@@ -152,7 +189,19 @@ fn generate(
         }
         true
     };
-    let c = character::generate_reference(&gpu, &opts, &mut progress)?;
+    let c = match &inputs.model {
+        None => character::generate_reference(&gpu, &opts, &mut progress)?,
+        Some(m) => {
+            let model = character::load_model(&gpu, m, inputs.face_model.as_deref())?;
+            eprintln!(
+                "loaded {} ({:.1} MiB of weights on the device)",
+                m.display(),
+                mib(model.weight_bytes())
+            );
+            let views = character::read_views(&view_paths, model.config().input_image_size)?;
+            character::generate_from_views(&gpu, &model, &views, &opts, &mut progress)?
+        }
+    };
     // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
     gpu.check_validation()?;
     c.save_glb(&out)?;
@@ -355,7 +404,22 @@ fn main() -> ExitCode {
             layers,
             device,
             budget_mib,
-        } => generate(out, grid, dense, layers, device, budget_mib),
+            model,
+            face_model,
+            views,
+        } => generate(
+            out,
+            grid,
+            dense,
+            layers,
+            device,
+            budget_mib,
+            Inputs {
+                model,
+                face_model,
+                views,
+            },
+        ),
         Command::Convert {
             input,
             output,

@@ -64,6 +64,8 @@ pub enum Stage {
     Extract = 3,
     /// Vertex colours.
     Colors = 4,
+    /// The reconstruction network (encoder + transformer), before extraction.
+    Network = 5,
 }
 
 /// Per-stage wall and GPU time.

@@ -1,0 +1,128 @@
+//! A newcomer's path through the public Rust API: convert the reference checkpoint, load it, run the model
+//! on the golden case's float pixels and get the original's meshes (output frame = the reference's
+//! `vertices[:, [1,2,0]]`). Also the CLI path from PNG views.
+
+mod support;
+
+use std::path::PathBuf;
+use stdgen::character::{generate_from_views, load_model, GenerateOptions};
+use stdgen::extract::Layer;
+use stdgen::nn::config::ModelConfig;
+use stdgen::nn::convert::{convert, ConvertOptions};
+use support::gpu::with_gpu;
+use support::meshcmp::{assert_matches, compare_meshes};
+use support::{golden_path, Golden};
+
+fn converted(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("stdgen-e2e-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("tiny.safetensors");
+    let cfg = ModelConfig::from_config_file(golden_path("slrm_tiny/config.json").as_ref()).unwrap();
+    convert(
+        golden_path("slrm_tiny/weights.pth").as_ref(),
+        &out,
+        &ConvertOptions {
+            config: Some(cfg),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    out
+}
+
+#[test]
+fn converted_checkpoint_reproduces_the_golden_meshes() {
+    with_gpu(|gpu| {
+        let g = Golden::open("slrm_tiny/case.safetensors");
+        let model = load_model(gpu, &converted("api"), None).unwrap();
+        let images = g.f32("images");
+        let opts = GenerateOptions {
+            grid: [8, 8, 12],
+            layers: Layer::ALL.to_vec(),
+            coarse_to_fine: false,
+            ..Default::default()
+        };
+        let c = generate_from_views(gpu, &model, &images, &opts, &mut |_, _| true).unwrap();
+        for l in &c.layers {
+            let lv = l.layer.level();
+            let gv = g.rows::<3>(&format!("flexi_level{lv}_mesh_vertices_yzx"));
+            let gf: Vec<[u32; 3]> = g
+                .i64(&format!("flexi_level{lv}_mesh_faces"))
+                .chunks_exact(3)
+                .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
+                .collect();
+            let faces: Vec<[u32; 3]> = l
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|t| [t[0], t[1], t[2]])
+                .collect();
+            assert_matches(
+                &format!("level {lv}"),
+                &compare_meshes(&l.mesh.positions, &faces, &gv, &gf),
+            );
+        }
+    });
+}
+
+#[test]
+fn cli_generates_from_png_views_and_refuses_bad_view_sets() {
+    let weights = converted("cli");
+    let dir = weights.parent().unwrap().join("views");
+    std::fs::create_dir_all(&dir).unwrap();
+    let g = Golden::open("slrm_tiny/case.safetensors");
+    let images = g.f32("images");
+    let s = 64usize;
+    for v in 0..6 {
+        let mut img = image::RgbImage::new(s as u32, s as u32);
+        for y in 0..s {
+            for x in 0..s {
+                let px = |c: usize| (images[((v * 3 + c) * s + y) * s + x] * 255.0).round() as u8;
+                img.put_pixel(x as u32, y as u32, image::Rgb([px(0), px(1), px(2)]));
+            }
+        }
+        img.save(dir.join(format!("{v}.png"))).unwrap();
+    }
+    let out = dir.join("character.glb");
+    let bin = env!("CARGO_BIN_EXE_stdgen");
+    let r = std::process::Command::new(bin)
+        .args([
+            "generate",
+            "--grid",
+            "16x16x24",
+            "--layers",
+            "body,cloth,hair,whole",
+            "--model",
+        ])
+        .arg(&weights)
+        .arg("--views")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("network"),
+        "per-stage times include the network:\n{err}"
+    );
+    assert_eq!(&std::fs::read(&out).unwrap()[..4], b"glTF");
+
+    // Five views: a named error and no file.
+    std::fs::remove_file(dir.join("5.png")).unwrap();
+    let out2 = dir.join("refused.glb");
+    let r = std::process::Command::new(bin)
+        .args(["generate", "--grid", "16x16x24", "--model"])
+        .arg(&weights)
+        .arg("--views")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("no image for view 5"), "{err}");
+    assert!(!out2.exists());
+}
