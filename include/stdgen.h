@@ -77,8 +77,17 @@
 // Details.
 #define STDGEN_LOG_DEBUG 4
 
+// `stdgen_image.format`: 4 bytes per pixel, R, G, B, A (straight alpha; composited on white).
+#define STDGEN_PIXEL_RGBA8 1
+
+// `stdgen_image.format`: 3 bytes per pixel, R, G, B.
+#define STDGEN_PIXEL_RGB8 2
+
 // A Vulkan device and everything created on it. Opaque.
 typedef struct stdgen_context stdgen_context;
+
+// Loaded S-LRM weights on a context's device. Opaque.
+typedef struct stdgen_model stdgen_model;
 
 // A generated layered character. Opaque; used by one thread at a time.
 typedef struct stdgen_result stdgen_result;
@@ -123,7 +132,8 @@ typedef struct {
     char name[256];
 } stdgen_device_info;
 
-// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours) and
+// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours,
+// 5 network) and
 // the fraction done in [0, 1]. Return non-zero to cancel: the call then returns `STDGEN_STATUS_CANCELLED`.
 // Called on the thread that made the call, between GPU submissions.
 typedef int32_t (*stdgen_progress_fn)(void *user_data, uint32_t stage, float fraction);
@@ -150,6 +160,31 @@ typedef struct {
     // Passed to `progress`.
     void *progress_user_data;
 } stdgen_generate_desc;
+
+// How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
+typedef struct {
+    // `sizeof(stdgen_model_desc)`.
+    uint32_t struct_size;
+    // UTF-8 path of the weights (safetensors written by `stdgen convert`).
+    const char *path;
+    // Optional UTF-8 path of the StdGEN++ face adapter (LoRA tensors only), or NULL.
+    const char *face_path;
+} stdgen_model_desc;
+
+// One input view in host memory. Any size: views are composited on white and resized to the model's input
+// size the way the reference does.
+typedef struct {
+    // Top-left pixel first.
+    const uint8_t *pixels;
+    // Width in pixels.
+    uint32_t width;
+    // Height in pixels.
+    uint32_t height;
+    // Bytes between the starts of two rows (>= width * bytes per pixel).
+    uint32_t row_stride;
+    // `STDGEN_PIXEL_*`.
+    uint32_t format;
+} stdgen_image;
 
 // A borrowed view of one layer, valid until its result is destroyed. Arrays are tightly packed:
 // `positions` and `normals` hold 3 floats per vertex, `colors` 4 (RGBA in [0,1]), `indices` 3 per
@@ -280,6 +315,27 @@ stdgen_status stdgen_device_list(stdgen_device_info *out, uint32_t capacity, uin
 stdgen_status stdgen_generate_reference(const stdgen_context *ctx,
                                         const stdgen_generate_desc *desc,
                                         stdgen_result **out);
+
+// Loads a model onto `ctx`'s device (LoRA merged at load). Writes `*out` only on success; every missing,
+// unexpected or mis-shaped tensor is reported by name (`STDGEN_STATUS_WEIGHT_MISMATCH`).
+//
+// Thread-safe. The model may be shared between threads and used by several generations at once.
+stdgen_status stdgen_model_load(const stdgen_context *ctx, const stdgen_model_desc *desc, stdgen_model **out);
+
+// Destroys a model; NULL does nothing. No generation may be using it.
+void stdgen_model_destroy(stdgen_model *model);
+
+// Generates a layered character from six views (`views[0..6]`, in the order of the StdGEN cameras:
+// azimuth 0 = front, 45, 90, 180, 270, 315) with `model`. `desc` as for `stdgen_generate_reference`; its
+// progress callback also reports the network as stage 5. Writes `*out` only on success.
+//
+// Thread-safe: one context and one model may serve several threads at once.
+stdgen_status stdgen_generate_from_images(const stdgen_context *ctx,
+                                          const stdgen_model *model,
+                                          const stdgen_image *views,
+                                          uint32_t view_count,
+                                          const stdgen_generate_desc *desc,
+                                          stdgen_result **out);
 
 // Number of layers in `result` (written to `*count`).
 //

@@ -107,8 +107,24 @@ fn c_smoke_test_under_address_sanitizer() {
         String::from_utf8_lossy(&out.stderr)
     );
     let glb = tmp.join("smoke.glb");
+    // The model part of the smoke test runs on the converted reference checkpoint.
+    let weights = tmp.join("tiny.safetensors");
+    let golden = format!("{root}/../shared/golden/slrm_tiny");
+    let cfg =
+        stdgen::nn::config::ModelConfig::from_config_file(format!("{golden}/config.json").as_ref())
+            .unwrap();
+    stdgen::nn::convert::convert(
+        format!("{golden}/weights.pth").as_ref(),
+        &weights,
+        &stdgen::nn::convert::ConvertOptions {
+            config: Some(cfg),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let run = Command::new(&exe)
         .arg(&glb)
+        .arg(&weights)
         // The Vulkan loader and Mesa keep process-lifetime allocations that LeakSanitizer would report;
         // our own handles are checked by the validation layer's object tracking instead.
         .env("ASAN_OPTIONS", "detect_leaks=0:abort_on_error=1")

@@ -8,8 +8,10 @@
 #![allow(non_camel_case_types)]
 #![allow(clippy::missing_safety_doc)]
 
+mod model;
 mod result;
 
+pub use model::*;
 pub use result::*;
 
 use crate::character::{self, GenerateOptions};
@@ -418,7 +420,8 @@ pub unsafe extern "C" fn stdgen_device_list(
     })
 }
 
-/// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours) and
+/// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours,
+/// 5 network) and
 /// the fraction done in [0, 1]. Return non-zero to cancel: the call then returns `STDGEN_STATUS_CANCELLED`.
 /// Called on the thread that made the call, between GPU submissions.
 pub type stdgen_progress_fn =

@@ -40,6 +40,84 @@ static stdgen_generate_desc small_desc(void) {
     return d;
 }
 
+static int cancel_in_network(void *user, uint32_t stage, float fraction) {
+    (void)user;
+    (void)fraction;
+    return stage == 5;
+}
+
+/* The model path: load errors, view validation, generation from host pixels, cancellation. */
+static void model_checks(stdgen_context *ctx, const char *weights, const char *not_weights) {
+    stdgen_model *m = NULL;
+    stdgen_model_desc md;
+    memset(&md, 0, sizeof md);
+    md.struct_size = sizeof md;
+    CHECK(stdgen_model_load(ctx, &md, &m) == STDGEN_STATUS_NULL_POINTER && m == NULL, "NULL model path");
+    md.path = "/nonexistent/model.safetensors";
+    CHECK(stdgen_model_load(ctx, &md, &m) == STDGEN_STATUS_IO && m == NULL, "missing model file");
+    CHECK(strstr(stdgen_last_error_message(), "/nonexistent/model.safetensors") != NULL, "names the path: %s",
+          stdgen_last_error_message());
+    md.path = not_weights;
+    CHECK(stdgen_model_load(ctx, &md, &m) == STDGEN_STATUS_FORMAT && m == NULL, "not a safetensors file");
+    md.path = weights;
+    CHECK(stdgen_model_load(ctx, &md, &m) == STDGEN_STATUS_OK && m != NULL, "model load");
+    if (!m) return;
+
+    /* Six RGBA views of 50x40 pixels with a padded stride: any size is resized to the model's input. */
+    enum { W = 50, H = 40, STRIDE = W * 4 + 8 };
+    static uint8_t pixels[6][H * STRIDE];
+    stdgen_image views[6];
+    for (int v = 0; v < 6; v++) {
+        for (int y = 0; y < H; y++)
+            for (int x = 0; x < W; x++) {
+                uint8_t *p = &pixels[v][y * STRIDE + x * 4];
+                p[0] = (uint8_t)(x * 5 + v * 20);
+                p[1] = (uint8_t)(y * 6);
+                p[2] = (uint8_t)(128 + v);
+                p[3] = (uint8_t)((x + y) % 2 ? 255 : 128);
+            }
+        views[v].pixels = pixels[v];
+        views[v].width = W;
+        views[v].height = H;
+        views[v].row_stride = STRIDE;
+        views[v].format = STDGEN_PIXEL_RGBA8;
+    }
+    stdgen_generate_desc d = small_desc();
+    d.grid_x = d.grid_y = 16;
+    d.grid_z = 24;
+    d.layers = STDGEN_LAYER_WHOLE | STDGEN_LAYER_BODY;
+    stdgen_result *r = NULL;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 5, &d, &r) == STDGEN_STATUS_INVALID_ARGUMENT && r == NULL, "5 views");
+    CHECK(stdgen_generate_from_images(ctx, NULL, views, 6, &d, &r) == STDGEN_STATUS_NULL_POINTER, "NULL model");
+    views[2].format = 9;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 6, &d, &r) == STDGEN_STATUS_INVALID_ARGUMENT && r == NULL, "bad format");
+    CHECK(strstr(stdgen_last_error_message(), "views[2].format = 9") != NULL, "names the view: %s",
+          stdgen_last_error_message());
+    views[2].format = STDGEN_PIXEL_RGBA8;
+    views[3].row_stride = 10;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 6, &d, &r) == STDGEN_STATUS_INVALID_ARGUMENT && r == NULL, "bad stride");
+    views[3].row_stride = STRIDE;
+    views[4].width = 0;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 6, &d, &r) == STDGEN_STATUS_INVALID_ARGUMENT && r == NULL, "zero width");
+    views[4].width = W;
+    d.progress = cancel_in_network;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 6, &d, &r) == STDGEN_STATUS_CANCELLED && r == NULL, "cancel in network");
+    d.progress = NULL;
+    CHECK(stdgen_generate_from_images(ctx, m, views, 6, &d, &r) == STDGEN_STATUS_OK && r != NULL, "generate from images");
+    if (r) {
+        uint32_t n = 0;
+        CHECK(stdgen_result_layer_count(r, &n) == STDGEN_STATUS_OK && n == 2, "two layers, got %u", n);
+        stdgen_layer_view v;
+        memset(&v, 0, sizeof v);
+        v.struct_size = sizeof v;
+        CHECK(stdgen_result_layer(r, 0, &v) == STDGEN_STATUS_OK && strcmp(v.name, "whole") == 0, "whole layer");
+        stdgen_result_destroy(r);
+    }
+    stdgen_model_destroy(m);
+    stdgen_model_destroy(NULL);
+}
+
+
 int main(int argc, char **argv) {
     const char *glb_path = argc > 1 ? argv[1] : "smoke.glb";
     CHECK(stdgen_abi_version() == STDGEN_ABI_VERSION, "abi %u", stdgen_abi_version());
@@ -167,6 +245,7 @@ int main(int argc, char **argv) {
         stdgen_result_destroy(r);
     }
     stdgen_result_destroy(NULL);
+    if (argc > 2) model_checks(ctx, argv[2], glb_path);
     stdgen_context_destroy(ctx);
     stdgen_context_destroy(NULL);
     if (failures) {
