@@ -126,3 +126,73 @@ fn cli_generates_from_png_views_and_refuses_bad_view_sets() {
     assert!(err.contains("no image for view 5"), "{err}");
     assert!(!out2.exists());
 }
+
+#[test]
+fn trace_writes_the_reference_names_and_matches_the_golden_run() {
+    let weights = converted("trace");
+    let out = weights.parent().unwrap().join("trace.safetensors");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
+        .args(["trace", "--model"])
+        .arg(&weights)
+        .arg("--input")
+        .arg(golden_path("slrm_tiny/case.safetensors"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let g = Golden::open("slrm_tiny/case.safetensors");
+    let f32s = |name: &str| -> Vec<f32> {
+        let t = st
+            .tensor(name)
+            .unwrap_or_else(|_| panic!("trace lacks {name}"));
+        t.data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    for name in [
+        "enc_last_hidden_state",
+        "enc_layer1_out",
+        "tr_layer1_out",
+        "planes",
+        "points_sdf",
+        "points_semantic",
+        "points_rgb",
+        "points_deformation",
+        "grid_sdf_raw",
+        "grid_semantics",
+        "grid_deformation",
+        "grid_weight",
+        "grid_verts",
+    ] {
+        let (a, b) = (f32s(name), g.f32(name));
+        assert_eq!(a.len(), b.len(), "{name}: length");
+        let num: f64 = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| ((x - y) as f64).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum::<f64>().sqrt();
+        println!("{name}: relative L2 error {:.2e}", num / den);
+        assert!(num / den <= 1e-4, "{name}: relative error {}", num / den);
+    }
+    for l in 0..5 {
+        let v = f32s(&format!("flexi_level{l}_mesh_vertices"));
+        let faces = st.tensor(&format!("flexi_level{l}_mesh_faces")).unwrap();
+        assert_eq!(faces.dtype(), safetensors::Dtype::I64);
+        assert_eq!(
+            v.len() / 3,
+            g.rows::<3>(&format!("flexi_level{l}_mesh_vertices")).len(),
+            "level {l} vertices"
+        );
+        assert_eq!(
+            faces.shape()[0],
+            g.i64(&format!("flexi_level{l}_mesh_faces")).len() / 3,
+            "level {l} faces"
+        );
+    }
+}

@@ -69,6 +69,31 @@ enum Command {
         #[arg(long)]
         merge_lora: bool,
     },
+    /// Run the model on a safetensors input (`images` [1,6,3,S,S], `cameras` [1,6,16], optional `points`
+    /// [1,M,3]) and write the intermediates under the reference run's names (diff against any reference).
+    Trace {
+        /// Weights (safetensors from `stdgen convert`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Face adapter, for `--branch face`.
+        #[arg(long)]
+        face_model: Option<PathBuf>,
+        /// `body` (the main LoRA) or `face` (the adapter).
+        #[arg(long, default_value = "body")]
+        branch: String,
+        /// Input safetensors.
+        #[arg(long)]
+        input: PathBuf,
+        /// Output safetensors.
+        #[arg(long)]
+        out: PathBuf,
+        /// FlexiCubes grid XxYxZ (default: the model's configuration).
+        #[arg(long)]
+        grid: Option<String>,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// List the Vulkan devices and their limits.
     Devices,
     /// Benchmarks (programs that print numbers).
@@ -258,6 +283,56 @@ fn convert(
     Ok(())
 }
 
+fn trace(
+    model: PathBuf,
+    face_model: Option<PathBuf>,
+    branch: String,
+    input: PathBuf,
+    out: PathBuf,
+    grid: Option<String>,
+    device: Option<String>,
+) -> Result<()> {
+    use stdgen::nn::reference::Branch;
+    let branch = match branch.as_str() {
+        "body" => Branch::Main,
+        "face" if face_model.is_some() => Branch::Adapter,
+        "face" => return Err(Error::invalid("--branch face needs --face-model")),
+        other => {
+            return Err(Error::invalid(format!(
+                "unknown branch '{other}' (body or face)"
+            )))
+        }
+    };
+    let gpu = open_gpu(&device)?;
+    let m = character::load_model(&gpu, &model, face_model.as_deref())?;
+    let cfg = m.config();
+    let scale = [
+        cfg.grid_scale_xy as f32,
+        cfg.grid_scale_xy as f32,
+        cfg.grid_scale_z as f32,
+    ];
+    let res = match grid {
+        Some(g) => character::parse_grid(&g)?,
+        None => {
+            let r = |v: usize| {
+                u32::try_from(v).map_err(|_| Error::invalid(format!("model grid {v} too large")))
+            };
+            [r(cfg.grid_res_xy)?, r(cfg.grid_res_xy)?, r(cfg.grid_res_z)?]
+        }
+    };
+    let spec = stdgen::extract::GridSpec { res, scale };
+    let t0 = Instant::now();
+    let names = stdgen::nn::trace::trace(&gpu, &m, &input, &out, spec, branch)?;
+    gpu.check_validation()?;
+    eprintln!(
+        "wrote {} tensors to {} in {:.2} s",
+        names.len(),
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn devices() -> Result<()> {
     let list = Gpu::devices()?;
     if list.is_empty() {
@@ -427,6 +502,15 @@ fn main() -> ExitCode {
             half,
             merge_lora,
         } => convert(input, output, config, half, merge_lora),
+        Command::Trace {
+            model,
+            face_model,
+            branch,
+            input,
+            out,
+            grid,
+            device,
+        } => trace(model, face_model, branch, input, out, grid, device),
         Command::Devices => devices(),
         Command::Bench { what, device } => bench(&what, device),
     };

@@ -11,4 +11,5 @@ pub mod model;
 pub mod pth;
 pub mod reference;
 pub mod tensor;
+pub mod trace;
 pub mod weights;

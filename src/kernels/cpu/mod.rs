@@ -9,7 +9,9 @@ pub mod attention;
 #[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
 pub mod conv_transpose;
+#[allow(clippy::needless_range_loop)]
 pub mod decoder_out;
+#[allow(clippy::needless_range_loop)]
 pub mod field_points;
 #[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
