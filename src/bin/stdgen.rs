@@ -367,10 +367,150 @@ fn bench(what: &str, device: Option<String>) -> Result<()> {
     match what {
         "extract" => bench_extract(device),
         "nn" => bench_nn(device),
+        "model" => bench_model(device),
         other => Err(Error::invalid(format!(
-            "unknown benchmark '{other}' (known: extract, nn)"
+            "unknown benchmark '{other}' (known: extract, nn, model)"
         ))),
     }
+}
+
+/// Random weights of `cfg` written to a temporary safetensors (uniform with the variance of 1/fan_in;
+/// norms 1, biases 0: only speed is measured).
+fn random_weights(cfg: &stdgen::nn::config::ModelConfig, path: &std::path::Path) -> Result<()> {
+    let mut state = 0x5eed_u64;
+    let mut next = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, shape) in cfg.expected_layout() {
+        let n: usize = shape.iter().product();
+        let fan_in = if shape.len() >= 2 {
+            shape[1..].iter().product::<usize>()
+        } else {
+            1
+        };
+        let is_norm = name.contains("norm") || name.contains("layernorm");
+        let data: Vec<f32> = if name.ends_with(".bias") {
+            vec![0.0; n]
+        } else if is_norm && shape.len() == 1 {
+            vec![1.0; n]
+        } else {
+            let a = (3.0 / fan_in as f32).sqrt();
+            (0..n).map(|_| next() * a).collect()
+        };
+        tensors.push((name, shape, bytemuck::cast_slice(&data).to_vec()));
+    }
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, s, b)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+        })
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::internal(format!("random weights: {e}")))?;
+    let mut meta = std::collections::HashMap::new();
+    meta.insert(
+        stdgen::nn::config::METADATA_KEY.to_string(),
+        cfg.to_json_string(),
+    );
+    safetensors::serialize_to_file(views, Some(meta), path)
+        .map_err(|e| Error::io(path.display(), e))
+}
+
+fn bench_model(device: Option<String>) -> Result<()> {
+    use stdgen::nn::config::ModelConfig;
+    // STDGEN_BENCH_CONFIG=<config.json> (the slrm_tiny format) picks a model; without it the released
+    // full-size StdGEN configuration is used, which needs a real GPU (hours on lavapipe).
+    let cfg = match std::env::var("STDGEN_BENCH_CONFIG") {
+        Ok(p) => ModelConfig::from_config_file(std::path::Path::new(&p))?,
+        Err(_) => ModelConfig::stdgen(),
+    };
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    let dir = std::env::temp_dir().join(format!("stdgen-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(dir.display(), e))?;
+    let path = dir.join("random.safetensors");
+    random_weights(&cfg, &path)?;
+    let t0 = Instant::now();
+    let model = character::load_model(&gpu, &path, None)?;
+    println!(
+        "load: {:.2} s, {:.1} MiB of weights on the device",
+        t0.elapsed().as_secs_f64(),
+        mib(model.weight_bytes())
+    );
+    let s = cfg.input_image_size;
+    let images: Vec<f32> = (0..6 * 3 * s * s)
+        .map(|i| (i % 251) as f32 / 250.0)
+        .collect();
+    let cameras = stdgen::nn::cameras::input_cameras_flat();
+    for run in 0..2 {
+        let mut stats = stdgen::nn::model::ForwardStats::default();
+        let t0 = Instant::now();
+        let planes = model.forward_timed(
+            &images,
+            &cameras,
+            stdgen::nn::reference::Branch::Main,
+            None,
+            &mut |_| true,
+            &mut stats,
+        )?;
+        let wall = t0.elapsed().as_secs_f64();
+        println!("forward run {run}: wall {wall:.3} s");
+        for (stage, t) in &stats.stages {
+            println!("  {stage:<12} gpu {:.3} s", t.total_ns as f64 * 1e-9);
+            let mut k = t.kernels.clone();
+            k.sort_by_key(|x| std::cmp::Reverse(x.2));
+            for (name, n, ns) in k.iter().take(4) {
+                println!(
+                    "    {name:<32} {n:>5} dispatches {:.3} s",
+                    *ns as f64 * 1e-9
+                );
+            }
+        }
+        if run == 1 {
+            let field = model.field(planes)?;
+            // The decoder + extraction on the model's own grid (dense, as the reference runs it). A random-weight
+            // field has no character in it, so a coarse-to-fine run would measure nothing meaningful.
+            {
+                let grid = [
+                    cfg.grid_res_xy as u32,
+                    cfg.grid_res_xy as u32,
+                    cfg.grid_res_z as u32,
+                ];
+                let opts = character::GenerateOptions {
+                    grid,
+                    coarse_to_fine: false,
+                    ..Default::default()
+                };
+                let t0 = Instant::now();
+                let c = character::generate(&gpu, &field, &opts, &mut |_, _| true)?;
+                let st: Vec<String> = c
+                    .stats
+                    .stages
+                    .iter()
+                    .map(|s| format!("{} {:.2}/{:.2}", s.name, s.wall_s, s.gpu_s))
+                    .collect();
+                println!(
+                    "decoder + extraction {}x{}x{} ({}): wall {:.2} s [{}], field evals {}, device {:.1} MiB",
+                    grid[0], grid[1], grid[2],
+                    if opts.coarse_to_fine { "coarse-to-fine" } else { "dense" },
+                    t0.elapsed().as_secs_f64(), st.join(", "), c.stats.field_evals, mib(c.stats.peak_device_bytes)
+                );
+            }
+        }
+    }
+    println!(
+        "peak host RSS {}",
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
 }
 
 fn bench_nn(device: Option<String>) -> Result<()> {

@@ -182,6 +182,22 @@ impl Planes {
     }
 }
 
+/// GPU time of a forward pass per stage ("encoder", "transformer"), with per-kernel detail.
+#[derive(Debug, Clone, Default)]
+pub struct ForwardStats {
+    /// (stage, timings) in first-seen order.
+    pub stages: Vec<(&'static str, crate::gpu::Timings)>,
+}
+
+impl ForwardStats {
+    fn add(&mut self, stage: &'static str, t: &crate::gpu::Timings) {
+        match self.stages.iter_mut().find(|s| s.0 == stage) {
+            Some(s) => s.1.merge(t),
+            None => self.stages.push((stage, t.clone())),
+        }
+    }
+}
+
 /// The S-LRM with its weights on the device.
 pub struct Model {
     gpu: Gpu,
@@ -351,8 +367,28 @@ impl Model {
         images: &[f32],
         cameras: &[f32],
         branch: Branch,
+        trace: Option<&mut Trace>,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Planes> {
+        self.forward_timed(
+            images,
+            cameras,
+            branch,
+            trace,
+            progress,
+            &mut ForwardStats::default(),
+        )
+    }
+
+    /// [`Model::forward`] that also accumulates the GPU time of each stage into `stats`.
+    pub fn forward_timed(
+        &self,
+        images: &[f32],
+        cameras: &[f32],
+        branch: Branch,
         mut trace: Option<&mut Trace>,
         progress: &mut dyn FnMut(f32) -> bool,
+        stats: &mut ForwardStats,
     ) -> Result<Planes> {
         let c = &self.cfg;
         let gpu = &self.gpu;
@@ -446,7 +482,7 @@ impl Model {
             en.cam0.record(&mut rec, &cams, Act::Silu, &cam_h)?;
             en.cam2.record(&mut rec, &cam_h, Act::None, &cam)?;
             unary(&mut rec, &cam, Act::Silu, &cam_act)?;
-            rec.submit()?;
+            stats.add("encoder", &rec.submit()?);
         }
         get("enc_pixel_values", &[v, 3, s, s], &pix)?;
         get("enc_patch_proj", &[v, np, d], &proj)?;
@@ -493,7 +529,7 @@ impl Model {
             l.fc1.record(&mut rec, &x, Act::Gelu, &mh)?;
             l.fc2.record(&mut rec, &mh, Act::None, &ao)?;
             add(&mut rec, &h, &ao, &h)?;
-            rec.submit()?;
+            stats.add("encoder", &rec.submit()?);
             get(&format!("enc_layer{i}_adaln"), &[v, 4 * d], &ada)?;
             get(&format!("enc_layer{i}_out"), &[v, t, d], &h)?;
             step(&mut done)?;
@@ -503,7 +539,7 @@ impl Model {
         {
             let mut rec = gpu.record("vit final norm");
             en.final_norm.record(&mut rec, &h, None, &cond)?;
-            rec.submit()?;
+            stats.add("encoder", &rec.submit()?);
         }
         get("enc_last_hidden_state", &[v, t, d], &cond)?;
         get("tr_image_feats", &[1, v * t, d], &cond)?;
@@ -568,7 +604,7 @@ impl Model {
             blk.mlp0.record(&mut rec, &n3, Act::Gelu, &mh)?;
             blk.mlp3.record(&mut rec, &mh, Act::None, &mo)?;
             add(&mut rec, &tx, &mo, &tx)?;
-            rec.submit()?;
+            stats.add("transformer", &rec.submit()?);
             if i == 0 {
                 for (name, x) in [
                     ("norm1", &n1),
@@ -594,7 +630,7 @@ impl Model {
             let mut rec = gpu.record("triplane head");
             tr.norm.record(&mut rec, &tx, None, &xn)?;
             conv_transpose2x2(&mut rec, &xn, &tr.deconv_w, &tr.deconv_b, &planes)?;
-            rec.submit()?;
+            stats.add("transformer", &rec.submit()?);
         }
         get("tr_norm_out", &[1, n_tok, e], &xn)?;
         get("tr_deconv_out", &[3, ch, hi, hi], &planes)?;
