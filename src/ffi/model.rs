@@ -202,3 +202,10 @@ pub unsafe extern "C" fn stdgen_generate_from_images(
         Ok(())
     })
 }
+
+// The header promises that contexts and models may be shared between threads.
+const _: () = {
+    const fn shareable<T: Send + Sync>() {}
+    shareable::<super::stdgen_context>();
+    shareable::<stdgen_model>();
+};
