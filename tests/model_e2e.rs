@@ -196,3 +196,41 @@ fn trace_writes_the_reference_names_and_matches_the_golden_run() {
         );
     }
 }
+
+/// The CPU reference field (planes from the CPU graph) extracted on the GPU: its device path uploads planes
+/// and decoder, and the meshes equal the original's.
+#[test]
+fn cpu_reference_field_extracts_on_the_gpu() {
+    use stdgen::extract::pipeline::{extract, ExtractOptions};
+    use stdgen::extract::GridSpec;
+    use stdgen::nn::reference::CpuModel;
+    use stdgen::nn::weights::Weights;
+    with_gpu(|gpu| {
+        let g = Golden::open("slrm_tiny/case.safetensors");
+        let cfg =
+            ModelConfig::from_config_file(golden_path("slrm_tiny/config.json").as_ref()).unwrap();
+        let w =
+            Weights::open_with_config(golden_path("slrm_tiny/weights.safetensors").as_ref(), cfg)
+                .unwrap();
+        let model = CpuModel::new(&w).unwrap();
+        let field = model.field(g.f32("planes")).unwrap();
+        let mut opts = ExtractOptions::new(GridSpec::stdgen([8, 8, 12]));
+        opts.layers = vec![Layer::Whole, Layer::Cloth];
+        opts.coarse_to_fine = false;
+        let ex = extract(gpu, &field, &opts, &mut |_, _| true).unwrap();
+        for l in &ex.layers {
+            let lv = l.layer.level();
+            let faces: Vec<[u32; 3]> = l
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|t| [t[0], t[1], t[2]])
+                .collect();
+            let (gv, gf) = support::meshcmp::golden_mesh(&g, &format!("flexi_level{lv}"));
+            assert_matches(
+                &format!("cpu field level {lv}"),
+                &compare_meshes(&l.mesh.positions, &faces, &gv, &gf),
+            );
+        }
+    });
+}

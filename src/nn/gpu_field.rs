@@ -189,13 +189,43 @@ impl Field for GpuTriplaneField {
     /// Allocates the sub-batch scratch buffers (about 100 MB at full size). `gpu` must be the device the
     /// planes live on.
     fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
-        Ok(Box::new(DeviceTriplane::new(gpu, self)?))
+        Ok(Box::new(DeviceTriplane::new(gpu, Held::Borrowed(self))?))
     }
+}
+
+/// The field a [`DeviceTriplane`] decodes: borrowed from a [`GpuTriplaneField`], or owned when a CPU
+/// [`TriplaneField`] was uploaded for one extraction.
+enum Held<'f> {
+    Borrowed(&'f GpuTriplaneField),
+    Owned(Box<GpuTriplaneField>),
+}
+
+impl std::ops::Deref for Held<'_> {
+    type Target = GpuTriplaneField;
+    fn deref(&self) -> &GpuTriplaneField {
+        match self {
+            Held::Borrowed(f) => f,
+            Held::Owned(f) => f,
+        }
+    }
+}
+
+/// Uploads a CPU triplane field (planes + decoder) and binds it to `gpu` for one extraction.
+pub(crate) fn upload_cpu_field(
+    gpu: &Gpu,
+    field: &TriplaneField,
+) -> Result<Box<dyn DeviceField + 'static>> {
+    let (decoder, planes, res) = field.parts();
+    let budget = Budget::new(u64::MAX);
+    let dec = Arc::new(DeviceDecoder::new(gpu, &budget, decoder.clone(), res)?);
+    let planes = Planes::from_host(gpu, planes, decoder.channels, res)?;
+    let owned = Box::new(GpuTriplaneField::new(dec, planes)?);
+    Ok(Box::new(DeviceTriplane::new(gpu, Held::Owned(owned))?))
 }
 
 /// [`GpuTriplaneField`] bound for one extraction: scratch for one sub-batch of points.
 pub struct DeviceTriplane<'f> {
-    field: &'f GpuTriplaneField,
+    field: Held<'f>,
     gpu: Gpu,
     /// Points per sub-batch (a multiple of 8, so a cube sub-batch is `rows / 8` cubes).
     rows: usize,
@@ -208,8 +238,8 @@ pub struct DeviceTriplane<'f> {
 }
 
 impl<'f> DeviceTriplane<'f> {
-    fn new(gpu: &Gpu, field: &'f GpuTriplaneField) -> Result<Self> {
-        let d = &field.decoder;
+    fn new(gpu: &Gpu, field: Held<'f>) -> Result<Self> {
+        let d = field.decoder.clone();
         let f = 3 * d.host.channels;
         let widest = f.max(d.hidden()).max(HEADS) as u64 * 4;
         let rows = (gpu.max_binding_bytes() / widest).min(SUB_BATCH as u64) as usize / 8 * 8;

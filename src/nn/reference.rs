@@ -703,6 +703,13 @@ pub struct TriplaneField {
     res: usize,
 }
 
+impl TriplaneField {
+    /// The decoder, the planes `[3, C, R, R]` and R (for uploading to a device).
+    pub(crate) fn parts(&self) -> (&Arc<Decoder>, &[f32], usize) {
+        (&self.decoder, &self.planes, self.res)
+    }
+}
+
 /// Decoder heads of one batch of points.
 struct Heads {
     feats: Vec<f32>,
@@ -917,9 +924,8 @@ impl Field for TriplaneField {
         }
     }
 
-    fn device<'f>(&'f self, _gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
-        Err(Error::internal(
-            "TriplaneField: GPU path not implemented yet",
-        ))
+    /// Uploads the planes and decoder (the GPU decoder of `nn::gpu_field`) for one extraction.
+    fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
+        super::gpu_field::upload_cpu_field(gpu, self)
     }
 }
