@@ -3,45 +3,18 @@
 
 mod support;
 
-use std::path::Path;
 use stdgen::extract::cpu::flexicubes::{self, DenseLattice};
 use stdgen::extract::cpu::layer_sdf::layer_sdf;
 use stdgen::extract::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use stdgen::nn::cameras::{input_cameras_flat, INPUT_CAMERAS};
-use stdgen::nn::config::ModelConfig;
 use stdgen::nn::reference::{Branch, CpuModel, Trace, TriplaneField};
-use stdgen::nn::weights::Weights;
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
-use support::{golden_path, Golden};
+use support::{forward_names, rel_err, tiny_config, tiny_weights, Golden};
 
 const CASE: &str = "slrm_tiny/case.safetensors";
 /// Relative L2 error allowed per tensor (the maintainers' float64 port reached 2e-6).
 const REL_TOL: f64 = 1e-4;
-
-fn tiny_config() -> ModelConfig {
-    ModelConfig::from_config_file(Path::new(&golden_path("slrm_tiny/config.json"))).unwrap()
-}
-
-fn tiny_weights() -> Weights {
-    Weights::open_with_config(
-        Path::new(&golden_path("slrm_tiny/weights.safetensors")),
-        tiny_config(),
-    )
-    .unwrap()
-}
-
-/// `||a - b||_2 / ||b||_2` in f64, NaN/inf in `a` failing.
-fn rel_err(name: &str, a: &[f32], b: &[f32]) -> f64 {
-    assert_eq!(a.len(), b.len(), "{name}: length");
-    assert!(a.iter().all(|v| v.is_finite()), "{name}: non-finite value");
-    let (mut num, mut den) = (0f64, 0f64);
-    for (&x, &y) in a.iter().zip(b) {
-        num += (f64::from(x) - f64::from(y)).powi(2);
-        den += f64::from(y).powi(2);
-    }
-    (num / den.max(1e-300)).sqrt()
-}
 
 /// Compares every tensor of `trace` named in `names` with the golden one (shape and relative error).
 fn check_all(g: &Golden, trace: &Trace, names: &[String]) {
@@ -67,35 +40,6 @@ fn check_all(g: &Golden, trace: &Trace, names: &[String]) {
 
 fn forward(model: &CpuModel, g: &Golden) -> Trace {
     model.forward(&g.f32("images"), &g.f32("cameras")).unwrap()
-}
-
-fn forward_names(cfg: &ModelConfig) -> Vec<String> {
-    let mut n: Vec<String> = [
-        "enc_pixel_values",
-        "enc_patch_proj",
-        "enc_pos_embed_interp",
-        "enc_embeddings",
-        "enc_camera_embeddings",
-        "enc_adaln_input",
-    ]
-    .map(String::from)
-    .to_vec();
-    for i in 0..cfg.vit_layers {
-        n.push(format!("enc_layer{i}_adaln"));
-        n.push(format!("enc_layer{i}_out"));
-    }
-    n.push("enc_last_hidden_state".into());
-    n.push("tr_image_feats".into());
-    for s in ["norm1", "cross_attn", "norm2", "self_attn", "norm3", "mlp"] {
-        n.push(format!("tr_layer0_{s}"));
-    }
-    for i in 0..cfg.transformer_layers {
-        n.push(format!("tr_layer{i}_out"));
-    }
-    for s in ["tr_norm_out", "tr_deconv_out", "planes"] {
-        n.push(s.into());
-    }
-    n
 }
 
 fn golden_field(model: &CpuModel, g: &Golden) -> TriplaneField {

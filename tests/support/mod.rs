@@ -80,3 +80,62 @@ impl Golden {
         v.chunks_exact(N).map(|c| c.try_into().unwrap()).collect()
     }
 }
+
+/// The tiny reference model's configuration (`slrm_tiny/config.json`).
+pub fn tiny_config() -> stdgen::nn::config::ModelConfig {
+    stdgen::nn::config::ModelConfig::from_config_file(std::path::Path::new(&golden_path(
+        "slrm_tiny/config.json",
+    )))
+    .unwrap()
+}
+
+/// The tiny reference model's weights (`slrm_tiny/weights.safetensors`, LoRA unmerged).
+pub fn tiny_weights() -> stdgen::nn::weights::Weights {
+    stdgen::nn::weights::Weights::open_with_config(
+        std::path::Path::new(&golden_path("slrm_tiny/weights.safetensors")),
+        tiny_config(),
+    )
+    .unwrap()
+}
+
+/// `||a - b||_2 / ||b||_2` in f64; a NaN/inf in `a` fails.
+pub fn rel_err(name: &str, a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len(), "{name}: length");
+    assert!(a.iter().all(|v| v.is_finite()), "{name}: non-finite value");
+    let (mut num, mut den) = (0f64, 0f64);
+    for (&x, &y) in a.iter().zip(b) {
+        num += (f64::from(x) - f64::from(y)).powi(2);
+        den += f64::from(y).powi(2);
+    }
+    (num / den.max(1e-300)).sqrt()
+}
+
+/// Names of every intermediate the forward pass records for `cfg`, as in the golden case.
+pub fn forward_names(cfg: &stdgen::nn::config::ModelConfig) -> Vec<String> {
+    let mut n: Vec<String> = [
+        "enc_pixel_values",
+        "enc_patch_proj",
+        "enc_pos_embed_interp",
+        "enc_embeddings",
+        "enc_camera_embeddings",
+        "enc_adaln_input",
+    ]
+    .map(String::from)
+    .to_vec();
+    for i in 0..cfg.vit_layers {
+        n.push(format!("enc_layer{i}_adaln"));
+        n.push(format!("enc_layer{i}_out"));
+    }
+    n.push("enc_last_hidden_state".into());
+    n.push("tr_image_feats".into());
+    for s in ["norm1", "cross_attn", "norm2", "self_attn", "norm3", "mlp"] {
+        n.push(format!("tr_layer0_{s}"));
+    }
+    for i in 0..cfg.transformer_layers {
+        n.push(format!("tr_layer{i}_out"));
+    }
+    for s in ["tr_norm_out", "tr_deconv_out", "planes"] {
+        n.push(s.into());
+    }
+    n
+}
