@@ -281,23 +281,32 @@ pub fn generate_from_views(
     opts.validate()?;
     let cameras = crate::nn::cameras::input_cameras_flat();
     let t0 = std::time::Instant::now();
-    let planes = model.forward(
+    let mut fs = crate::nn::model::ForwardStats::default();
+    let planes = model.forward_timed(
         views,
         &cameras,
         crate::nn::reference::Branch::Main,
         None,
         &mut |f| progress(pipeline::Stage::Network, f),
+        &mut fs,
     )?;
     let network_s = t0.elapsed().as_secs_f64();
     let field = model.field(planes)?;
     let mut c = generate(gpu, &field, opts, progress)?;
-    // The network's submissions are not timestamped per stage yet: its GPU time is reported as unknown (NaN).
+    let gpu_s = fs
+        .stages
+        .iter()
+        .map(|(_, t)| t.total_ns as f64 * 1e-9)
+        .sum();
+    for (_, t) in &fs.stages {
+        c.stats.kernels.merge(t);
+    }
     c.stats.stages.insert(
         0,
         pipeline::StageTime {
             name: "network",
             wall_s: network_s,
-            gpu_s: f64::NAN,
+            gpu_s,
         },
     );
     Ok(c)

@@ -141,12 +141,7 @@ fn mib(b: u64) -> f64 {
 fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
     eprintln!("stage        wall [s]   gpu [s]");
     for s in &stats.stages {
-        let gpu = if s.gpu_s.is_nan() {
-            "     n/a".to_string()
-        } else {
-            format!("{:>8.3}", s.gpu_s)
-        };
-        eprintln!("{:<12} {:>8.3}  {gpu}", s.name, s.wall_s);
+        eprintln!("{:<12} {:>8.3}  {:>8.3}", s.name, s.wall_s, s.gpu_s);
     }
     eprintln!("total wall   {wall:>8.3} s");
     eprintln!(
