@@ -397,25 +397,7 @@ impl Model {
         let n0 = c.vit_native_image_size / p;
         let (v, d, t) = (N_VIEWS, c.vit_hidden, n * n + 1);
         let np = n * n;
-        let want_img = v * 3 * s * s;
-        if images.len() != want_img {
-            return Err(Error::invalid(format!(
-                "forward: images hold {} values, expected {v} x 3 x {s} x {s} = {want_img}",
-                images.len()
-            )));
-        }
-        if cameras.len() != v * CAMERA_DIM {
-            return Err(Error::invalid(format!(
-                "forward: cameras hold {} values, expected {v} x {CAMERA_DIM}",
-                cameras.len()
-            )));
-        }
-        if let Some(i) = images.iter().position(|x| !x.is_finite()) {
-            return Err(Error::invalid(format!(
-                "forward: image value {i} is {}",
-                images[i]
-            )));
-        }
+        crate::nn::reference::check_forward_inputs(images, cameras, s)?;
         let attn_of = |i: usize| -> Result<&DevAttn> {
             match branch {
                 Branch::Main => Ok(&self.transformer.blocks[i].attn),

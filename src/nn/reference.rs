@@ -308,6 +308,31 @@ struct Dims {
     d: usize,
 }
 
+/// Checks the forward pass's inputs (shared by the CPU graph and the GPU model): six views of
+/// `3 x s x s` finite values and six 16-value cameras, naming the offending value.
+pub(crate) fn check_forward_inputs(images: &[f32], cameras: &[f32], s: usize) -> Result<()> {
+    let want_img = N_VIEWS * 3 * s * s;
+    if images.len() != want_img {
+        return Err(Error::invalid(format!(
+            "forward: images hold {} values, expected {N_VIEWS} x 3 x {s} x {s} = {want_img}",
+            images.len()
+        )));
+    }
+    if cameras.len() != N_VIEWS * CAMERA_DIM {
+        return Err(Error::invalid(format!(
+            "forward: cameras hold {} values, expected {N_VIEWS} x {CAMERA_DIM}",
+            cameras.len()
+        )));
+    }
+    if let Some(i) = images.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(format!(
+            "forward: image value {i} is {}",
+            images[i]
+        )));
+    }
+    Ok(())
+}
+
 impl CpuModel {
     /// Loads every tensor of `weights` (layout checked against its config), merging LoRA at load with scale
     /// `1/r` (`W + (1/r) B A`).
@@ -394,27 +419,7 @@ impl CpuModel {
     /// golden name, `planes` (`[1, 3, C, 2L, 2L]`) last.
     pub fn forward_branch(&self, images: &[f32], cameras: &[f32], branch: Branch) -> Result<Trace> {
         let dm = self.dims();
-        let want_img = N_VIEWS * 3 * dm.s * dm.s;
-        if images.len() != want_img {
-            return Err(Error::invalid(format!(
-                "forward: images hold {} values, expected {N_VIEWS} x 3 x {} x {} = {want_img}",
-                images.len(),
-                dm.s,
-                dm.s
-            )));
-        }
-        if cameras.len() != N_VIEWS * CAMERA_DIM {
-            return Err(Error::invalid(format!(
-                "forward: cameras hold {} values, expected {N_VIEWS} x {CAMERA_DIM}",
-                cameras.len()
-            )));
-        }
-        if let Some(i) = images.iter().position(|v| !v.is_finite()) {
-            return Err(Error::invalid(format!(
-                "forward: image value {i} is {}",
-                images[i]
-            )));
-        }
+        check_forward_inputs(images, cameras, dm.s)?;
         let tr = match branch {
             Branch::Main => &self.transformer,
             Branch::Adapter => self.adapter.as_ref().ok_or_else(|| {
