@@ -9,30 +9,10 @@
 // Sums are f32 in k order per thread (fma is not guaranteed fused).
 
 #include "shared/activation.wgsl"
-
-struct Params {
-    m: u32,
-    n: u32,
-    k: u32,
-    ldx: u32,
-    x_off: u32,
-    ldy: u32,
-    y_off: u32,
-    ldr: u32,
-    r_off: u32,
-    // bit 0: add bias; bit 1: add r; bit 2: add the previous value of y (in-place residual `y += ...`).
-    flags: u32,
-    act: u32,
-    _p0: u32,
-}
+#include "shared/matmul_params.wgsl"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w: array<f32>;
-@group(0) @binding(2) var<storage, read> bias: array<f32>;
-@group(0) @binding(3) var<storage, read> res: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
-
-var<immediate> params: Params;
 
 const BM: u32 = 64u;
 const BN: u32 = 64u;
@@ -96,23 +76,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             continue;
         }
         for (var j = 0u; j < 4u; j++) {
-            let c = col0 + tx + 16u * j;
-            if c >= params.n {
-                continue;
-            }
-            var v = accs[i][j];
-            if (params.flags & 1u) != 0u {
-                v = v + bias[c];
-            }
-            v = apply_act(params.act, v);
-            if (params.flags & 2u) != 0u {
-                v = v + res[params.r_off + r * params.ldr + c];
-            }
-            let yi = params.y_off + r * params.ldy + c;
-            if (params.flags & 4u) != 0u {
-                v = v + y[yi];
-            }
-            y[yi] = v;
+            store(r, col0 + tx + 16u * j, accs[i][j]);
         }
     }
 }

@@ -8,7 +8,9 @@ use stdgen::gpu::{Budget, Gpu};
 use stdgen::kernels::attention::{record_attention, record_attention_strided, AttnOffsets};
 use stdgen::kernels::cpu::attention::{attention, AttnShape};
 use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
-use stdgen::kernels::matmul::{record_matmul, record_matmul_strided, MatmulLayout, Residual};
+use stdgen::kernels::matmul::{
+    record_matmul, record_matmul_kernel, MatmulKernel, MatmulLayout, Residual,
+};
 use stdgen::kernels::Act;
 use stdgen::nn::tensor::Tensor;
 use support::gpu::{with_gpu, Rng};
@@ -64,15 +66,64 @@ fn errors(got: &[f32], want: &[f32], what: &str) -> (f64, f64) {
     (if den > 0.0 { num / den } else { num }, maxabs)
 }
 
-/// Matmul shapes (m, k, n): 1, primes, workgroup tile +-1, a ViT layer and a large one.
+/// Matmul shapes (m, k, n): 1, primes, the tiles of every kernel +-1 (tiled 64x64; broadcast 32x256 from 192
+/// columns, 64x64 below), k below, at and past the broadcast kernels' 8-step unroll, a ViT layer and a
+/// large one.
 const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
     (1, 1, 1),
     (13, 7, 5),
     (63, 65, 64),
     (65, 129, 127),
+    (33, 8, 257),
+    (31, 17, 191),
+    (97, 23, 255),
     (401, 48, 192),
     (600, 768, 3072),
 ];
+
+/// Both matmul kernels where the device can run them (the broadcast one needs subgroups of 8 or more).
+fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<MatmulKernel> {
+    let all = [MatmulKernel::Tiled, MatmulKernel::Broadcast];
+    let v: Vec<_> = all.into_iter().filter(|k| k.available(gpu)).collect();
+    // lavapipe (the CI device) runs both; a test that silently skipped one would prove nothing there.
+    if gpu.info().device_type == "cpu" {
+        assert_eq!(
+            v.len(),
+            2,
+            "the broadcast matmul kernel is unavailable on {}",
+            gpu.info().name
+        );
+    }
+    v
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_matmul(
+    gpu: &stdgen::gpu::Gpu,
+    kernel: MatmulKernel,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    r: Residual,
+    act: Act,
+    y: &Tensor,
+    (m, k, n): (usize, usize, usize),
+) {
+    let mut rec = gpu.record("matmul test");
+    record_matmul_kernel(
+        &mut rec,
+        kernel,
+        &x.buf,
+        &w.buf,
+        b.map(|b| &b.buf),
+        r,
+        act,
+        &y.buf,
+        &MatmulLayout::dense(m, k, n),
+    )
+    .unwrap();
+    rec.submit().unwrap();
+}
 
 /// NMSE bound for matmul: f32 sums of k terms of ~unit products have relative rounding ~sqrt(k)*6e-8,
 /// so NMSE ~ k * 3.6e-15; 1e-10 leaves headroom for k = 768 and is still far below a wrong-index error.
@@ -84,6 +135,7 @@ fn matmul_matches_cpu_reference_on_odd_shapes() {
         let budget = Budget::new(u64::MAX);
         let mut rng = Rng(11);
         let mut worst = (0.0f64, 0.0f64);
+        let kernels = matmul_kernels(gpu);
         for (si, &(m, k, n)) in MATMUL_SHAPES.iter().enumerate() {
             let x = rand_vec(&mut rng, m * k, -1.0, 1.0);
             // Weights scaled like a trained layer (1/sqrt(k)) so activations see values of order one.
@@ -109,48 +161,63 @@ fn matmul_matches_cpu_reference_on_odd_shapes() {
                 v
             };
             for (ci, &(bias, res, act)) in cases.iter().enumerate() {
-                let what =
-                    format!("matmul m={m} k={k} n={n} bias={bias} residual={res} act={act:?}");
-                let yt = guarded_output(gpu, &budget, "y", &[m, n]);
-                let mut rec = gpu.record("matmul test");
-                record_matmul(
-                    &mut rec,
-                    &xt,
-                    &wt,
-                    bias.then_some(&bt),
-                    res.then_some(&rt),
-                    act,
-                    &yt,
-                )
-                .unwrap();
-                rec.submit().unwrap();
-                let got = read_guarded(&yt, &what);
                 let bref = bias.then_some(&b[..]);
                 let want = if res {
                     matmul_residual(&x, &w, bref, &r, m, k, n, act)
                 } else {
                     matmul(&x, &w, bref, m, k, n, act)
                 };
-                let (nmse, maxabs) = errors(&got, &want, &what);
-                assert!(
-                    nmse <= MATMUL_NMSE && maxabs <= 1e-4,
-                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
-                );
-                worst = (worst.0.max(nmse), worst.1.max(maxabs));
-                // In-place residual (`y += ...`): same result as a separate residual buffer.
-                if res && si % 2 == 0 && ci % 3 == 0 {
-                    let yt = guarded_output(gpu, &budget, "y in place", &[m, n]);
-                    yt.buf.write(0, &r).unwrap();
-                    let mut rec = gpu.record("matmul test in place");
-                    record_matmul(&mut rec, &xt, &wt, bias.then_some(&bt), Some(&yt), act, &yt)
-                        .unwrap();
-                    rec.submit().unwrap();
+                for &kernel in &kernels {
+                    let what = format!(
+                        "matmul {kernel:?} m={m} k={k} n={n} bias={bias} residual={res} act={act:?}"
+                    );
+                    let yt = guarded_output(gpu, &budget, "y", &[m, n]);
+                    let rb = if res {
+                        Residual::Buffer(&rt.buf)
+                    } else {
+                        Residual::None
+                    };
+                    run_matmul(
+                        gpu,
+                        kernel,
+                        &xt,
+                        &wt,
+                        bias.then_some(&bt),
+                        rb,
+                        act,
+                        &yt,
+                        (m, k, n),
+                    );
                     let got = read_guarded(&yt, &what);
-                    let (nmse, maxabs) = errors(&got, &want, &format!("{what} in place"));
+                    let (nmse, maxabs) = errors(&got, &want, &what);
                     assert!(
                         nmse <= MATMUL_NMSE && maxabs <= 1e-4,
-                        "{what} in place: nmse {nmse:e}, max {maxabs:e}"
+                        "{what}: nmse {nmse:e}, max abs {maxabs:e}"
                     );
+                    worst = (worst.0.max(nmse), worst.1.max(maxabs));
+                    // In-place residual (`y += ...`): same result as a separate residual buffer.
+                    if res && si % 2 == 0 && ci % 3 == 0 {
+                        let yt = guarded_output(gpu, &budget, "y in place", &[m, n]);
+                        yt.buf.write(0, &r).unwrap();
+                        let ip = Residual::InPlace;
+                        run_matmul(
+                            gpu,
+                            kernel,
+                            &xt,
+                            &wt,
+                            bias.then_some(&bt),
+                            ip,
+                            act,
+                            &yt,
+                            (m, k, n),
+                        );
+                        let got = read_guarded(&yt, &what);
+                        let (nmse, maxabs) = errors(&got, &want, &format!("{what} in place"));
+                        assert!(
+                            nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                            "{what} in place: nmse {nmse:e}, max {maxabs:e}"
+                        );
+                    }
                 }
             }
         }
@@ -162,68 +229,73 @@ fn matmul_matches_cpu_reference_on_odd_shapes() {
 fn matmul_strided_writes_only_its_column_slice() {
     with_gpu(|gpu| {
         let mut rng = Rng(5);
-        // x is columns 3..3+k of a [m, 50] tensor; y is columns 7..7+n of a [m, 61] tensor; r likewise in [m, 40].
-        let (m, k, n) = (67, 37, 29);
-        let (ldx, ldy, ldr) = (50, 61, 40);
-        let big_x = rand_vec(&mut rng, m * ldx, -1.0, 1.0);
-        let w = rand_vec(&mut rng, n * k, -0.2, 0.2);
-        let b = rand_vec(&mut rng, n, -0.5, 0.5);
-        let big_r = rand_vec(&mut rng, m * ldr, -1.0, 1.0);
-        let xb = gpu.buffer_from("x", &big_x).unwrap();
-        let wb = gpu.buffer_from("w", &w).unwrap();
-        let bb = gpu.buffer_from("b", &b).unwrap();
-        let rb = gpu.buffer_from("r", &big_r).unwrap();
-        let init = vec![GUARD; m * ldy + GUARDS];
-        let yb = gpu.buffer_from("y", &init).unwrap();
-        let l = MatmulLayout {
-            m,
-            k,
-            n,
-            ldx,
-            x_off: 3,
-            ldy,
-            y_off: 7,
-            ldr,
-            r_off: 5,
-        };
-        let mut rec = gpu.record("matmul strided test");
-        record_matmul_strided(
-            &mut rec,
-            &xb,
-            &wb,
-            Some(&bb),
-            Residual::Buffer(&rb),
-            Act::Silu,
-            &yb,
-            &l,
-        )
-        .unwrap();
-        rec.submit().unwrap();
-        let got: Vec<f32> = yb.read(0, m * ldy + GUARDS).unwrap();
-        let x: Vec<f32> = (0..m)
-            .flat_map(|i| big_x[i * ldx + 3..i * ldx + 3 + k].to_vec())
-            .collect();
-        let r: Vec<f32> = (0..m)
-            .flat_map(|i| big_r[i * ldr + 5..i * ldr + 5 + n].to_vec())
-            .collect();
-        let want = matmul_residual(&x, &w, Some(&b), &r, m, k, n, Act::Silu);
-        let mut inside = Vec::new();
-        for (idx, &g) in got.iter().enumerate() {
-            let (i, c) = (idx / ldy, idx % ldy);
-            if i < m && (7..7 + n).contains(&c) {
-                inside.push(g);
-            } else {
-                assert_eq!(
-                    g, GUARD,
-                    "strided matmul wrote element {idx} outside its slice"
+        // x is columns 3..3+k of a [m, k+13] tensor; y is columns 7..7+n of a [m, n+32] tensor; r columns
+        // 5..5+n of [m, n+11]. Two widths: the broadcast kernel has a narrow and a wide entry point.
+        for (m, k, n) in [(67, 37, 29), (35, 21, 200)] {
+            let (ldx, ldy, ldr) = (k + 13, n + 32, n + 11);
+            let big_x = rand_vec(&mut rng, m * ldx, -1.0, 1.0);
+            let w = rand_vec(&mut rng, n * k, -0.2, 0.2);
+            let b = rand_vec(&mut rng, n, -0.5, 0.5);
+            let big_r = rand_vec(&mut rng, m * ldr, -1.0, 1.0);
+            let xb = gpu.buffer_from("x", &big_x).unwrap();
+            let wb = gpu.buffer_from("w", &w).unwrap();
+            let bb = gpu.buffer_from("b", &b).unwrap();
+            let rb = gpu.buffer_from("r", &big_r).unwrap();
+            let x: Vec<f32> = (0..m)
+                .flat_map(|i| big_x[i * ldx + 3..i * ldx + 3 + k].to_vec())
+                .collect();
+            let r: Vec<f32> = (0..m)
+                .flat_map(|i| big_r[i * ldr + 5..i * ldr + 5 + n].to_vec())
+                .collect();
+            let want = matmul_residual(&x, &w, Some(&b), &r, m, k, n, Act::Silu);
+            for kernel in matmul_kernels(gpu) {
+                let init = vec![GUARD; m * ldy + GUARDS];
+                let yb = gpu.buffer_from("y", &init).unwrap();
+                let l = MatmulLayout {
+                    m,
+                    k,
+                    n,
+                    ldx,
+                    x_off: 3,
+                    ldy,
+                    y_off: 7,
+                    ldr,
+                    r_off: 5,
+                };
+                let mut rec = gpu.record("matmul strided test");
+                record_matmul_kernel(
+                    &mut rec,
+                    kernel,
+                    &xb,
+                    &wb,
+                    Some(&bb),
+                    Residual::Buffer(&rb),
+                    Act::Silu,
+                    &yb,
+                    &l,
+                )
+                .unwrap();
+                rec.submit().unwrap();
+                let got: Vec<f32> = yb.read(0, m * ldy + GUARDS).unwrap();
+                let mut inside = Vec::new();
+                for (idx, &g) in got.iter().enumerate() {
+                    let (i, c) = (idx / ldy, idx % ldy);
+                    if i < m && (7..7 + n).contains(&c) {
+                        inside.push(g);
+                    } else {
+                        assert_eq!(
+                            g, GUARD,
+                            "strided matmul wrote element {idx} outside its slice"
+                        );
+                    }
+                }
+                let (nmse, maxabs) = errors(&inside, &want, "strided matmul");
+                assert!(
+                    nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                    "strided matmul {kernel:?}: nmse {nmse:e}, max {maxabs:e}"
                 );
             }
         }
-        let (nmse, maxabs) = errors(&inside, &want, "strided matmul");
-        assert!(
-            nmse <= MATMUL_NMSE && maxabs <= 1e-4,
-            "strided matmul: nmse {nmse:e}, max {maxabs:e}"
-        );
     });
 }
 

@@ -511,7 +511,12 @@ fn bench_model(device: Option<String>) -> Result<()> {
 fn bench_nn(device: Option<String>) -> Result<()> {
     use stdgen::kernels::{attention, cpu::attention::AttnShape, matmul};
     let gpu = open_gpu(&device)?;
-    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    println!(
+        "device: {} ({}); matmul kernel used by the model: {:?}",
+        gpu.info().name,
+        gpu.info().device_type,
+        matmul::MatmulKernel::for_device(&gpu)
+    );
     // Shapes of the released model: ViT qkv/MLP on 6 x 401 tokens, transformer MLP on 3072 tokens. Set
     // STDGEN_BENCH_SCALE=full for those; the default divides the row counts by 8 so lavapipe finishes.
     let full = std::env::var("STDGEN_BENCH_SCALE").is_ok_and(|v| v == "full");
@@ -520,8 +525,16 @@ fn bench_nn(device: Option<String>) -> Result<()> {
         ("vit mlp up", rows(2406), 768, 3072),
         ("transformer mlp up", rows(3072), 1024, 4096),
     ] {
-        let (s, gflops) = matmul::bench_matmul(&gpu, m, k, n, 2)?;
-        println!("matmul {name:<20} {m}x{k}x{n}: {s:.3} s, {gflops:.2} GFLOP/s");
+        for kernel in [matmul::MatmulKernel::Tiled, matmul::MatmulKernel::Broadcast] {
+            if !kernel.available(&gpu) {
+                continue;
+            }
+            let (s, gflops) = matmul::bench_matmul(&gpu, kernel, m, k, n, 2)?;
+            println!(
+                "matmul {name:<20} {m}x{k}x{n} {:<9}: {s:.3} s, {gflops:.2} GFLOP/s",
+                format!("{kernel:?}").to_lowercase()
+            );
+        }
     }
     let s = AttnShape {
         batch: 1,

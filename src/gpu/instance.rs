@@ -224,6 +224,10 @@ impl Instance {
                 min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment,
                 timestamp_period_ns: l.timestamp_period,
                 subgroup_size: sub.subgroup_size,
+                subgroup_broadcast: sub.supported_stages.contains(vk::ShaderStageFlags::COMPUTE)
+                    && sub.supported_operations.contains(
+                        vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::BALLOT,
+                    ),
                 device_local_bytes: device_local,
             },
         }
@@ -265,6 +269,8 @@ pub struct DeviceLimits {
     pub timestamp_period_ns: f32,
     /// Subgroup size of compute shaders.
     pub subgroup_size: u32,
+    /// Whether compute shaders may use basic and ballot subgroup operations (`subgroupBroadcast`).
+    pub subgroup_broadcast: bool,
     /// Total size of the device-local heaps (bytes).
     pub device_local_bytes: u64,
 }

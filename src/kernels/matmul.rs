@@ -2,7 +2,7 @@
 //! every linear layer of the encoder and the transformer. Bias, activation and a residual add are epilogue
 //! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
 
-use crate::gpu::{Buffer, Gpu, Recorder};
+use crate::gpu::{Buffer, Gpu, KernelDef, Recorder};
 use crate::kernels::Act;
 use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
@@ -39,6 +39,40 @@ pub struct MatmulParams {
     /// Padding.
     pub _p0: u32,
 }
+check_params!(
+    matmul_cpu::main,
+    MatmulParams {
+        m,
+        n,
+        k,
+        ldx,
+        x_off,
+        ldy,
+        y_off,
+        ldr,
+        r_off,
+        flags,
+        act,
+        _p0
+    }
+);
+check_params!(
+    matmul_cpu_narrow::main,
+    MatmulParams {
+        m,
+        n,
+        k,
+        ldx,
+        x_off,
+        ldy,
+        y_off,
+        ldr,
+        r_off,
+        flags,
+        act,
+        _p0
+    }
+);
 check_params!(
     matmul::main,
     MatmulParams {
@@ -129,8 +163,58 @@ fn span(rows: usize, cols: usize, ld: usize, off: usize) -> usize {
     }
 }
 
+/// Which of the two matmul kernels runs. Both compute the same sums in the same k order per output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MatmulKernel {
+    /// `matmul.wgsl`: 64x64 tiles staged through workgroup memory, for GPUs.
+    Tiled,
+    /// `matmul_cpu.wgsl`: 8x256 tiles sharing x through `subgroupBroadcast`, for CPU Vulkan drivers
+    /// (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup memory buys nothing.
+    Broadcast,
+}
+
+impl MatmulKernel {
+    /// The kernel for this device: [`MatmulKernel::Broadcast`] on CPU devices whose compute subgroups have at
+    /// least 8 lanes and ballot operations, otherwise [`MatmulKernel::Tiled`]. `STDGEN_MATMUL=tiled|broadcast`
+    /// overrides it (broadcast only where the device can run it).
+    pub fn for_device(gpu: &Gpu) -> MatmulKernel {
+        let info = gpu.info();
+        let can_broadcast = info.limits.subgroup_broadcast && info.limits.subgroup_size >= 8;
+        static FORCED: std::sync::OnceLock<Option<MatmulKernel>> = std::sync::OnceLock::new();
+        let forced = *FORCED.get_or_init(|| match std::env::var("STDGEN_MATMUL").as_deref() {
+            Ok("tiled") => Some(MatmulKernel::Tiled),
+            Ok("broadcast") => Some(MatmulKernel::Broadcast),
+            _ => None,
+        });
+        match forced {
+            Some(MatmulKernel::Broadcast) if can_broadcast => MatmulKernel::Broadcast,
+            Some(_) => MatmulKernel::Tiled,
+            None if can_broadcast && info.device_type == "cpu" => MatmulKernel::Broadcast,
+            None => MatmulKernel::Tiled,
+        }
+    }
+
+    /// Whether `gpu` can run this kernel.
+    pub fn available(self, gpu: &Gpu) -> bool {
+        let l = &gpu.info().limits;
+        self == MatmulKernel::Tiled || (l.subgroup_broadcast && l.subgroup_size >= 8)
+    }
+
+    /// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
+    /// The broadcast kernel comes in two widths: 32x256 tiles (x loads shared by 4 columns per thread) and,
+    /// below 192 columns (the decoder's 64-wide layers), 64x64 tiles that waste no lanes.
+    fn entry(self, n: usize) -> (KernelDef, u64, u64) {
+        match self {
+            MatmulKernel::Tiled => (kernel_def!(matmul::main), TILE, TILE),
+            MatmulKernel::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 32, 256),
+            MatmulKernel::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 64, 64),
+        }
+    }
+}
+
 /// Records a matmul over raw buffers with an explicit layout. `w` is `[n, k]` contiguous, `bias` `[n]`.
 /// Checks every operand's extent against its buffer and returns `Error::internal` naming the layout.
+/// Runs the device's [`MatmulKernel::for_device`].
 #[allow(clippy::too_many_arguments)]
 pub fn record_matmul_strided<'a>(
     rec: &mut Recorder<'a>,
@@ -142,6 +226,28 @@ pub fn record_matmul_strided<'a>(
     out: &'a Buffer,
     l: &MatmulLayout,
 ) -> Result<()> {
+    let kernel = MatmulKernel::for_device(rec.gpu());
+    record_matmul_kernel(rec, kernel, x, w, bias, residual, act, out, l)
+}
+
+/// [`record_matmul_strided`] with an explicit kernel (tests and benchmarks compare the two).
+#[allow(clippy::too_many_arguments)]
+pub fn record_matmul_kernel<'a>(
+    rec: &mut Recorder<'a>,
+    kernel: MatmulKernel,
+    x: &'a Buffer,
+    w: &'a Buffer,
+    bias: Option<&'a Buffer>,
+    residual: Residual<'a>,
+    act: Act,
+    out: &'a Buffer,
+    l: &MatmulLayout,
+) -> Result<()> {
+    if !kernel.available(rec.gpu()) {
+        return Err(Error::internal(format!(
+            "matmul kernel {kernel:?} needs subgroups of at least 8 lanes with ballot operations"
+        )));
+    }
     let bad = |what: &str| Error::internal(format!("matmul {l:?}: {what}"));
     if l.ldx < l.k || l.ldy < l.n {
         return Err(bad("row stride smaller than the row"));
@@ -217,8 +323,9 @@ pub fn record_matmul_strided<'a>(
     };
     // y columns on x, y rows on y: both stay far below the 65535 limit for every layer of the model.
     let max = rec.gpu().info().limits.max_compute_work_group_count;
-    let gx = (l.n as u64).div_ceil(TILE);
-    let gy = (l.m as u64).div_ceil(TILE);
+    let (def, tm, tn) = kernel.entry(l.n);
+    let gx = (l.n as u64).div_ceil(tn);
+    let gy = (l.m as u64).div_ceil(tm);
     if gx > max[0] as u64 || gy > max[1] as u64 {
         return Err(Error::OverBudget(format!(
             "matmul {l:?} needs {gx}x{gy} workgroups; the device allows {max:?}"
@@ -226,7 +333,7 @@ pub fn record_matmul_strided<'a>(
     }
     let b = bias.unwrap_or(x);
     rec.dispatch_groups(
-        &kernel_def!(matmul::main),
+        &def,
         &[x.all(), w.all(), b.all(), res_buf.all(), out.all()],
         &p,
         [gx as u32, gy as u32, 1],
@@ -302,7 +409,14 @@ pub fn record_matmul<'a>(
 /// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on uninitialised data with
 /// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch). Returns the
 /// seconds per matmul and GFLOP/s (2 m n k flops each).
-pub fn bench_matmul(gpu: &Gpu, m: usize, k: usize, n: usize, iters: u32) -> Result<(f64, f64)> {
+pub fn bench_matmul(
+    gpu: &Gpu,
+    kernel: MatmulKernel,
+    m: usize,
+    k: usize,
+    n: usize,
+    iters: u32,
+) -> Result<(f64, f64)> {
     let budget = crate::gpu::Budget::new(u64::MAX);
     let x = Tensor::new(gpu, &budget, "bench matmul x", &[m, k])?;
     let w = Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?;
@@ -315,13 +429,33 @@ pub fn bench_matmul(gpu: &Gpu, m: usize, k: usize, n: usize, iters: u32) -> Resu
         rec.submit()?;
     }
     let mut rec = gpu.record("bench matmul warm-up");
-    record_matmul(&mut rec, &x, &w, Some(&b), None, Act::None, &y)?;
+    record_matmul_kernel(
+        &mut rec,
+        kernel,
+        &x.buf,
+        &w.buf,
+        Some(&b.buf),
+        Residual::None,
+        Act::None,
+        &y.buf,
+        &MatmulLayout::dense(m, k, n),
+    )?;
     rec.submit()?;
     let iters = iters.max(1);
     let start = std::time::Instant::now();
     let mut rec = gpu.record("bench matmul");
     for _ in 0..iters {
-        record_matmul(&mut rec, &x, &w, Some(&b), None, Act::None, &y)?;
+        record_matmul_kernel(
+            &mut rec,
+            kernel,
+            &x.buf,
+            &w.buf,
+            Some(&b.buf),
+            Residual::None,
+            Act::None,
+            &y.buf,
+            &MatmulLayout::dense(m, k, n),
+        )?;
     }
     let t = rec.submit()?;
     let wall = start.elapsed().as_secs_f64();
