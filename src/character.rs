@@ -210,14 +210,38 @@ pub fn load_model(gpu: &Gpu, path: &Path, face: Option<&Path>) -> Result<crate::
     weights.check_layout(weights.config())?;
     let adapter = match face {
         None => None,
-        // An adapter file written without metadata borrows the base model's configuration.
-        Some(f) => Some(match crate::nn::weights::Weights::open(f) {
-            Ok(w) => w,
-            Err(Error::Format(_)) | Err(Error::WeightMismatch(_)) => {
-                crate::nn::weights::Weights::open_with_config(f, weights.config().clone())?
-            }
-            Err(e) => return Err(e),
-        }),
+        Some(f) => {
+            let shown = f.display();
+            let cfg = weights.config();
+            let a = match crate::nn::weights::Weights::open(f) {
+                // An adapter with its own config must be one of this model: a different LoRA rank or
+                // scale would merge with the wrong factor and silently give a wrong face.
+                Ok(a) => {
+                    let ac = a.config();
+                    if ac.lora_rank != cfg.lora_rank || ac.lora_scale != cfg.lora_scale {
+                        return Err(Error::WeightMismatch(format!(
+                            "face adapter {shown}: LoRA rank {} / scale {} in its metadata, the model has rank {} / scale {}",
+                            ac.lora_rank, ac.lora_scale, cfg.lora_rank, cfg.lora_scale
+                        )));
+                    }
+                    if ac != cfg {
+                        return Err(Error::WeightMismatch(format!(
+                            "face adapter {shown}: the config in its metadata differs from the model's"
+                        )));
+                    }
+                    a
+                }
+                // An adapter file written without metadata borrows the base model's configuration.
+                Err(Error::Format(_)) | Err(Error::WeightMismatch(_)) => {
+                    crate::nn::weights::Weights::open_with_config(f, cfg.clone())?
+                }
+                Err(e) => return Err(e),
+            };
+            a.check_adapter_layout(cfg).map_err(|e| {
+                Error::WeightMismatch(format!("face adapter {shown}: {}", e.message()))
+            })?;
+            Some(a)
+        }
     };
     crate::nn::model::Model::load(gpu, &weights, adapter.as_ref())
 }

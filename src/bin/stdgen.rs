@@ -127,6 +127,15 @@ fn open_gpu(device: &Option<String>) -> Result<Gpu> {
 }
 
 /// Peak resident set size of this process in bytes (VmHWM), where the OS reports it.
+/// Restarts the kernel's peak-RSS counter (Linux `clear_refs` 5) and returns the current RSS.
+fn reset_peak_rss() -> Option<u64> {
+    std::fs::write("/proc/self/clear_refs", "5").ok()?;
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 fn peak_rss() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
@@ -428,15 +437,38 @@ fn bench_model(device: Option<String>) -> Result<()> {
     println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
     let dir = std::env::temp_dir().join(format!("stdgen-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(dir.display(), e))?;
-    let path = dir.join("random.safetensors");
-    random_weights(&cfg, &path)?;
+    // STDGEN_BENCH_WEIGHTS=<file>: benchmark that file (e.g. a converted checkpoint; its config wins); if it
+    // does not exist yet, the random weights are written there and kept, so a second run measures the load
+    // in a process that never held them.
+    let kept = std::env::var_os("STDGEN_BENCH_WEIGHTS").map(std::path::PathBuf::from);
+    let path = kept
+        .clone()
+        .unwrap_or_else(|| dir.join("random.safetensors"));
+    if kept.is_none() || !path.exists() {
+        random_weights(&cfg, &path)?;
+    }
+    let file_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    // The generator above held the whole file in memory: restart the high-water mark so the figure
+    // below is the load's own.
+    let rss_before = reset_peak_rss();
     let t0 = Instant::now();
     let model = character::load_model(&gpu, &path, None)?;
     println!(
-        "load: {:.2} s, {:.1} MiB of weights on the device",
+        "load: {:.2} s, {:.1} MiB of weights on the device, file {:.1} MiB, host RSS before {} / peak during load {}",
         t0.elapsed().as_secs_f64(),
-        mib(model.weight_bytes())
+        mib(model.weight_bytes()),
+        mib(file_bytes),
+        rss_before.map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into()),
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
     );
+    let cfg = model.config().clone();
+    // STDGEN_BENCH_STOP=load: only the load (the full-size forward takes long on CPU drivers).
+    if std::env::var("STDGEN_BENCH_STOP").is_ok_and(|v| v == "load") {
+        let _ = std::fs::remove_dir_all(&dir);
+        return Ok(());
+    }
     let s = cfg.input_image_size;
     let images: Vec<f32> = (0..6 * 3 * s * s)
         .map(|i| (i % 251) as f32 / 250.0)

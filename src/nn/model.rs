@@ -23,7 +23,8 @@ use crate::nn::cameras::{CAMERA_DIM, N_VIEWS};
 use crate::nn::config::ModelConfig;
 use crate::nn::gpu_field::{DeviceDecoder, GpuTriplaneField};
 use crate::nn::reference::{
-    adapter_merged, load_encoder, load_transformer, Branch, Decoder, Linear, Norm, Trace,
+    adapter_merged, load_block, load_encoder_base, load_transformer_base, load_vit_layer, Branch,
+    Decoder, Linear, Norm, Trace,
 };
 use crate::nn::tensor::Tensor;
 use crate::nn::weights::Weights;
@@ -253,14 +254,28 @@ impl Model {
             ));
         }
         let b = Budget::new(u64::MAX);
-        // The host structs are the CPU reference's, so packing and LoRA merging are shared code; each is
-        // dropped once uploaded, so the host holds one stage's weights at a time.
+        // The host structs are the CPU reference's, so packing and LoRA merging are shared code. They are
+        // built one layer at a time and dropped once uploaded, and the file pages read for a layer are
+        // released after it, so host memory stays near one copy of the weights (the device's) plus a layer.
         let encoder = {
-            let e = load_encoder(weights, &cfg)?;
-            let mut layers = Vec::with_capacity(e.layers.len());
-            for (i, l) in e.layers.iter().enumerate() {
+            let e = load_encoder_base(weights, &cfg)?;
+            let (d, p) = (cfg.vit_hidden, cfg.vit_patch_size);
+            let n0 = cfg.vit_native_image_size / p;
+            let mut enc = DevEncoder {
+                cls: up(gpu, &b, "vit cls", &[d], &e.cls)?,
+                pos: up(gpu, &b, "vit pos", &[1, 1 + n0 * n0, d], &e.pos)?,
+                patch_w: up(gpu, &b, "vit patch w", &[d, 3, p, p], &e.patch_w)?,
+                patch_b: up(gpu, &b, "vit patch b", &[d], &e.patch_b)?,
+                cam0: DevLinear::upload(gpu, &b, "camera embedder 0", &e.cam0)?,
+                cam2: DevLinear::upload(gpu, &b, "camera embedder 2", &e.cam2)?,
+                layers: Vec::with_capacity(cfg.vit_layers),
+                final_norm: DevNorm::upload(gpu, &b, "vit final norm", &e.final_norm)?,
+            };
+            drop(e);
+            for i in 0..cfg.vit_layers {
+                let l = load_vit_layer(weights, &cfg, i)?;
                 let n = |s: &str| format!("vit layer {i} {s}");
-                layers.push(DevVitLayer {
+                enc.layers.push(DevVitLayer {
                     ada: DevLinear::upload(gpu, &b, &n("adaLN"), &l.ada)?,
                     ln_before: DevNorm::upload(gpu, &b, &n("ln before"), &l.ln_before)?,
                     qkv: DevLinear::upload(gpu, &b, &n("qkv"), &l.qkv)?,
@@ -269,52 +284,47 @@ impl Model {
                     fc1: DevLinear::upload(gpu, &b, &n("fc1"), &l.fc1)?,
                     fc2: DevLinear::upload(gpu, &b, &n("fc2"), &l.fc2)?,
                 });
+                weights.release_pages();
             }
-            let (d, p) = (cfg.vit_hidden, cfg.vit_patch_size);
-            let n0 = cfg.vit_native_image_size / p;
-            DevEncoder {
-                cls: up(gpu, &b, "vit cls", &[d], &e.cls)?,
-                pos: up(gpu, &b, "vit pos", &[1, 1 + n0 * n0, d], &e.pos)?,
-                patch_w: up(gpu, &b, "vit patch w", &[d, 3, p, p], &e.patch_w)?,
-                patch_b: up(gpu, &b, "vit patch b", &[d], &e.patch_b)?,
-                cam0: DevLinear::upload(gpu, &b, "camera embedder 0", &e.cam0)?,
-                cam2: DevLinear::upload(gpu, &b, "camera embedder 2", &e.cam2)?,
-                layers,
-                final_norm: DevNorm::upload(gpu, &b, "vit final norm", &e.final_norm)?,
-            }
+            enc
         };
         let (e, lo, ch) = (cfg.transformer_dim, cfg.triplane_low_res, cfg.triplane_dim);
         let transformer = {
-            let t = load_transformer(weights, &cfg, &|key| weights.merged(key))?;
-            let mut blocks = Vec::with_capacity(t.blocks.len());
-            for (i, blk) in t.blocks.iter().enumerate() {
+            let t = load_transformer_base(weights, &cfg)?;
+            let mut tr = DevTransformer {
+                pos_embed: up(gpu, &b, "transformer pos", &[3 * lo * lo, e], &t.pos_embed)?,
+                blocks: Vec::with_capacity(cfg.transformer_layers),
+                norm: DevNorm::upload(gpu, &b, "transformer norm", &t.norm)?,
+                deconv_w: up(gpu, &b, "deconv w", &[e, ch, 2, 2], &t.deconv_w)?,
+                deconv_b: up(gpu, &b, "deconv b", &[ch], &t.deconv_b)?,
+            };
+            drop(t);
+            for i in 0..cfg.transformer_layers {
+                let blk = load_block(weights, &cfg, i, &|key| weights.merged(key))?;
                 let n = |s: &str| format!("block {i} {s}");
-                blocks.push(DevBlock {
+                tr.blocks.push(DevBlock {
                     norm1: DevNorm::upload(gpu, &b, &n("norm1"), &blk.norm1)?,
                     norm2: DevNorm::upload(gpu, &b, &n("norm2"), &blk.norm2)?,
                     norm3: DevNorm::upload(gpu, &b, &n("norm3"), &blk.norm3)?,
                     mlp0: DevLinear::upload(gpu, &b, &n("mlp0"), &blk.mlp0)?,
                     mlp3: DevLinear::upload(gpu, &b, &n("mlp3"), &blk.mlp3)?,
-                    attn: upload_attn(gpu, &b, i, blk, "main")?,
+                    attn: upload_attn(gpu, &b, i, &blk, "main")?,
                 });
+                weights.release_pages();
             }
-            DevTransformer {
-                pos_embed: up(gpu, &b, "transformer pos", &[3 * lo * lo, e], &t.pos_embed)?,
-                blocks,
-                norm: DevNorm::upload(gpu, &b, "transformer norm", &t.norm)?,
-                deconv_w: up(gpu, &b, "deconv w", &[e, ch, 2, 2], &t.deconv_w)?,
-                deconv_b: up(gpu, &b, "deconv b", &[ch], &t.deconv_b)?,
-            }
+            tr
         };
         let adapter = match adapter {
             None => None,
             Some(a) => {
                 let scale = cfg.lora_scale;
-                let t =
-                    load_transformer(weights, &cfg, &|key| adapter_merged(weights, a, key, scale))?;
-                let mut v = Vec::with_capacity(t.blocks.len());
-                for (i, blk) in t.blocks.iter().enumerate() {
-                    v.push(upload_attn(gpu, &b, i, blk, "adapter")?);
+                let mut v = Vec::with_capacity(cfg.transformer_layers);
+                for i in 0..cfg.transformer_layers {
+                    let blk =
+                        load_block(weights, &cfg, i, &|key| adapter_merged(weights, a, key, scale))?;
+                    v.push(upload_attn(gpu, &b, i, &blk, "adapter")?);
+                    weights.release_pages();
+                    a.release_pages();
                 }
                 Some(v)
             }

@@ -589,29 +589,39 @@ fn owned(w: &Weights, key: &str) -> Result<Vec<f32>> {
 }
 
 pub(crate) fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
-    let e = "encoder.model";
-    let mut layers = Vec::with_capacity(cfg.vit_layers);
-    let eps = cfg.vit_layer_norm_eps;
+    let mut e = load_encoder_base(w, cfg)?;
     for l in 0..cfg.vit_layers {
-        let b = format!("{e}.encoder.layer.{l}");
-        let att = format!("{b}.attention.attention");
-        let mut qkv_w = Vec::new();
-        let mut qkv_b = Vec::new();
-        for n in ["query", "key", "value"] {
-            qkv_w.extend_from_slice(&w.f32(&format!("{att}.{n}.weight"))?);
-            qkv_b.extend_from_slice(&w.f32(&format!("{att}.{n}.bias"))?);
-        }
-        let h = cfg.vit_hidden;
-        layers.push(VitLayer {
-            ada: Linear::load(w, &format!("{b}.adaLN_modulation.1"), true)?,
-            ln_before: Norm::load(w, &format!("{b}.layernorm_before"), eps)?,
-            qkv: Linear::from_parts(&att, qkv_w, &[3 * h, h], Some(qkv_b))?,
-            attn_out: Linear::load(w, &format!("{b}.attention.output.dense"), true)?,
-            ln_after: Norm::load(w, &format!("{b}.layernorm_after"), eps)?,
-            fc1: Linear::load(w, &format!("{b}.intermediate.dense"), true)?,
-            fc2: Linear::load(w, &format!("{b}.output.dense"), true)?,
-        });
+        e.layers.push(load_vit_layer(w, cfg, l)?);
     }
+    Ok(e)
+}
+
+/// ViT layer `l` of the encoder.
+pub(crate) fn load_vit_layer(w: &Weights, cfg: &ModelConfig, l: usize) -> Result<VitLayer> {
+    let eps = cfg.vit_layer_norm_eps;
+    let b = format!("encoder.model.encoder.layer.{l}");
+    let att = format!("{b}.attention.attention");
+    let mut qkv_w = Vec::new();
+    let mut qkv_b = Vec::new();
+    for n in ["query", "key", "value"] {
+        qkv_w.extend_from_slice(&w.f32(&format!("{att}.{n}.weight"))?);
+        qkv_b.extend_from_slice(&w.f32(&format!("{att}.{n}.bias"))?);
+    }
+    let h = cfg.vit_hidden;
+    Ok(VitLayer {
+        ada: Linear::load(w, &format!("{b}.adaLN_modulation.1"), true)?,
+        ln_before: Norm::load(w, &format!("{b}.layernorm_before"), eps)?,
+        qkv: Linear::from_parts(&att, qkv_w, &[3 * h, h], Some(qkv_b))?,
+        attn_out: Linear::load(w, &format!("{b}.attention.output.dense"), true)?,
+        ln_after: Norm::load(w, &format!("{b}.layernorm_after"), eps)?,
+        fc1: Linear::load(w, &format!("{b}.intermediate.dense"), true)?,
+        fc2: Linear::load(w, &format!("{b}.output.dense"), true)?,
+    })
+}
+
+/// The encoder without its layers (`layers` empty): embeddings, camera embedder and final norm.
+pub(crate) fn load_encoder_base(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
+    let e = "encoder.model";
     Ok(Encoder {
         cls: owned(w, &format!("{e}.embeddings.cls_token"))?,
         pos: owned(w, &format!("{e}.embeddings.position_embeddings"))?,
@@ -625,8 +635,8 @@ pub(crate) fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
         )?,
         cam0: Linear::load(w, "encoder.camera_embedder.0", true)?,
         cam2: Linear::load(w, "encoder.camera_embedder.2", true)?,
-        layers,
-        final_norm: Norm::load(w, &format!("{e}.layernorm"), eps)?,
+        layers: Vec::with_capacity(cfg.vit_layers),
+        final_norm: Norm::load(w, &format!("{e}.layernorm"), cfg.vit_layer_norm_eps)?,
     })
 }
 
@@ -636,32 +646,47 @@ pub(crate) fn load_transformer(
     cfg: &ModelConfig,
     merged: &dyn Fn(&str) -> Result<Vec<f32>>,
 ) -> Result<Transformer> {
+    let mut t = load_transformer_base(w, cfg)?;
+    for l in 0..cfg.transformer_layers {
+        t.blocks.push(load_block(w, cfg, l, merged)?);
+    }
+    Ok(t)
+}
+
+/// Transformer block `l`, taking every LoRA-adapted weight from `merged(key)`.
+pub(crate) fn load_block(
+    w: &Weights,
+    cfg: &ModelConfig,
+    l: usize,
+    merged: &dyn Fn(&str) -> Result<Vec<f32>>,
+) -> Result<Block> {
     let (e, dc) = (cfg.transformer_dim, cfg.transformer_cond_dim);
     let beps = cfg.transformer_block_ln_eps;
     let lin = |key: &str, shape: &[usize]| Linear::from_parts(key, merged(key)?, shape, None);
-    let mut blocks = Vec::with_capacity(cfg.transformer_layers);
-    for l in 0..cfg.transformer_layers {
-        let b = format!("transformer.layers.{l}");
-        let x = format!("{b}.cross_attn");
-        let s = format!("{b}.self_attn");
-        let mut kv = merged(&format!("{x}.k_proj_weight"))?;
-        kv.extend_from_slice(&merged(&format!("{x}.v_proj_weight"))?);
-        blocks.push(Block {
-            norm1: Norm::load(w, &format!("{b}.norm1"), beps)?,
-            cross_q: lin(&format!("{x}.q_proj_weight"), &[e, e])?,
-            cross_kv: Linear::from_parts(&x, kv, &[2 * e, dc], None)?,
-            cross_out: lin(&format!("{x}.out_proj.weight"), &[e, e])?,
-            norm2: Norm::load(w, &format!("{b}.norm2"), beps)?,
-            self_qkv: lin(&format!("{s}.in_proj_weight"), &[3 * e, e])?,
-            self_out: lin(&format!("{s}.out_proj.weight"), &[e, e])?,
-            norm3: Norm::load(w, &format!("{b}.norm3"), beps)?,
-            mlp0: Linear::load(w, &format!("{b}.mlp.0"), true)?,
-            mlp3: Linear::load(w, &format!("{b}.mlp.3"), true)?,
-        });
-    }
+    let b = format!("transformer.layers.{l}");
+    let x = format!("{b}.cross_attn");
+    let s = format!("{b}.self_attn");
+    let mut kv = merged(&format!("{x}.k_proj_weight"))?;
+    kv.extend_from_slice(&merged(&format!("{x}.v_proj_weight"))?);
+    Ok(Block {
+        norm1: Norm::load(w, &format!("{b}.norm1"), beps)?,
+        cross_q: lin(&format!("{x}.q_proj_weight"), &[e, e])?,
+        cross_kv: Linear::from_parts(&x, kv, &[2 * e, dc], None)?,
+        cross_out: lin(&format!("{x}.out_proj.weight"), &[e, e])?,
+        norm2: Norm::load(w, &format!("{b}.norm2"), beps)?,
+        self_qkv: lin(&format!("{s}.in_proj_weight"), &[3 * e, e])?,
+        self_out: lin(&format!("{s}.out_proj.weight"), &[e, e])?,
+        norm3: Norm::load(w, &format!("{b}.norm3"), beps)?,
+        mlp0: Linear::load(w, &format!("{b}.mlp.0"), true)?,
+        mlp3: Linear::load(w, &format!("{b}.mlp.3"), true)?,
+    })
+}
+
+/// The transformer without its blocks (`blocks` empty): position embedding, final norm, deconvolution.
+pub(crate) fn load_transformer_base(w: &Weights, cfg: &ModelConfig) -> Result<Transformer> {
     Ok(Transformer {
         pos_embed: owned(w, "transformer.pos_embed")?,
-        blocks,
+        blocks: Vec::with_capacity(cfg.transformer_layers),
         norm: Norm::load(w, "transformer.norm", cfg.transformer_final_ln_eps)?,
         deconv_w: owned(w, "transformer.deconv.weight")?,
         deconv_b: owned(w, "transformer.deconv.bias")?,

@@ -80,6 +80,16 @@ impl Weights {
         })
     }
 
+    /// Drops this process's resident pages of the mapping; they are read from the file again on the next
+    /// access. A loader that has uploaded what it read calls this so host memory stays near one copy of the
+    /// weights rather than the copy plus the touched file pages. Best effort: errors are ignored.
+    pub fn release_pages(&self) {
+        #[cfg(unix)]
+        // SAFETY: the map is private and read-only, so no page holds anything but the file's bytes:
+        // discarding them loses nothing, and slices borrowed from the map stay valid (they refault).
+        let _ = unsafe { self.map.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+    }
+
     /// The model config.
     pub fn config(&self) -> &ModelConfig {
         &self.config
@@ -106,6 +116,15 @@ impl Weights {
         if self.lora_merged {
             want.retain(|(k, _)| !k.contains("_lora_"));
         }
+        let have: Vec<(String, Vec<usize>)> = self.layout().into_iter().collect();
+        check_layout_lists(&want, &have)
+    }
+
+    /// Checks a separately supplied LoRA adapter (e.g. the StdGEN++ face branch) against the `*_lora_*`
+    /// entries of `config.expected_layout()`: it must hold exactly those tensors, at those shapes.
+    pub fn check_adapter_layout(&self, config: &ModelConfig) -> Result<()> {
+        let mut want = config.expected_layout();
+        want.retain(|(k, _)| k.contains("_lora_"));
         let have: Vec<(String, Vec<usize>)> = self.layout().into_iter().collect();
         check_layout_lists(&want, &have)
     }
@@ -216,15 +235,23 @@ pub fn merge_lora(
             "LoRA on {name}: W {w_shape:?}, A {a_shape:?}, B {b_shape:?} do not compose as W + B @ A"
         )));
     }
+    // Row by row, k outer and the row inner, so A is read contiguously (a column walk of A made the
+    // released model's merge take a minute); each element still sums its r products in k order.
     let mut m = Vec::with_capacity(out * inp);
+    let mut acc = vec![0.0f64; inp];
     for (wrow, brow) in w.chunks_exact(inp).zip(b.chunks_exact(r)) {
-        for (i, &wv) in wrow.iter().enumerate() {
-            let mut acc = 0.0f64;
-            for (k, &bv) in brow.iter().enumerate() {
-                acc += f64::from(bv) * f64::from(a[k * inp + i]);
+        acc.fill(0.0);
+        for (&bv, arow) in brow.iter().zip(a.chunks_exact(inp)) {
+            let bv = f64::from(bv);
+            for (s, &av) in acc.iter_mut().zip(arow) {
+                *s += bv * f64::from(av);
             }
-            m.push((f64::from(wv) + scale * acc) as f32);
         }
+        m.extend(
+            wrow.iter()
+                .zip(&acc)
+                .map(|(&wv, &s)| (f64::from(wv) + scale * s) as f32),
+        );
     }
     Ok(m)
 }
