@@ -406,11 +406,8 @@ fn adapter_with_a_misshaped_lora_tensor_is_refused_by_name_and_shape() {
         assert!(matches!(e, Error::WeightMismatch(_)), "{e:?}");
         let msg = e.message();
         assert!(msg.contains("[4, 64]"), "found shape not named: {e}");
-        // BUG (src/nn/reference.rs `adapter_merged` -> src/nn/weights.rs `merge_lora`): the adapter's layout
-        // is never checked, so the refusal comes from `merge_lora` as "LoRA on
-        // transformer.layers.0.cross_attn.k_proj_weight: W [64, 48], A [4, 64], B [64, 4] do not compose as
-        // W + B @ A": it names the base weight, not the offending adapter tensor `...k_lora_A`, nor the
-        // expected shape [4, 48], nor that the adapter file is at fault.
+        // `load_model` checks the adapter's layout before any merge, so the error names the adapter
+        // tensor and both shapes rather than the base weight it would have been merged into.
         assert!(msg.contains(name), "offending tensor not named: {e}");
         assert!(msg.contains("[4, 48]"), "expected shape not named: {e}");
     });
@@ -434,8 +431,6 @@ fn adapter_of_another_rank_is_refused() {
         }
     });
     with_gpu(|gpu| {
-        // BUG (same root cause as the unexpected-tensor case: the adapter layout is never checked against
-        // `ModelConfig::expected_layout`): the rank-8 adapter loads and runs with scale 1/4.
         let e = load_error(gpu, &fixture().main, &path);
         assert!(matches!(e, Error::WeightMismatch(_)), "{e:?}");
         assert!(e.message().contains("_lora_"), "{e}");
@@ -456,9 +451,6 @@ fn adapter_with_an_unexpected_tensor_is_refused_by_name() {
         })
     });
     with_gpu(|gpu| {
-        // BUG (src/character.rs `load_model`, src/nn/model.rs `Model::load`, src/nn/reference.rs
-        // `CpuModel::with_adapter`): nothing checks the adapter file's layout; the extra tensor is ignored
-        // and the model loads, so `load_error` panics with "... was accepted as an adapter".
         let e = load_error(gpu, &fixture().main, &path);
         assert!(matches!(e, Error::WeightMismatch(_)), "{e:?}");
         assert!(e.message().contains(name), "{e}");

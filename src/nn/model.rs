@@ -320,8 +320,9 @@ impl Model {
                 let scale = cfg.lora_scale;
                 let mut v = Vec::with_capacity(cfg.transformer_layers);
                 for i in 0..cfg.transformer_layers {
-                    let blk =
-                        load_block(weights, &cfg, i, &|key| adapter_merged(weights, a, key, scale))?;
+                    let blk = load_block(weights, &cfg, i, &|key| {
+                        adapter_merged(weights, a, key, scale)
+                    })?;
                     v.push(upload_attn(gpu, &b, i, &blk, "adapter")?);
                     weights.release_pages();
                     a.release_pages();

@@ -87,7 +87,10 @@ impl Weights {
         #[cfg(unix)]
         // SAFETY: the map is private and read-only, so no page holds anything but the file's bytes:
         // discarding them loses nothing, and slices borrowed from the map stay valid (they refault).
-        let _ = unsafe { self.map.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        let _ = unsafe {
+            self.map
+                .unchecked_advise(memmap2::UncheckedAdvice::DontNeed)
+        };
     }
 
     /// The model config.
