@@ -5,13 +5,12 @@
 mod support;
 
 use stdgen::gpu::{Budget, Gpu};
-use stdgen::kernels::attention::{record_attention, record_attention_strided, AttnOffsets};
+use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel, AttnOffsets};
 use stdgen::kernels::cpu::attention::{attention, AttnShape};
 use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
-use stdgen::kernels::matmul::{
-    record_matmul, record_matmul_kernel, MatmulKernel, MatmulLayout, Residual,
-};
+use stdgen::kernels::matmul::{record_matmul, record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::Act;
+use stdgen::kernels::KernelFamily;
 use stdgen::nn::tensor::Tensor;
 use support::gpu::{with_gpu, Rng};
 
@@ -82,8 +81,8 @@ const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
 ];
 
 /// Both matmul kernels where the device can run them (the broadcast one needs subgroups of 8 or more).
-fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<MatmulKernel> {
-    let all = [MatmulKernel::Tiled, MatmulKernel::Broadcast];
+fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<KernelFamily> {
+    let all = [KernelFamily::Tiled, KernelFamily::Broadcast];
     let v: Vec<_> = all.into_iter().filter(|k| k.available(gpu)).collect();
     // lavapipe (the CI device) runs both; a test that silently skipped one would prove nothing there.
     if gpu.info().device_type == "cpu" {
@@ -100,7 +99,7 @@ fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<MatmulKernel> {
 #[allow(clippy::too_many_arguments)]
 fn run_matmul(
     gpu: &stdgen::gpu::Gpu,
-    kernel: MatmulKernel,
+    kernel: KernelFamily,
     x: &Tensor,
     w: &Tensor,
     b: Option<&Tensor>,
@@ -322,7 +321,36 @@ const ATTN_SHAPES: &[(usize, usize, usize, usize, usize)] = &[
     (1, 2, 127, 129, 64),
     (1, 2, 64, 33, 63),
     (2, 1, 130, 31, 5),
+    (1, 3, 9, 7, 20), // fewer keys than one step of the broadcast kernel
 ];
+
+/// The kernel families that can run `s`/`o` on this device; on lavapipe (CI) the broadcast one must be
+/// among them whenever the shape allows it, so no test silently skips it.
+fn attn_families(gpu: &stdgen::gpu::Gpu, s: &AttnShape, o: &AttnOffsets) -> Vec<KernelFamily> {
+    let mut v = vec![KernelFamily::Tiled];
+    if broadcast_fits(s, o) {
+        if KernelFamily::Broadcast.available(gpu) {
+            v.push(KernelFamily::Broadcast);
+        } else {
+            assert_ne!(
+                gpu.info().device_type,
+                "cpu",
+                "no broadcast kernel on a CPU device"
+            );
+        }
+    }
+    v
+}
+
+fn dense_offsets(k_off: usize, v_off: usize, o_stride: usize) -> AttnOffsets {
+    AttnOffsets {
+        q_off: 0,
+        k_off,
+        v_off,
+        o_off: 0,
+        o_stride,
+    }
+}
 
 /// NMSE bound for attention: the output is a convex combination of v rows, computed in f32 with exp errors
 /// of a few ulp; 1e-11 is ~100x the measured error and far below any indexing or rescaling bug.
@@ -353,18 +381,25 @@ fn attention_matches_cpu_reference_on_odd_shapes() {
             let qt = Tensor::from_slice(gpu, &budget, "q", &[batch, lq, e], &q).unwrap();
             let kt = Tensor::from_slice(gpu, &budget, "k", &[batch, lk, e], &k).unwrap();
             let vt = Tensor::from_slice(gpu, &budget, "v", &[batch, lk, e], &v).unwrap();
-            let ot = guarded_output(gpu, &budget, "out", &[batch, lq, e]);
-            let mut rec = gpu.record("attention test");
-            record_attention(&mut rec, &qt, &kt, &vt, &s, 0, 0, 0, &ot).unwrap();
-            rec.submit().unwrap();
-            let got = read_guarded(&ot, &what);
             let want = attention(&q, &k, &v, &s);
-            let (nmse, maxabs) = errors(&got, &want, &what);
-            assert!(
-                nmse <= ATTN_NMSE && maxabs <= 1e-5,
-                "{what}: nmse {nmse:e}, max abs {maxabs:e}"
-            );
-            worst = (worst.0.max(nmse), worst.1.max(maxabs));
+            let o = dense_offsets(0, 0, e);
+            for family in attn_families(gpu, &s, &o) {
+                let what = format!("{what} {family:?}");
+                let ot = guarded_output(gpu, &budget, "out", &[batch, lq, e]);
+                let mut rec = gpu.record("attention test");
+                record_attention_kernel(
+                    &mut rec, family, &qt.buf, &kt.buf, &vt.buf, &ot.buf, &s, &o,
+                )
+                .unwrap();
+                rec.submit().unwrap();
+                let got = read_guarded(&ot, &what);
+                let (nmse, maxabs) = errors(&got, &want, &what);
+                assert!(
+                    nmse <= ATTN_NMSE && maxabs <= 1e-5,
+                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+                );
+                worst = (worst.0.max(nmse), worst.1.max(maxabs));
+            }
         }
         eprintln!("attention worst: nmse {:e}, max abs {:e}", worst.0, worst.1);
     });
@@ -390,17 +425,22 @@ fn attention_reads_packed_qkv_columns() {
             };
             let what = format!("packed attention {s:?}");
             let t = Tensor::from_slice(gpu, &budget, "qkv", &[batch, l, 3 * e], &qkv).unwrap();
-            let ot = guarded_output(gpu, &budget, "out", &[batch, l, e]);
-            let mut rec = gpu.record("attention packed test");
-            record_attention(&mut rec, &t, &t, &t, &s, 0, e, 2 * e, &ot).unwrap();
-            rec.submit().unwrap();
-            let got = read_guarded(&ot, &what);
             let want = attention(&qkv, &qkv[e..], &qkv[2 * e..], &s);
-            let (nmse, maxabs) = errors(&got, &want, &what);
-            assert!(
-                nmse <= ATTN_NMSE && maxabs <= 1e-5,
-                "{what}: nmse {nmse:e}, max abs {maxabs:e}"
-            );
+            let o = dense_offsets(e, 2 * e, e);
+            for family in attn_families(gpu, &s, &o) {
+                let what = format!("{what} {family:?}");
+                let ot = guarded_output(gpu, &budget, "out", &[batch, l, e]);
+                let mut rec = gpu.record("attention packed test");
+                record_attention_kernel(&mut rec, family, &t.buf, &t.buf, &t.buf, &ot.buf, &s, &o)
+                    .unwrap();
+                rec.submit().unwrap();
+                let got = read_guarded(&ot, &what);
+                let (nmse, maxabs) = errors(&got, &want, &what);
+                assert!(
+                    nmse <= ATTN_NMSE && maxabs <= 1e-5,
+                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+                );
+            }
         }
     });
 }
@@ -409,7 +449,9 @@ fn attention_reads_packed_qkv_columns() {
 fn attention_strided_output_stays_in_its_columns() {
     with_gpu(|gpu| {
         let mut rng = Rng(21);
-        let (batch, heads, lq, lk, dh) = (2, 2, 9, 40, 6);
+        // head_dim 8 so both kernel families run it (the broadcast one reads q, k, v as vec4; its stores are
+        // per element, so an odd output offset and stride are fine).
+        let (batch, heads, lq, lk, dh) = (2, 2, 9, 40, 8);
         let e = heads * dh;
         let q = rand_vec(&mut rng, batch * lq * e, -2.0, 2.0);
         let k = rand_vec(&mut rng, batch * lk * e, -2.0, 2.0);
@@ -427,9 +469,6 @@ fn attention_strided_output_stays_in_its_columns() {
         let kb = gpu.buffer_from("k", &k).unwrap();
         let vb = gpu.buffer_from("v", &v).unwrap();
         let ostride = e + 5;
-        let ob = gpu
-            .buffer_from("out", &vec![GUARD; batch * lq * ostride + GUARDS])
-            .unwrap();
         let o = AttnOffsets {
             q_off: 0,
             k_off: 0,
@@ -437,26 +476,33 @@ fn attention_strided_output_stays_in_its_columns() {
             o_off: 3,
             o_stride: ostride,
         };
-        let mut rec = gpu.record("attention strided test");
-        record_attention_strided(&mut rec, &qb, &kb, &vb, &ob, &s, &o).unwrap();
-        rec.submit().unwrap();
-        let got: Vec<f32> = ob.read(0, batch * lq * ostride + GUARDS).unwrap();
         let want = attention(&q, &k, &v, &s);
-        let mut inside = Vec::new();
-        for (idx, &g) in got.iter().enumerate() {
-            if idx >= 3 && (idx - 3) / ostride < batch * lq && (idx - 3) % ostride < e {
-                inside.push(g);
-            } else {
-                assert_eq!(
-                    g, GUARD,
-                    "strided attention wrote element {idx} outside its rows"
-                );
+        let families = attn_families(gpu, &s, &o);
+        assert!(families.len() == 2 || gpu.info().device_type != "cpu");
+        for family in families {
+            let ob = gpu
+                .buffer_from("out", &vec![GUARD; batch * lq * ostride + GUARDS])
+                .unwrap();
+            let mut rec = gpu.record("attention strided test");
+            record_attention_kernel(&mut rec, family, &qb, &kb, &vb, &ob, &s, &o).unwrap();
+            rec.submit().unwrap();
+            let got: Vec<f32> = ob.read(0, batch * lq * ostride + GUARDS).unwrap();
+            let mut inside = Vec::new();
+            for (idx, &g) in got.iter().enumerate() {
+                if idx >= 3 && (idx - 3) / ostride < batch * lq && (idx - 3) % ostride < e {
+                    inside.push(g);
+                } else {
+                    assert_eq!(
+                        g, GUARD,
+                        "strided attention wrote element {idx} outside its rows"
+                    );
+                }
             }
+            let (nmse, maxabs) = errors(&inside, &want, "strided attention");
+            assert!(
+                nmse <= ATTN_NMSE && maxabs <= 1e-5,
+                "strided attention {family:?}: nmse {nmse:e}, max {maxabs:e}"
+            );
         }
-        let (nmse, maxabs) = errors(&inside, &want, "strided attention");
-        assert!(
-            nmse <= ATTN_NMSE && maxabs <= 1e-5,
-            "strided attention: nmse {nmse:e}, max {maxabs:e}"
-        );
     });
 }

@@ -474,7 +474,13 @@ fn bench_model(device: Option<String>) -> Result<()> {
         .map(|i| (i % 251) as f32 / 250.0)
         .collect();
     let cameras = stdgen::nn::cameras::input_cameras_flat();
-    for run in 0..2 {
+    // STDGEN_BENCH_RUNS: forward passes (default 2: the first includes pipeline creation and shader JIT).
+    let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or(2);
+    for run in 0..runs {
         let mut stats = stdgen::nn::model::ForwardStats::default();
         let t0 = Instant::now();
         let planes = model.forward_timed(
@@ -498,7 +504,7 @@ fn bench_model(device: Option<String>) -> Result<()> {
                 );
             }
         }
-        if run == 1 {
+        if run + 1 == runs {
             let field = model.field(planes)?;
             // The decoder + extraction on the model's own grid (dense, as the reference runs it). A random-weight
             // field has no character in it, so a coarse-to-fine run would measure nothing meaningful.
@@ -541,13 +547,14 @@ fn bench_model(device: Option<String>) -> Result<()> {
 }
 
 fn bench_nn(device: Option<String>) -> Result<()> {
+    use stdgen::kernels::KernelFamily;
     use stdgen::kernels::{attention, cpu::attention::AttnShape, matmul};
     let gpu = open_gpu(&device)?;
     println!(
-        "device: {} ({}); matmul kernel used by the model: {:?}",
+        "device: {} ({}); kernel family the model uses: {:?}",
         gpu.info().name,
         gpu.info().device_type,
-        matmul::MatmulKernel::for_device(&gpu)
+        KernelFamily::for_device(&gpu)
     );
     // Shapes of the released model: ViT qkv/MLP on 6 x 401 tokens, transformer MLP on 3072 tokens. Set
     // STDGEN_BENCH_SCALE=full for those; the default divides the row counts by 8 so lavapipe finishes.
@@ -557,7 +564,7 @@ fn bench_nn(device: Option<String>) -> Result<()> {
         ("vit mlp up", rows(2406), 768, 3072),
         ("transformer mlp up", rows(3072), 1024, 4096),
     ] {
-        for kernel in [matmul::MatmulKernel::Tiled, matmul::MatmulKernel::Broadcast] {
+        for kernel in [KernelFamily::Tiled, KernelFamily::Broadcast] {
             if !kernel.available(&gpu) {
                 continue;
             }
@@ -577,11 +584,18 @@ fn bench_nn(device: Option<String>) -> Result<()> {
         q_stride: 1024,
         kv_stride: 1024,
     };
-    let (t, gflops) = attention::bench_attention(&gpu, &s, 1)?;
-    println!(
-        "attention cross 16 heads {}x{} dh 64: {t:.3} s, {gflops:.2} GFLOP/s",
-        s.lq, s.lk
-    );
+    for family in [KernelFamily::Tiled, KernelFamily::Broadcast] {
+        if !family.available(&gpu) {
+            continue;
+        }
+        let (t, gflops) = attention::bench_attention(&gpu, family, &s, 1)?;
+        println!(
+            "attention cross 16 heads {}x{} dh 64 {:<9}: {t:.3} s, {gflops:.2} GFLOP/s",
+            s.lq,
+            s.lk,
+            format!("{family:?}").to_lowercase()
+        );
+    }
     Ok(())
 }
 

@@ -4,6 +4,7 @@
 
 use crate::gpu::{Buffer, Gpu, Recorder};
 use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::KernelFamily;
 use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
@@ -41,6 +42,23 @@ pub struct AttentionParams {
     /// Padding.
     pub _p0: u32,
 }
+check_params!(
+    attention_cpu::main,
+    AttentionParams {
+        lq,
+        lk,
+        head_dim,
+        q_stride,
+        kv_stride,
+        o_stride,
+        q_off,
+        k_off,
+        v_off,
+        o_off,
+        scale,
+        _p0
+    }
+);
 check_params!(
     attention::main,
     AttentionParams {
@@ -92,6 +110,40 @@ fn span(rows: usize, width: usize, stride: usize, off: usize) -> usize {
 /// operand's extent, returning `Error::internal` naming the shape.
 pub fn record_attention_strided<'a>(
     rec: &mut Recorder<'a>,
+    q: &'a Buffer,
+    k: &'a Buffer,
+    v: &'a Buffer,
+    out: &'a Buffer,
+    s: &AttnShape,
+    o: &AttnOffsets,
+) -> Result<()> {
+    let mut family = KernelFamily::for_device(rec.gpu());
+    if family == KernelFamily::Broadcast && !broadcast_fits(s, o) {
+        family = KernelFamily::Tiled;
+    }
+    record_attention_kernel(rec, family, q, k, v, out, s, o)
+}
+
+/// Whether the broadcast kernel (vec4 loads of q, k, v) can address this call: head_dim, the input strides
+/// and offsets multiples of 4 (the output is stored per element, so its layout is free).
+pub fn broadcast_fits(s: &AttnShape, o: &AttnOffsets) -> bool {
+    [
+        s.head_dim,
+        s.q_stride,
+        s.kv_stride,
+        o.q_off,
+        o.k_off,
+        o.v_off,
+    ]
+    .iter()
+    .all(|v| v % 4 == 0)
+}
+
+/// [`record_attention_strided`] with an explicit kernel family (tests and benchmarks compare them).
+#[allow(clippy::too_many_arguments)]
+pub fn record_attention_kernel<'a>(
+    rec: &mut Recorder<'a>,
+    family: KernelFamily,
     q: &'a Buffer,
     k: &'a Buffer,
     v: &'a Buffer,
@@ -158,8 +210,19 @@ pub fn record_attention_strided<'a>(
             "attention {s:?} needs {groups:?} workgroups; the device allows {max:?}"
         )));
     }
+    let def = match family {
+        KernelFamily::Tiled => kernel_def!(attention::main),
+        KernelFamily::Broadcast => {
+            if !family.available(rec.gpu()) || !broadcast_fits(s, o) {
+                return Err(bad(
+                    "the broadcast kernel needs subgroups of 8+ lanes and head_dim, input strides and offsets multiples of 4",
+                ));
+            }
+            kernel_def!(attention_cpu::main)
+        }
+    };
     rec.dispatch_groups(
-        &kernel_def!(attention::main),
+        &def,
         &[q.all(), k.all(), v.all(), out.all()],
         &p,
         [groups[0] as u32, groups[1] as u32, groups[2] as u32],
@@ -201,7 +264,12 @@ pub fn record_attention<'a>(
 /// Times `iters` self-attention-shaped calls (separate contiguous q, k, v of `batch x lq|lk x heads*dh`) with
 /// GPU timestamps after one warm-up. Returns seconds per call and GFLOP/s counting `4 lq lk dh` per head
 /// and sequence (the two matrix products; exp and the softmax bookkeeping are not counted).
-pub fn bench_attention(gpu: &Gpu, s: &AttnShape, iters: u32) -> Result<(f64, f64)> {
+pub fn bench_attention(
+    gpu: &Gpu,
+    family: KernelFamily,
+    s: &AttnShape,
+    iters: u32,
+) -> Result<(f64, f64)> {
     let budget = crate::gpu::Budget::new(u64::MAX);
     let e = s.heads * s.head_dim;
     let s = AttnShape {
@@ -219,13 +287,20 @@ pub fn bench_attention(gpu: &Gpu, s: &AttnShape, iters: u32) -> Result<(f64, f64
         rec.submit()?;
     }
     let mut rec = gpu.record("bench attention warm-up");
-    record_attention(&mut rec, &q, &k, &v, &s, 0, 0, 0, &out)?;
+    let o = AttnOffsets {
+        q_off: 0,
+        k_off: 0,
+        v_off: 0,
+        o_off: 0,
+        o_stride: e,
+    };
+    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
     rec.submit()?;
     let iters = iters.max(1);
     let start = std::time::Instant::now();
     let mut rec = gpu.record("bench attention");
     for _ in 0..iters {
-        record_attention(&mut rec, &q, &k, &v, &s, 0, 0, 0, &out)?;
+        record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
     }
     let t = rec.submit()?;
     let wall = start.elapsed().as_secs_f64();

@@ -3,7 +3,7 @@
 //! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
 
 use crate::gpu::{Buffer, Gpu, KernelDef, Recorder};
-use crate::kernels::Act;
+use crate::kernels::{Act, KernelFamily};
 use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
@@ -163,58 +163,20 @@ fn span(rows: usize, cols: usize, ld: usize, off: usize) -> usize {
     }
 }
 
-/// Which of the two matmul kernels runs. Both compute the same sums in the same k order per output.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MatmulKernel {
-    /// `matmul.wgsl`: 64x64 tiles staged through workgroup memory, for GPUs.
-    Tiled,
-    /// `matmul_cpu.wgsl`: 8x256 tiles sharing x through `subgroupBroadcast`, for CPU Vulkan drivers
-    /// (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup memory buys nothing.
-    Broadcast,
-}
-
-impl MatmulKernel {
-    /// The kernel for this device: [`MatmulKernel::Broadcast`] on CPU devices whose compute subgroups have at
-    /// least 8 lanes and ballot operations, otherwise [`MatmulKernel::Tiled`]. `STDGEN_MATMUL=tiled|broadcast`
-    /// overrides it (broadcast only where the device can run it).
-    pub fn for_device(gpu: &Gpu) -> MatmulKernel {
-        let info = gpu.info();
-        let can_broadcast = info.limits.subgroup_broadcast && info.limits.subgroup_size >= 8;
-        static FORCED: std::sync::OnceLock<Option<MatmulKernel>> = std::sync::OnceLock::new();
-        let forced = *FORCED.get_or_init(|| match std::env::var("STDGEN_MATMUL").as_deref() {
-            Ok("tiled") => Some(MatmulKernel::Tiled),
-            Ok("broadcast") => Some(MatmulKernel::Broadcast),
-            _ => None,
-        });
-        match forced {
-            Some(MatmulKernel::Broadcast) if can_broadcast => MatmulKernel::Broadcast,
-            Some(_) => MatmulKernel::Tiled,
-            None if can_broadcast && info.device_type == "cpu" => MatmulKernel::Broadcast,
-            None => MatmulKernel::Tiled,
-        }
-    }
-
-    /// Whether `gpu` can run this kernel.
-    pub fn available(self, gpu: &Gpu) -> bool {
-        let l = &gpu.info().limits;
-        self == MatmulKernel::Tiled || (l.subgroup_broadcast && l.subgroup_size >= 8)
-    }
-
-    /// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
-    /// The broadcast kernel comes in two widths: 32x256 tiles (x loads shared by 4 columns per thread) and,
-    /// below 192 columns (the decoder's 64-wide layers), 64x64 tiles that waste no lanes.
-    fn entry(self, n: usize) -> (KernelDef, u64, u64) {
-        match self {
-            MatmulKernel::Tiled => (kernel_def!(matmul::main), TILE, TILE),
-            MatmulKernel::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 32, 256),
-            MatmulKernel::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 64, 64),
-        }
+/// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
+/// The broadcast kernel comes in two widths: 32x256 tiles (x loads shared by 4 columns per thread) and,
+/// below 192 columns (the decoder's 64-wide layers), 64x64 tiles that waste no lanes.
+fn entry(family: KernelFamily, n: usize) -> (KernelDef, u64, u64) {
+    match family {
+        KernelFamily::Tiled => (kernel_def!(matmul::main), TILE, TILE),
+        KernelFamily::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 32, 256),
+        KernelFamily::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 64, 64),
     }
 }
 
 /// Records a matmul over raw buffers with an explicit layout. `w` is `[n, k]` contiguous, `bias` `[n]`.
 /// Checks every operand's extent against its buffer and returns `Error::internal` naming the layout.
-/// Runs the device's [`MatmulKernel::for_device`].
+/// Runs the device's [`KernelFamily::for_device`].
 #[allow(clippy::too_many_arguments)]
 pub fn record_matmul_strided<'a>(
     rec: &mut Recorder<'a>,
@@ -226,7 +188,7 @@ pub fn record_matmul_strided<'a>(
     out: &'a Buffer,
     l: &MatmulLayout,
 ) -> Result<()> {
-    let kernel = MatmulKernel::for_device(rec.gpu());
+    let kernel = KernelFamily::for_device(rec.gpu());
     record_matmul_kernel(rec, kernel, x, w, bias, residual, act, out, l)
 }
 
@@ -234,7 +196,7 @@ pub fn record_matmul_strided<'a>(
 #[allow(clippy::too_many_arguments)]
 pub fn record_matmul_kernel<'a>(
     rec: &mut Recorder<'a>,
-    kernel: MatmulKernel,
+    kernel: KernelFamily,
     x: &'a Buffer,
     w: &'a Buffer,
     bias: Option<&'a Buffer>,
@@ -323,7 +285,7 @@ pub fn record_matmul_kernel<'a>(
     };
     // y columns on x, y rows on y: both stay far below the 65535 limit for every layer of the model.
     let max = rec.gpu().info().limits.max_compute_work_group_count;
-    let (def, tm, tn) = kernel.entry(l.n);
+    let (def, tm, tn) = entry(kernel, l.n);
     let gx = (l.n as u64).div_ceil(tn);
     let gy = (l.m as u64).div_ceil(tm);
     if gx > max[0] as u64 || gy > max[1] as u64 {
@@ -411,7 +373,7 @@ pub fn record_matmul<'a>(
 /// seconds per matmul and GFLOP/s (2 m n k flops each).
 pub fn bench_matmul(
     gpu: &Gpu,
-    kernel: MatmulKernel,
+    kernel: KernelFamily,
     m: usize,
     k: usize,
     n: usize,

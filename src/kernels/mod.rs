@@ -18,6 +18,45 @@ pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
 
+/// Which family of the matmul and attention kernels runs. Both compute the same sums in the same order
+/// per output; they differ in how they move data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelFamily {
+    /// `matmul.wgsl`, `attention.wgsl`: tiles staged through workgroup memory, for GPUs.
+    Tiled,
+    /// `matmul_cpu*.wgsl`, `attention_cpu.wgsl`: operands shared through `subgroupBroadcast`, for CPU
+    /// Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup memory
+    /// buys nothing.
+    Broadcast,
+}
+
+impl KernelFamily {
+    /// The family for this device: [`KernelFamily::Broadcast`] on CPU devices whose compute subgroups have
+    /// at least 8 lanes and ballot operations, otherwise [`KernelFamily::Tiled`].
+    /// `STDGEN_KERNELS=tiled|broadcast` overrides it (broadcast only where the device can run it).
+    pub fn for_device(gpu: &crate::gpu::Gpu) -> KernelFamily {
+        static FORCED: std::sync::OnceLock<Option<KernelFamily>> = std::sync::OnceLock::new();
+        let forced = *FORCED.get_or_init(|| match std::env::var("STDGEN_KERNELS").as_deref() {
+            Ok("tiled") => Some(KernelFamily::Tiled),
+            Ok("broadcast") => Some(KernelFamily::Broadcast),
+            _ => None,
+        });
+        let can = KernelFamily::Broadcast.available(gpu);
+        match forced {
+            Some(KernelFamily::Broadcast) if can => KernelFamily::Broadcast,
+            Some(_) => KernelFamily::Tiled,
+            None if can && gpu.info().device_type == "cpu" => KernelFamily::Broadcast,
+            None => KernelFamily::Tiled,
+        }
+    }
+
+    /// Whether `gpu` can run this family.
+    pub fn available(self, gpu: &crate::gpu::Gpu) -> bool {
+        let l = &gpu.info().limits;
+        self == KernelFamily::Tiled || (l.subgroup_broadcast && l.subgroup_size >= 8)
+    }
+}
+
 /// Workgroup count for `n` items of `per_group` items each, as a 1-D or 2-D grid within `max` per dimension.
 pub fn groups_for(n: u64, per_group: u64, max: [u32; 3]) -> crate::Result<[u32; 3]> {
     let groups = n.div_ceil(per_group).max(1);
