@@ -121,7 +121,10 @@ fn run_matmul(
         &MatmulLayout::dense(m, k, n),
     )
     .unwrap();
-    rec.submit().unwrap();
+    let t = rec.submit().unwrap();
+    // The declared operations reach the timings, for the benchmarks' GFLOP/s.
+    let flops: u64 = t.flops.iter().map(|f| f.1).sum();
+    assert_eq!(flops, 2 * (m * n * k) as u64, "{kernel:?} {m}x{k}x{n}");
 }
 
 /// NMSE bound for matmul: f32 sums of k terms of ~unit products have relative rounding ~sqrt(k)*6e-8,

@@ -494,7 +494,18 @@ fn bench_model(device: Option<String>) -> Result<()> {
         let wall = t0.elapsed().as_secs_f64();
         println!("forward run {run}: wall {wall:.3} s");
         for (stage, t) in &stats.stages {
-            println!("  {stage:<12} gpu {:.3} s", t.total_ns as f64 * 1e-9);
+            let rate = |prefix: &str| {
+                t.gflops(prefix)
+                    .map(|g| format!("{g:.2}"))
+                    .unwrap_or_else(|| "n/a".into())
+            };
+            println!(
+                "  {stage:<12} gpu {:.3} s, {} dispatches; GFLOP/s matmul {} attention {}",
+                t.total_ns as f64 * 1e-9,
+                t.dispatches,
+                rate("matmul"),
+                rate("attention")
+            );
             let mut k = t.kernels.clone();
             k.sort_by_key(|x| std::cmp::Reverse(x.2));
             for (name, n, ns) in k.iter().take(4) {

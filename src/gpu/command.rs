@@ -15,6 +15,8 @@ enum Op {
         bindings: Vec<(u32, vk::Buffer, u64, u64)>,
         push: Vec<u8>,
         groups: [u32; 3],
+        /// Floating-point operations the recording code declared ([`Recorder::count_flops`]).
+        flops: u64,
     },
     Fill {
         buffer: vk::Buffer,
@@ -34,6 +36,9 @@ enum Op {
 pub struct Timings {
     /// (kernel name, dispatches, nanoseconds), in first-seen order.
     pub kernels: Vec<(&'static str, u32, u64)>,
+    /// (kernel name, floating-point operations) for kernels whose recorders declared them (matmul,
+    /// attention), in first-seen order.
+    pub flops: Vec<(&'static str, u64)>,
     /// Sum of all dispatch times (nanoseconds).
     pub total_ns: u64,
     /// Dispatches recorded.
@@ -43,7 +48,13 @@ pub struct Timings {
 }
 
 impl Timings {
-    fn add(&mut self, name: &'static str, ns: u64) {
+    fn add(&mut self, name: &'static str, ns: u64, flops: u64) {
+        if flops > 0 {
+            match self.flops.iter_mut().find(|k| k.0 == name) {
+                Some(k) => k.1 += flops,
+                None => self.flops.push((name, flops)),
+            }
+        }
         self.total_ns += ns;
         match self.kernels.iter_mut().find(|k| k.0 == name) {
             Some(k) => {
@@ -52,6 +63,24 @@ impl Timings {
             }
             None => self.kernels.push((name, 1, ns)),
         }
+    }
+
+    /// Achieved GFLOP/s over the kernels whose names start with `prefix` and declared their operations
+    /// (None without timestamps or declared operations).
+    pub fn gflops(&self, prefix: &str) -> Option<f64> {
+        let flops: u64 = self
+            .flops
+            .iter()
+            .filter(|k| k.0.starts_with(prefix))
+            .map(|k| k.1)
+            .sum();
+        let ns: u64 = self
+            .kernels
+            .iter()
+            .filter(|k| k.0.starts_with(prefix) && self.flops.iter().any(|f| f.0 == k.0))
+            .map(|k| k.2)
+            .sum();
+        (flops > 0 && ns > 0).then(|| flops as f64 / ns as f64)
     }
 
     /// Adds `other` into `self`.
@@ -63,6 +92,12 @@ impl Timings {
                     k.2 += ns;
                 }
                 None => self.kernels.push((name, n, ns)),
+            }
+        }
+        for &(name, f) in &other.flops {
+            match self.flops.iter_mut().find(|k| k.0 == name) {
+                Some(k) => k.1 += f,
+                None => self.flops.push((name, f)),
             }
         }
         self.total_ns += other.total_ns;
@@ -211,8 +246,17 @@ impl<'a> Recorder<'a> {
             bindings: b,
             push,
             groups,
+            flops: 0,
         });
         Ok(())
+    }
+
+    /// Declares the floating-point operations of the last recorded dispatch, so [`Timings`] can report
+    /// achieved GFLOP/s per kernel. Does nothing if the last operation is not a dispatch.
+    pub fn count_flops(&mut self, flops: u64) {
+        if let Some(Op::Dispatch { flops: f, .. }) = self.ops.last_mut() {
+            *f += flops;
+        }
     }
 
     /// Fills a buffer with a repeated 32-bit word.
@@ -376,6 +420,7 @@ impl<'a> Recorder<'a> {
                         bindings,
                         push,
                         groups,
+                        flops,
                     } => {
                         let layouts = [pipeline.set_layout];
                         let set = dev
@@ -436,7 +481,7 @@ impl<'a> Recorder<'a> {
                             );
                         }
                         qi += 1;
-                        names.push(pipeline.def.name);
+                        names.push((pipeline.def.name, *flops));
                     }
                     Op::Fill {
                         buffer,
@@ -475,13 +520,13 @@ impl<'a> Recorder<'a> {
                 )
                 .vk("vkGetQueryPoolResults")?;
                 let period = shared.info.limits.timestamp_period_ns as f64;
-                for (i, name) in names.iter().enumerate() {
+                for (i, &(name, flops)) in names.iter().enumerate() {
                     let ticks = stamps[i + 1].saturating_sub(stamps[i]);
-                    timings.add(name, (ticks as f64 * period) as u64);
+                    timings.add(name, (ticks as f64 * period) as u64, flops);
                 }
             } else {
-                for name in &names {
-                    timings.add(name, 0);
+                for &(name, flops) in &names {
+                    timings.add(name, 0, flops);
                 }
             }
         }

@@ -226,7 +226,11 @@ pub fn record_attention_kernel<'a>(
         &[q.all(), k.all(), v.all(), out.all()],
         &p,
         [groups[0] as u32, groups[1] as u32, groups[2] as u32],
-    )
+    )?;
+    // The two matrix products; exp and the softmax bookkeeping are not counted.
+    let per_head = 4 * (s.lq as u64) * (s.lk as u64) * (s.head_dim as u64);
+    rec.count_flops(per_head * (s.heads as u64) * (s.batch as u64));
+    Ok(())
 }
 
 /// Records `out = attention(q, k, v)` with q, k, v read from tensors at element offsets `q_off`, `k_off`,

@@ -299,7 +299,9 @@ pub fn record_matmul_kernel<'a>(
         &[x.all(), w.all(), b.all(), res_buf.all(), out.all()],
         &p,
         [gx as u32, gy as u32, 1],
-    )
+    )?;
+    rec.count_flops(2 * (l.m as u64) * (l.n as u64) * (l.k as u64));
+    Ok(())
 }
 
 /// Records `out = act(x · wᵀ + bias) (+ residual)`. x is `[.., k]` (leading dimensions flattened into m rows),
