@@ -66,7 +66,7 @@ fn errors(got: &[f32], want: &[f32], what: &str) -> (f64, f64) {
 }
 
 /// Matmul shapes (m, k, n): 1, primes, the tiles of every kernel +-1 (tiled 64x64; broadcast 32x256 from 192
-/// columns, 64x64 below), k below, at and past the broadcast kernels' 8-step unroll, a ViT layer and a
+/// columns, 32x64 below), k below, at and past the broadcast kernels' 8-step unroll, a ViT layer and a
 /// large one.
 const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
     (1, 1, 1),

@@ -574,6 +574,9 @@ fn bench_nn(device: Option<String>) -> Result<()> {
     for (name, m, k, n) in [
         ("vit mlp up", rows(2406), 768, 3072),
         ("transformer mlp up", rows(3072), 1024, 4096),
+        // The decoder's first and hidden layers on one 64K-point batch.
+        ("decoder in", rows(65536), 240, 64),
+        ("decoder hidden", rows(65536), 64, 64),
     ] {
         for kernel in [KernelFamily::Tiled, KernelFamily::Broadcast] {
             if !kernel.available(&gpu) {
