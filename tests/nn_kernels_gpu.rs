@@ -324,7 +324,8 @@ const ATTN_SHAPES: &[(usize, usize, usize, usize, usize)] = &[
     (1, 2, 127, 129, 64),
     (1, 2, 64, 33, 63),
     (2, 1, 130, 31, 5),
-    (1, 3, 9, 7, 20), // fewer keys than one step of the broadcast kernel
+    (1, 3, 9, 7, 20),   // fewer keys than one step of the broadcast kernel
+    (1, 2, 300, 21, 8), // past one broadcast workgroup (256 queries, 4 per thread)
 ];
 
 /// The kernel families that can run `s`/`o` on this device; on lavapipe (CI) the broadcast one must be

@@ -10,6 +10,9 @@ use crate::{check_params, kernel_def, Error, Result};
 
 /// Query rows per workgroup (one per thread).
 pub const QUERY_TILE: u64 = 64;
+/// Queries per workgroup of the broadcast kernel (`attention_cpu.wgsl`: 64 threads with 4 queries each;
+/// must match `tools/shadergen/attention_cpu.py`'s argument).
+pub const BROADCAST_QUERY_TILE: u64 = 256;
 /// Largest head_dim the kernel holds in registers.
 pub const MAX_HEAD_DIM: usize = 64;
 
@@ -200,11 +203,11 @@ pub fn record_attention_kernel<'a>(
         u32_of(what, need)?;
     }
     let max = rec.gpu().info().limits.max_compute_work_group_count;
-    let groups = [
-        (s.lq as u64).div_ceil(QUERY_TILE),
-        s.heads as u64,
-        s.batch as u64,
-    ];
+    let tile = match family {
+        KernelFamily::Tiled => QUERY_TILE,
+        KernelFamily::Broadcast => BROADCAST_QUERY_TILE,
+    };
+    let groups = [(s.lq as u64).div_ceil(tile), s.heads as u64, s.batch as u64];
     if groups.iter().zip(max).any(|(&g, m)| g > m as u64) {
         return Err(Error::OverBudget(format!(
             "attention {s:?} needs {groups:?} workgroups; the device allows {max:?}"

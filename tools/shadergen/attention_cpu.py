@@ -1,8 +1,11 @@
 """Writes shaders/attention_cpu.wgsl, the fused attention kernel for CPU Vulkan drivers (the broadcast lane
 must be a constant expression in WGSL, so the eight keys of a step and the 16 vec4 of a head are unrolled
-here). Usage: python3 tools/shadergen/attention_cpu.py > shaders/attention_cpu.wgsl"""
+here). Usage: python3 tools/shadergen/attention_cpu.py Q > shaders/attention_cpu.wgsl, Q = queries per
+thread (the workgroup covers 64 Q queries; the host's BROADCAST_QUERY_TILE must match)."""
+import sys
 D4 = 16
 KEYS = 8
+Q = int(sys.argv[1])
 out = []
 w = out.append
 w("""// Fused multi-head attention for CPU Vulkan drivers (lavapipe), softmax(q kᵀ / sqrt(head_dim)) v with an online
@@ -11,8 +14,9 @@ w("""// Fused multi-head attention for CPU Vulkan drivers (lavapipe), softmax(q 
 //
 // On a CPU driver a subgroup is one SIMD register, every load inside a loop is a per-lane scalar loop, and
 // dynamically indexed private arrays live in memory; attention.wgsl reads workgroup memory once per
-// multiply-add there. Here one thread per query keeps q and its accumulator in 2 x 16 named vec4 registers
-// (head_dim <= 64, zero-padded), and 8 keys at a time come in with one row load per lane: lane l loads key
+// multiply-add there. Here each thread owns {Q} queries (t + 64 n, n < {Q}) and keeps their q and accumulators
+// in named vec4 registers (head_dim <= 64, zero-padded), and 8 keys at a time come in with one row load per
+// lane, shared by the {Q} x 8 queries of the subgroup: lane l loads key
 // j + l % 8 and value j + l % 8 (16 vec4 each), and key kk of the step reaches every lane by
 // subgroupBroadcast(.., kk). Needs subgroups of at least 8 lanes, and head_dim, strides and offsets that
 // are multiples of 4 (q, k and v are read as vec4); the host uses attention.wgsl otherwise.
@@ -40,7 +44,7 @@ struct Params {
 
 var<immediate> params: Params;
 
-const BQ: u32 = 64u;
+const BQ: u32 = {BQ}u;
 // A large finite value instead of -inf: exp(NEG - m) is exactly 0 and no inf/NaN arithmetic is involved.
 const NEG: f32 = -1.0e30;
 
@@ -78,18 +82,18 @@ fn main(
 ) {
     let head = wid.y;
     let batch = wid.z;
-    let i = wid.x * BQ + t;
-    let qvalid = i < params.lq;
     let hd = head * params.head_dim;
-    let qbase = (params.q_off + (batch * params.lq + i) * params.q_stride + hd) / 4u;
-""")
-for c in range(D4):
-    w(f"    let q{c} = row4_q(qbase, {c}u, qvalid) * params.scale;\n")
-for c in range(D4):
-    w(f"    var a{c} = vec4<f32>(0.0);\n")
-w("""    var m_run = NEG;
-    var l_run = 0.0;
-    for (var j0 = 0u; j0 < params.lk; j0 += 8u) {
+""".replace("{Q}", str(Q)).replace("{BQ}", str(64 * Q)))
+for n in range(Q):
+    w(f"    let i{n} = wid.x * BQ + t + {64 * n}u;\n")
+    w(f"    let qvalid{n} = i{n} < params.lq;\n")
+    w(f"    let qbase{n} = (params.q_off + (batch * params.lq + i{n}) * params.q_stride + hd) / 4u;\n")
+    for c in range(D4):
+        w(f"    let q{n}_{c} = row4_q(qbase{n}, {c}u, qvalid{n}) * params.scale;\n")
+    for c in range(D4):
+        w(f"    var a{n}_{c} = vec4<f32>(0.0);\n")
+    w(f"    var m{n} = NEG;\n    var l{n} = 0.0;\n")
+w("""    for (var j0 = 0u; j0 < params.lk; j0 += 8u) {
         let j = j0 + (lane & 7u);
         let valid = j < params.lk;
         let row = (batch * params.lk + j) * params.kv_stride + hd;
@@ -100,37 +104,46 @@ for c in range(D4):
     w(f"        let k{c} = row4_k(kb, {c}u, valid);\n")
 for c in range(D4):
     w(f"        let v{c} = row4_v(vb, {c}u, valid);\n")
-# scores
+for n in range(Q):
+    for kk in range(KEYS):
+        w(f"        var s{n}_{kk} = NEG;\n")
 for kk in range(KEYS):
-    w(f"        var s{kk} = NEG;\n")
     w(f"        if j0 + {kk}u < params.lk {{\n")
-    w(f"            var d = vec4<f32>(0.0);\n")
     for c in range(D4):
-        w(f"            d = d + q{c} * subgroupBroadcast(k{c}, {kk}u);\n")
-    w(f"            s{kk} = hsum(d);\n")
+        w(f"            let kc{c} = subgroupBroadcast(k{c}, {kk}u);\n")
+    for n in range(Q):
+        w(f"            var d{n} = vec4<f32>(0.0);\n")
+        for c in range(D4):
+            w(f"            d{n} = d{n} + q{n}_{c} * kc{c};\n")
+        w(f"            s{n}_{kk} = hsum(d{n});\n")
     w("        }\n")
-w("        let tmax = max(max(max(s0, s1), max(s2, s3)), max(max(s4, s5), max(s6, s7)));\n")
-w("""        let m_new = max(m_run, tmax);
-        let corr = exp(m_run - m_new);
-        l_run = l_run * corr;
-""")
-for c in range(D4):
-    w(f"        a{c} = a{c} * corr;\n")
-for kk in range(KEYS):
-    w(f"        let p{kk} = exp(s{kk} - m_new);\n")
-    w(f"        l_run = l_run + p{kk};\n")
+for n in range(Q):
+    sv = [f"s{n}_{kk}" for kk in range(KEYS)]
+    w(f"        let tmax{n} = max(max(max({sv[0]}, {sv[1]}), max({sv[2]}, {sv[3]})), max(max({sv[4]}, {sv[5]}), max({sv[6]}, {sv[7]})));\n")
+    w(f"        let mn{n} = max(m{n}, tmax{n});\n")
+    w(f"        let corr{n} = exp(m{n} - mn{n});\n")
+    w(f"        l{n} = l{n} * corr{n};\n")
     for c in range(D4):
-        w(f"        a{c} = a{c} + p{kk} * subgroupBroadcast(v{c}, {kk}u);\n")
-w("""        m_run = m_new;
-    }
-    if qvalid {
-        let obase = params.o_off + (batch * params.lq + i) * params.o_stride + hd;
-        let inv = 1.0 / l_run;
-""")
-for c in range(D4):
-    w(f"        store4(obase, {4*c}u, a{c} * inv);\n")
-w("""    }
-}
+        w(f"        a{n}_{c} = a{n}_{c} * corr{n};\n")
+for kk in range(KEYS):
+    for n in range(Q):
+        w(f"        let p{n}_{kk} = exp(s{n}_{kk} - mn{n});\n")
+        w(f"        l{n} = l{n} + p{n}_{kk};\n")
+    for c in range(D4):
+        w(f"        let vc{kk}_{c} = subgroupBroadcast(v{c}, {kk}u);\n")
+        for n in range(Q):
+            w(f"        a{n}_{c} = a{n}_{c} + p{n}_{kk} * vc{kk}_{c};\n")
+for n in range(Q):
+    w(f"        m{n} = mn{n};\n")
+w("    }\n")
+for n in range(Q):
+    w(f"    if qvalid{n} {{\n")
+    w(f"        let obase = params.o_off + (batch * params.lq + i{n}) * params.o_stride + hd;\n")
+    w(f"        let inv = 1.0 / l{n};\n")
+    for c in range(D4):
+        w(f"        store4(obase, {4*c}u, a{n}_{c} * inv);\n")
+    w("    }\n")
+w("""}
 
 fn store4(base: u32, d: u32, o: vec4<f32>) {
     if d < params.head_dim { out[base + d] = o.x; }
