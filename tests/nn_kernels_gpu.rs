@@ -65,8 +65,8 @@ fn errors(got: &[f32], want: &[f32], what: &str) -> (f64, f64) {
     (if den > 0.0 { num / den } else { num }, maxabs)
 }
 
-/// Matmul shapes (m, k, n): 1, primes, the tiles of every kernel +-1 (tiled 64x64; broadcast 32x256 from 192
-/// columns, 32x64 below), k below, at and past the broadcast kernels' 8-step unroll, a ViT layer and a
+/// Matmul shapes (m, k, n): 1, primes, the tiles of every kernel +-1 (tiled 64x64; broadcast 64x256 from 192
+/// columns, 64x64 below), k below, at and past the broadcast kernels' 8-step unroll, a ViT layer and a
 /// large one.
 const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
     (1, 1, 1),

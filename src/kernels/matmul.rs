@@ -164,13 +164,13 @@ fn span(rows: usize, cols: usize, ld: usize, off: usize) -> usize {
 }
 
 /// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
-/// The broadcast kernel comes in two widths: 32x256 tiles from 64 threads and, below 192 columns (the
-/// decoder's 64-wide layers), 32x64 tiles from 16 threads; both give each thread 4 columns of 32 rows.
+/// The broadcast kernel comes in two widths: 64x256 tiles from 64 threads and, below 192 columns (the
+/// decoder's 64-wide layers), 64x64 tiles from 16 threads; both give each thread 4 columns of 64 rows.
 fn entry(family: KernelFamily, n: usize) -> (KernelDef, u64, u64) {
     match family {
         KernelFamily::Tiled => (kernel_def!(matmul::main), TILE, TILE),
-        KernelFamily::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 32, 256),
-        KernelFamily::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 32, 64),
+        KernelFamily::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 64, 256),
+        KernelFamily::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 64, 64),
     }
 }
 

@@ -1,7 +1,7 @@
 """Writes the broadcast matmul kernels for CPU Vulkan drivers (the broadcast lane must be a constant
 expression in WGSL, so the eight steps of k are unrolled here rather than in a loop). Usage:
-    python3 tools/shadergen/matmul_cpu.py 32 4 64 > shaders/matmul_cpu.wgsl
-    python3 tools/shadergen/matmul_cpu.py 32 4 16 > shaders/matmul_cpu_narrow.wgsl
+    python3 tools/shadergen/matmul_cpu.py 64 4 64 > shaders/matmul_cpu.wgsl
+    python3 tools/shadergen/matmul_cpu.py 64 4 16 > shaders/matmul_cpu_narrow.wgsl
 Arguments: rows per workgroup, columns per thread (1-4), threads per workgroup (a multiple of 8). Only
 developers changing the tile need it."""
 import sys
