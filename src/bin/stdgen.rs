@@ -516,18 +516,33 @@ fn bench_model(device: Option<String>) -> Result<()> {
             }
         }
         if run + 1 == runs {
+            println!(
+                "forward device memory: {:.1} MiB peak ({:.1} MiB of it weights)",
+                mib(gpu.memory().peak()),
+                mib(model.weight_bytes())
+            );
             let field = model.field(planes)?;
-            // The decoder + extraction on the model's own grid (dense, as the reference runs it). A random-weight
-            // field has no character in it, so a coarse-to-fine run would measure nothing meaningful.
-            {
-                let grid = [
-                    cfg.grid_res_xy as u32,
-                    cfg.grid_res_xy as u32,
-                    cfg.grid_res_z as u32,
-                ];
+            // The decoder + extraction on the model's own grid (dense, as the reference runs it), then
+            // coarse-to-fine at the StdGEN++ grid. The random-weight field is no character: its surface (and
+            // so the coarse-to-fine active set) is whatever the random decoder makes; the evaluation counts
+            // printed say how much work that was. STDGEN_BENCH_DENSE=0 / STDGEN_BENCH_C2F=0 skip a run.
+            let on = |var: &str| std::env::var(var).map_or(true, |v| v != "0");
+            let model_grid = [
+                cfg.grid_res_xy as u32,
+                cfg.grid_res_xy as u32,
+                cfg.grid_res_z as u32,
+            ];
+            let mut cases = Vec::new();
+            if on("STDGEN_BENCH_DENSE") {
+                cases.push((model_grid, false));
+            }
+            if on("STDGEN_BENCH_C2F") {
+                cases.push((character::GenerateOptions::default().grid, true));
+            }
+            for (grid, coarse_to_fine) in cases {
                 let opts = character::GenerateOptions {
                     grid,
-                    coarse_to_fine: false,
+                    coarse_to_fine,
                     ..Default::default()
                 };
                 let t0 = Instant::now();
@@ -538,11 +553,13 @@ fn bench_model(device: Option<String>) -> Result<()> {
                     .iter()
                     .map(|s| format!("{} {:.2}/{:.2}", s.name, s.wall_s, s.gpu_s))
                     .collect();
+                let tris: usize = c.layers.iter().map(|l| l.mesh.indices.len() / 3).sum();
                 println!(
-                    "decoder + extraction {}x{}x{} ({}): wall {:.2} s [{}], field evals {}, device {:.1} MiB",
+                    "decoder + extraction {}x{}x{} ({}): wall {:.2} s [{}], field evals {}, {} triangles in {} layers, device {:.1} MiB",
                     grid[0], grid[1], grid[2],
-                    if opts.coarse_to_fine { "coarse-to-fine" } else { "dense" },
-                    t0.elapsed().as_secs_f64(), st.join(", "), c.stats.field_evals, mib(c.stats.peak_device_bytes)
+                    if coarse_to_fine { "coarse-to-fine" } else { "dense" },
+                    t0.elapsed().as_secs_f64(), st.join(", "), c.stats.field_evals, tris, c.layers.len(),
+                    mib(c.stats.peak_device_bytes)
                 );
             }
         }
