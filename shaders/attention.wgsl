@@ -10,33 +10,15 @@
 // Elements: q(b, i, h, d) = q[q_off + (b*lq + i)*q_stride + h*head_dim + d]; k and v likewise with k_off/v_off
 // and kv_stride; out(b, i, h, d) = out[o_off + (b*lq + i)*o_stride + h*head_dim + d].
 
-struct Params {
-    lq: u32,
-    lk: u32,
-    head_dim: u32,
-    q_stride: u32,
-    kv_stride: u32,
-    o_stride: u32,
-    q_off: u32,
-    k_off: u32,
-    v_off: u32,
-    o_off: u32,
-    scale: f32,
-    _p0: u32,
-}
+#include "shared/attention_params.wgsl"
 
 @group(0) @binding(0) var<storage, read> q: array<f32>;
 @group(0) @binding(1) var<storage, read> k: array<f32>;
 @group(0) @binding(2) var<storage, read> v: array<f32>;
-@group(0) @binding(3) var<storage, read_write> out: array<f32>;
-
-var<immediate> params: Params;
 
 const BQ: u32 = 64u;
 const BKV: u32 = 32u;
 const D4: u32 = 16u; // vec4s per row at head_dim 64
-// A large finite value instead of -inf: exp(NEG - m) is exactly 0 and no inf/NaN arithmetic is involved.
-const NEG: f32 = -1.0e30;
 
 var<workgroup> ks: array<vec4<f32>, 512>; // [BKV][D4]
 var<workgroup> vs: array<vec4<f32>, 512>; // [BKV][D4]
