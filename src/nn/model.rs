@@ -23,8 +23,8 @@ use crate::nn::cameras::{CAMERA_DIM, N_VIEWS};
 use crate::nn::config::ModelConfig;
 use crate::nn::gpu_field::{DeviceDecoder, GpuTriplaneField};
 use crate::nn::reference::{
-    adapter_merged, load_block, load_encoder_base, load_transformer_base, load_vit_layer, Branch,
-    Decoder, Linear, Norm, Trace,
+    adapter_merged, load_attn, load_block, load_encoder_base, load_transformer_base,
+    load_vit_layer, Branch, Decoder, Linear, Norm, Trace,
 };
 use crate::nn::tensor::Tensor;
 use crate::nn::weights::Weights;
@@ -219,16 +219,16 @@ fn upload_attn(
     gpu: &Gpu,
     b: &Arc<Budget>,
     l: usize,
-    blk: &crate::nn::reference::Block,
+    attn: &crate::nn::reference::Attn,
     tag: &str,
 ) -> Result<DevAttn> {
     let n = |s: &str| format!("{tag} block {l} {s}");
     Ok(DevAttn {
-        cross_q: DevLinear::upload(gpu, b, &n("cross q"), &blk.cross_q)?,
-        cross_kv: DevLinear::upload(gpu, b, &n("cross kv"), &blk.cross_kv)?,
-        cross_out: DevLinear::upload(gpu, b, &n("cross out"), &blk.cross_out)?,
-        self_qkv: DevLinear::upload(gpu, b, &n("self qkv"), &blk.self_qkv)?,
-        self_out: DevLinear::upload(gpu, b, &n("self out"), &blk.self_out)?,
+        cross_q: DevLinear::upload(gpu, b, &n("cross q"), &attn.cross_q)?,
+        cross_kv: DevLinear::upload(gpu, b, &n("cross kv"), &attn.cross_kv)?,
+        cross_out: DevLinear::upload(gpu, b, &n("cross out"), &attn.cross_out)?,
+        self_qkv: DevLinear::upload(gpu, b, &n("self qkv"), &attn.self_qkv)?,
+        self_out: DevLinear::upload(gpu, b, &n("self out"), &attn.self_out)?,
     })
 }
 
@@ -308,7 +308,7 @@ impl Model {
                     norm3: DevNorm::upload(gpu, &b, &n("norm3"), &blk.norm3)?,
                     mlp0: DevLinear::upload(gpu, &b, &n("mlp0"), &blk.mlp0)?,
                     mlp3: DevLinear::upload(gpu, &b, &n("mlp3"), &blk.mlp3)?,
-                    attn: upload_attn(gpu, &b, i, &blk, "main")?,
+                    attn: upload_attn(gpu, &b, i, &blk.attn, "main")?,
                 });
                 weights.release_pages();
             }
@@ -320,10 +320,9 @@ impl Model {
                 let scale = cfg.lora_scale;
                 let mut v = Vec::with_capacity(cfg.transformer_layers);
                 for i in 0..cfg.transformer_layers {
-                    let blk = load_block(weights, &cfg, i, &|key| {
-                        adapter_merged(weights, a, key, scale)
-                    })?;
-                    v.push(upload_attn(gpu, &b, i, &blk, "adapter")?);
+                    // Only the LoRA-adapted projections: the rest of the block is the main branch's.
+                    let attn = load_attn(&cfg, i, &|key| adapter_merged(weights, a, key, scale))?;
+                    v.push(upload_attn(gpu, &b, i, &attn, "adapter")?);
                     weights.release_pages();
                     a.release_pages();
                 }

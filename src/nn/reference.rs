@@ -175,20 +175,26 @@ pub(crate) struct Encoder {
     pub(crate) final_norm: Norm,
 }
 
-/// One triplane transformer block with LoRA merged into its attention weights.
+/// The LoRA-adapted projections of one transformer block (what a second adapter replaces).
 #[derive(Debug, Clone)]
-pub(crate) struct Block {
-    pub(crate) norm1: Norm,
+pub(crate) struct Attn {
     pub(crate) cross_q: Linear,
     /// k | v projections of the condition packed as `[2E, Dc]`.
     pub(crate) cross_kv: Linear,
     pub(crate) cross_out: Linear,
-    pub(crate) norm2: Norm,
     pub(crate) self_qkv: Linear,
     pub(crate) self_out: Linear,
+}
+
+/// One triplane transformer block with LoRA merged into its attention weights.
+#[derive(Debug, Clone)]
+pub(crate) struct Block {
+    pub(crate) norm1: Norm,
+    pub(crate) norm2: Norm,
     pub(crate) norm3: Norm,
     pub(crate) mlp0: Linear,
     pub(crate) mlp3: Linear,
+    pub(crate) attn: Attn,
 }
 
 /// The triplane transformer and its deconvolution.
@@ -529,8 +535,8 @@ impl CpuModel {
             };
             let n1 = b.norm1.run(&x, n_tok, None);
             rec("norm1", &n1);
-            let q = b.cross_q.run(&n1, n_tok, Act::None);
-            let kv = b.cross_kv.run(cond, n_cond, Act::None);
+            let q = b.attn.cross_q.run(&n1, n_tok, Act::None);
+            let kv = b.attn.cross_kv.run(cond, n_cond, Act::None);
             let shape = AttnShape {
                 batch: 1,
                 heads,
@@ -541,12 +547,12 @@ impl CpuModel {
                 kv_stride: 2 * e,
             };
             let a = attention(&q, &kv, &kv[e..], &shape);
-            let ca = b.cross_out.run(&a, n_tok, Act::None);
+            let ca = b.attn.cross_out.run(&a, n_tok, Act::None);
             rec("cross_attn", &ca);
             x = add(&x, &ca);
             let n2 = b.norm2.run(&x, n_tok, None);
             rec("norm2", &n2);
-            let qkv = b.self_qkv.run(&n2, n_tok, Act::None);
+            let qkv = b.attn.self_qkv.run(&n2, n_tok, Act::None);
             let shape = AttnShape {
                 batch: 1,
                 heads,
@@ -557,7 +563,7 @@ impl CpuModel {
                 kv_stride: 3 * e,
             };
             let a = attention(&qkv, &qkv[e..], &qkv[2 * e..], &shape);
-            let sa = b.self_out.run(&a, n_tok, Act::None);
+            let sa = b.attn.self_out.run(&a, n_tok, Act::None);
             rec("self_attn", &sa);
             x = add(&x, &sa);
             let n3 = b.norm3.run(&x, n_tok, None);
@@ -660,25 +666,37 @@ pub(crate) fn load_block(
     l: usize,
     merged: &dyn Fn(&str) -> Result<Vec<f32>>,
 ) -> Result<Block> {
-    let (e, dc) = (cfg.transformer_dim, cfg.transformer_cond_dim);
     let beps = cfg.transformer_block_ln_eps;
+    let b = format!("transformer.layers.{l}");
+    Ok(Block {
+        norm1: Norm::load(w, &format!("{b}.norm1"), beps)?,
+        norm2: Norm::load(w, &format!("{b}.norm2"), beps)?,
+        norm3: Norm::load(w, &format!("{b}.norm3"), beps)?,
+        mlp0: Linear::load(w, &format!("{b}.mlp.0"), true)?,
+        mlp3: Linear::load(w, &format!("{b}.mlp.3"), true)?,
+        attn: load_attn(cfg, l, merged)?,
+    })
+}
+
+/// The LoRA-adapted projections of block `l`, each taken from `merged(key)`.
+pub(crate) fn load_attn(
+    cfg: &ModelConfig,
+    l: usize,
+    merged: &dyn Fn(&str) -> Result<Vec<f32>>,
+) -> Result<Attn> {
+    let (e, dc) = (cfg.transformer_dim, cfg.transformer_cond_dim);
     let lin = |key: &str, shape: &[usize]| Linear::from_parts(key, merged(key)?, shape, None);
     let b = format!("transformer.layers.{l}");
     let x = format!("{b}.cross_attn");
     let s = format!("{b}.self_attn");
     let mut kv = merged(&format!("{x}.k_proj_weight"))?;
     kv.extend_from_slice(&merged(&format!("{x}.v_proj_weight"))?);
-    Ok(Block {
-        norm1: Norm::load(w, &format!("{b}.norm1"), beps)?,
+    Ok(Attn {
         cross_q: lin(&format!("{x}.q_proj_weight"), &[e, e])?,
         cross_kv: Linear::from_parts(&x, kv, &[2 * e, dc], None)?,
         cross_out: lin(&format!("{x}.out_proj.weight"), &[e, e])?,
-        norm2: Norm::load(w, &format!("{b}.norm2"), beps)?,
         self_qkv: lin(&format!("{s}.in_proj_weight"), &[3 * e, e])?,
         self_out: lin(&format!("{s}.out_proj.weight"), &[e, e])?,
-        norm3: Norm::load(w, &format!("{b}.norm3"), beps)?,
-        mlp0: Linear::load(w, &format!("{b}.mlp.0"), true)?,
-        mlp3: Linear::load(w, &format!("{b}.mlp.3"), true)?,
     })
 }
 
