@@ -43,6 +43,10 @@ macro_rules! kernel_def {
 /// `check_params!(reference_character::main, RefParams { count, base });`
 #[macro_export]
 macro_rules! check_params {
+    // Several entry points sharing one parameter struct: `check_params!([a::main, b::main], P { .. })`.
+    ([$($file:ident :: $ep:ident),+ $(,)?], $ty:ident $fields:tt) => {
+        $($crate::check_params!($file::$ep, $ty $fields);)+
+    };
     ($file:ident :: $ep:ident, $ty:ty { $($field:ident),* $(,)? }) => {
         const _: () = {
             assert!(::core::mem::size_of::<$ty>() == $crate::gpu::shaders::$file::$ep::PARAMS_SIZE,

@@ -46,24 +46,7 @@ pub struct AttentionParams {
     pub _p0: u32,
 }
 check_params!(
-    attention_cpu::main,
-    AttentionParams {
-        lq,
-        lk,
-        head_dim,
-        q_stride,
-        kv_stride,
-        o_stride,
-        q_off,
-        k_off,
-        v_off,
-        o_off,
-        scale,
-        _p0
-    }
-);
-check_params!(
-    attention::main,
+    [attention::main, attention_cpu::main],
     AttentionParams {
         lq,
         lk,

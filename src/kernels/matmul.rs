@@ -40,41 +40,7 @@ pub struct MatmulParams {
     pub _p0: u32,
 }
 check_params!(
-    matmul_cpu::main,
-    MatmulParams {
-        m,
-        n,
-        k,
-        ldx,
-        x_off,
-        ldy,
-        y_off,
-        ldr,
-        r_off,
-        flags,
-        act,
-        _p0
-    }
-);
-check_params!(
-    matmul_cpu_narrow::main,
-    MatmulParams {
-        m,
-        n,
-        k,
-        ldx,
-        x_off,
-        ldy,
-        y_off,
-        ldr,
-        r_off,
-        flags,
-        act,
-        _p0
-    }
-);
-check_params!(
-    matmul::main,
+    [matmul::main, matmul_cpu::main, matmul_cpu_narrow::main],
     MatmulParams {
         m,
         n,
