@@ -81,7 +81,7 @@ const MATMUL_SHAPES: &[(usize, usize, usize)] = &[
 ];
 
 /// Both matmul kernels where the device can run them (the broadcast one needs subgroups of 8 or more).
-fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<KernelFamily> {
+fn matmul_kernels(gpu: &Gpu) -> Vec<KernelFamily> {
     let all = [KernelFamily::Tiled, KernelFamily::Broadcast];
     let v: Vec<_> = all.into_iter().filter(|k| k.available(gpu)).collect();
     // lavapipe (the CI device) runs both; a test that silently skipped one would prove nothing there.
@@ -98,7 +98,7 @@ fn matmul_kernels(gpu: &stdgen::gpu::Gpu) -> Vec<KernelFamily> {
 
 #[allow(clippy::too_many_arguments)]
 fn run_matmul(
-    gpu: &stdgen::gpu::Gpu,
+    gpu: &Gpu,
     kernel: KernelFamily,
     x: &Tensor,
     w: &Tensor,
@@ -330,7 +330,7 @@ const ATTN_SHAPES: &[(usize, usize, usize, usize, usize)] = &[
 
 /// The kernel families that can run `s`/`o` on this device; on lavapipe (CI) the broadcast one must be
 /// among them whenever the shape allows it, so no test silently skips it.
-fn attn_families(gpu: &stdgen::gpu::Gpu, s: &AttnShape, o: &AttnOffsets) -> Vec<KernelFamily> {
+fn attn_families(gpu: &Gpu, s: &AttnShape, o: &AttnOffsets) -> Vec<KernelFamily> {
     let mut v = vec![KernelFamily::Tiled];
     if broadcast_fits(s, o) {
         if KernelFamily::Broadcast.available(gpu) {
@@ -344,6 +344,32 @@ fn attn_families(gpu: &stdgen::gpu::Gpu, s: &AttnShape, o: &AttnOffsets) -> Vec<
         }
     }
     v
+}
+
+/// Runs one attention call into a guarded contiguous `[batch, lq, heads*head_dim]` output, checks it
+/// against `want` within the attention bounds and returns (NMSE, max abs).
+#[allow(clippy::too_many_arguments)]
+fn check_attention(
+    gpu: &Gpu,
+    budget: &std::sync::Arc<Budget>,
+    family: KernelFamily,
+    [q, k, v]: [&Tensor; 3],
+    s: &AttnShape,
+    o: &AttnOffsets,
+    want: &[f32],
+    what: &str,
+) -> (f64, f64) {
+    let ot = guarded_output(gpu, budget, "out", &[s.batch, s.lq, s.heads * s.head_dim]);
+    let mut rec = gpu.record("attention test");
+    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &ot.buf, s, o).unwrap();
+    rec.submit().unwrap();
+    let got = read_guarded(&ot, what);
+    let (nmse, maxabs) = errors(&got, want, what);
+    assert!(
+        nmse <= ATTN_NMSE && maxabs <= 1e-5,
+        "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+    );
+    (nmse, maxabs)
 }
 
 fn dense_offsets(k_off: usize, v_off: usize, o_stride: usize) -> AttnOffsets {
@@ -389,19 +415,8 @@ fn attention_matches_cpu_reference_on_odd_shapes() {
             let o = dense_offsets(0, 0, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                let ot = guarded_output(gpu, &budget, "out", &[batch, lq, e]);
-                let mut rec = gpu.record("attention test");
-                record_attention_kernel(
-                    &mut rec, family, &qt.buf, &kt.buf, &vt.buf, &ot.buf, &s, &o,
-                )
-                .unwrap();
-                rec.submit().unwrap();
-                let got = read_guarded(&ot, &what);
-                let (nmse, maxabs) = errors(&got, &want, &what);
-                assert!(
-                    nmse <= ATTN_NMSE && maxabs <= 1e-5,
-                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
-                );
+                let (nmse, maxabs) =
+                    check_attention(gpu, &budget, family, [&qt, &kt, &vt], &s, &o, &want, &what);
                 worst = (worst.0.max(nmse), worst.1.max(maxabs));
             }
         }
@@ -433,17 +448,7 @@ fn attention_reads_packed_qkv_columns() {
             let o = dense_offsets(e, 2 * e, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                let ot = guarded_output(gpu, &budget, "out", &[batch, l, e]);
-                let mut rec = gpu.record("attention packed test");
-                record_attention_kernel(&mut rec, family, &t.buf, &t.buf, &t.buf, &ot.buf, &s, &o)
-                    .unwrap();
-                rec.submit().unwrap();
-                let got = read_guarded(&ot, &what);
-                let (nmse, maxabs) = errors(&got, &want, &what);
-                assert!(
-                    nmse <= ATTN_NMSE && maxabs <= 1e-5,
-                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
-                );
+                check_attention(gpu, &budget, family, [&t, &t, &t], &s, &o, &want, &what);
             }
         }
     });
