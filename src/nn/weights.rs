@@ -115,19 +115,20 @@ impl Weights {
     /// Checks the tensors against `config.expected_layout()` (without LoRA factors when merged); every
     /// missing, unexpected or mis-shaped tensor is named with its shape in one error.
     pub fn check_layout(&self, config: &ModelConfig) -> Result<()> {
-        let mut want = config.expected_layout();
-        if self.lora_merged {
-            want.retain(|(k, _)| !k.contains("_lora_"));
-        }
-        let have: Vec<(String, Vec<usize>)> = self.layout().into_iter().collect();
-        check_layout_lists(&want, &have)
+        let merged = self.lora_merged;
+        self.check_expected(config, |k| !(merged && k.contains("_lora_")))
     }
 
     /// Checks a separately supplied LoRA adapter (e.g. the StdGEN++ face branch) against the `*_lora_*`
     /// entries of `config.expected_layout()`: it must hold exactly those tensors, at those shapes.
     pub fn check_adapter_layout(&self, config: &ModelConfig) -> Result<()> {
+        self.check_expected(config, |k| k.contains("_lora_"))
+    }
+
+    /// The file's tensors against the entries of `config.expected_layout()` that `keep` selects.
+    fn check_expected(&self, config: &ModelConfig, keep: impl Fn(&str) -> bool) -> Result<()> {
         let mut want = config.expected_layout();
-        want.retain(|(k, _)| k.contains("_lora_"));
+        want.retain(|(k, _)| keep(k));
         let have: Vec<(String, Vec<usize>)> = self.layout().into_iter().collect();
         check_layout_lists(&want, &have)
     }
