@@ -19,6 +19,8 @@ pub mod field;
 /// cbindgen:ignore
 pub mod gpu;
 /// cbindgen:ignore
+pub mod io;
+/// cbindgen:ignore
 pub mod kernels;
 /// cbindgen:ignore
 pub mod log;

@@ -4,6 +4,7 @@
 
 mod support;
 
+use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
 use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel, AttnOffsets};
 use stdgen::kernels::cpu::attention::{attention, AttnShape};
@@ -11,7 +12,6 @@ use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
 use stdgen::kernels::matmul::{record_matmul, record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::Act;
 use stdgen::kernels::KernelFamily;
-use stdgen::nn::tensor::Tensor;
 use support::gpu::{with_gpu, Rng};
 
 const GUARD: f32 = -7.75e33;

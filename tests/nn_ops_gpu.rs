@@ -10,9 +10,9 @@
 mod support;
 
 use std::sync::Arc;
+use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
 use stdgen::kernels::{self, cpu, Act};
-use stdgen::nn::tensor::Tensor;
 use support::gpu::{with_gpu, Rng};
 use support::Golden;
 

@@ -1,8 +1,9 @@
 //! The logical device, its queue, the allocator and the pipeline cache: everything a [`Gpu`] shares.
 
 use super::conv::VkResultExt;
+use super::debug::DebugNames;
 use super::instance::{DeviceChoice, DeviceInfo, Instance, ValidationCounter};
-use super::pipeline::Pipeline;
+use super::pipeline::{KernelDef, Pipeline};
 use crate::{Error, Result};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
@@ -61,7 +62,7 @@ pub struct DeviceShared {
     pub(crate) timestamps: bool,
     pub(crate) allocator: Mutex<Option<Allocator>>,
     pub(crate) pipelines: Mutex<HashMap<&'static str, Arc<Pipeline>>>,
-    pub(crate) debug_utils: Option<ash::ext::debug_utils::Device>,
+    pub(crate) names: DebugNames,
     pub(crate) info: DeviceInfo,
     pub(crate) memory: MemoryStats,
     // Dropped last: the device must go before the instance.
@@ -71,16 +72,7 @@ pub struct DeviceShared {
 impl DeviceShared {
     /// Gives a Vulkan object a debug name (no-op without VK_EXT_debug_utils).
     pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
-        if let Some(du) = &self.debug_utils {
-            let Ok(cname) = std::ffi::CString::new(name.replace('\0', " ")) else {
-                return;
-            };
-            let info = vk::DebugUtilsObjectNameInfoEXT::default()
-                .object_handle(handle)
-                .object_name(&cname);
-            // SAFETY: the handle belongs to this device; the name outlives the call. Naming is best-effort.
-            let _ = unsafe { du.set_debug_utils_object_name(&info) };
-        }
+        self.names.set(handle, name);
     }
 }
 
@@ -208,10 +200,7 @@ impl Gpu {
                 return Err(Error::Vulkan(format!("gpu-allocator: {e}")));
             }
         };
-        let debug_utils = instance
-            .debug_utils
-            .as_ref()
-            .map(|_| ash::ext::debug_utils::Device::new(&instance.raw, &raw));
+        let names = DebugNames::new(&instance.raw, instance.debug_utils.as_ref(), &raw);
         let shared = DeviceShared {
             raw,
             queue: Mutex::new(queue),
@@ -219,7 +208,7 @@ impl Gpu {
             timestamps,
             allocator: Mutex::new(Some(allocator)),
             pipelines: Mutex::new(HashMap::new()),
-            debug_utils,
+            names,
             info,
             memory: MemoryStats::default(),
             instance,
@@ -283,5 +272,30 @@ impl Gpu {
             m = m.min(l.max_memory_allocation_size);
         }
         m
+    }
+}
+
+impl Gpu {
+    /// The pipeline of `def`, created on first use and cached for the device's lifetime.
+    pub fn pipeline(&self, def: &KernelDef) -> Result<Arc<Pipeline>> {
+        if let Some(p) = self.shared.pipelines.lock().get(def.name) {
+            return Ok(p.clone());
+        }
+        let shared = &self.shared;
+        let p = Arc::new(Pipeline::create(
+            &shared.raw,
+            &shared.names,
+            &shared.info.limits,
+            def,
+        )?);
+        let mut cache = shared.pipelines.lock();
+        // Another thread may have raced us; keep the first and destroy ours.
+        if let Some(existing) = cache.get(def.name) {
+            // SAFETY: our pipeline was never used by a submission.
+            unsafe { p.destroy(&shared.raw) };
+            return Ok(existing.clone());
+        }
+        cache.insert(def.name, p.clone());
+        Ok(p)
     }
 }

@@ -9,9 +9,11 @@
 mod buffer;
 mod command;
 pub mod conv;
+mod debug;
 mod device;
 mod instance;
 mod pipeline;
+mod tensor;
 
 /// The kernels build.rs compiled from `shaders/*.wgsl`: one module per file, one sub-module per entry point.
 // An entry point may share its file's name (`layer_sdf::layer_sdf`): the kernel keeps one name everywhere.
@@ -25,3 +27,4 @@ pub use command::{Recorder, Timings};
 pub use device::{Gpu, GpuOptions, MemoryStats};
 pub use instance::{DeviceChoice, DeviceInfo, DeviceLimits, ValidationCounter};
 pub use pipeline::{KernelDef, Pipeline};
+pub use tensor::Tensor;

@@ -1,10 +1,10 @@
 //! Compute pipelines made from the SPIR-V that build.rs generates, cached per kernel entry point.
 
 use super::conv::VkResultExt;
-use super::device::Gpu;
+use super::debug::DebugNames;
+use super::instance::DeviceLimits;
 use crate::{Error, Result};
 use ash::vk;
-use std::sync::Arc;
 
 /// What build.rs knows about one kernel entry point (see the generated `shaders` module).
 #[derive(Debug, Clone, Copy)]
@@ -70,33 +70,24 @@ impl Pipeline {
     /// # Safety
     /// No submission using the pipeline may be in flight.
     pub(crate) unsafe fn destroy(&self, dev: &ash::Device) {
-        dev.destroy_pipeline(self.raw, None);
-        dev.destroy_pipeline_layout(self.layout, None);
-        dev.destroy_descriptor_set_layout(self.set_layout, None);
-        dev.destroy_shader_module(self.module, None);
+        // SAFETY: the caller guarantees no submission uses the pipeline; the objects belong to `dev`.
+        unsafe {
+            dev.destroy_pipeline(self.raw, None);
+            dev.destroy_pipeline_layout(self.layout, None);
+            dev.destroy_descriptor_set_layout(self.set_layout, None);
+            dev.destroy_shader_module(self.module, None);
+        }
     }
 }
 
-impl Gpu {
-    /// The pipeline of `def`, created on first use and cached for the device's lifetime.
-    pub fn pipeline(&self, def: &KernelDef) -> Result<Arc<Pipeline>> {
-        if let Some(p) = self.shared.pipelines.lock().get(def.name) {
-            return Ok(p.clone());
-        }
-        let p = Arc::new(self.create_pipeline(def)?);
-        let mut cache = self.shared.pipelines.lock();
-        // Another thread may have raced us; keep the first and destroy ours.
-        if let Some(existing) = cache.get(def.name) {
-            // SAFETY: our pipeline was never used.
-            unsafe { p.destroy(&self.shared.raw) };
-            return Ok(existing.clone());
-        }
-        cache.insert(def.name, p.clone());
-        Ok(p)
-    }
-
-    fn create_pipeline(&self, def: &KernelDef) -> Result<Pipeline> {
-        let limits = &self.shared.info.limits;
+impl Pipeline {
+    /// Creates the compute pipeline of `def` on `dev`, checking the device's limits first.
+    pub(crate) fn create(
+        dev: &ash::Device,
+        names: &DebugNames,
+        limits: &DeviceLimits,
+        def: &KernelDef,
+    ) -> Result<Pipeline> {
         let wg: u32 = def.workgroup_size.iter().product();
         if wg > limits.max_compute_work_group_invocations {
             return Err(Error::NoDevice(format!(
@@ -121,20 +112,20 @@ impl Gpu {
             .chunks_exact(4)
             .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        let dev = &self.shared.raw;
         let mut guard = Guard {
             dev,
             module: None,
             set_layout: None,
             layout: None,
         };
-        // SAFETY: naga produced and validated the SPIR-V at build time.
+        // SAFETY: naga produced and validated the SPIR-V at build time; `guard` destroys the module if a
+        // later step fails.
         let module = unsafe {
             dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
         }
         .vk("vkCreateShaderModule")?;
         guard.module = Some(module);
-        self.shared.set_name(module, def.name);
+        names.set(module, def.name);
         let bindings: Vec<vk::DescriptorSetLayoutBinding> = def
             .bindings
             .iter()
@@ -146,7 +137,7 @@ impl Gpu {
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
             })
             .collect();
-        // SAFETY: valid create infos; objects are destroyed by `guard` on failure.
+        // SAFETY: a valid create info whose bindings outlive the call; `guard` destroys the layout on failure.
         let set_layout = unsafe {
             dev.create_descriptor_set_layout(
                 &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
@@ -155,7 +146,7 @@ impl Gpu {
         }
         .vk("vkCreateDescriptorSetLayout")?;
         guard.set_layout = Some(set_layout);
-        self.shared.set_name(set_layout, def.name);
+        names.set(set_layout, def.name);
         let ranges = [vk::PushConstantRange::default()
             .stage_flags(vk::ShaderStageFlags::COMPUTE)
             .offset(0)
@@ -165,10 +156,11 @@ impl Gpu {
         if def.params_size > 0 {
             layout_info = layout_info.push_constant_ranges(&ranges);
         }
+        // SAFETY: the set layout was created above on this device; `guard` destroys the layout on failure.
         let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }
             .vk("vkCreatePipelineLayout")?;
         guard.layout = Some(layout);
-        self.shared.set_name(layout, def.name);
+        names.set(layout, def.name);
         let entry = std::ffi::CString::new(def.entry)
             .map_err(|_| Error::internal("entry point name with NUL"))?;
         let stage = vk::PipelineShaderStageCreateInfo::default()
@@ -178,9 +170,11 @@ impl Gpu {
         let info = [vk::ComputePipelineCreateInfo::default()
             .stage(stage)
             .layout(layout)];
+        // SAFETY: module and layout were created above on this device; the entry point exists in the module
+        // (build.rs reflected it).
         let raw = unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
             .map_err(|(_, e)| super::conv::map_err("vkCreateComputePipelines", e))?[0];
-        self.shared.set_name(raw, def.name);
+        names.set(raw, def.name);
         guard.module = None;
         guard.set_layout = None;
         guard.layout = None;

@@ -1,7 +1,7 @@
 //! Elementwise sum on the GPU (`shaders/add.wgsl`): residual connections and position embeddings.
 
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Push constants of `add.wgsl`.

@@ -2,10 +2,10 @@
 //! online softmax over key tiles, so memory stays O(tokens) at any sequence length. q, k and v are read as
 //! strided column slices (a packed `[L, 3E]` projection is bound once, three times, at element offsets).
 
+use crate::gpu::Tensor;
 use crate::gpu::{Buffer, Gpu, Recorder};
 use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::KernelFamily;
-use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Query rows per workgroup (one per thread).

@@ -2,7 +2,7 @@
 //! stride 2 from channels-last transformer tokens to channel-major planes.
 
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Largest input channel count the kernel's workgroup memory holds.

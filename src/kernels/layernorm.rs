@@ -1,7 +1,7 @@
 //! LayerNorm on the GPU (`shaders/layernorm.wgsl`), with the ViT's optional adaLN modulation fused in.
 
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Push constants of `layernorm.wgsl`.

@@ -2,9 +2,9 @@
 //! every linear layer of the encoder and the transformer. Bias, activation and a residual add are epilogue
 //! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
 
+use crate::gpu::Tensor;
 use crate::gpu::{Buffer, Gpu, KernelDef, Recorder};
 use crate::kernels::{Act, KernelFamily};
-use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Rows and columns of y computed by one workgroup.

@@ -2,7 +2,7 @@
 //! row-major tokens, without an im2col buffer.
 
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Tokens per workgroup (the kernel's patch cache holds 4 patches of at most 3*16*16 values).

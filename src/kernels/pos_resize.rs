@@ -3,7 +3,7 @@
 
 use super::cpu::pos_resize::pos_resize_scale;
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Push constants of `pos_resize.wgsl`.

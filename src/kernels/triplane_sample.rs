@@ -1,7 +1,7 @@
 //! Triplane feature sampling on the GPU (`shaders/triplane_sample.wgsl`): the field decoder's input.
 
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Push constants of `triplane_sample.wgsl`.

@@ -2,7 +2,7 @@
 
 use super::Act;
 use crate::gpu::Recorder;
-use crate::nn::tensor::Tensor;
+use crate::gpu::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
 /// Push constants of `unary.wgsl`.

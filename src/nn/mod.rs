@@ -10,6 +10,5 @@ pub mod image;
 pub mod model;
 pub mod pth;
 pub mod reference;
-pub mod tensor;
 pub mod trace;
 pub mod weights;

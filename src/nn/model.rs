@@ -8,6 +8,7 @@
 //! is exact in f32 and is done before the upload.
 
 use crate::error::{Error, Result};
+use crate::gpu::Tensor;
 use crate::gpu::{Budget, Gpu, Recorder};
 use crate::kernels::add::add;
 use crate::kernels::attention::record_attention;
@@ -26,7 +27,6 @@ use crate::nn::reference::{
     adapter_merged, load_attn, load_block, load_encoder_base, load_transformer_base,
     load_vit_layer, Branch, Decoder, Linear, Norm, Trace,
 };
-use crate::nn::tensor::Tensor;
 use crate::nn::weights::Weights;
 use std::sync::Arc;
 

@@ -7,7 +7,7 @@
 //! about one tensor (plus the memory-mapped file) at a time.
 
 use crate::error::{Error, Result};
-use memmap2::Mmap;
+use crate::io::MappedFile;
 use std::cell::RefCell;
 use std::collections::HashMap;
 use std::io::{Cursor, Read};
@@ -84,7 +84,7 @@ impl PthTensor {
 
 /// `AsRef<[u8]>` over a shared map, so the archive reader can be cloned cheaply per read.
 #[derive(Clone)]
-struct SharedMap(Arc<Mmap>);
+struct SharedMap(Arc<MappedFile>);
 
 impl AsRef<[u8]> for SharedMap {
     fn as_ref(&self) -> &[u8] {
@@ -106,10 +106,7 @@ pub struct PthCheckpoint {
 impl PthCheckpoint {
     /// Opens `path` and parses its pickle (no tensor data is read yet).
     pub fn open(path: &Path) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(|e| Error::io(path.display(), e))?;
-        // SAFETY: the map is read-only and private to this reader; a file truncated underneath it by another
-        // process is outside what stdgen can defend against (as for every memory-mapped loader).
-        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(path.display(), e))?;
+        let map = MappedFile::open(path)?;
         let shown = path.display().to_string();
         let bytes: &[u8] = &map;
         if !bytes.starts_with(b"PK") {

@@ -4,8 +4,8 @@
 //! of the weights (the page cache) instead of two.
 
 use crate::error::{Error, Result};
+use crate::io::MappedFile;
 use crate::nn::config::{ModelConfig, LORA_MERGED_KEY, METADATA_KEY};
-use memmap2::Mmap;
 use safetensors::tensor::{Dtype, Metadata, TensorInfo};
 use safetensors::SafeTensors;
 use std::borrow::Cow;
@@ -14,7 +14,7 @@ use std::path::Path;
 
 /// A safetensors weights file, mapped, with the model config it belongs to.
 pub struct Weights {
-    map: Mmap,
+    map: MappedFile,
     /// Start of the data section in the file (8-byte length + header).
     data_start: usize,
     metadata: Metadata,
@@ -36,10 +36,7 @@ impl Weights {
 
     fn open_inner(path: &Path, supplied: Option<ModelConfig>) -> Result<Self> {
         let shown = path.display();
-        let file = std::fs::File::open(path).map_err(|e| Error::io(&shown, e))?;
-        // SAFETY: read-only private map; stdgen never writes the file, and a concurrent truncation by another
-        // process is outside what any memory-mapped loader can defend against.
-        let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(&shown, e))?;
+        let map = MappedFile::open(path)?;
         // Validates the header (offsets inside the file, no overlaps) once, up front.
         let (n, metadata) = SafeTensors::read_metadata(&map)
             .map_err(|e| Error::format(format!("{shown}: not a valid safetensors file: {e}")))?;
@@ -84,13 +81,7 @@ impl Weights {
     /// access. A loader that has uploaded what it read calls this so host memory stays near one copy of the
     /// weights rather than the copy plus the touched file pages. Best effort: errors are ignored.
     pub fn release_pages(&self) {
-        #[cfg(unix)]
-        // SAFETY: the map is private and read-only, so no page holds anything but the file's bytes:
-        // discarding them loses nothing, and slices borrowed from the map stay valid (they refault).
-        let _ = unsafe {
-            self.map
-                .unchecked_advise(memmap2::UncheckedAdvice::DontNeed)
-        };
+        self.map.release_pages();
     }
 
     /// The model config.

@@ -1,7 +1,8 @@
 //! Float32 tensors on the GPU: a buffer and a row-major shape. Ops (in `kernels/`) record into a
 //! [`Recorder`](crate::gpu::Recorder) and never allocate; callers allocate outputs up front.
 
-use crate::gpu::{Budget, Buffer, Gpu};
+use super::buffer::{Budget, Buffer};
+use super::device::Gpu;
 use crate::{Error, Result};
 use std::sync::Arc;
 
