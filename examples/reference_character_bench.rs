@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use stdgen::extract::quality::chamfer_f1;
-use stdgen::extract::Layer;
+use stdgen::field::Layer;
 use stdgen::field::reference::SplitMix64;
 use stdgen::field::{Field, FieldSample, ReferenceCharacter};
 

@@ -1,8 +1,9 @@
 //! The top-level operation: a field in, a layered character out (meshes in the output frame, GLB export).
 
 use crate::export::glb::{self, GlbMesh};
-use crate::extract::grid::{GridSpec, MAX_RES};
-use crate::extract::mesh::{model_to_output, Layer, Mesh};
+use crate::field::grid::{GridSpec, MAX_RES};
+use crate::field::Layer;
+use crate::mesh::{model_to_output, Mesh};
 use crate::extract::pipeline::{self, ExtractOptions, ExtractStats, Progress};
 use crate::field::Field;
 use crate::gpu::Gpu;

@@ -25,6 +25,8 @@ pub mod kernels;
 /// cbindgen:ignore
 pub mod log;
 /// cbindgen:ignore
+pub mod mesh;
+/// cbindgen:ignore
 pub mod nn;
 
 pub use error::{Error, Result};

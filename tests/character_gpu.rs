@@ -5,7 +5,8 @@
 mod support;
 
 use stdgen::character::{generate_reference, GenerateOptions};
-use stdgen::extract::mesh::{model_to_output, Layer};
+use stdgen::field::Layer;
+use stdgen::mesh::model_to_output;
 use stdgen::extract::quality::{
     chamfer_f1, closed_and_manifold, sample_mesh_surface, winding_numbers,
 };
@@ -255,7 +256,7 @@ fn generation_is_deterministic() {
         let a = generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
         let b = generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
         for (x, y) in a.layers.iter().zip(&b.layers) {
-            let bits = |m: &stdgen::extract::Mesh| {
+            let bits = |m: &stdgen::mesh::Mesh| {
                 let mut v: Vec<u32> = m.positions.iter().flatten().map(|f| f.to_bits()).collect();
                 v.extend(m.normals.iter().flatten().map(|f| f.to_bits()));
                 v.extend(m.colors.iter().flatten().map(|f| f.to_bits()));

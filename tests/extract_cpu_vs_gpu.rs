@@ -11,7 +11,7 @@ mod support;
 
 use stdgen::extract::cpu::sparse::extract_cpu;
 use stdgen::extract::pipeline::{extract, ExtractOptions, Extraction};
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{DeviceField, Field, FieldSample, GridField, N_CUBE_WEIGHTS};
 use stdgen::gpu::Gpu;
 use support::gpu::with_gpu;

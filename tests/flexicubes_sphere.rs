@@ -4,7 +4,7 @@ use std::collections::HashMap;
 
 use stdgen::extract::cpu::flexicubes::{self, FlexiMesh};
 use stdgen::extract::dmc_table::{is_ambiguous, CubeFace, DmcTable};
-use stdgen::extract::GridSpec;
+use stdgen::field::GridSpec;
 
 fn lattice(spec: &GridSpec, f: impl Fn([f32; 3]) -> f32) -> (Vec<[f32; 3]>, Vec<f32>) {
     let pos: Vec<[f32; 3]> = (0..spec.n_vertices())

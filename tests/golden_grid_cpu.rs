@@ -5,7 +5,7 @@ mod support;
 use stdgen::extract::cpu::flexicubes::{self, DenseLattice, FlexiMesh, GammaRule};
 use stdgen::extract::cpu::layer_sdf::layer_sdf;
 use stdgen::extract::dmc_table::{AmbiguityRule, DmcTable};
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, GridField};
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh, Comparison, VERTEX_TOL};
 use support::Golden;

@@ -4,7 +4,7 @@
 mod support;
 
 use stdgen::extract::pipeline::{extract, ExtractOptions};
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{FieldSample, GridField};
 use support::gpu::with_gpu;
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};

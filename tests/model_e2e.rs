@@ -6,7 +6,7 @@ mod support;
 
 use std::path::PathBuf;
 use stdgen::character::{generate_from_views, load_model, GenerateOptions};
-use stdgen::extract::Layer;
+use stdgen::field::Layer;
 use stdgen::nn::config::ModelConfig;
 use stdgen::nn::convert::{convert, ConvertOptions};
 use support::gpu::with_gpu;
@@ -202,7 +202,7 @@ fn trace_writes_the_reference_names_and_matches_the_golden_run() {
 #[test]
 fn cpu_reference_field_extracts_on_the_gpu() {
     use stdgen::extract::pipeline::{extract, ExtractOptions};
-    use stdgen::extract::GridSpec;
+    use stdgen::field::GridSpec;
     use stdgen::nn::reference::CpuModel;
     use stdgen::nn::weights::Weights;
     with_gpu(|gpu| {

@@ -1,7 +1,7 @@
 //! Properties of the analytic reference character on the CPU: distance quality, layer semantics,
 //! garment and hair geometry, and the ground-truth surface samples.
 
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::reference::{ReferenceCharacter, SplitMix64};
 use stdgen::field::FieldSample;
 

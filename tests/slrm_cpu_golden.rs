@@ -5,7 +5,7 @@ mod support;
 
 use stdgen::extract::cpu::flexicubes::{self, DenseLattice};
 use stdgen::extract::cpu::layer_sdf::layer_sdf;
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use stdgen::nn::cameras::{input_cameras_flat, INPUT_CAMERAS};
 use stdgen::nn::reference::{Branch, CpuModel, Trace, TriplaneField};

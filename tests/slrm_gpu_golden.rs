@@ -5,7 +5,7 @@
 mod support;
 
 use stdgen::extract::pipeline::{extract, ExtractOptions};
-use stdgen::extract::{GridSpec, Layer};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use stdgen::gpu::Gpu;
 use stdgen::kernels::cpu;

@@ -324,7 +324,7 @@ fn trace(
             [r(cfg.grid_res_xy)?, r(cfg.grid_res_xy)?, r(cfg.grid_res_z)?]
         }
     };
-    let spec = stdgen::extract::GridSpec { res, scale };
+    let spec = stdgen::field::GridSpec { res, scale };
     let t0 = Instant::now();
     let names = stdgen::nn::trace::trace(&gpu, &m, &input, &out, spec, branch)?;
     gpu.check_validation()?;

@@ -6,8 +6,9 @@
 //! is the nearest-upsampled, 3x3x3-dilated coarse mask rounded up to whole bricks). Dense mode marks every
 //! brick and runs the same code, which is how the two are compared.
 
-use super::grid::GridSpec;
-use super::mesh::{Layer, Mesh};
+use crate::field::GridSpec;
+use crate::field::Layer;
+use crate::mesh::Mesh;
 use crate::field::{DeviceField, Field, FieldSample, N_CUBE_WEIGHTS};
 use crate::gpu::{Budget, Buffer, Gpu, Timings};
 use crate::kernels::lattice::{axis_table, brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};

@@ -1,7 +1,7 @@
 //! Decisions of the extraction graph that do not depend on where it runs, shared by the GPU driver
 //! ([`super::pipeline`]) and its CPU port ([`super::cpu::sparse`]) so the two cannot drift apart.
 
-use super::grid::GridSpec;
+use crate::field::GridSpec;
 use super::pipeline::{dense_bytes, ExtractOptions};
 use crate::{Error, Result};
 

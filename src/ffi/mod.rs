@@ -15,7 +15,7 @@ pub use model::*;
 pub use result::*;
 
 use crate::character::{self, GenerateOptions};
-use crate::extract::mesh::Layer;
+use crate::field::Layer;
 use crate::gpu::{DeviceChoice, Gpu, GpuOptions};
 use crate::Error;
 use std::cell::RefCell;

@@ -6,56 +6,22 @@
 //! the tanh/sigmoid normalisation). A field without learned weights returns zeros, which normalise to the
 //! unit weights of plain dual marching cubes.
 
-use crate::extract::grid::GridSpec;
 use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
 use crate::Result;
 
 pub mod grid;
-
-pub use grid::GridField;
-
+pub mod layer;
 pub mod reference;
+pub mod replay;
 
-pub use reference::{ReferenceCharacter, ReferenceParams};
-
-/// Number of semantic classes.
-pub const N_CLASSES: usize = 4;
-/// Class index of hair.
-pub const CLASS_HAIR: usize = 0;
-/// Class index of face skin.
-pub const CLASS_FACE: usize = 1;
-/// Class index of body skin.
-pub const CLASS_BODY: usize = 2;
-/// Class index of cloth.
-pub const CLASS_CLOTH: usize = 3;
-/// FlexiCubes weights per cube: 12 beta (edges), 8 alpha (corners), 1 gamma.
-pub const N_CUBE_WEIGHTS: usize = 21;
-
-/// One field sample, laid out exactly as the GPU kernels write it (12 floats, 48 bytes).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct FieldSample {
-    /// Signed distance, negative inside.
-    pub sdf: f32,
-    /// Softmax class probabilities (hair, face skin, body skin, cloth).
-    pub semantics: [f32; N_CLASSES],
-    /// Colour (not clamped).
-    pub rgb: [f32; 3],
-    /// Offset added to the grid vertex before extraction (model frame).
-    pub deformation: [f32; 3],
-    /// Padding to 48 bytes.
-    pub pad: f32,
-}
-
-// Every kernel that reads or writes samples declares `struct Sample` with this exact layout.
-const _: () = {
-    use crate::gpu::shaders;
-    let n = std::mem::size_of::<FieldSample>();
-    assert!(shaders::reference_character::structs::Sample == n);
-    assert!(shaders::grid_field::structs::Sample == n);
-    assert!(shaders::proposal::structs::Sample == n);
-    assert!(shaders::brick_samples::structs::Sample == n);
+pub use crate::kernels::{
+    FieldSample, CLASS_BODY, CLASS_CLOTH, CLASS_FACE, CLASS_HAIR, N_CLASSES, N_CUBE_WEIGHTS,
 };
+pub use grid::GridSpec;
+pub use layer::Layer;
+pub use reference::{ReferenceCharacter, ReferenceParams};
+pub use replay::GridField;
+
 
 /// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
 pub trait Field: Send + Sync {

@@ -18,8 +18,8 @@
 use glam::{Vec2, Vec3};
 
 use super::{Field, FieldSample, CLASS_BODY, CLASS_CLOTH, CLASS_FACE, CLASS_HAIR, N_CUBE_WEIGHTS};
-use crate::extract::grid::GridSpec;
-use crate::extract::mesh::Layer;
+use crate::field::GridSpec;
+use crate::field::Layer;
 
 /// One parameter value: a scalar or a point/colour.
 trait ParamValue {

@@ -1,7 +1,7 @@
 //! Host side of `shaders/field_points.wgsl`: packs field query points, or the corners of grid cubes, into
 //! the `[m, 3]` layout `triplane_sample` reads (CPU reference [`cpu::field_points`](super::cpu::field_points)).
 
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Error, Result};
 

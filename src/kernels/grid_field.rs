@@ -1,6 +1,6 @@
 //! Host side of `shaders/grid_field.wgsl`: the replay field on the GPU.
 
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 use crate::field::{DeviceField, FieldSample, N_CUBE_WEIGHTS};
 use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
 use crate::{check_params, kernel_def, Error, Result};

@@ -2,7 +2,7 @@
 //! `proposal`, `brick_samples`, `layer_sdf` and `flexicubes`.
 
 use crate::check_params;
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 
 /// Vertices per brick edge.
 pub const BRICK: u32 = 8;

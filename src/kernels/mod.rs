@@ -1,5 +1,8 @@
 //! Host side of each WGSL kernel: parameter structs (checked against naga's reflection) and recording
 //! helpers. The CPU reference of each kernel lives in [`cpu`] under the same name.
+//!
+//! The vocabulary the kernels share sits here too: the field sample layout every sampling kernel writes,
+//! the semantic classes, activations, and the kernel family.
 
 pub mod add;
 pub mod attention;
@@ -17,6 +20,46 @@ pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
+
+/// Number of semantic classes.
+pub const N_CLASSES: usize = 4;
+/// Class index of hair.
+pub const CLASS_HAIR: usize = 0;
+/// Class index of face skin.
+pub const CLASS_FACE: usize = 1;
+/// Class index of body skin.
+pub const CLASS_BODY: usize = 2;
+/// Class index of cloth.
+pub const CLASS_CLOTH: usize = 3;
+/// FlexiCubes weights per cube: 12 beta (edges), 8 alpha (corners), 1 gamma.
+pub const N_CUBE_WEIGHTS: usize = 21;
+
+/// One field sample, laid out exactly as the GPU kernels write it (12 floats, 48 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FieldSample {
+    /// Signed distance, negative inside.
+    pub sdf: f32,
+    /// Softmax class probabilities (hair, face skin, body skin, cloth).
+    pub semantics: [f32; N_CLASSES],
+    /// Colour (not clamped).
+    pub rgb: [f32; 3],
+    /// Offset added to the grid vertex before extraction (model frame).
+    pub deformation: [f32; 3],
+    /// Padding to 48 bytes.
+    pub pad: f32,
+}
+
+// Every kernel that reads or writes samples declares `struct Sample` with this exact layout.
+const _: () = {
+    use crate::gpu::shaders;
+    let n = std::mem::size_of::<FieldSample>();
+    assert!(shaders::reference_character::structs::Sample == n);
+    assert!(shaders::grid_field::structs::Sample == n);
+    assert!(shaders::proposal::structs::Sample == n);
+    assert!(shaders::brick_samples::structs::Sample == n);
+};
+
 
 /// Which family of the matmul and attention kernels runs. Both compute the same sums in the same order
 /// per output; they differ in how they move data.

@@ -1,7 +1,7 @@
 //! Host side of `shaders/reference_character.wgsl`: the analytic reference character on the GPU
 //! (its CPU reference is [`crate::field::reference::ReferenceCharacter`]).
 
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 use crate::field::DeviceField;
 use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Result};

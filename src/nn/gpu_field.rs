@@ -2,7 +2,7 @@
 //! layers) then `decoder_out`, in sub-batches that keep every binding within the device's limit.
 
 use crate::error::{Error, Result};
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 use crate::field::{DeviceField, Field, FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
 use crate::gpu::{Budget, Buffer, BufferSlice, Gpu, Recorder};
 use crate::kernels::cpu::decoder_out::{

@@ -9,7 +9,7 @@
 //! (see that folder's README for every layout), so the golden test can compare each step.
 
 use crate::error::{Error, Result};
-use crate::extract::grid::GridSpec;
+use crate::field::GridSpec;
 use crate::field::{DeviceField, Field, FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
 use crate::gpu::Gpu;
 use crate::kernels::cpu::add::add;

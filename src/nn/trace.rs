@@ -4,7 +4,7 @@
 use super::model::Model;
 use super::reference::{Branch, Trace};
 use crate::extract::pipeline::{extract, ExtractOptions};
-use crate::extract::{GridSpec, Layer};
+use crate::field::{GridSpec, Layer};
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use crate::gpu::Gpu;
 use crate::{Error, Result};

@@ -20,7 +20,7 @@
 //! The lattice is reached through [`Lattice`] so a sparse (coarse-to-fine) lattice reuses this code.
 
 use crate::extract::dmc_table::{DmcTable, CUBE_EDGES, NO_VERTEX};
-use crate::extract::grid::GridSpec;
+use crate::field::GridSpec;
 use crate::field::N_CUBE_WEIGHTS;
 use crate::{Error, Result};
 

@@ -8,8 +8,8 @@
 //! has no positive or no negative value, the centre vertex gets `1 - min` and the boundary shell
 //! `-1 - max` (min/max over the whole field before the fix).
 
-use crate::extract::grid::GridSpec;
-use crate::extract::mesh::Layer;
+use crate::field::GridSpec;
+use crate::field::Layer;
 use crate::field::{CLASS_CLOTH, CLASS_HAIR, N_CLASSES};
 use crate::{Error, Result};
 

@@ -5,7 +5,8 @@
 //! CPU-vs-GPU tests check.
 
 use crate::extract::dmc_table::DmcTable;
-use crate::extract::mesh::{Layer, Mesh};
+use crate::field::Layer;
+use crate::mesh::Mesh;
 use crate::extract::pipeline::{validate, ExtractOptions, ExtractStats, Extraction, LayerMesh};
 use crate::extract::rules;
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};

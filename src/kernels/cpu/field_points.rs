@@ -1,6 +1,6 @@
 //! CPU reference of `shaders/field_points.wgsl`: the point sets the triplane decoder samples.
 
-use crate::extract::GridSpec;
+use crate::field::GridSpec;
 
 /// Coordinate given to the corners of cube ids past the grid: outside every plane, so features are zero.
 pub const OUTSIDE: f32 = 4.0;

@@ -7,7 +7,7 @@
 
 use super::lattice::Lattice;
 use crate::extract::cpu::layer_sdf::{argmax, equivalent_sdf, restore_class};
-use crate::extract::mesh::Layer;
+use crate::field::Layer;
 use glam::IVec3;
 
 /// `is_class`: whether lattice vertex `v` is stored and its argmax class is `cls`.
@@ -119,7 +119,7 @@ pub fn empty_fix(lat: &Lattice<'_>, lsdf: &mut [f32]) {
 mod tests {
     use super::*;
     use crate::extract::cpu::layer_sdf::apply_empty_fix;
-    use crate::extract::grid::GridSpec;
+    use crate::field::GridSpec;
     use crate::extract::rules::empty_fix_words;
     use crate::kernels::lattice::{axis_table, brick_dims, LatticeParams, BRICK_VERTS};
 

@@ -1,0 +1,43 @@
+//! Triangle meshes as the extraction hands them out, and the frame they are handed out in.
+
+/// A triangle mesh in the output frame (glTF: +Y up, the character faces +Z), counter-clockwise front faces.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Mesh {
+    /// Vertex positions.
+    pub positions: Vec<[f32; 3]>,
+    /// Area-weighted unit vertex normals.
+    pub normals: Vec<[f32; 3]>,
+    /// Vertex colours, RGBA in [0, 1] (alpha 1).
+    pub colors: Vec<[f32; 4]>,
+    /// Triangle vertex indices, three per triangle.
+    pub indices: Vec<u32>,
+}
+
+impl Mesh {
+    /// Axis-aligned bounds `(min, max)`; zeros for an empty mesh.
+    pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        if self.positions.is_empty() {
+            return ([0.0; 3], [0.0; 3]);
+        }
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in &self.positions {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// Number of triangles.
+    pub fn n_triangles(&self) -> usize {
+        self.indices.len() / 3
+    }
+}
+
+/// Model frame (z up, faces +x) to output frame (glTF: y up, faces +z): `(x, y, z) -> (y, z, x)`.
+/// A cyclic permutation of the axes is a rotation, so winding is preserved.
+pub fn model_to_output(p: [f32; 3]) -> [f32; 3] {
+    [p[1], p[2], p[0]]
+}
