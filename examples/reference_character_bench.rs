@@ -6,8 +6,8 @@
 use std::time::Instant;
 
 use stdgen::extract::quality::chamfer_f1;
-use stdgen::field::Layer;
 use stdgen::field::reference::SplitMix64;
+use stdgen::field::Layer;
 use stdgen::field::{Field, FieldSample, ReferenceCharacter};
 
 fn main() {

@@ -46,6 +46,13 @@ fn cube_weights(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
         return;
     }
     let c = cubes[t];
+    // Ids past the replay grid get zeros (plain dual-marching-cubes weights) instead of an out-of-range read.
+    if c >= params.res_x * params.res_y * params.res_z {
+        for (var i = 0u; i < 21u; i++) {
+            weights[t * 21u + i] = 0.0;
+        }
+        return;
+    }
     for (var i = 0u; i < 21u; i++) {
         weights[t * 21u + i] = table_weights[c * 21u + i];
     }

@@ -1,12 +1,12 @@
 //! The top-level operation: a field in, a layered character out (meshes in the output frame, GLB export).
 
 use crate::export::glb::{self, GlbMesh};
-use crate::field::grid::{GridSpec, MAX_RES};
-use crate::field::Layer;
-use crate::mesh::{model_to_output, Mesh};
 use crate::extract::pipeline::{self, ExtractOptions, ExtractStats, Progress};
+use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
+use crate::field::Layer;
 use crate::gpu::Gpu;
+use crate::mesh::{model_to_output, Mesh};
 use crate::{Error, Result};
 use std::path::Path;
 

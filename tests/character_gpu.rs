@@ -5,13 +5,13 @@
 mod support;
 
 use stdgen::character::{generate_reference, GenerateOptions};
-use stdgen::field::Layer;
-use stdgen::mesh::model_to_output;
 use stdgen::extract::quality::{
     chamfer_f1, closed_and_manifold, sample_mesh_surface, winding_numbers,
 };
 use stdgen::field::reference::ReferenceCharacter;
+use stdgen::field::Layer;
 use stdgen::field::{Field, FieldSample};
+use stdgen::mesh::model_to_output;
 use support::gpu::{with_gpu, Rng};
 
 /// The field kernel against its CPU reference on odd point counts: sdf within 2e-6 absolute (the WGSL and

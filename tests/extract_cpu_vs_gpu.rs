@@ -1,4 +1,4 @@
-//! The CPU port of the extraction graph (`extract::cpu::sparse::extract_cpu`, built from the kernels' CPU
+//! The CPU port of the extraction graph (`extract::cpu::graph::extract_cpu`, built from the kernels' CPU
 //! references) against the GPU pipeline, on the golden replay field and on an analytic field, on odd grids,
 //! dense and coarse-to-fine; plus GPU determinism and coarse-to-fine == dense for a 1-Lipschitz field.
 //!
@@ -9,10 +9,10 @@
 
 mod support;
 
-use stdgen::extract::cpu::sparse::extract_cpu;
+use stdgen::extract::cpu::graph::extract_cpu;
 use stdgen::extract::pipeline::{extract, ExtractOptions, Extraction};
-use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{DeviceField, Field, FieldSample, GridField, N_CUBE_WEIGHTS};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::gpu::Gpu;
 use support::gpu::with_gpu;
 use support::Golden;
@@ -425,7 +425,7 @@ fn gpu_coarse_to_fine_equals_dense_for_lipschitz_field() {
 }
 
 /// The empty-shape fix's edge cases on the GPU, checked against the dense CPU reference through the CPU
-/// port (whose `empty_fix` is unit-tested against `extract::cpu::layer_sdf::apply_empty_fix`): a truncated
+/// port (whose `empty_fix` is unit-tested against `extract::cpu::dense_layer_sdf::apply_empty_fix`): a truncated
 /// sdf whose maximum is exactly -1 (the shell update is 0, so the reference leaves the shell alone), and a
 /// 4-cube axis (the centre lies in the shell and the shell's value wins).
 #[test]

@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 
-use stdgen::extract::cpu::flexicubes::{self, FlexiMesh};
+use stdgen::extract::cpu::dense_flexicubes::{self as flexicubes, FlexiMesh};
 use stdgen::extract::dmc_table::{is_ambiguous, CubeFace, DmcTable};
 use stdgen::field::GridSpec;
 

@@ -2,11 +2,13 @@
 
 mod support;
 
-use stdgen::extract::cpu::flexicubes::{self, DenseLattice, FlexiMesh, GammaRule};
-use stdgen::extract::cpu::layer_sdf::layer_sdf;
+use stdgen::extract::cpu::dense_flexicubes::{
+    self as flexicubes, DenseLattice, FlexiMesh, GammaRule,
+};
+use stdgen::extract::cpu::dense_layer_sdf::layer_sdf;
 use stdgen::extract::dmc_table::{AmbiguityRule, DmcTable};
-use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, GridField};
+use stdgen::field::{GridSpec, Layer};
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh, Comparison, VERTEX_TOL};
 use support::Golden;
 

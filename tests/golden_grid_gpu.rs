@@ -4,8 +4,8 @@
 mod support;
 
 use stdgen::extract::pipeline::{extract, ExtractOptions};
-use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{FieldSample, GridField};
+use stdgen::field::{GridSpec, Layer};
 use support::gpu::with_gpu;
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
 use support::Golden;

@@ -1,9 +1,9 @@
 //! Properties of the analytic reference character on the CPU: distance quality, layer semantics,
 //! garment and hair geometry, and the ground-truth surface samples.
 
-use stdgen::field::{GridSpec, Layer};
 use stdgen::field::reference::{ReferenceCharacter, SplitMix64};
 use stdgen::field::FieldSample;
+use stdgen::field::{GridSpec, Layer};
 
 /// Voxel of the StdGEN++ 256-grid; "clearly outside" means more than two of these away.
 const FINE_VOXEL: f32 = 0.0055;

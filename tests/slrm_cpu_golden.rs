@@ -3,10 +3,10 @@
 
 mod support;
 
-use stdgen::extract::cpu::flexicubes::{self, DenseLattice};
-use stdgen::extract::cpu::layer_sdf::layer_sdf;
-use stdgen::field::{GridSpec, Layer};
+use stdgen::extract::cpu::dense_flexicubes::{self as flexicubes, DenseLattice};
+use stdgen::extract::cpu::dense_layer_sdf::layer_sdf;
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::nn::cameras::{input_cameras_flat, INPUT_CAMERAS};
 use stdgen::nn::reference::{Branch, CpuModel, Trace, TriplaneField};
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};

@@ -5,11 +5,10 @@
 mod support;
 
 use stdgen::extract::pipeline::{extract, ExtractOptions};
-use stdgen::field::{GridSpec, Layer};
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
+use stdgen::field::{GridSpec, Layer};
 use stdgen::gpu::Gpu;
 use stdgen::kernels::cpu;
-use stdgen::kernels::lattice::axis_table;
 use stdgen::kernels::{decoder_out, field_points};
 use stdgen::nn::model::{Model, Planes};
 use stdgen::nn::reference::{Branch, Trace};
@@ -302,7 +301,7 @@ fn field_points_match_cpu_reference_odd_sizes() {
     with_gpu(|gpu| {
         let mut rng = Rng(0xc0be);
         let spec = GridSpec::stdgen([7, 7, 11]);
-        let axes = gpu.buffer_from("axes", &axis_table(&spec)).unwrap();
+        let axes = gpu.buffer_from("axes", &spec.axis_table()).unwrap();
         for n in [1usize, 13, 255, 257, 1000] {
             let base = 2usize;
             let pts: Vec<[f32; 4]> = (0..n + base)
@@ -339,7 +338,7 @@ fn field_points_match_cpu_reference_odd_sizes() {
             let mut rec = gpu.record("field_points corners test");
             field_points::record_cube_corners(
                 &mut rec,
-                &spec,
+                spec.res,
                 cb.all(),
                 &axes,
                 &out,
@@ -349,7 +348,21 @@ fn field_points_match_cpu_reference_odd_sizes() {
             .unwrap();
             rec.submit().unwrap();
             let got: Vec<f32> = out.read(0, n * 24 + 4).unwrap();
-            let mut want = cpu::field_points::cube_corners(&spec, &cubes, base, n);
+            let mut want =
+                cpu::field_points::cube_corners(spec.res, &spec.axis_table(), &cubes, base, n);
+            // The reference reads the axis table as the kernel does; check it against the grid's own
+            // vertex positions so a wrong table cannot pass both.
+            for (i, &c) in cubes[base..base + n].iter().enumerate() {
+                for k in 0..8 {
+                    let p = if u64::from(c) < spec.n_cubes() {
+                        let cc = spec.cube_coord(u64::from(c));
+                        spec.vertex_position(GridSpec::cube_corner(cc, k))
+                    } else {
+                        [cpu::field_points::OUTSIDE; 3]
+                    };
+                    assert_eq!(&want[(i * 8 + k) * 3..][..3], &p, "cube {c} corner {k}");
+                }
+            }
             want.extend([7.0; 4]);
             assert_eq!(got, want, "cube_corners n {n} (exact: table lookups)");
         }

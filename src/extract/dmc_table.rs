@@ -282,6 +282,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn kernel_edge_tables_are_the_cube_edges() {
+        use crate::kernels::cpu::flexicubes::{EDGE_A, EDGE_B};
+        for e in 0..12 {
+            assert_eq!(
+                [EDGE_A[e] as usize, EDGE_B[e] as usize],
+                CUBE_EDGES[e],
+                "edge {e}"
+            );
+        }
+    }
+
+    #[test]
     fn every_crossed_edge_has_exactly_one_vertex() {
         for rule in [AmbiguityRule::InsideSeparated, AmbiguityRule::InsideJoined] {
             let t = DmcTable::derive(rule);

@@ -8,11 +8,11 @@
 
 use crate::field::GridSpec;
 use crate::field::Layer;
-use crate::mesh::Mesh;
 use crate::field::{DeviceField, Field, FieldSample, N_CUBE_WEIGHTS};
 use crate::gpu::{Budget, Buffer, Gpu, Timings};
-use crate::kernels::lattice::{axis_table, brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
+use crate::kernels::lattice::{brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
 use crate::kernels::scan::Scan;
+use crate::mesh::Mesh;
 use crate::{kernel_def, Error, Result};
 use std::sync::Arc;
 use std::time::Instant;
@@ -174,7 +174,7 @@ const BYTES_PER_SLOT: u64 = 4 + 16 + 16 + 4 + 4 + 4 + 4 + 4;
 
 /// Estimated device bytes of a dense extraction of `grid` (what dense mode would allocate up front).
 pub fn dense_bytes(grid: &GridSpec) -> u64 {
-    let nb = brick_dims(grid);
+    let nb = brick_dims(grid.res);
     nb.iter().map(|&n| n as u64).product::<u64>() * BRICK_VERTS * BYTES_PER_SLOT
 }
 
@@ -216,7 +216,7 @@ pub fn extract(
     let budget = Budget::new(opts.memory_budget);
     let max_binding = gpu.max_binding_bytes();
     let mut stats = ExtractStats::default();
-    let nb = brick_dims(grid);
+    let nb = brick_dims(grid.res);
     stats.total_bricks = nb.iter().map(|&n| n as u64).product();
     super::rules::check_dense_budget(opts)?;
     if !opts.coarse_to_fine {
@@ -230,9 +230,9 @@ pub fn extract(
     }
     let dev_field = field.device(gpu)?;
     let dev_field: &dyn DeviceField = dev_field.as_ref();
-    let mut params = LatticeParams::new(grid, nb);
+    let mut params = LatticeParams::new(grid.res, nb);
     params.dense = u32::from(!opts.coarse_to_fine);
-    let axes = gpu.buffer_from_in(&budget, "grid axes", &axis_table(grid))?;
+    let axes = gpu.buffer_from_in(&budget, "grid axes", &grid.axis_table())?;
     let brick_flags = gpu.buffer_in(&budget, "brick flags", stats.total_bricks * 4)?;
     let brick_scan = gpu.buffer_in(&budget, "brick scan", (stats.total_bricks + 1) * 4)?;
     let brick_slot = gpu.buffer_in(&budget, "brick slot", stats.total_bricks * 4)?;
@@ -247,7 +247,7 @@ pub fn extract(
     let t0 = Instant::now();
     let mut timings = Timings::default();
     if opts.coarse_to_fine {
-        let cd = coarse_dims(grid);
+        let cd = coarse_dims(grid.res);
         let n_coarse = cd.iter().map(|&n| n as u64).product::<u64>();
         params.cres_x = cd[0];
         params.cres_y = cd[1];

@@ -1,8 +1,8 @@
 //! Decisions of the extraction graph that do not depend on where it runs, shared by the GPU driver
 //! ([`super::pipeline`]) and its CPU port ([`super::cpu::sparse`]) so the two cannot drift apart.
 
-use crate::field::GridSpec;
 use super::pipeline::{dense_bytes, ExtractOptions};
+use crate::field::GridSpec;
 use crate::{Error, Result};
 
 /// The proposal threshold in model units: `margin_voxels` coarse voxels, a coarse voxel being two fine

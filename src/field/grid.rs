@@ -111,6 +111,18 @@ impl GridSpec {
         ]
     }
 
+    /// The grid's axis coordinates, x then y then z, computed exactly as the reference does: the table
+    /// the lattice kernels read positions from.
+    pub fn axis_table(&self) -> Vec<f32> {
+        let mut t = Vec::new();
+        for a in 0..3 {
+            for i in 0..=self.res[a] {
+                t.push(self.axis_coord(a, i));
+            }
+        }
+        t
+    }
+
     /// Lattice coordinate of corner `k` of cube `c`.
     pub fn cube_corner(c: [u32; 3], k: usize) -> [u32; 3] {
         [

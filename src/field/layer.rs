@@ -1,7 +1,5 @@
 //! The layers of a character, as the reference code's extraction levels.
 
-use crate::kernels::{CLASS_BODY, CLASS_CLOTH, CLASS_FACE, CLASS_HAIR};
-
 /// Which layer a mesh is, as the reference code's extraction level.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u32)]
@@ -57,13 +55,24 @@ impl Layer {
     }
 
     /// Whether the layer keeps semantic class `class`.
+    /// This is the `layer_sdf` kernel's rule, so the layers and the extraction cannot disagree.
     pub fn keeps(self, class: usize) -> bool {
-        match self {
-            Layer::Whole => true,
-            Layer::NoHair => class != CLASS_HAIR,
-            Layer::Body => class == CLASS_FACE || class == CLASS_BODY,
-            Layer::Cloth => class == CLASS_CLOTH,
-            Layer::Hair => class == CLASS_HAIR,
-        }
+        crate::kernels::cpu::layer_sdf::keeps(self.level(), class)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::{CLASS_BODY, CLASS_CLOTH, CLASS_FACE, CLASS_HAIR};
+
+    #[test]
+    fn layers_keep_the_classes_of_design_md() {
+        let kept = |l: Layer| (0..4).filter(|&c| l.keeps(c)).collect::<Vec<_>>();
+        assert_eq!(kept(Layer::Whole), [0, 1, 2, 3]);
+        assert_eq!(kept(Layer::NoHair), [CLASS_FACE, CLASS_BODY, CLASS_CLOTH]);
+        assert_eq!(kept(Layer::Body), [CLASS_FACE, CLASS_BODY]);
+        assert_eq!(kept(Layer::Cloth), [CLASS_CLOTH]);
+        assert_eq!(kept(Layer::Hair), [CLASS_HAIR]);
     }
 }

@@ -22,7 +22,6 @@ pub use layer::Layer;
 pub use reference::{ReferenceCharacter, ReferenceParams};
 pub use replay::GridField;
 
-
 /// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
 pub trait Field: Send + Sync {
     /// Short name for logs and debug labels.

@@ -1,7 +1,9 @@
 //! A field that replays precomputed lattice samples (golden data, cached decoder output).
 
-use crate::field::GridSpec;
-use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
+use super::{DeviceField, Field, FieldSample, GridSpec, N_CUBE_WEIGHTS};
+use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
+use crate::kernels::cpu::grid_field as cpu;
+use crate::kernels::grid_field::{self as kernel, GridFieldParams};
 use crate::{Error, Result};
 
 /// Per-vertex samples and per-cube raw weights of one [`GridSpec`], served as a [`Field`].
@@ -58,14 +60,13 @@ impl GridField {
         &self.samples
     }
 
-    /// Nearest lattice coordinate of model-frame point `p` (clamped to the lattice).
+    /// Nearest lattice coordinate of model-frame point `p` (clamped to the lattice), as the kernel finds it.
     pub fn nearest_vertex(&self, p: [f32; 3]) -> [u32; 3] {
-        std::array::from_fn(|a| {
-            let res = self.grid.res[a];
-            let t = (p[a] / self.grid.scale[a] + 0.5) * res as f32;
-            // NaN maps to 0 through the saturating cast.
-            t.round().clamp(0.0, res as f32) as u32
-        })
+        std::array::from_fn(|a| cpu::nearest(p[a], self.grid.res[a], self.grid.scale[a]))
+    }
+
+    fn params(&self, count: u32) -> GridFieldParams {
+        GridFieldParams::new(count, self.grid.res, self.grid.scale)
     }
 }
 
@@ -77,34 +78,92 @@ impl Field for GridField {
     /// Answers each point with its nearest lattice vertex's sample; extra entries of the longer slice are
     /// left untouched.
     fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]) {
-        for (p, o) in points.iter().zip(out.iter_mut()) {
-            let v = self.grid.vertex_index(self.nearest_vertex(*p));
-            *o = self.samples[v as usize];
-        }
+        cpu::eval_points(&self.params(0), points, &self.samples, out);
     }
 
     /// Looks cubes up by linear index in the field's own grid; cubes outside it (or a field without
     /// weights) get zeros, i.e. plain dual-marching-cubes weights. `grid` is expected to equal
     /// [`GridField::grid`].
     fn cube_weights_cpu(&self, _grid: &GridSpec, cubes: &[u32], out: &mut [[f32; N_CUBE_WEIGHTS]]) {
-        for (&c, o) in cubes.iter().zip(out.iter_mut()) {
-            *o = self
-                .weights
-                .get(c as usize)
-                .copied()
-                .unwrap_or([0.0; N_CUBE_WEIGHTS]);
-        }
+        cpu::cube_weights(&self.params(0), cubes, &self.weights, out);
     }
 
-    fn device<'f>(
-        &'f self,
-        gpu: &crate::gpu::Gpu,
-    ) -> crate::Result<Box<dyn crate::field::DeviceField + 'f>> {
-        Ok(Box::new(crate::kernels::grid_field::DeviceGridField::new(
+    fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
+        Ok(Box::new(DeviceGridField::new(
             gpu,
             self.grid,
             &self.samples,
             &self.weights,
         )?))
+    }
+}
+
+/// The replay tables on the device.
+struct DeviceGridField {
+    grid: GridSpec,
+    table: Buffer,
+    weights: Option<Buffer>,
+}
+
+impl DeviceGridField {
+    /// Uploads `samples` (one per vertex of `grid`) and `weights` (one row per cube, or empty for zeros).
+    fn new(
+        gpu: &Gpu,
+        grid: GridSpec,
+        samples: &[FieldSample],
+        weights: &[[f32; N_CUBE_WEIGHTS]],
+    ) -> Result<Self> {
+        let table = gpu.buffer_from("grid field samples", samples)?;
+        let weights = if weights.is_empty() {
+            None
+        } else {
+            Some(gpu.buffer_from("grid field weights", weights)?)
+        };
+        Ok(DeviceGridField {
+            grid,
+            table,
+            weights,
+        })
+    }
+
+    fn params(&self, count: u32) -> GridFieldParams {
+        GridFieldParams::new(count, self.grid.res, self.grid.scale)
+    }
+}
+
+impl DeviceField for DeviceGridField {
+    fn record_points<'a>(
+        &'a self,
+        rec: &mut Recorder<'a>,
+        points: BufferSlice<'a>,
+        samples: BufferSlice<'a>,
+        count: u32,
+    ) -> Result<()> {
+        kernel::record_eval_points(rec, &self.params(count), points, samples, &self.table)
+    }
+
+    fn record_cube_weights<'a>(
+        &'a self,
+        rec: &mut Recorder<'a>,
+        grid: &GridSpec,
+        cubes: BufferSlice<'a>,
+        weights: &'a Buffer,
+        count: u32,
+    ) -> Result<()> {
+        if *grid != self.grid {
+            return Err(Error::invalid(format!(
+                "the replay field holds weights for grid {:?}, extraction asked for {:?}",
+                self.grid.res, grid.res
+            )));
+        }
+        match &self.weights {
+            Some(table) => {
+                kernel::record_cube_weights(rec, &self.params(count), cubes, weights, table)
+            }
+            None => {
+                rec.fill(weights, 0);
+                Ok(())
+            }
+        }
     }
 }

@@ -36,7 +36,7 @@ check_params!(
 );
 
 /// Records the sample transforms of `count` rows of `heads` (`[count, 11]` from offset 0) into
-/// [`FieldSample`](crate::field::FieldSample)s `base..base + count` of `samples`.
+/// [`FieldSample`](crate::kernels::FieldSample)s `base..base + count` of `samples`.
 pub fn record_samples<'a>(
     rec: &mut Recorder<'a>,
     heads: &'a Buffer,

@@ -1,7 +1,6 @@
 //! Host side of `shaders/field_points.wgsl`: packs field query points, or the corners of grid cubes, into
 //! the `[m, 3]` layout `triplane_sample` reads (CPU reference [`cpu::field_points`](super::cpu::field_points)).
 
-use crate::field::GridSpec;
 use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Error, Result};
 
@@ -73,25 +72,25 @@ pub fn record_pack<'a>(
     )
 }
 
-/// Records the 8 corner positions of cubes `cubes[base..base + count]` of `grid` into `out`
-/// (`[8 * count, 3]`); `axes` holds [`axis_table`](super::lattice::axis_table) of `grid`.
+/// Records the 8 corner positions of cubes `cubes[base..base + count]` of a grid of `res` cubes per axis
+/// into `out` (`[8 * count, 3]`); `axes` holds the grid's axis coordinates, x then y then z.
+#[allow(clippy::too_many_arguments)]
 pub fn record_cube_corners<'a>(
     rec: &mut Recorder<'a>,
-    grid: &GridSpec,
+    res: [u32; 3],
     cubes: BufferSlice<'a>,
     axes: &'a Buffer,
     out: &'a Buffer,
     base: u32,
     count: u32,
 ) -> Result<()> {
-    if grid.n_cubes() > u64::from(u32::MAX) {
+    if res.iter().map(|&r| u64::from(r)).product::<u64>() > u64::from(u32::MAX) {
         return Err(Error::OverBudget(format!(
-            "field_points: grid {:?} has more cubes than u32 ids address",
-            grid.res
+            "field_points: grid {res:?} has more cubes than u32 ids address"
         )));
     }
     let end = u64::from(base) + u64::from(count);
-    let n_axes: u64 = grid.res.iter().map(|&r| u64::from(r) + 1).sum();
+    let n_axes: u64 = res.iter().map(|&r| u64::from(r) + 1).sum();
     if cubes.size < end * 4 || out.size() < u64::from(count) * 96 || axes.size() < n_axes * 4 {
         return Err(Error::internal(format!(
             "field_points cube_corners: {count} cubes from {base} do not fit cubes '{}' ({} bytes), out \
@@ -107,9 +106,9 @@ pub fn record_cube_corners<'a>(
     let p = FieldPointsParams {
         count,
         base,
-        res_x: grid.res[0],
-        res_y: grid.res[1],
-        res_z: grid.res[2],
+        res_x: res[0],
+        res_y: res[1],
+        res_z: res[2],
         ..Default::default()
     };
     rec.dispatch(

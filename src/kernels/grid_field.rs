@@ -1,9 +1,8 @@
-//! Host side of `shaders/grid_field.wgsl`: the replay field on the GPU.
+//! Host side of `shaders/grid_field.wgsl`: the replay field's lookups on the GPU (CPU reference:
+//! [`super::cpu::grid_field`]; the field source is [`crate::field::replay::GridField`]).
 
-use crate::field::GridSpec;
-use crate::field::{DeviceField, FieldSample, N_CUBE_WEIGHTS};
-use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
-use crate::{check_params, kernel_def, Error, Result};
+use crate::gpu::{Buffer, BufferSlice, Recorder};
+use crate::{check_params, kernel_def, Result};
 
 /// Push constants of both entry points.
 #[repr(C)]
@@ -41,89 +40,52 @@ check_params!(
 );
 check_params!(grid_field::cube_weights, GridFieldParams { count });
 
-/// The replay tables on the device.
-pub struct DeviceGridField {
-    grid: GridSpec,
-    table: Buffer,
-    weights: Option<Buffer>,
-}
-
-impl DeviceGridField {
-    /// Uploads `samples` (one per vertex of `grid`) and `weights` (one row per cube, or empty for zeros).
-    pub fn new(
-        gpu: &Gpu,
-        grid: GridSpec,
-        samples: &[FieldSample],
-        weights: &[[f32; N_CUBE_WEIGHTS]],
-    ) -> Result<Self> {
-        let table = gpu.buffer_from("grid field samples", samples)?;
-        let weights = if weights.is_empty() {
-            None
-        } else {
-            Some(gpu.buffer_from("grid field weights", weights)?)
-        };
-        Ok(DeviceGridField {
-            grid,
-            table,
-            weights,
-        })
-    }
-
-    fn params(&self, count: u32) -> GridFieldParams {
+impl GridFieldParams {
+    /// Parameters for `count` items of a replay grid of `res` cubes over a box of `scale`.
+    pub fn new(count: u32, res: [u32; 3], scale: [f32; 3]) -> GridFieldParams {
         GridFieldParams {
             count,
-            res_x: self.grid.res[0],
-            res_y: self.grid.res[1],
-            res_z: self.grid.res[2],
-            scale_x: self.grid.scale[0],
-            scale_y: self.grid.scale[1],
-            scale_z: self.grid.scale[2],
+            res_x: res[0],
+            res_y: res[1],
+            res_z: res[2],
+            scale_x: scale[0],
+            scale_y: scale[1],
+            scale_z: scale[2],
             _p0: 0,
         }
     }
 }
 
-impl DeviceField for DeviceGridField {
-    fn record_points<'a>(
-        &'a self,
-        rec: &mut Recorder<'a>,
-        points: BufferSlice<'a>,
-        samples: BufferSlice<'a>,
-        count: u32,
-    ) -> Result<()> {
-        rec.dispatch(
-            &kernel_def!(grid_field::eval_points),
-            &[points, samples, self.table.all()],
-            &self.params(count),
-            count as u64,
-        )
-    }
+/// Records `eval_points`: the samples of `params.count` points (vec4, xyz used) looked up in `table` (one
+/// [`FieldSample`](crate::kernels::FieldSample) per lattice vertex).
+pub fn record_eval_points<'a>(
+    rec: &mut Recorder<'a>,
+    params: &GridFieldParams,
+    points: BufferSlice<'a>,
+    samples: BufferSlice<'a>,
+    table: &'a Buffer,
+) -> Result<()> {
+    rec.dispatch(
+        &kernel_def!(grid_field::eval_points),
+        &[points, samples, table.all()],
+        params,
+        params.count as u64,
+    )
+}
 
-    fn record_cube_weights<'a>(
-        &'a self,
-        rec: &mut Recorder<'a>,
-        grid: &GridSpec,
-        cubes: BufferSlice<'a>,
-        weights: &'a Buffer,
-        count: u32,
-    ) -> Result<()> {
-        if *grid != self.grid {
-            return Err(Error::invalid(format!(
-                "the replay field holds weights for grid {:?}, extraction asked for {:?}",
-                self.grid.res, grid.res
-            )));
-        }
-        match &self.weights {
-            Some(table) => rec.dispatch(
-                &kernel_def!(grid_field::cube_weights),
-                &[cubes, weights.all(), table.all()],
-                &self.params(count),
-                count as u64,
-            ),
-            None => {
-                rec.fill(weights, 0);
-                Ok(())
-            }
-        }
-    }
+/// Records `cube_weights`: rows of `table` (21 raw weights per cube) for the `params.count` cube ids in
+/// `cubes` into `weights`.
+pub fn record_cube_weights<'a>(
+    rec: &mut Recorder<'a>,
+    params: &GridFieldParams,
+    cubes: BufferSlice<'a>,
+    weights: &'a Buffer,
+    table: &'a Buffer,
+) -> Result<()> {
+    rec.dispatch(
+        &kernel_def!(grid_field::cube_weights),
+        &[cubes, weights.all(), table.all()],
+        params,
+        params.count as u64,
+    )
 }

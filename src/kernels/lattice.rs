@@ -2,7 +2,6 @@
 //! `proposal`, `brick_samples`, `layer_sdf` and `flexicubes`.
 
 use crate::check_params;
-use crate::field::GridSpec;
 
 /// Vertices per brick edge.
 pub const BRICK: u32 = 8;
@@ -139,12 +138,12 @@ check_params!(flexicubes::dual_vertices, LatticeParams { count });
 check_params!(flexicubes::vertex_normals, LatticeParams { count });
 
 impl LatticeParams {
-    /// Parameters for a fine `grid` stored in bricks of `nb` per axis.
-    pub fn new(grid: &GridSpec, nb: [u32; 3]) -> LatticeParams {
+    /// Parameters for a fine grid of `res` cubes per axis stored in bricks of `nb` per axis.
+    pub fn new(res: [u32; 3], nb: [u32; 3]) -> LatticeParams {
         LatticeParams {
-            res_x: grid.res[0],
-            res_y: grid.res[1],
-            res_z: grid.res[2],
+            res_x: res[0],
+            res_y: res[1],
+            res_z: res[2],
             nb_x: nb[0],
             nb_y: nb[1],
             nb_z: nb[2],
@@ -162,32 +161,12 @@ impl LatticeParams {
     }
 }
 
-/// Bricks per axis for `grid` (vertex dims rounded up to whole bricks).
-pub fn brick_dims(grid: &GridSpec) -> [u32; 3] {
-    let d = grid.vertex_dims();
-    [
-        d[0].div_ceil(BRICK),
-        d[1].div_ceil(BRICK),
-        d[2].div_ceil(BRICK),
-    ]
+/// Bricks per axis for a grid of `res` cubes per axis (vertex dims rounded up to whole bricks).
+pub fn brick_dims(res: [u32; 3]) -> [u32; 3] {
+    res.map(|r| (r + 1).div_ceil(BRICK))
 }
 
 /// Coarse vertices per axis: coarse vertex c sits on fine vertex `min(2c, res)`.
-pub fn coarse_dims(grid: &GridSpec) -> [u32; 3] {
-    [
-        grid.res[0].div_ceil(2) + 1,
-        grid.res[1].div_ceil(2) + 1,
-        grid.res[2].div_ceil(2) + 1,
-    ]
-}
-
-/// The grid's axis coordinates, x then y then z, computed exactly as the reference does.
-pub fn axis_table(grid: &GridSpec) -> Vec<f32> {
-    let mut t = Vec::new();
-    for a in 0..3 {
-        for i in 0..=grid.res[a] {
-            t.push(grid.axis_coord(a, i));
-        }
-    }
-    t
+pub fn coarse_dims(res: [u32; 3]) -> [u32; 3] {
+    res.map(|r| r.div_ceil(2) + 1)
 }

@@ -60,7 +60,6 @@ const _: () = {
     assert!(shaders::brick_samples::structs::Sample == n);
 };
 
-
 /// Which family of the matmul and attention kernels runs. Both compute the same sums in the same order
 /// per output; they differ in how they move data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

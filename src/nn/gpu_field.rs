@@ -8,7 +8,6 @@ use crate::gpu::{Budget, Buffer, BufferSlice, Gpu, Recorder};
 use crate::kernels::cpu::decoder_out::{
     HEADS, HEAD_DEFORMATION, HEAD_RGB, HEAD_SDF, HEAD_SEMANTIC,
 };
-use crate::kernels::lattice::axis_table;
 use crate::kernels::matmul::{record_matmul_strided, MatmulLayout, Residual};
 use crate::kernels::triplane_sample::triplane_sample_rows;
 use crate::kernels::{decoder_out, field_points, Act};
@@ -311,7 +310,7 @@ impl DeviceField for DeviceTriplane<'_> {
         if self.axes.get().is_none() {
             let table = self
                 .gpu
-                .buffer_from("triplane grid axes", &axis_table(grid))?;
+                .buffer_from("triplane grid axes", &grid.axis_table())?;
             // A racing set can only come from this same call path; either table serves.
             let _ = self.axes.set((*grid, table));
         }
@@ -335,7 +334,7 @@ impl DeviceField for DeviceTriplane<'_> {
             let n = (count as usize - base).min(per);
             field_points::record_cube_corners(
                 rec,
-                grid,
+                grid.res,
                 cubes,
                 axes,
                 &self.xyz,

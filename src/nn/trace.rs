@@ -4,8 +4,8 @@
 use super::model::Model;
 use super::reference::{Branch, Trace};
 use crate::extract::pipeline::{extract, ExtractOptions};
-use crate::field::{GridSpec, Layer};
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
+use crate::field::{GridSpec, Layer};
 use crate::gpu::Gpu;
 use crate::{Error, Result};
 use safetensors::{Dtype, SafeTensors};

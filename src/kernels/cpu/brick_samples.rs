@@ -2,7 +2,7 @@
 //! of the field's samples into per-vertex storage.
 
 use super::lattice::{vec4, Lattice};
-use crate::field::FieldSample;
+use crate::kernels::FieldSample;
 
 /// `brick_points`: points of storage slots `base..base+count` (vertices past the lattice edge get the
 /// clamped position).

@@ -1,6 +1,6 @@
 //! CPU reference of `shaders/decoder_out.wgsl`: the triplane decoder's output transforms.
 
-use crate::field::{FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
+use crate::kernels::{FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
 
 /// Values per row of the decoder heads buffer: sdf, rgb logits (3), raw deformation (3), semantic logits (4).
 pub const HEADS: usize = 11;

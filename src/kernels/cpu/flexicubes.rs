@@ -399,18 +399,6 @@ pub fn vertex_normals(q: &Quads<'_>, vd_cube: &[u32], normals: &mut [[f32; 4]]) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::extract::dmc_table::CUBE_EDGES;
-
-    #[test]
-    fn edge_tables_are_the_dmc_tables_cube_edges() {
-        for e in 0..12 {
-            assert_eq!(
-                [EDGE_A[e] as usize, EDGE_B[e] as usize],
-                CUBE_EDGES[e],
-                "edge {e}"
-            );
-        }
-    }
 
     #[test]
     fn edge_owner_edge_lies_on_the_owners_corner_zero_edge() {

@@ -1,14 +1,64 @@
 //! CPU reference of `shaders/layer_sdf.wgsl`: the per-layer SDF on the sparse brick storage, the
 //! empty-shape counters and the dense empty-shape fix.
 //!
-//! The level formula and the argmax are the dense reference's ([`crate::extract::cpu::layer_sdf`]), so the
-//! two cannot drift apart; what is kernel-specific here is the sparse addressing (an unevaluated neighbour
-//! is never of the layer's class) and the counters.
+//! The level formula ([`keeps`], [`equivalent_sdf`], [`restore_class`], [`argmax`]) is shared with the dense
+//! reference of the extraction (`extract::cpu::dense_layer_sdf`) and with [`crate::field::Layer::keeps`], so
+//! none of them can drift apart; what is kernel-specific here is the sparse addressing (an unevaluated
+//! neighbour is never of the layer's class) and the counters.
 
 use super::lattice::Lattice;
-use crate::extract::cpu::layer_sdf::{argmax, equivalent_sdf, restore_class};
-use crate::field::Layer;
+use crate::kernels::{CLASS_CLOTH, CLASS_HAIR, N_CLASSES};
 use glam::IVec3;
+
+/// `keeps`: whether level `level` keeps semantic class `s` (0 hair, 1 and 2 skin, 3 cloth). Levels: 0
+/// everything, 1 no hair, 2 body skin, 3 cloth, 4 (and above, never dispatched) hair.
+pub fn keeps(level: u32, s: usize) -> bool {
+    match level {
+        0 => true,
+        1 => s != CLASS_HAIR,
+        2 => s == 1 || s == 2,
+        3 => s == CLASS_CLOTH,
+        _ => s == CLASS_HAIR,
+    }
+}
+
+/// `argmax4`: the lowest class index with the largest probability (`torch.argmax` semantics).
+pub fn argmax(p: &[f32; N_CLASSES]) -> usize {
+    let mut best = 0;
+    for c in 1..N_CLASSES {
+        if p[c] > p[best] {
+            best = c;
+        }
+    }
+    best
+}
+
+/// The semantic-equivalent SDF of level `level` before the restore and the fix:
+/// `max(f, max_{s not kept} p_s - max_{s kept} p_s)`; level 0 keeps `f`.
+pub fn equivalent_sdf(level: u32, f: f32, p: &[f32; N_CLASSES]) -> f32 {
+    if level == 0 {
+        return f;
+    }
+    let mut kept = f32::NEG_INFINITY;
+    let mut dropped = f32::NEG_INFINITY;
+    for (c, &pc) in p.iter().enumerate() {
+        if keeps(level, c) {
+            kept = kept.max(pc);
+        } else {
+            dropped = dropped.max(pc);
+        }
+    }
+    f.max(dropped - kept)
+}
+
+/// The class whose dilated argmax mask gets the raw sdf back: cloth for level 3, hair for level 4.
+pub fn restore_class(level: u32) -> Option<usize> {
+    match level {
+        3 => Some(CLASS_CLOTH),
+        4 => Some(CLASS_HAIR),
+        _ => None,
+    }
+}
 
 /// `is_class`: whether lattice vertex `v` is stored and its argmax class is `cls`.
 fn is_class(lat: &Lattice<'_>, vsem: &[[f32; 4]], v: IVec3, cls: usize) -> bool {
@@ -39,7 +89,6 @@ fn is_interior(lat: &Lattice<'_>, v: IVec3) -> bool {
 
 /// `layer_sdf`: level `params.level`'s sdf of slots `base..base+count`, with the counters
 /// `[#interior > 0, #interior < 0, order_key min, order_key max]` updated as the WGSL's atomics do.
-/// Levels above 4 are never dispatched (there are five layers); the port keeps the raw sdf for them.
 pub fn layer_sdf(
     lat: &Lattice<'_>,
     vsdf: &[f32],
@@ -58,9 +107,9 @@ pub fn layer_sdf(
         let f = vsdf[s];
         let p = vsem[s];
         let mut l = f;
-        if let Some(layer) = Layer::from_level(params.level).filter(|&l| l != Layer::Whole) {
-            l = equivalent_sdf(layer, f, &p);
-            if let Some(cls) = restore_class(layer) {
+        if params.level != 0 {
+            l = equivalent_sdf(params.level, f, &p);
+            if let Some(cls) = restore_class(params.level) {
                 let hit = is_class(lat, vsem, v, cls)
                     || is_class(lat, vsem, v + IVec3::X, cls)
                     || is_class(lat, vsem, v - IVec3::X, cls)
@@ -111,85 +160,6 @@ pub fn empty_fix(lat: &Lattice<'_>, lsdf: &mut [f32]) {
             lsdf[s] = shell;
         } else if v == res / 2 + IVec3::ONE && centre != 0.0 {
             lsdf[s] = centre;
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::extract::cpu::layer_sdf::apply_empty_fix;
-    use crate::field::GridSpec;
-    use crate::extract::rules::empty_fix_words;
-    use crate::kernels::lattice::{axis_table, brick_dims, LatticeParams, BRICK_VERTS};
-
-    /// Runs the port's counters and `empty_fix` on a dense brick lattice holding `sdf` (vertex order) and
-    /// returns the fixed values in vertex order.
-    fn port_fix(grid: &GridSpec, sdf: &[f32]) -> Vec<f32> {
-        let nb = brick_dims(grid);
-        let n_bricks: u32 = nb.iter().product();
-        let bricks: Vec<u32> = (0..n_bricks).collect();
-        let axes = axis_table(grid);
-        let slots = n_bricks as u64 * BRICK_VERTS;
-        let base = LatticeParams::new(grid, nb).items(0, slots);
-        let lat = Lattice {
-            params: base,
-            bricks: &bricks,
-            brick_slot: &bricks,
-            axes: &axes,
-        };
-        let mut vsdf = vec![1.0f32; slots as usize];
-        for (v, &s) in sdf.iter().enumerate() {
-            let i = grid.vertex_coord(v as u64).map(|x| x as i32);
-            vsdf[lat.vertex_slot(IVec3::from(i)) as usize] = s;
-        }
-        let vsem = vec![[0.0f32; 4]; slots as usize];
-        let mut lsdf = vec![0.0f32; slots as usize];
-        let mut c = [0u32, 0, u32::MAX, 0];
-        layer_sdf(&lat, &vsdf, &vsem, &mut lsdf, &mut c);
-        let mut p = base;
-        (p.aux0, p.aux1) = empty_fix_words(c[2], c[3]);
-        empty_fix(&lat.with(p), &mut lsdf);
-        (0..sdf.len())
-            .map(|v| {
-                let i = grid.vertex_coord(v as u64).map(|x| x as i32);
-                lsdf[lat.vertex_slot(IVec3::from(i)) as usize]
-            })
-            .collect()
-    }
-
-    #[test]
-    fn empty_fix_matches_the_dense_reference() {
-        // Constant -1 makes the boundary update exactly 0 and constant 1 the centre update (the reference
-        // then keeps the old value); an axis of 4 cubes puts the centre inside the boundary shell (the
-        // reference's boundary write comes last and wins).
-        let cases: [([u32; 3], f32); 5] = [
-            ([7, 6, 9], -1.0),
-            ([7, 6, 9], 1.0),
-            ([7, 6, 9], -0.25),
-            ([4, 6, 9], 2.0),
-            ([4, 3, 9], -3.0),
-        ];
-        for (res, value) in cases {
-            let grid = GridSpec::stdgen(res);
-            let n = grid.n_vertices() as usize;
-            // A little variation so min and max differ, keeping the constant's extreme.
-            let sdf: Vec<f32> = (0..n)
-                .map(|v| value + value.signum() * (v % 5) as f32 * 0.125)
-                .collect();
-            let mut want = sdf.clone();
-            assert!(apply_empty_fix(&grid, &mut want));
-            let got = port_fix(&grid, &sdf);
-            for v in 0..n {
-                assert_eq!(
-                    got[v].to_bits(),
-                    want[v].to_bits(),
-                    "res {res:?} value {value}: vertex {:?}: {} vs reference {}",
-                    grid.vertex_coord(v as u64),
-                    got[v],
-                    want[v]
-                );
-            }
         }
     }
 }

@@ -15,6 +15,7 @@ pub mod decoder_out;
 pub mod field_points;
 #[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
+pub mod grid_field;
 pub mod lattice;
 #[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;
@@ -24,6 +25,7 @@ pub mod patch_embed;
 pub mod pos_resize;
 #[allow(clippy::needless_range_loop)]
 pub mod proposal;
+pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;

@@ -2,8 +2,8 @@
 //! the compaction of active bricks. Each entry point runs its threads `0..params.count` in order.
 
 use super::lattice::{grid_position, vec4, NONE};
-use crate::field::FieldSample;
 use crate::kernels::lattice::LatticeParams;
+use crate::kernels::FieldSample;
 use glam::{IVec3, UVec3};
 
 /// `coarse_to_fine`: coarse vertex `c` sits on fine vertex `min(2c, res)`.

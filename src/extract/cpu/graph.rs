@@ -5,15 +5,15 @@
 //! CPU-vs-GPU tests check.
 
 use crate::extract::dmc_table::DmcTable;
-use crate::field::Layer;
-use crate::mesh::Mesh;
 use crate::extract::pipeline::{validate, ExtractOptions, ExtractStats, Extraction, LayerMesh};
 use crate::extract::rules;
+use crate::field::Layer;
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use crate::kernels::cpu::lattice::{xyz, Lattice};
 use crate::kernels::cpu::scan::scan;
 use crate::kernels::cpu::{brick_samples, flexicubes, layer_sdf, proposal};
-use crate::kernels::lattice::{axis_table, brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
+use crate::kernels::lattice::{brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
+use crate::mesh::Mesh;
 use crate::{Error, Result};
 
 /// Points per field call (the GPU's batch size; results do not depend on it).
@@ -38,17 +38,17 @@ pub fn extract_cpu(field: &dyn Field, opts: &ExtractOptions) -> Result<Extractio
     rules::check_dense_budget(opts)?;
     let grid = &opts.grid;
     let mut stats = ExtractStats::default();
-    let nb = brick_dims(grid);
+    let nb = brick_dims(grid.res);
     stats.total_bricks = nb.iter().map(|&n| n as u64).product();
     let total = len(stats.total_bricks)?;
-    let mut params = LatticeParams::new(grid, nb);
+    let mut params = LatticeParams::new(grid.res, nb);
     params.dense = u32::from(!opts.coarse_to_fine);
-    let axes = axis_table(grid);
+    let axes = grid.axis_table();
 
     // Proposal: coarse field, inside flags, dilation + upsampling to bricks.
     let mut brick_flags = vec![0u32; total];
     if opts.coarse_to_fine {
-        let cd = coarse_dims(grid);
+        let cd = coarse_dims(grid.res);
         let n_coarse = cd.iter().map(|&n| n as u64).product::<u64>();
         params.cres_x = cd[0];
         params.cres_y = cd[1];

@@ -10,7 +10,8 @@
 
 use crate::field::GridSpec;
 use crate::field::Layer;
-use crate::field::{CLASS_CLOTH, CLASS_HAIR, N_CLASSES};
+use crate::field::N_CLASSES;
+use crate::kernels::cpu::layer_sdf::{argmax, equivalent_sdf, restore_class};
 use crate::{Error, Result};
 
 /// A layer's SDF on the lattice and whether the empty-shape fix changed it.
@@ -20,43 +21,6 @@ pub struct LayerSdf {
     pub sdf: Vec<f32>,
     /// Whether the empty-shape fix fired.
     pub empty_fix_triggered: bool,
-}
-
-/// Lowest class index with the largest probability (`torch.argmax` semantics).
-pub fn argmax(p: &[f32; N_CLASSES]) -> usize {
-    let mut best = 0;
-    for c in 1..N_CLASSES {
-        if p[c] > p[best] {
-            best = c;
-        }
-    }
-    best
-}
-
-/// The semantic-equivalent SDF of `layer` before the restore and the fix.
-pub fn equivalent_sdf(layer: Layer, f: f32, p: &[f32; N_CLASSES]) -> f32 {
-    if layer == Layer::Whole {
-        return f;
-    }
-    let mut kept = f32::NEG_INFINITY;
-    let mut dropped = f32::NEG_INFINITY;
-    for (c, &pc) in p.iter().enumerate() {
-        if layer.keeps(c) {
-            kept = kept.max(pc);
-        } else {
-            dropped = dropped.max(pc);
-        }
-    }
-    f.max(dropped - kept)
-}
-
-/// The class whose dilated argmax mask gets the raw sdf back, for the layers that have one.
-pub fn restore_class(layer: Layer) -> Option<usize> {
-    match layer {
-        Layer::Cloth => Some(CLASS_CLOTH),
-        Layer::Hair => Some(CLASS_HAIR),
-        _ => None,
-    }
 }
 
 /// Computes `layer`'s SDF from the raw sdf and softmax semantics of every lattice vertex of `grid`.
@@ -79,10 +43,10 @@ pub fn layer_sdf(
     let mut out: Vec<f32> = sdf
         .iter()
         .zip(semantics)
-        .map(|(&f, p)| equivalent_sdf(layer, f, p))
+        .map(|(&f, p)| equivalent_sdf(layer.level(), f, p))
         .collect();
 
-    if let Some(class) = restore_class(layer) {
+    if let Some(class) = restore_class(layer.level()) {
         let is_class: Vec<bool> = semantics.iter().map(|p| argmax(p) == class).collect();
         let d = grid.vertex_dims();
         for (v, value) in out.iter_mut().enumerate() {
@@ -142,4 +106,84 @@ pub fn apply_empty_fix(grid: &GridSpec, sdf: &mut [f32]) -> bool {
         }
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::extract::rules::empty_fix_words;
+    use crate::kernels::cpu::lattice::Lattice;
+    use crate::kernels::cpu::layer_sdf::{empty_fix, layer_sdf as port_layer_sdf};
+    use crate::kernels::lattice::{brick_dims, LatticeParams, BRICK_VERTS};
+    use glam::IVec3;
+
+    /// Runs the port's counters and `empty_fix` on a dense brick lattice holding `sdf` (vertex order) and
+    /// returns the fixed values in vertex order.
+    fn port_fix(grid: &GridSpec, sdf: &[f32]) -> Vec<f32> {
+        let nb = brick_dims(grid.res);
+        let n_bricks: u32 = nb.iter().product();
+        let bricks: Vec<u32> = (0..n_bricks).collect();
+        let axes = grid.axis_table();
+        let slots = n_bricks as u64 * BRICK_VERTS;
+        let base = LatticeParams::new(grid.res, nb).items(0, slots);
+        let lat = Lattice {
+            params: base,
+            bricks: &bricks,
+            brick_slot: &bricks,
+            axes: &axes,
+        };
+        let mut vsdf = vec![1.0f32; slots as usize];
+        for (v, &s) in sdf.iter().enumerate() {
+            let i = grid.vertex_coord(v as u64).map(|x| x as i32);
+            vsdf[lat.vertex_slot(IVec3::from(i)) as usize] = s;
+        }
+        let vsem = vec![[0.0f32; 4]; slots as usize];
+        let mut lsdf = vec![0.0f32; slots as usize];
+        let mut c = [0u32, 0, u32::MAX, 0];
+        port_layer_sdf(&lat, &vsdf, &vsem, &mut lsdf, &mut c);
+        let mut p = base;
+        (p.aux0, p.aux1) = empty_fix_words(c[2], c[3]);
+        empty_fix(&lat.with(p), &mut lsdf);
+        (0..sdf.len())
+            .map(|v| {
+                let i = grid.vertex_coord(v as u64).map(|x| x as i32);
+                lsdf[lat.vertex_slot(IVec3::from(i)) as usize]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn empty_fix_matches_the_dense_reference() {
+        // Constant -1 makes the boundary update exactly 0 and constant 1 the centre update (the reference
+        // then keeps the old value); an axis of 4 cubes puts the centre inside the boundary shell (the
+        // reference's boundary write comes last and wins).
+        let cases: [([u32; 3], f32); 5] = [
+            ([7, 6, 9], -1.0),
+            ([7, 6, 9], 1.0),
+            ([7, 6, 9], -0.25),
+            ([4, 6, 9], 2.0),
+            ([4, 3, 9], -3.0),
+        ];
+        for (res, value) in cases {
+            let grid = GridSpec::stdgen(res);
+            let n = grid.n_vertices() as usize;
+            // A little variation so min and max differ, keeping the constant's extreme.
+            let sdf: Vec<f32> = (0..n)
+                .map(|v| value + value.signum() * (v % 5) as f32 * 0.125)
+                .collect();
+            let mut want = sdf.clone();
+            assert!(apply_empty_fix(&grid, &mut want));
+            let got = port_fix(&grid, &sdf);
+            for v in 0..n {
+                assert_eq!(
+                    got[v].to_bits(),
+                    want[v].to_bits(),
+                    "res {res:?} value {value}: vertex {:?}: {} vs reference {}",
+                    grid.vertex_coord(v as u64),
+                    got[v],
+                    want[v]
+                );
+            }
+        }
+    }
 }
