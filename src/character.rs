@@ -1,7 +1,7 @@
 //! The top-level operation: a field in, a layered character out (meshes in the output frame, GLB export).
 
 use crate::export::glb::{self, GlbMesh};
-use crate::extract::pipeline::{self, ExtractOptions, ExtractStats, Progress};
+use crate::extract::{self as pipeline, ExtractOptions, ExtractStats, Progress};
 use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
 use crate::field::Layer;

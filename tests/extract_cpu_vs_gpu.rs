@@ -10,7 +10,7 @@
 mod support;
 
 use stdgen::extract::cpu::graph::extract_cpu;
-use stdgen::extract::pipeline::{extract, ExtractOptions, Extraction};
+use stdgen::extract::{extract, ExtractOptions, Extraction};
 use stdgen::field::{DeviceField, Field, FieldSample, GridField, N_CUBE_WEIGHTS};
 use stdgen::field::{GridSpec, Layer};
 use stdgen::gpu::Gpu;

@@ -3,7 +3,7 @@
 
 mod support;
 
-use stdgen::extract::pipeline::{extract, ExtractOptions};
+use stdgen::extract::{extract, ExtractOptions};
 use stdgen::field::{FieldSample, GridField};
 use stdgen::field::{GridSpec, Layer};
 use support::gpu::with_gpu;

@@ -201,7 +201,7 @@ fn trace_writes_the_reference_names_and_matches_the_golden_run() {
 /// and decoder, and the meshes equal the original's.
 #[test]
 fn cpu_reference_field_extracts_on_the_gpu() {
-    use stdgen::extract::pipeline::{extract, ExtractOptions};
+    use stdgen::extract::{extract, ExtractOptions};
     use stdgen::field::GridSpec;
     use stdgen::nn::reference::CpuModel;
     use stdgen::nn::weights::Weights;

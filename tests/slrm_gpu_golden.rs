@@ -4,7 +4,7 @@
 
 mod support;
 
-use stdgen::extract::pipeline::{extract, ExtractOptions};
+use stdgen::extract::{extract, ExtractOptions};
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use stdgen::field::{GridSpec, Layer};
 use stdgen::gpu::Gpu;

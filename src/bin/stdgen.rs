@@ -147,7 +147,7 @@ fn mib(b: u64) -> f64 {
     b as f64 / (1024.0 * 1024.0)
 }
 
-fn print_stats(stats: &stdgen::extract::pipeline::ExtractStats, wall: f64) {
+fn print_stats(stats: &stdgen::extract::options::ExtractStats, wall: f64) {
     eprintln!("stage        wall [s]   gpu [s]");
     for s in &stats.stages {
         eprintln!("{:<12} {:>8.3}  {:>8.3}", s.name, s.wall_s, s.gpu_s);
@@ -210,7 +210,7 @@ fn generate(
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
     let mut last = (0u32, -1.0f32);
-    let mut progress = |stage: stdgen::extract::pipeline::Stage, f: f32| {
+    let mut progress = |stage: stdgen::extract::options::Stage, f: f32| {
         let s = stage as u32;
         if s != last.0 || f - last.1 >= 0.25 || f >= 1.0 && last.1 < 1.0 {
             eprintln!("{stage:?}: {:>3.0}%", f * 100.0);

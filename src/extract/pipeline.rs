@@ -6,177 +6,23 @@
 //! is the nearest-upsampled, 3x3x3-dilated coarse mask rounded up to whole bricks). Dense mode marks every
 //! brick and runs the same code, which is how the two are compared.
 
-use crate::field::GridSpec;
-use crate::field::Layer;
-use crate::field::{DeviceField, Field, FieldSample, N_CUBE_WEIGHTS};
+use super::options::{
+    validate, ExtractOptions, ExtractStats, Extraction, LayerMesh, Progress, Stage, BYTES_PER_SLOT,
+};
+use crate::field::{DeviceField, Field, FieldSample, Layer, N_CUBE_WEIGHTS};
 use crate::gpu::{Budget, Buffer, Gpu, Timings};
-use crate::kernels::lattice::{brick_dims, coarse_dims, LatticeParams, BRICK_VERTS};
+use crate::kernels::lattice::{
+    brick_dims, coarse_dims, LatticeBuffers, LatticeParams, BRICK_VERTS,
+};
 use crate::kernels::scan::Scan;
+use crate::kernels::{brick_samples, flexicubes, layer_sdf, proposal};
 use crate::mesh::Mesh;
-use crate::{kernel_def, Error, Result};
+use crate::{Error, Result};
 use std::sync::Arc;
 use std::time::Instant;
 
 /// Points evaluated per field submission (bounded so point and sample buffers stay small).
 const BATCH_POINTS: u64 = 1 << 20;
-
-/// How to extract.
-#[derive(Debug, Clone)]
-pub struct ExtractOptions {
-    /// The fine grid.
-    pub grid: GridSpec,
-    /// Layers to extract, in output order.
-    pub layers: Vec<Layer>,
-    /// Coarse-to-fine proposal (true) or every brick (dense).
-    pub coarse_to_fine: bool,
-    /// Device-memory budget in bytes for the whole extraction.
-    pub memory_budget: u64,
-    /// Proposal threshold in coarse voxels: a coarse sample with sdf below `margin * voxel` counts as inside.
-    /// 1 voxel makes the proposal conservative for distance-like fields (see `DESIGN.md`); 0 is the paper's rule.
-    pub margin_voxels: f32,
-    /// Apply the reference's empty-shape fix on dense lattices (golden replays); otherwise an empty layer is
-    /// returned as an empty mesh.
-    pub reference_empty_fix: bool,
-}
-
-impl ExtractOptions {
-    /// Default options on `grid`: the shipped layers, coarse-to-fine, 4 GiB budget.
-    pub fn new(grid: GridSpec) -> ExtractOptions {
-        ExtractOptions {
-            grid,
-            layers: Layer::DEFAULT.to_vec(),
-            coarse_to_fine: true,
-            memory_budget: 4 << 30,
-            margin_voxels: 1.0,
-            reference_empty_fix: false,
-        }
-    }
-}
-
-/// What extraction stage is running (reported to progress callbacks).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum Stage {
-    /// Coarse field evaluation and proposal.
-    Proposal = 1,
-    /// Fine field evaluation on the active set.
-    Field = 2,
-    /// Layer SDF and FlexiCubes.
-    Extract = 3,
-    /// Vertex colours.
-    Colors = 4,
-    /// The reconstruction network (encoder + transformer), before extraction.
-    Network = 5,
-}
-
-/// Per-stage wall and GPU time.
-#[derive(Debug, Clone, Default)]
-pub struct StageTime {
-    /// Stage name.
-    pub name: &'static str,
-    /// Wall-clock seconds.
-    pub wall_s: f64,
-    /// GPU seconds (sum of dispatch timestamps).
-    pub gpu_s: f64,
-}
-
-/// Counters of one extraction.
-#[derive(Debug, Clone, Default)]
-pub struct ExtractStats {
-    /// Field evaluations at points (coarse + fine + colour).
-    pub field_evals: u64,
-    /// Cube-weight evaluations.
-    pub cube_weight_evals: u64,
-    /// Active bricks and total bricks of the fine lattice.
-    pub active_bricks: u64,
-    /// Bricks of the fine lattice.
-    pub total_bricks: u64,
-    /// Per-stage times.
-    pub stages: Vec<StageTime>,
-    /// GPU time per kernel.
-    pub kernels: Timings,
-    /// Peak device memory of this extraction (bytes).
-    pub peak_device_bytes: u64,
-}
-
-impl ExtractStats {
-    fn stage(&mut self, name: &'static str, t0: Instant, gpu: &Timings) {
-        self.kernels.merge(gpu);
-        let wall_s = t0.elapsed().as_secs_f64();
-        let gpu_s = gpu.total_ns as f64 * 1e-9;
-        match self.stages.iter_mut().find(|s| s.name == name) {
-            Some(s) => {
-                s.wall_s += wall_s;
-                s.gpu_s += gpu_s;
-            }
-            None => self.stages.push(StageTime {
-                name,
-                wall_s,
-                gpu_s,
-            }),
-        }
-    }
-}
-
-/// One extracted layer, in the MODEL frame (z up), exactly as FlexiCubes produces it.
-#[derive(Debug, Clone)]
-pub struct LayerMesh {
-    /// Which layer.
-    pub layer: Layer,
-    /// Positions, normals, colours and triangles in the model frame.
-    pub mesh: Mesh,
-    /// Whether the layer SDF had no inside (or no outside): the reference's empty-shape case.
-    pub empty: bool,
-}
-
-/// The result of an extraction.
-#[derive(Debug, Clone)]
-pub struct Extraction {
-    /// The layers, in the requested order.
-    pub layers: Vec<LayerMesh>,
-    /// Counters and timings.
-    pub stats: ExtractStats,
-}
-
-/// Progress callback: `(stage, fraction) -> keep going`.
-pub type Progress<'p> = &'p mut dyn FnMut(Stage, f32) -> bool;
-
-/// Validates options before any GPU work.
-pub fn validate(opts: &ExtractOptions) -> Result<()> {
-    opts.grid.validate()?;
-    if opts.grid.n_vertices() >= u32::MAX as u64 / 2 {
-        return Err(Error::invalid(format!(
-            "grid {}x{}x{} has {} vertices; at most {} are supported",
-            opts.grid.res[0],
-            opts.grid.res[1],
-            opts.grid.res[2],
-            opts.grid.n_vertices(),
-            u32::MAX / 2
-        )));
-    }
-    if opts.layers.is_empty() {
-        return Err(Error::invalid("no layers requested"));
-    }
-    if !(opts.margin_voxels.is_finite() && opts.margin_voxels >= 0.0) {
-        return Err(Error::invalid(format!(
-            "proposal margin {} must be >= 0",
-            opts.margin_voxels
-        )));
-    }
-    if opts.memory_budget == 0 {
-        return Err(Error::invalid("memory budget 0"));
-    }
-    Ok(())
-}
-
-/// Device bytes per stored vertex slot: sdf, semantics, deformation, level sdf, cube flags, scan, cube map.
-const BYTES_PER_SLOT: u64 = 4 + 16 + 16 + 4 + 4 + 4 + 4 + 4;
-
-/// Estimated device bytes of a dense extraction of `grid` (what dense mode would allocate up front).
-pub fn dense_bytes(grid: &GridSpec) -> u64 {
-    let nb = brick_dims(grid.res);
-    nb.iter().map(|&n| n as u64).product::<u64>() * BRICK_VERTS * BYTES_PER_SLOT
-}
 
 struct Lattice {
     n_bricks: u64,
@@ -189,6 +35,14 @@ struct Lattice {
 impl Lattice {
     fn slots(&self) -> u64 {
         self.n_bricks * BRICK_VERTS
+    }
+
+    fn buffers(&self) -> LatticeBuffers<'_> {
+        LatticeBuffers {
+            axes: &self.axes,
+            bricks: &self.bricks,
+            brick_slot: &self.brick_slot,
+        }
     }
 }
 
@@ -259,19 +113,9 @@ pub fn extract(
             let n = (n_coarse - done).min(BATCH_POINTS);
             let p = params.items(done, n);
             let mut rec = gpu.record("coarse field");
-            rec.dispatch(
-                &kernel_def!(proposal::coarse_points),
-                &[axes.all(), points.all()],
-                &p,
-                n,
-            )?;
+            proposal::record_coarse_points(&mut rec, &p, &axes, &points)?;
             dev_field.record_points(&mut rec, points.all(), samples.all(), n as u32)?;
-            rec.dispatch(
-                &kernel_def!(proposal::coarse_inside),
-                &[samples.all(), coarse_flags.all()],
-                &p,
-                n,
-            )?;
+            proposal::record_coarse_inside(&mut rec, &p, &samples, &coarse_flags)?;
             timings.merge(&rec.submit()?);
             done += n;
             stats.field_evals += n;
@@ -282,11 +126,11 @@ pub fn extract(
             )?;
         }
         let mut rec = gpu.record("mark bricks");
-        rec.dispatch(
-            &kernel_def!(proposal::mark_bricks),
-            &[coarse_flags.all(), brick_flags.all()],
+        proposal::record_mark_bricks(
+            &mut rec,
             &params.items(0, stats.total_bricks),
-            stats.total_bricks,
+            &coarse_flags,
+            &brick_flags,
         )?;
         timings.merge(&rec.submit()?);
     } else {
@@ -302,16 +146,13 @@ pub fn extract(
     stats.active_bricks = n_active;
     let bricks = gpu.buffer_in(&budget, "active bricks", n_active.max(1) * 4)?;
     let mut rec = gpu.record("compact bricks");
-    rec.dispatch(
-        &kernel_def!(proposal::compact_bricks),
-        &[
-            brick_flags.all(),
-            brick_scan.all(),
-            bricks.all(),
-            brick_slot.all(),
-        ],
+    proposal::record_compact_bricks(
+        &mut rec,
         &params.items(0, stats.total_bricks),
-        stats.total_bricks,
+        &brick_flags,
+        &brick_scan,
+        &bricks,
+        &brick_slot,
     )?;
     timings.merge(&rec.submit()?);
     drop((brick_flags, brick_scan, scan_bricks));
@@ -350,24 +191,16 @@ pub fn extract(
         let n = (slots - done).min(BATCH_POINTS);
         let p = lat.params.items(done, n);
         let mut rec = gpu.record("fine field");
-        rec.dispatch(
-            &kernel_def!(brick_samples::brick_points),
-            &[lat.axes.all(), lat.bricks.all(), points.all()],
-            &p,
-            n,
-        )?;
+        brick_samples::record_brick_points(&mut rec, &p, &lat.buffers(), &points)?;
         dev_field.record_points(&mut rec, points.all(), samples.all(), n as u32)?;
-        rec.dispatch(
-            &kernel_def!(brick_samples::scatter_samples),
-            &[
-                lat.bricks.all(),
-                samples.all(),
-                vsdf.all(),
-                vsem.all(),
-                vdef.all(),
-            ],
+        brick_samples::record_scatter_samples(
+            &mut rec,
             &p,
-            n,
+            &lat.buffers(),
+            &samples,
+            &vsdf,
+            &vsem,
+            &vdef,
         )?;
         timings.merge(&rec.submit()?);
         done += n;
@@ -452,6 +285,7 @@ impl Resident<'_> {
     ) -> Result<LayerMesh> {
         let gpu = self.gpu;
         let lat = self.lat;
+        let lb = lat.buffers();
         let slots = lat.slots();
         let dense = !opts.coarse_to_fine;
         let t0 = Instant::now();
@@ -460,18 +294,14 @@ impl Resident<'_> {
         p.level = layer.level();
         self.counters.write(0, &[0u32, 0, u32::MAX, 0])?;
         let mut rec = gpu.record("layer sdf");
-        rec.dispatch(
-            &kernel_def!(layer_sdf::layer_sdf),
-            &[
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                self.vsdf.all(),
-                self.vsem.all(),
-                self.lsdf.all(),
-                self.counters.all(),
-            ],
+        layer_sdf::record_layer_sdf(
+            &mut rec,
             &p,
-            slots,
+            &lb,
+            self.vsdf,
+            self.vsem,
+            self.lsdf,
+            self.counters,
         )?;
         timings.merge(&rec.submit()?);
         let c: Vec<u32> = self.counters.read(0, 4)?;
@@ -493,28 +323,13 @@ impl Resident<'_> {
             let mut fp = p;
             (fp.aux0, fp.aux1) = super::rules::empty_fix_words(c[2], c[3]);
             let mut rec = gpu.record("empty fix");
-            rec.dispatch(
-                &kernel_def!(layer_sdf::empty_fix),
-                &[lat.bricks.all(), self.lsdf.all()],
-                &fp,
-                slots,
-            )?;
+            layer_sdf::record_empty_fix(&mut rec, &fp, &lb, self.lsdf)?;
             timings.merge(&rec.submit()?);
         }
 
         // Surface cubes.
         let mut rec = gpu.record("surface cubes");
-        rec.dispatch(
-            &kernel_def!(flexicubes::surface_cubes),
-            &[
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                self.lsdf.all(),
-                self.surf_flags.all(),
-            ],
-            &p,
-            slots,
-        )?;
+        flexicubes::record_surface_cubes(&mut rec, &p, &lb, self.lsdf, self.surf_flags)?;
         self.scan
             .record(&mut rec, self.surf_flags, self.surf_scan, slots)?;
         timings.merge(&rec.submit()?);
@@ -534,18 +349,15 @@ impl Resident<'_> {
         let quad_scan = gpu.buffer_in(b, "quad scan", (n_surf + 1) * 4)?;
         let ps = lat.params.items(0, n_surf);
         let mut rec = gpu.record("dual vertex count");
-        rec.dispatch(
-            &kernel_def!(flexicubes::compact_cubes),
-            &[
-                lat.bricks.all(),
-                self.surf_flags.all(),
-                self.surf_scan.all(),
-                surf_cubes.all(),
-                self.cube_surf.all(),
-                surf_ids.all(),
-            ],
+        flexicubes::record_compact_cubes(
+            &mut rec,
             &p,
-            slots,
+            &lb,
+            self.surf_flags,
+            self.surf_scan,
+            &surf_cubes,
+            self.cube_surf,
+            &surf_ids,
         )?;
         self.field.record_cube_weights(
             &mut rec,
@@ -554,19 +366,15 @@ impl Resident<'_> {
             &weights,
             n_surf as u32,
         )?;
-        rec.dispatch(
-            &kernel_def!(flexicubes::count_vd),
-            &[
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                self.lsdf.all(),
-                self.dmc.all(),
-                surf_cubes.all(),
-                surf_case.all(),
-                counts.all(),
-            ],
+        flexicubes::record_count_vd(
+            &mut rec,
             &ps,
-            n_surf,
+            &lb,
+            self.lsdf,
+            self.dmc,
+            &surf_cubes,
+            &surf_case,
+            &counts,
         )?;
         self.scan.record(&mut rec, &counts, &vd_scan, n_surf)?;
         timings.merge(&rec.submit()?);
@@ -575,76 +383,54 @@ impl Resident<'_> {
         let vd_pos = gpu.buffer_in(b, "dual vertices", n_vd.max(1) * 16)?;
         let vd_cube = gpu.buffer_in(b, "dual vertex cube", n_vd.max(1) * 4)?;
         let mut rec = gpu.record("dual vertices");
-        rec.dispatch(
-            &kernel_def!(flexicubes::dual_vertices),
-            &[
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                lat.axes.all(),
-                self.lsdf.all(),
-                self.vdef.all(),
-                self.dmc.all(),
-                surf_cubes.all(),
-                weights.all(),
-                surf_case.all(),
-                vd_scan.all(),
-                vd_pos.all(),
-                vd_cube.all(),
-            ],
+        flexicubes::record_dual_vertices(
+            &mut rec,
             &ps,
-            n_surf,
+            &lb,
+            self.lsdf,
+            self.vdef,
+            self.dmc,
+            &surf_cubes,
+            &weights,
+            &surf_case,
+            &vd_scan,
+            &vd_pos,
+            &vd_cube,
         )?;
-        rec.dispatch(
-            &kernel_def!(flexicubes::count_quads),
-            &[
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                self.lsdf.all(),
-                surf_cubes.all(),
-                counts.all(),
-            ],
-            &ps,
-            n_surf,
-        )?;
+        flexicubes::record_count_quads(&mut rec, &ps, &lb, self.lsdf, &surf_cubes, &counts)?;
         self.scan.record(&mut rec, &counts, &quad_scan, n_surf)?;
         timings.merge(&rec.submit()?);
         let n_quads = read_u32(&quad_scan, n_surf)? as u64;
         let indices = gpu.buffer_in(b, "indices", (n_quads * 6).max(1) * 4)?;
         let normals = gpu.buffer_in(b, "normals", n_vd.max(1) * 16)?;
-        let quad_bindings = |out| {
-            [
-                lat.bricks.all(),
-                lat.brick_slot.all(),
-                self.lsdf.all(),
-                self.dmc.all(),
-                surf_cubes.all(),
-                self.cube_surf.all(),
-                surf_case.all(),
-                vd_scan.all(),
-                vd_pos.all(),
-                out,
-            ]
-        };
         let mut rec = gpu.record("quads");
-        rec.dispatch(
-            &kernel_def!(flexicubes::emit_quads),
-            &{
-                let mut v = quad_bindings(quad_scan.all()).to_vec();
-                v.push(indices.all());
-                v
-            },
+        flexicubes::record_emit_quads(
+            &mut rec,
             &ps,
-            n_surf,
+            &lb,
+            self.lsdf,
+            self.dmc,
+            &surf_cubes,
+            self.cube_surf,
+            &surf_case,
+            &vd_scan,
+            &vd_pos,
+            &quad_scan,
+            &indices,
         )?;
-        rec.dispatch(
-            &kernel_def!(flexicubes::vertex_normals),
-            &{
-                let mut v = quad_bindings(vd_cube.all()).to_vec();
-                v.push(normals.all());
-                v
-            },
+        flexicubes::record_vertex_normals(
+            &mut rec,
             &lat.params.items(0, n_vd),
-            n_vd,
+            &lb,
+            self.lsdf,
+            self.dmc,
+            &surf_cubes,
+            self.cube_surf,
+            &surf_case,
+            &vd_scan,
+            &vd_pos,
+            &vd_cube,
+            &normals,
         )?;
         timings.merge(&rec.submit()?);
         stats.stage("extract", t0, &timings);

@@ -1,7 +1,7 @@
 //! Decisions of the extraction graph that do not depend on where it runs, shared by the GPU driver
-//! ([`super::pipeline`]) and its CPU port ([`super::cpu::sparse`]) so the two cannot drift apart.
+//! ([`super::pipeline`]) and its CPU port ([`super::cpu::graph`]) so the two cannot drift apart.
 
-use super::pipeline::{dense_bytes, ExtractOptions};
+use super::options::{dense_bytes, ExtractOptions};
 use crate::field::GridSpec;
 use crate::{Error, Result};
 

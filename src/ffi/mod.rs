@@ -511,7 +511,7 @@ pub unsafe extern "C" fn stdgen_generate_reference(
         let opts = generate_options(&d)?;
         // SAFETY: ctx is a live context per the header.
         let ctx = unsafe { &*ctx };
-        let mut progress = |stage: crate::extract::pipeline::Stage, f: f32| match d.progress {
+        let mut progress = |stage: crate::extract::options::Stage, f: f32| match d.progress {
             // SAFETY: the host's callback, called with its own user data.
             Some(cb) => unsafe { cb(d.progress_user_data, stage as u32, f) == 0 },
             None => true,

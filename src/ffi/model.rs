@@ -191,7 +191,7 @@ pub unsafe extern "C" fn stdgen_generate_from_images(
                 e => e,
             })?);
         }
-        let mut progress = |stage: crate::extract::pipeline::Stage, f: f32| match d.progress {
+        let mut progress = |stage: crate::extract::options::Stage, f: f32| match d.progress {
             // SAFETY: the host's callback with its own user data.
             Some(cb) => unsafe { cb(d.progress_user_data, stage as u32, f) == 0 },
             None => true,

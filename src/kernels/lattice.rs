@@ -1,7 +1,8 @@
-//! Host side of the extraction kernels that share `shaders/shared/lattice.wgsl`'s parameter block:
-//! `proposal`, `brick_samples`, `layer_sdf` and `flexicubes`.
+//! What the extraction kernels (`proposal`, `brick_samples`, `layer_sdf`, `flexicubes`) share: the
+//! parameter block and brick layout of `shaders/shared/lattice.wgsl` (CPU reference [`super::cpu::lattice`])
+//! and the lattice's device arrays.
 
-use crate::check_params;
+use crate::gpu::Buffer;
 
 /// Vertices per brick edge.
 pub const BRICK: u32 = 8;
@@ -46,97 +47,6 @@ pub struct LatticeParams {
     pub aux1: u32,
 }
 
-check_params!(
-    proposal::coarse_points,
-    LatticeParams {
-        res_x,
-        res_y,
-        res_z,
-        count,
-        nb_x,
-        nb_y,
-        nb_z,
-        base,
-        cres_x,
-        cres_y,
-        cres_z,
-        level,
-        margin,
-        dense,
-        aux0,
-        aux1
-    }
-);
-check_params!(
-    proposal::coarse_inside,
-    LatticeParams {
-        count,
-        base,
-        margin
-    }
-);
-check_params!(
-    proposal::mark_bricks,
-    LatticeParams {
-        count,
-        nb_y,
-        nb_z,
-        cres_x,
-        cres_y,
-        cres_z
-    }
-);
-check_params!(proposal::compact_bricks, LatticeParams { count });
-check_params!(
-    brick_samples::brick_points,
-    LatticeParams {
-        res_x,
-        res_y,
-        res_z,
-        count,
-        nb_y,
-        nb_z,
-        base
-    }
-);
-check_params!(
-    brick_samples::scatter_samples,
-    LatticeParams { count, base }
-);
-check_params!(
-    layer_sdf::layer_sdf,
-    LatticeParams {
-        res_x,
-        res_y,
-        res_z,
-        count,
-        nb_y,
-        nb_z,
-        base,
-        level
-    }
-);
-check_params!(
-    layer_sdf::empty_fix,
-    LatticeParams {
-        count,
-        base,
-        aux0,
-        aux1
-    }
-);
-check_params!(
-    flexicubes::surface_cubes,
-    LatticeParams {
-        res_x,
-        res_y,
-        res_z,
-        count
-    }
-);
-check_params!(flexicubes::dual_vertices, LatticeParams { count });
-check_params!(flexicubes::vertex_normals, LatticeParams { count });
-
 impl LatticeParams {
     /// Parameters for a fine grid of `res` cubes per axis stored in bricks of `nb` per axis.
     pub fn new(res: [u32; 3], nb: [u32; 3]) -> LatticeParams {
@@ -169,4 +79,16 @@ pub fn brick_dims(res: [u32; 3]) -> [u32; 3] {
 /// Coarse vertices per axis: coarse vertex c sits on fine vertex `min(2c, res)`.
 pub fn coarse_dims(res: [u32; 3]) -> [u32; 3] {
     res.map(|r| r.div_ceil(2) + 1)
+}
+
+/// The sparse lattice's device arrays most extraction kernels read: the grid's axis coordinates (x then y
+/// then z), the active bricks (slot -> brick index) and the brick -> slot map.
+#[derive(Debug, Clone, Copy)]
+pub struct LatticeBuffers<'a> {
+    /// Axis coordinates, x then y then z.
+    pub axes: &'a Buffer,
+    /// Active bricks in brick order.
+    pub bricks: &'a Buffer,
+    /// Brick index -> slot, or `0xffffffff`.
+    pub brick_slot: &'a Buffer,
 }

@@ -6,16 +6,20 @@
 
 pub mod add;
 pub mod attention;
+pub mod brick_samples;
 pub mod conv_transpose;
 pub mod cpu;
 pub mod decoder_out;
 pub mod field_points;
+pub mod flexicubes;
 pub mod grid_field;
 pub mod lattice;
+pub mod layer_sdf;
 pub mod layernorm;
 pub mod matmul;
 pub mod patch_embed;
 pub mod pos_resize;
+pub mod proposal;
 pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;

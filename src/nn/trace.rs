@@ -3,7 +3,7 @@
 
 use super::model::Model;
 use super::reference::{Branch, Trace};
-use crate::extract::pipeline::{extract, ExtractOptions};
+use crate::extract::{extract, ExtractOptions};
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use crate::field::{GridSpec, Layer};
 use crate::gpu::Gpu;

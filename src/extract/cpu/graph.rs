@@ -5,7 +5,7 @@
 //! CPU-vs-GPU tests check.
 
 use crate::extract::dmc_table::DmcTable;
-use crate::extract::pipeline::{validate, ExtractOptions, ExtractStats, Extraction, LayerMesh};
+use crate::extract::options::{validate, ExtractOptions, ExtractStats, Extraction, LayerMesh};
 use crate::extract::rules;
 use crate::field::Layer;
 use crate::field::{Field, FieldSample, N_CUBE_WEIGHTS};
