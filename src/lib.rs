@@ -6,8 +6,6 @@
 //! or written as GLB ([`export`]).
 
 /// cbindgen:ignore
-pub mod character;
-/// cbindgen:ignore
 pub mod error;
 /// cbindgen:ignore
 pub mod export;
@@ -28,5 +26,7 @@ pub mod log;
 pub mod mesh;
 /// cbindgen:ignore
 pub mod nn;
+/// cbindgen:ignore
+pub mod pipeline;
 
 pub use error::{Error, Result};

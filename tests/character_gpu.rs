@@ -4,7 +4,6 @@
 
 mod support;
 
-use stdgen::character::{generate_reference, GenerateOptions};
 use stdgen::extract::quality::{
     chamfer_f1, closed_and_manifold, sample_mesh_surface, winding_numbers,
 };
@@ -12,6 +11,7 @@ use stdgen::field::reference::ReferenceCharacter;
 use stdgen::field::Layer;
 use stdgen::field::{Field, FieldSample};
 use stdgen::mesh::model_to_output;
+use stdgen::pipeline::{generate_reference, GenerateOptions};
 use support::gpu::{with_gpu, Rng};
 
 /// The field kernel against its CPU reference on odd point counts: sdf within 2e-6 absolute (the WGSL and
@@ -270,8 +270,8 @@ fn generation_is_deterministic() {
             );
         }
         assert_eq!(
-            a.to_glb().unwrap(),
-            b.to_glb().unwrap(),
+            stdgen::export::to_glb(&a).unwrap(),
+            stdgen::export::to_glb(&b).unwrap(),
             "GLB bytes differ between runs"
         );
     });

@@ -5,10 +5,10 @@
 mod support;
 
 use std::path::PathBuf;
-use stdgen::character::{generate_from_views, load_model, GenerateOptions};
 use stdgen::field::Layer;
 use stdgen::nn::config::ModelConfig;
 use stdgen::nn::convert::{convert, ConvertOptions};
+use stdgen::pipeline::{generate_from_views, load_model, GenerateOptions};
 use support::gpu::with_gpu;
 use support::meshcmp::{assert_matches, compare_meshes};
 use support::{golden_path, Golden};

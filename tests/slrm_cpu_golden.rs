@@ -5,10 +5,12 @@ mod support;
 
 use stdgen::extract::cpu::dense_flexicubes::{self as flexicubes, DenseLattice};
 use stdgen::extract::cpu::dense_layer_sdf::layer_sdf;
+use stdgen::field::TriplaneField;
 use stdgen::field::{Field, FieldSample, N_CUBE_WEIGHTS};
 use stdgen::field::{GridSpec, Layer};
 use stdgen::nn::cameras::{input_cameras_flat, INPUT_CAMERAS};
-use stdgen::nn::reference::{Branch, CpuModel, Trace, TriplaneField};
+use stdgen::nn::reference::CpuModel;
+use stdgen::nn::{Branch, Trace};
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
 use support::{forward_names, rel_err, tiny_config, tiny_weights, Golden};
 
@@ -117,7 +119,9 @@ fn decoder_at_points_matches_golden() {
         .chunks_exact(8)
         .map(|c| std::array::from_fn(|k| c[k] as u32))
         .collect();
-    let trace = field.decode_points(&points, &groups).unwrap();
+    let trace = model
+        .decode_points(field.planes(), &points, &groups)
+        .unwrap();
     let names = [
         "points_sampled_features",
         "points_decoder_input",
@@ -132,7 +136,9 @@ fn decoder_at_points_matches_golden() {
     ]
     .map(String::from);
     check_all(&g, &trace, &names);
-    assert!(field.decode_points(&points, &[[512; 8]]).is_err());
+    assert!(model
+        .decode_points(field.planes(), &points, &[[512; 8]])
+        .is_err());
 
     // The Field interface gives the same values as the named outputs.
     let mut samples = vec![FieldSample::default(); points.len()];
@@ -205,8 +211,8 @@ fn decoder_on_grid_matches_golden() {
     let field = golden_field(&model, &g);
     let spec = grid();
     let verts = g.rows::<3>("grid_verts");
-    let got = field
-        .decode_points(&verts, &[])
+    let got = model
+        .decode_points(field.planes(), &verts, &[])
         .unwrap()
         .take("points_decoder_input")
         .unwrap()
@@ -215,7 +221,7 @@ fn decoder_on_grid_matches_golden() {
     println!("{:32} rel err {e:.3e}", "grid_decoder_input");
     assert!(e <= REL_TOL);
     let cubes: Vec<u32> = (0..spec.n_cubes() as u32).collect();
-    let wi = field.cube_weight_input(&spec, &cubes);
+    let wi = model.cube_weight_input(field.planes(), &spec, &cubes);
     let e = rel_err("grid_weight_input", &wi, &g.f32("grid_weight_input"));
     println!("{:32} rel err {e:.3e}", "grid_weight_input");
     assert!(e <= REL_TOL);

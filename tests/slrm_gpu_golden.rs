@@ -11,7 +11,7 @@ use stdgen::gpu::Gpu;
 use stdgen::kernels::cpu;
 use stdgen::kernels::{decoder_out, field_points};
 use stdgen::nn::model::{Model, Planes};
-use stdgen::nn::reference::{Branch, Trace};
+use stdgen::nn::{Branch, Trace};
 use stdgen::Error;
 use support::gpu::{with_gpu, Rng};
 use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};

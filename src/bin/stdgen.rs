@@ -4,8 +4,8 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
-use stdgen::character::{self, GenerateOptions};
 use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
+use stdgen::pipeline::{self, GenerateOptions};
 use stdgen::{Error, Result};
 
 #[derive(Parser)]
@@ -183,8 +183,8 @@ fn generate(
     inputs: Inputs,
 ) -> Result<()> {
     let opts = GenerateOptions {
-        grid: character::parse_grid(&grid)?,
-        layers: character::parse_layers(&layers)?,
+        grid: pipeline::parse_grid(&grid)?,
+        layers: pipeline::parse_layers(&layers)?,
         coarse_to_fine: !dense,
         memory_budget: budget_mib
             .checked_mul(1 << 20)
@@ -193,7 +193,7 @@ fn generate(
     opts.validate()?;
     let view_paths = match inputs.views.as_slice() {
         [] => vec![],
-        [dir] if dir.is_dir() => character::views_in_dir(dir)?,
+        [dir] if dir.is_dir() => pipeline::views_in_dir(dir)?,
         paths => paths.to_vec(),
     };
     if inputs.model.is_none() && (!view_paths.is_empty() || inputs.face_model.is_some()) {
@@ -219,21 +219,21 @@ fn generate(
         true
     };
     let c = match &inputs.model {
-        None => character::generate_reference(&gpu, &opts, &mut progress)?,
+        None => pipeline::generate_reference(&gpu, &opts, &mut progress)?,
         Some(m) => {
-            let model = character::load_model(&gpu, m, inputs.face_model.as_deref())?;
+            let model = pipeline::load_model(&gpu, m, inputs.face_model.as_deref())?;
             eprintln!(
                 "loaded {} ({:.1} MiB of weights on the device)",
                 m.display(),
                 mib(model.weight_bytes())
             );
-            let views = character::read_views(&view_paths, model.config().input_image_size)?;
-            character::generate_from_views(&gpu, &model, &views, &opts, &mut progress)?
+            let views = pipeline::read_views(&view_paths, model.config().input_image_size)?;
+            pipeline::generate_from_views(&gpu, &model, &views, &opts, &mut progress)?
         }
     };
     // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
     gpu.check_validation()?;
-    c.save_glb(&out)?;
+    stdgen::export::save_glb(&c, &out)?;
     let wall = t0.elapsed().as_secs_f64();
     for l in &c.layers {
         eprintln!(
@@ -296,7 +296,7 @@ fn trace(
     grid: Option<String>,
     device: Option<String>,
 ) -> Result<()> {
-    use stdgen::nn::reference::Branch;
+    use stdgen::nn::Branch;
     let branch = match branch.as_str() {
         "body" => Branch::Main,
         "face" if face_model.is_some() => Branch::Adapter,
@@ -308,7 +308,7 @@ fn trace(
         }
     };
     let gpu = open_gpu(&device)?;
-    let m = character::load_model(&gpu, &model, face_model.as_deref())?;
+    let m = pipeline::load_model(&gpu, &model, face_model.as_deref())?;
     let cfg = m.config();
     let scale = [
         cfg.grid_scale_xy as f32,
@@ -316,7 +316,7 @@ fn trace(
         cfg.grid_scale_z as f32,
     ];
     let res = match grid {
-        Some(g) => character::parse_grid(&g)?,
+        Some(g) => pipeline::parse_grid(&g)?,
         None => {
             let r = |v: usize| {
                 u32::try_from(v).map_err(|_| Error::invalid(format!("model grid {v} too large")))
@@ -326,7 +326,7 @@ fn trace(
     };
     let spec = stdgen::field::GridSpec { res, scale };
     let t0 = Instant::now();
-    let names = stdgen::nn::trace::trace(&gpu, &m, &input, &out, spec, branch)?;
+    let names = stdgen::pipeline::trace::trace(&gpu, &m, &input, &out, spec, branch)?;
     gpu.check_validation()?;
     eprintln!(
         "wrote {} tensors to {} in {:.2} s",
@@ -452,7 +452,7 @@ fn bench_model(device: Option<String>) -> Result<()> {
     // below is the load's own.
     let rss_before = reset_peak_rss();
     let t0 = Instant::now();
-    let model = character::load_model(&gpu, &path, None)?;
+    let model = pipeline::load_model(&gpu, &path, None)?;
     println!(
         "load: {:.2} s, {:.1} MiB of weights on the device, file {:.1} MiB, host RSS before {} / peak during load {}",
         t0.elapsed().as_secs_f64(),
@@ -486,7 +486,7 @@ fn bench_model(device: Option<String>) -> Result<()> {
         let planes = model.forward_timed(
             &images,
             &cameras,
-            stdgen::nn::reference::Branch::Main,
+            stdgen::nn::Branch::Main,
             None,
             &mut |_| true,
             &mut stats,
@@ -537,16 +537,16 @@ fn bench_model(device: Option<String>) -> Result<()> {
                 cases.push((model_grid, false));
             }
             if on("STDGEN_BENCH_C2F") {
-                cases.push((character::GenerateOptions::default().grid, true));
+                cases.push((pipeline::GenerateOptions::default().grid, true));
             }
             for (grid, coarse_to_fine) in cases {
-                let opts = character::GenerateOptions {
+                let opts = pipeline::GenerateOptions {
                     grid,
                     coarse_to_fine,
                     ..Default::default()
                 };
                 let t0 = Instant::now();
-                let c = character::generate(&gpu, &field, &opts, &mut |_, _| true)?;
+                let c = pipeline::generate(&gpu, &field, &opts, &mut |_, _| true)?;
                 let st: Vec<String> = c
                     .stats
                     .stages
@@ -649,7 +649,7 @@ fn bench_extract(device: Option<String>) -> Result<()> {
             ..Default::default()
         };
         let t0 = Instant::now();
-        match character::generate_reference(&gpu, &opts, &mut |_, _| true) {
+        match pipeline::generate_reference(&gpu, &opts, &mut |_, _| true) {
             Ok(c) => {
                 let wall = t0.elapsed().as_secs_f64();
                 let st = |n: &str| {

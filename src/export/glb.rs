@@ -2,6 +2,7 @@
 //! NORMAL, COLOR_0 (unsigned-byte normalised RGBA) and u32 indices. Meshes are expected in the output frame
 //! (+Y up, facing +Z, counter-clockwise front faces), which is glTF's own.
 
+use crate::io::write_atomic;
 use crate::{Error, Result};
 use serde_json::json;
 use std::path::Path;
@@ -157,23 +158,6 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
 pub fn write(path: &Path, meshes: &[GlbMesh<'_>]) -> Result<()> {
     let bytes = encode(meshes)?;
     write_atomic(path, &bytes)
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().ok_or_else(|| {
-        Error::invalid(format!("output path '{}' has no file name", path.display()))
-    })?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(tmp.display(), e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path.display(), e)
-    })
 }
 
 #[cfg(test)]

@@ -1,3 +1,31 @@
 //! Files for engines: GLB with one named node and mesh per layer.
 
 pub mod glb;
+
+use crate::pipeline::Character;
+use crate::Result;
+use glb::GlbMesh;
+use std::path::Path;
+
+fn meshes(c: &Character) -> Vec<GlbMesh<'_>> {
+    c.layers
+        .iter()
+        .map(|l| GlbMesh {
+            name: l.layer.name(),
+            positions: &l.mesh.positions,
+            normals: &l.mesh.normals,
+            colors: &l.mesh.colors,
+            indices: &l.mesh.indices,
+        })
+        .collect()
+}
+
+/// Encodes `c` as GLB (one node/mesh per non-empty layer).
+pub fn to_glb(c: &Character) -> Result<Vec<u8>> {
+    glb::encode(&meshes(c))
+}
+
+/// Writes `c` as GLB to `path` (atomically: no partial file on failure).
+pub fn save_glb(c: &Character, path: &Path) -> Result<()> {
+    glb::write(path, &meshes(c))
+}

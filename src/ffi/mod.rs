@@ -14,9 +14,9 @@ mod result;
 pub use model::*;
 pub use result::*;
 
-use crate::character::{self, GenerateOptions};
 use crate::field::Layer;
 use crate::gpu::{DeviceChoice, Gpu, GpuOptions};
+use crate::pipeline::{self, GenerateOptions};
 use crate::Error;
 use std::cell::RefCell;
 use std::ffi::{c_char, c_void, CStr, CString};
@@ -516,7 +516,7 @@ pub unsafe extern "C" fn stdgen_generate_reference(
             Some(cb) => unsafe { cb(d.progress_user_data, stage as u32, f) == 0 },
             None => true,
         };
-        let c = character::generate_reference(&ctx.gpu, &opts, &mut progress)?;
+        let c = pipeline::generate_reference(&ctx.gpu, &opts, &mut progress)?;
         let r = Box::new(stdgen_result::new(c));
         // SAFETY: out is non-null.
         unsafe { *out = Box::into_raw(r) };

@@ -4,9 +4,9 @@ use super::{
     boundary, generate_options, null, read_desc, stdgen_context, stdgen_generate_desc,
     stdgen_result, stdgen_status, Failure,
 };
-use crate::character;
 use crate::nn::image::{input_view_from_pixels, PixelFormat, PixelView};
 use crate::nn::model::Model;
+use crate::pipeline;
 use crate::Error;
 use std::ffi::{c_char, CStr};
 use std::path::PathBuf;
@@ -92,7 +92,7 @@ pub unsafe extern "C" fn stdgen_model_load(
         };
         // SAFETY: live context.
         let ctx = unsafe { &*ctx };
-        let model = character::load_model(&ctx.gpu, &path, face.as_deref())?;
+        let model = pipeline::load_model(&ctx.gpu, &path, face.as_deref())?;
         // SAFETY: out is non-null.
         unsafe { *out = Box::into_raw(Box::new(stdgen_model { model })) };
         Ok(())
@@ -196,7 +196,7 @@ pub unsafe extern "C" fn stdgen_generate_from_images(
             Some(cb) => unsafe { cb(d.progress_user_data, stage as u32, f) == 0 },
             None => true,
         };
-        let c = character::generate_from_views(&ctx.gpu, model, &images, &opts, &mut progress)?;
+        let c = pipeline::generate_from_views(&ctx.gpu, model, &images, &opts, &mut progress)?;
         // SAFETY: out is non-null.
         unsafe { *out = Box::into_raw(Box::new(stdgen_result::new(c))) };
         Ok(())

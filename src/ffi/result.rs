@@ -1,7 +1,7 @@
 //! The result handle: a generated character and borrowed views of its layers.
 
 use super::{boundary, null, stdgen_status, Failure, STDGEN_STATUS_INVALID_ARGUMENT};
-use crate::character::Character;
+use crate::pipeline::Character;
 use crate::Error;
 use std::ffi::{c_char, CStr, CString};
 use std::path::Path;
@@ -159,7 +159,7 @@ pub unsafe extern "C" fn stdgen_result_save_glb(
             return Err(Error::invalid("path is empty").into());
         }
         // SAFETY: live result.
-        unsafe { &*result }.character.save_glb(Path::new(p))?;
+        crate::export::save_glb(&unsafe { &*result }.character, Path::new(p))?;
         Ok(())
     })
 }

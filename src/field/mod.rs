@@ -13,6 +13,7 @@ pub mod grid;
 pub mod layer;
 pub mod reference;
 pub mod replay;
+pub mod triplane;
 
 pub use crate::kernels::{
     FieldSample, CLASS_BODY, CLASS_CLOTH, CLASS_FACE, CLASS_HAIR, N_CLASSES, N_CUBE_WEIGHTS,
@@ -21,6 +22,7 @@ pub use grid::GridSpec;
 pub use layer::Layer;
 pub use reference::{ReferenceCharacter, ReferenceParams};
 pub use replay::GridField;
+pub use triplane::{TriplaneDecoder, TriplaneField};
 
 /// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
 pub trait Field: Send + Sync {

@@ -106,6 +106,11 @@ impl Buffer {
         &self.name
     }
 
+    /// Whether the buffer belongs to `gpu`'s device.
+    pub fn is_on(&self, gpu: &Gpu) -> bool {
+        Arc::ptr_eq(&self.shared, &gpu.shared)
+    }
+
     /// The whole buffer as a binding.
     pub fn all(&self) -> BufferSlice<'_> {
         BufferSlice {

@@ -1,14 +1,22 @@
-//! Neural-network side of the S-LRM: the model configuration and its state_dict layout, PyTorch checkpoint
-//! reading, safetensors weights and the `.pth` -> safetensors converter, input views and cameras, and the
-//! CPU reference graph of the model.
+//! The S-LRM network: model configuration and state_dict layout, PyTorch checkpoint reading, safetensors
+//! weights and the `.pth` -> safetensors converter, input views and cameras; the network in named stages on
+//! the GPU ([`encoder`], [`transformer`], [`decoder`], joined by [`model`]) over weights loaded once for
+//! both graphs ([`load`]), and its CPU reference graph ([`reference`]).
 
 pub mod cameras;
 pub mod config;
 pub mod convert;
-pub mod gpu_field;
+pub mod decoder;
+mod device;
+pub mod encoder;
 pub mod image;
+pub mod load;
 pub mod model;
 pub mod pth;
 pub mod reference;
 pub mod trace;
+pub mod transformer;
 pub mod weights;
+
+pub use load::Branch;
+pub use trace::{Trace, TraceTensor};

@@ -1,4 +1,5 @@
-//! The S-LRM forward pass on the CPU references of the kernels: the graph the GPU path mirrors op for op.
+//! The S-LRM forward pass on the CPU references of the kernels: the graph the GPU path mirrors op for op
+//! (`nn::encoder`, `nn::transformer`, `nn::decoder`).
 //!
 //! Every step calls a `kernels::cpu` reference (matmul, attention, layernorm, add, unary, patch_embed,
 //! pos_resize, conv_transpose, triplane_sample), in the order and with the operand layouts the GPU graph
@@ -9,9 +10,7 @@
 //! (see that folder's README for every layout), so the golden test can compare each step.
 
 use crate::error::{Error, Result};
-use crate::field::GridSpec;
-use crate::field::{DeviceField, Field, FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
-use crate::gpu::Gpu;
+use crate::field::{FieldSample, GridSpec, TriplaneField, N_CLASSES, N_CUBE_WEIGHTS};
 use crate::kernels::cpu::add::add;
 use crate::kernels::cpu::attention::{attention, AttnShape};
 use crate::kernels::cpu::conv_transpose::conv_transpose2x2;
@@ -24,204 +23,35 @@ use crate::kernels::cpu::unary::unary;
 use crate::kernels::Act;
 use crate::nn::cameras::{CAMERA_DIM, N_VIEWS};
 use crate::nn::config::ModelConfig;
-use crate::nn::weights::{merge_lora, Weights};
-use std::collections::BTreeMap;
+use crate::nn::load::{
+    adapter_merged, load_encoder, load_transformer, Branch, Decoder, Encoder, Linear, Mlp, Norm,
+    Transformer,
+};
+use crate::nn::trace::Trace;
+use crate::nn::weights::Weights;
 use std::sync::Arc;
 
-/// One recorded intermediate: its shape (as in the golden file, leading batch dimensions included) and
-/// values in row-major order.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TraceTensor {
-    /// Shape, outermost first.
-    pub shape: Vec<usize>,
-    /// Values, row-major.
-    pub data: Vec<f32>,
-}
-
-/// Named intermediates of a forward pass or a decoder run.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Trace {
-    tensors: BTreeMap<String, TraceTensor>,
-}
-
-impl Trace {
-    /// The tensor recorded as `name`.
-    pub fn get(&self, name: &str) -> Option<&TraceTensor> {
-        self.tensors.get(name)
-    }
-
-    /// Removes and returns the tensor recorded as `name` (avoids a copy of the planes).
-    pub fn take(&mut self, name: &str) -> Option<TraceTensor> {
-        self.tensors.remove(name)
-    }
-
-    /// Names of every recorded tensor, sorted.
-    pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.tensors.keys().map(String::as_str)
-    }
-
-    /// Number of recorded tensors.
-    pub fn len(&self) -> usize {
-        self.tensors.len()
-    }
-
-    /// Whether nothing was recorded.
-    pub fn is_empty(&self) -> bool {
-        self.tensors.is_empty()
-    }
-
-    pub(crate) fn record(&mut self, name: impl Into<String>, shape: &[usize], data: &[f32]) {
-        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
-        self.tensors.insert(
-            name.into(),
-            TraceTensor {
-                shape: shape.to_vec(),
-                data: data.to_vec(),
-            },
-        );
-    }
-}
-
-/// A Linear layer in PyTorch layout (`weight [out, in]`).
-#[derive(Debug, Clone)]
-pub(crate) struct Linear {
-    pub(crate) w: Vec<f32>,
-    pub(crate) b: Option<Vec<f32>>,
-    pub(crate) inp: usize,
-    pub(crate) out: usize,
-}
-
 impl Linear {
-    fn load(w: &Weights, key: &str, bias: bool) -> Result<Self> {
-        let shape = w.shape(&format!("{key}.weight"))?.to_vec();
-        Self::from_parts(
-            key,
-            w.f32(&format!("{key}.weight"))?.into_owned(),
-            &shape,
-            if bias {
-                Some(w.f32(&format!("{key}.bias"))?.into_owned())
-            } else {
-                None
-            },
-        )
-    }
-
-    fn from_parts(key: &str, w: Vec<f32>, shape: &[usize], b: Option<Vec<f32>>) -> Result<Self> {
-        let &[out, inp] = shape else {
-            return Err(Error::WeightMismatch(format!(
-                "{key}: weight shape {shape:?} is not 2-D"
-            )));
-        };
-        if w.len() != out * inp || b.as_ref().is_some_and(|b| b.len() != out) {
-            return Err(Error::WeightMismatch(format!(
-                "{key}: weight/bias sizes do not match shape {shape:?}"
-            )));
-        }
-        Ok(Linear { w, b, inp, out })
-    }
-
     /// Rows `x [m, inp]` -> `[m, out]`.
-    fn run(&self, x: &[f32], m: usize, act: Act) -> Vec<f32> {
+    pub(crate) fn run(&self, x: &[f32], m: usize, act: Act) -> Vec<f32> {
         matmul(x, &self.w, self.b.as_deref(), m, self.inp, self.out, act)
     }
 }
 
-/// LayerNorm affine parameters.
-#[derive(Debug, Clone)]
-pub(crate) struct Norm {
-    pub(crate) gamma: Vec<f32>,
-    pub(crate) beta: Vec<f32>,
-    pub(crate) eps: f32,
-}
-
 impl Norm {
-    fn load(w: &Weights, key: &str, eps: f64) -> Result<Self> {
-        Ok(Norm {
-            gamma: w.f32(&format!("{key}.weight"))?.into_owned(),
-            beta: w.f32(&format!("{key}.bias"))?.into_owned(),
-            eps: eps as f32,
-        })
-    }
-
-    fn run(&self, x: &[f32], rows: usize, modulation: Option<Modulation<'_>>) -> Vec<f32> {
+    pub(crate) fn run(
+        &self,
+        x: &[f32],
+        rows: usize,
+        modulation: Option<Modulation<'_>>,
+    ) -> Vec<f32> {
         let dim = self.gamma.len();
         layernorm(x, &self.gamma, &self.beta, rows, dim, self.eps, modulation)
     }
 }
 
-/// One camera-modulated ViT layer; q, k, v are packed into one `[3D, D]` projection (rows q | k | v) so one
-/// matmul feeds the strided attention.
-#[derive(Debug, Clone)]
-pub(crate) struct VitLayer {
-    pub(crate) ada: Linear,
-    pub(crate) ln_before: Norm,
-    pub(crate) qkv: Linear,
-    pub(crate) attn_out: Linear,
-    pub(crate) ln_after: Norm,
-    pub(crate) fc1: Linear,
-    pub(crate) fc2: Linear,
-}
-
-/// The DINO ViT encoder with its camera embedder.
-#[derive(Debug, Clone)]
-pub(crate) struct Encoder {
-    pub(crate) cls: Vec<f32>,
-    pub(crate) pos: Vec<f32>,
-    pub(crate) patch_w: Vec<f32>,
-    pub(crate) patch_b: Vec<f32>,
-    pub(crate) cam0: Linear,
-    pub(crate) cam2: Linear,
-    pub(crate) layers: Vec<VitLayer>,
-    pub(crate) final_norm: Norm,
-}
-
-/// The LoRA-adapted projections of one transformer block (what a second adapter replaces).
-#[derive(Debug, Clone)]
-pub(crate) struct Attn {
-    pub(crate) cross_q: Linear,
-    /// k | v projections of the condition packed as `[2E, Dc]`.
-    pub(crate) cross_kv: Linear,
-    pub(crate) cross_out: Linear,
-    pub(crate) self_qkv: Linear,
-    pub(crate) self_out: Linear,
-}
-
-/// One triplane transformer block with LoRA merged into its attention weights.
-#[derive(Debug, Clone)]
-pub(crate) struct Block {
-    pub(crate) norm1: Norm,
-    pub(crate) norm2: Norm,
-    pub(crate) norm3: Norm,
-    pub(crate) mlp0: Linear,
-    pub(crate) mlp3: Linear,
-    pub(crate) attn: Attn,
-}
-
-/// The triplane transformer and its deconvolution.
-#[derive(Debug, Clone)]
-pub(crate) struct Transformer {
-    pub(crate) pos_embed: Vec<f32>,
-    pub(crate) blocks: Vec<Block>,
-    pub(crate) norm: Norm,
-    pub(crate) deconv_w: Vec<f32>,
-    pub(crate) deconv_b: Vec<f32>,
-}
-
-/// A decoder MLP: Linear layers with ReLU between them.
-#[derive(Debug, Clone)]
-pub(crate) struct Mlp {
-    pub(crate) layers: Vec<Linear>,
-}
-
 impl Mlp {
-    fn load(w: &Weights, net: &str, n_layers: usize) -> Result<Self> {
-        let layers = (0..n_layers)
-            .map(|i| Linear::load(w, &format!("synthesizer.decoder.{net}.{}", 2 * i), true))
-            .collect::<Result<Vec<_>>>()?;
-        Ok(Mlp { layers })
-    }
-
-    fn run(&self, x: &[f32], m: usize) -> Vec<f32> {
+    pub(crate) fn run(&self, x: &[f32], m: usize) -> Vec<f32> {
         let mut h = x.to_vec();
         for (i, l) in self.layers.iter().enumerate() {
             let act = if i + 1 == self.layers.len() {
@@ -233,64 +63,6 @@ impl Mlp {
         }
         h
     }
-
-    fn out_dim(&self) -> usize {
-        self.layers.last().map_or(0, |l| l.out)
-    }
-}
-
-/// The five decoder MLPs of the triplane field (OSGDecoder).
-#[derive(Debug, Clone)]
-pub struct Decoder {
-    pub(crate) sdf: Mlp,
-    pub(crate) rgb: Mlp,
-    pub(crate) deformation: Mlp,
-    pub(crate) weight: Mlp,
-    pub(crate) semantic: Mlp,
-    /// Channels per plane.
-    pub(crate) channels: usize,
-    /// `1 / (grid_res_z * 4)` as the reference computes it (a Python float cast to f32).
-    pub(crate) deformation_scale: f32,
-}
-
-impl Decoder {
-    pub(crate) fn load(w: &Weights, cfg: &ModelConfig) -> Result<Self> {
-        let n = cfg.decoder_layers;
-        let d = Decoder {
-            sdf: Mlp::load(w, "net_sdf", n)?,
-            rgb: Mlp::load(w, "net_rgb", n)?,
-            deformation: Mlp::load(w, "net_deformation", n)?,
-            weight: Mlp::load(w, "net_weight", n)?,
-            semantic: Mlp::load(w, "semantic_net", n)?,
-            channels: cfg.triplane_dim,
-            deformation_scale: (1.0 / (cfg.grid_res_z as f64 * 4.0)) as f32,
-        };
-        let heads = [
-            ("net_sdf", d.sdf.out_dim(), 1),
-            ("net_rgb", d.rgb.out_dim(), 3),
-            ("net_deformation", d.deformation.out_dim(), 3),
-            ("net_weight", d.weight.out_dim(), N_CUBE_WEIGHTS),
-            ("semantic_net", d.semantic.out_dim(), N_CLASSES),
-        ];
-        for (name, got, want) in heads {
-            if got != want {
-                return Err(Error::WeightMismatch(format!(
-                    "synthesizer.decoder.{name}: {got} outputs, expected {want}"
-                )));
-            }
-        }
-        Ok(d)
-    }
-}
-
-/// Which transformer weights a forward pass uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Branch {
-    /// The LoRA adapter of the main weights file (StdGEN's only branch).
-    #[default]
-    Main,
-    /// The separately supplied adapter (StdGEN++ face branch), see [`CpuModel::with_adapter`].
-    Adapter,
 }
 
 /// The S-LRM on the CPU references: encoder, transformer (one or two LoRA branches) and decoder.
@@ -584,179 +356,31 @@ impl CpuModel {
         trace.record("planes", &[1, 3, ch, hi, hi], &planes);
     }
 
-    /// The triplane field of `planes` (`[3, C, R, R]`, e.g. the `planes` of a [`Trace`]).
+    /// The triplane field of `planes` (`[3, C, R, R]`, e.g. the `planes` of a [`Trace`]), decoded by this
+    /// model's decoder on the CPU (and uploaded with it when an extraction binds it to a device).
     pub fn field(&self, planes: Vec<f32>) -> Result<TriplaneField> {
-        TriplaneField::new(self.decoder.clone(), planes, self.cfg.triplane_high_res)
+        TriplaneField::new(self.decoder.clone(), planes)
     }
-}
 
-fn owned(w: &Weights, key: &str) -> Result<Vec<f32>> {
-    Ok(w.f32(key)?.into_owned())
-}
-
-pub(crate) fn load_encoder(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
-    let mut e = load_encoder_base(w, cfg)?;
-    for l in 0..cfg.vit_layers {
-        e.layers.push(load_vit_layer(w, cfg, l)?);
+    /// Every decoder output at `points` under the golden names (`points_*`), on host `planes`; see
+    /// [`Decoder::decode_points`].
+    pub fn decode_points(
+        &self,
+        planes: &[f32],
+        points: &[[f32; 3]],
+        weight_groups: &[[u32; 8]],
+    ) -> Result<Trace> {
+        self.decoder.decode_points(planes, points, weight_groups)
     }
-    Ok(e)
-}
 
-/// ViT layer `l` of the encoder.
-pub(crate) fn load_vit_layer(w: &Weights, cfg: &ModelConfig, l: usize) -> Result<VitLayer> {
-    let eps = cfg.vit_layer_norm_eps;
-    let b = format!("encoder.model.encoder.layer.{l}");
-    let att = format!("{b}.attention.attention");
-    let mut qkv_w = Vec::new();
-    let mut qkv_b = Vec::new();
-    for n in ["query", "key", "value"] {
-        qkv_w.extend_from_slice(&w.f32(&format!("{att}.{n}.weight"))?);
-        qkv_b.extend_from_slice(&w.f32(&format!("{att}.{n}.bias"))?);
+    /// The net_weight input of `cubes` of `grid` on host `planes`; see [`Decoder::cube_weight_input`].
+    pub fn cube_weight_input(&self, planes: &[f32], grid: &GridSpec, cubes: &[u32]) -> Vec<f32> {
+        self.decoder.cube_weight_input(planes, grid, cubes)
     }
-    let h = cfg.vit_hidden;
-    Ok(VitLayer {
-        ada: Linear::load(w, &format!("{b}.adaLN_modulation.1"), true)?,
-        ln_before: Norm::load(w, &format!("{b}.layernorm_before"), eps)?,
-        qkv: Linear::from_parts(&att, qkv_w, &[3 * h, h], Some(qkv_b))?,
-        attn_out: Linear::load(w, &format!("{b}.attention.output.dense"), true)?,
-        ln_after: Norm::load(w, &format!("{b}.layernorm_after"), eps)?,
-        fc1: Linear::load(w, &format!("{b}.intermediate.dense"), true)?,
-        fc2: Linear::load(w, &format!("{b}.output.dense"), true)?,
-    })
-}
-
-/// The encoder without its layers (`layers` empty): embeddings, camera embedder and final norm.
-pub(crate) fn load_encoder_base(w: &Weights, cfg: &ModelConfig) -> Result<Encoder> {
-    let e = "encoder.model";
-    Ok(Encoder {
-        cls: owned(w, &format!("{e}.embeddings.cls_token"))?,
-        pos: owned(w, &format!("{e}.embeddings.position_embeddings"))?,
-        patch_w: owned(
-            w,
-            &format!("{e}.embeddings.patch_embeddings.projection.weight"),
-        )?,
-        patch_b: owned(
-            w,
-            &format!("{e}.embeddings.patch_embeddings.projection.bias"),
-        )?,
-        cam0: Linear::load(w, "encoder.camera_embedder.0", true)?,
-        cam2: Linear::load(w, "encoder.camera_embedder.2", true)?,
-        layers: Vec::with_capacity(cfg.vit_layers),
-        final_norm: Norm::load(w, &format!("{e}.layernorm"), cfg.vit_layer_norm_eps)?,
-    })
-}
-
-/// Loads the transformer, taking every LoRA-adapted weight from `merged(key)`.
-pub(crate) fn load_transformer(
-    w: &Weights,
-    cfg: &ModelConfig,
-    merged: &dyn Fn(&str) -> Result<Vec<f32>>,
-) -> Result<Transformer> {
-    let mut t = load_transformer_base(w, cfg)?;
-    for l in 0..cfg.transformer_layers {
-        t.blocks.push(load_block(w, cfg, l, merged)?);
-    }
-    Ok(t)
-}
-
-/// Transformer block `l`, taking every LoRA-adapted weight from `merged(key)`.
-pub(crate) fn load_block(
-    w: &Weights,
-    cfg: &ModelConfig,
-    l: usize,
-    merged: &dyn Fn(&str) -> Result<Vec<f32>>,
-) -> Result<Block> {
-    let beps = cfg.transformer_block_ln_eps;
-    let b = format!("transformer.layers.{l}");
-    Ok(Block {
-        norm1: Norm::load(w, &format!("{b}.norm1"), beps)?,
-        norm2: Norm::load(w, &format!("{b}.norm2"), beps)?,
-        norm3: Norm::load(w, &format!("{b}.norm3"), beps)?,
-        mlp0: Linear::load(w, &format!("{b}.mlp.0"), true)?,
-        mlp3: Linear::load(w, &format!("{b}.mlp.3"), true)?,
-        attn: load_attn(cfg, l, merged)?,
-    })
-}
-
-/// The LoRA-adapted projections of block `l`, each taken from `merged(key)`.
-pub(crate) fn load_attn(
-    cfg: &ModelConfig,
-    l: usize,
-    merged: &dyn Fn(&str) -> Result<Vec<f32>>,
-) -> Result<Attn> {
-    let (e, dc) = (cfg.transformer_dim, cfg.transformer_cond_dim);
-    let lin = |key: &str, shape: &[usize]| Linear::from_parts(key, merged(key)?, shape, None);
-    let b = format!("transformer.layers.{l}");
-    let x = format!("{b}.cross_attn");
-    let s = format!("{b}.self_attn");
-    let mut kv = merged(&format!("{x}.k_proj_weight"))?;
-    kv.extend_from_slice(&merged(&format!("{x}.v_proj_weight"))?);
-    Ok(Attn {
-        cross_q: lin(&format!("{x}.q_proj_weight"), &[e, e])?,
-        cross_kv: Linear::from_parts(&x, kv, &[2 * e, dc], None)?,
-        cross_out: lin(&format!("{x}.out_proj.weight"), &[e, e])?,
-        self_qkv: lin(&format!("{s}.in_proj_weight"), &[3 * e, e])?,
-        self_out: lin(&format!("{s}.out_proj.weight"), &[e, e])?,
-    })
-}
-
-/// The transformer without its blocks (`blocks` empty): position embedding, final norm, deconvolution.
-pub(crate) fn load_transformer_base(w: &Weights, cfg: &ModelConfig) -> Result<Transformer> {
-    Ok(Transformer {
-        pos_embed: owned(w, "transformer.pos_embed")?,
-        blocks: Vec::with_capacity(cfg.transformer_layers),
-        norm: Norm::load(w, "transformer.norm", cfg.transformer_final_ln_eps)?,
-        deconv_w: owned(w, "transformer.deconv.weight")?,
-        deconv_b: owned(w, "transformer.deconv.bias")?,
-    })
-}
-
-/// Base weight `key` of `base` with the LoRA factors of `adapter` (for LoRA targets; others unchanged).
-pub(crate) fn adapter_merged(
-    base: &Weights,
-    adapter: &Weights,
-    key: &str,
-    scale: f64,
-) -> Result<Vec<f32>> {
-    let w = base.f32(key)?;
-    let Some(t) = base
-        .config()
-        .lora_targets()
-        .into_iter()
-        .find(|t| t.base == key)
-    else {
-        return Ok(w.into_owned());
-    };
-    let ctx = |e: Error| Error::WeightMismatch(format!("adapter: {}", e.message()));
-    merge_lora(
-        key,
-        &w,
-        base.shape(key)?,
-        &adapter.f32(&t.a).map_err(ctx)?,
-        adapter.shape(&t.a).map_err(ctx)?,
-        &adapter.f32(&t.b).map_err(ctx)?,
-        adapter.shape(&t.b).map_err(ctx)?,
-        scale,
-    )
 }
 
 /// Points decoded per batch, so a dense grid never needs one huge feature matrix.
 const POINT_CHUNK: usize = 8192;
-
-/// The S-LRM's semantic field: triplanes plus the decoder MLPs, evaluated on the CPU references.
-#[derive(Debug, Clone)]
-pub struct TriplaneField {
-    decoder: Arc<Decoder>,
-    planes: Vec<f32>,
-    res: usize,
-}
-
-impl TriplaneField {
-    /// The decoder, the planes `[3, C, R, R]` and R (for uploading to a device).
-    pub(crate) fn parts(&self) -> (&Arc<Decoder>, &[f32], usize) {
-        (&self.decoder, &self.planes, self.res)
-    }
-}
 
 /// Decoder heads of one batch of points.
 struct Heads {
@@ -767,38 +391,16 @@ struct Heads {
     semantic_logits: Vec<f32>,
 }
 
-impl TriplaneField {
-    /// A field over `planes` (`[3, C, res, res]`, C = the decoder's channels).
-    pub fn new(decoder: Arc<Decoder>, planes: Vec<f32>, res: usize) -> Result<Self> {
-        let want = 3 * decoder.channels * res * res;
-        if planes.len() != want || res == 0 {
-            return Err(Error::invalid(format!(
-                "TriplaneField: planes hold {} values, expected 3 x {} x {res} x {res} = {want}",
-                planes.len(),
-                decoder.channels
-            )));
-        }
-        Ok(TriplaneField {
-            decoder,
-            planes,
-            res,
-        })
-    }
-
-    /// The planes `[3, C, R, R]`.
-    pub fn planes(&self) -> &[f32] {
-        &self.planes
-    }
-
+impl Decoder {
     /// Sampled features `[m, 3C]` (concat of plane 0, 1, 2).
-    fn features(&self, points: &[[f32; 3]]) -> Vec<f32> {
-        sample_triplanes(&self.planes, self.decoder.channels, self.res, points)
+    fn features(&self, planes: &[f32], points: &[[f32; 3]]) -> Vec<f32> {
+        sample_triplanes(planes, self.channels, self.res, points)
     }
 
-    fn heads(&self, points: &[[f32; 3]]) -> Heads {
-        let d = &self.decoder;
+    fn heads(&self, planes: &[f32], points: &[[f32; 3]]) -> Heads {
+        let d = self;
         let m = points.len();
-        let feats = self.features(points);
+        let feats = self.features(planes, points);
         Heads {
             sdf: d.sdf.run(&feats, m),
             deformation_raw: d.deformation.run(&feats, m),
@@ -809,14 +411,14 @@ impl TriplaneField {
     }
 
     fn deformation(&self, raw: f32) -> f32 {
-        self.decoder.deformation_scale * raw.tanh()
+        self.deformation_scale * raw.tanh()
     }
 
     /// Decoder input of net_weight for `cubes` of `grid`: `[n, 8*3C]`, the features of the cube's 8
     /// undeformed corner vertices concatenated in corner order k = (k&1, k>>1&1, k>>2&1). Cubes outside the
     /// grid get zeros.
-    pub fn cube_weight_input(&self, grid: &GridSpec, cubes: &[u32]) -> Vec<f32> {
-        let f = 3 * self.decoder.channels;
+    pub fn cube_weight_input(&self, planes: &[f32], grid: &GridSpec, cubes: &[u32]) -> Vec<f32> {
+        let f = 3 * self.channels;
         let n_cubes = grid.n_cubes();
         let mut corners = Vec::with_capacity(8 * cubes.len());
         for &c in cubes {
@@ -830,7 +432,7 @@ impl TriplaneField {
                 corners.push(grid.vertex_position(GridSpec::cube_corner(cc, k)));
             }
         }
-        let mut feats = self.features(&corners);
+        let mut feats = self.features(planes, &corners);
         for (i, &c) in cubes.iter().enumerate() {
             if u64::from(c) >= n_cubes {
                 feats[i * 8 * f..(i + 1) * 8 * f].fill(0.0);
@@ -841,15 +443,20 @@ impl TriplaneField {
 
     /// Every decoder output at `points`, under the golden names (`points_*`, leading batch dimension 1).
     /// `weight_groups` lists, per row, 8 point indices used as the corners of one cube for net_weight.
-    pub fn decode_points(&self, points: &[[f32; 3]], weight_groups: &[[u32; 8]]) -> Result<Trace> {
+    pub fn decode_points(
+        &self,
+        planes: &[f32],
+        points: &[[f32; 3]],
+        weight_groups: &[[u32; 8]],
+    ) -> Result<Trace> {
         let m = points.len();
         if let Some(g) = weight_groups.iter().flatten().find(|&&i| i as usize >= m) {
             return Err(Error::invalid(format!(
                 "decode_points: weight group index {g} is not below the {m} points"
             )));
         }
-        let c = self.decoder.channels;
-        let h = self.heads(points);
+        let c = self.channels;
+        let h = self.heads(planes, points);
         let mut t = Trace::default();
         let mut plane_major = vec![0f32; 3 * m * c];
         for p in 0..m {
@@ -897,7 +504,7 @@ impl TriplaneField {
 
     /// `0.1 * net_weight(input)` for `n` rows of `8*3C`.
     fn weights_of(&self, input: &[f32], n: usize) -> Vec<f32> {
-        let mut w = self.decoder.weight.run(input, n);
+        let mut w = self.weight.run(input, n);
         for v in &mut w {
             *v *= 0.1;
         }
@@ -924,19 +531,20 @@ fn softmax(row: &mut [f32]) {
     }
 }
 
-impl Field for TriplaneField {
-    fn name(&self) -> &str {
-        "triplane"
-    }
-
+impl Decoder {
     /// Decodes in chunks of [`POINT_CHUNK`]; entries beyond the shorter of the two slices are left as they are.
-    fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]) {
+    pub(crate) fn eval_points_cpu(
+        &self,
+        planes: &[f32],
+        points: &[[f32; 3]],
+        out: &mut [FieldSample],
+    ) {
         let n = points.len().min(out.len());
         for (pts, outs) in points[..n]
             .chunks(POINT_CHUNK)
             .zip(out[..n].chunks_mut(POINT_CHUNK))
         {
-            let h = self.heads(pts);
+            let h = self.heads(planes, pts);
             for (i, o) in outs.iter_mut().enumerate() {
                 let mut sem = [0f32; N_CLASSES];
                 sem.copy_from_slice(&h.semantic_logits[i * N_CLASSES..][..N_CLASSES]);
@@ -956,11 +564,17 @@ impl Field for TriplaneField {
 
     /// Corner features are sampled at the undeformed lattice vertices of `grid` (as the reference feeds
     /// net_weight); cubes outside `grid` get zeros.
-    fn cube_weights_cpu(&self, grid: &GridSpec, cubes: &[u32], out: &mut [[f32; N_CUBE_WEIGHTS]]) {
+    pub(crate) fn cube_weights_cpu(
+        &self,
+        planes: &[f32],
+        grid: &GridSpec,
+        cubes: &[u32],
+        out: &mut [[f32; N_CUBE_WEIGHTS]],
+    ) {
         let n = cubes.len().min(out.len());
         let chunk = (POINT_CHUNK / 8).max(1);
         for (cs, os) in cubes[..n].chunks(chunk).zip(out[..n].chunks_mut(chunk)) {
-            let input = self.cube_weight_input(grid, cs);
+            let input = self.cube_weight_input(planes, grid, cs);
             let w = self.weights_of(&input, cs.len());
             for (i, (o, &c)) in os.iter_mut().zip(cs).enumerate() {
                 if u64::from(c) >= grid.n_cubes() {
@@ -970,10 +584,5 @@ impl Field for TriplaneField {
                 }
             }
         }
-    }
-
-    /// Uploads the planes and decoder (the GPU decoder of `nn::gpu_field`) for one extraction.
-    fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
-        super::gpu_field::upload_cpu_field(gpu, self)
     }
 }

@@ -1,6 +1,8 @@
-//! The top-level operation: a field in, a layered character out (meshes in the output frame, GLB export).
+//! The pipeline that joins the network and the extraction: a field (the analytic reference character, or
+//! the network's triplanes from six views) in, a layered character out, meshes in the output frame.
 
-use crate::export::glb::{self, GlbMesh};
+pub mod trace;
+
 use crate::extract::{self as pipeline, ExtractOptions, ExtractStats, Progress};
 use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
@@ -138,29 +140,6 @@ impl Character {
     /// The layer `layer`, if it was requested.
     pub fn layer(&self, layer: Layer) -> Option<&CharacterLayer> {
         self.layers.iter().find(|l| l.layer == layer)
-    }
-
-    /// Encodes the character as GLB (one node/mesh per non-empty layer).
-    pub fn to_glb(&self) -> Result<Vec<u8>> {
-        glb::encode(&self.glb_meshes())
-    }
-
-    /// Writes the character as GLB to `path` (atomically: no partial file on failure).
-    pub fn save_glb(&self, path: &Path) -> Result<()> {
-        glb::write(path, &self.glb_meshes())
-    }
-
-    fn glb_meshes(&self) -> Vec<GlbMesh<'_>> {
-        self.layers
-            .iter()
-            .map(|l| GlbMesh {
-                name: l.layer.name(),
-                positions: &l.mesh.positions,
-                normals: &l.mesh.normals,
-                colors: &l.mesh.colors,
-                indices: &l.mesh.indices,
-            })
-            .collect()
     }
 }
 
@@ -310,7 +289,7 @@ pub fn generate_from_views(
     let planes = model.forward_timed(
         views,
         &cameras,
-        crate::nn::reference::Branch::Main,
+        crate::nn::Branch::Main,
         None,
         &mut |f| progress(pipeline::Stage::Network, f),
         &mut fs,

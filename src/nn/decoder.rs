@@ -1,18 +1,23 @@
-//! The S-LRM's triplane field on the GPU: `triplane_sample` then the decoder MLPs (`matmul`, ReLU between
-//! layers) then `decoder_out`, in sub-batches that keep every binding within the device's limit.
+//! The S-LRM's field decoder on the GPU: `triplane_sample` at the query points, the five decoder MLPs
+//! (`matmul`, ReLU between layers) and `decoder_out`, in sub-batches that keep every binding within the
+//! device's limit. Both the device decoder and the host one implement
+//! [`TriplaneDecoder`], so a [`TriplaneField`](crate::field::TriplaneField) can be made from either.
+//!
+//! CPU reference: the host [`Decoder`]'s methods in `nn/reference.rs`.
 
 use crate::error::{Error, Result};
-use crate::field::GridSpec;
-use crate::field::{DeviceField, Field, FieldSample, N_CLASSES, N_CUBE_WEIGHTS};
-use crate::gpu::{Budget, Buffer, BufferSlice, Gpu, Recorder};
+use crate::field::{
+    DeviceField, FieldSample, GridSpec, TriplaneDecoder, N_CLASSES, N_CUBE_WEIGHTS,
+};
+use crate::gpu::{Budget, Buffer, BufferSlice, Gpu, Recorder, Tensor};
 use crate::kernels::cpu::decoder_out::{
     HEADS, HEAD_DEFORMATION, HEAD_RGB, HEAD_SDF, HEAD_SEMANTIC,
 };
 use crate::kernels::matmul::{record_matmul_strided, MatmulLayout, Residual};
 use crate::kernels::triplane_sample::triplane_sample_rows;
 use crate::kernels::{decoder_out, field_points, Act};
-use crate::nn::model::{DevLinear, Planes};
-use crate::nn::reference::{Decoder, Mlp, TriplaneField};
+use crate::nn::device::DevLinear;
+use crate::nn::load::{Decoder, Mlp};
 use std::sync::{Arc, OnceLock};
 
 /// Points per sub-batch at most (64K points x 240 features = 63 MB of features at full size).
@@ -105,12 +110,11 @@ pub struct DeviceDecoder {
     deformation: DevMlp,
     semantic: DevMlp,
     weight: DevMlp,
-    res: usize,
 }
 
 impl DeviceDecoder {
-    /// Uploads `host`'s MLPs; `res` is the resolution of the planes it decodes.
-    pub(crate) fn new(gpu: &Gpu, b: &Arc<Budget>, host: Arc<Decoder>, res: usize) -> Result<Self> {
+    /// Uploads `host`'s MLPs.
+    pub(crate) fn new(gpu: &Gpu, b: &Arc<Budget>, host: Arc<Decoder>) -> Result<Self> {
         let f = 3 * host.channels;
         Ok(DeviceDecoder {
             sdf: DevMlp::upload(gpu, b, "net_sdf", &host.sdf, f)?,
@@ -119,7 +123,6 @@ impl DeviceDecoder {
             semantic: DevMlp::upload(gpu, b, "semantic_net", &host.semantic, f)?,
             weight: DevMlp::upload(gpu, b, "net_weight", &host.weight, 8 * f)?,
             host,
-            res,
         })
     }
 
@@ -138,93 +141,99 @@ impl DeviceDecoder {
     }
 }
 
-/// The triplane field with planes and decoder on the device. Its CPU methods run the CPU reference
-/// ([`TriplaneField`]) on a host copy of the planes taken at construction.
-pub struct GpuTriplaneField {
-    decoder: Arc<DeviceDecoder>,
-    planes: Planes,
-    cpu: TriplaneField,
-}
+impl TriplaneDecoder for Decoder {
+    fn channels(&self) -> usize {
+        self.channels
+    }
 
-impl GpuTriplaneField {
-    /// A field over `planes` decoded by `decoder` (both on the same device).
-    pub(crate) fn new(decoder: Arc<DeviceDecoder>, planes: Planes) -> Result<Self> {
-        if planes.channels() != decoder.host.channels || planes.res() != decoder.res {
-            return Err(Error::invalid(format!(
-                "triplane field: planes of {} channels at {}^2, the decoder reads {} at {}^2",
-                planes.channels(),
-                planes.res(),
-                decoder.host.channels,
-                decoder.res
-            )));
-        }
-        let cpu = TriplaneField::new(decoder.host.clone(), planes.download()?, planes.res())?;
-        Ok(GpuTriplaneField {
-            decoder,
+    fn res(&self) -> usize {
+        self.res
+    }
+
+    fn eval_points_cpu(&self, planes: &[f32], points: &[[f32; 3]], out: &mut [FieldSample]) {
+        Decoder::eval_points_cpu(self, planes, points, out)
+    }
+
+    fn cube_weights_cpu(
+        &self,
+        planes: &[f32],
+        grid: &GridSpec,
+        cubes: &[u32],
+        out: &mut [[f32; N_CUBE_WEIGHTS]],
+    ) {
+        Decoder::cube_weights_cpu(self, planes, grid, cubes, out)
+    }
+
+    /// Uploads the MLPs for one extraction (about 1 MB at full size).
+    fn bind<'f>(&'f self, gpu: &Gpu, planes: Arc<Tensor>) -> Result<Box<dyn DeviceField + 'f>> {
+        let budget = Budget::new(u64::MAX);
+        let dec = DeviceDecoder::new(gpu, &budget, Arc::new(self.clone()))?;
+        Ok(Box::new(DeviceTriplane::new(
+            gpu,
+            Held::Owned(Box::new(dec)),
             planes,
-            cpu,
-        })
-    }
-
-    /// The planes on the device.
-    pub fn planes(&self) -> &Planes {
-        &self.planes
+        )?))
     }
 }
 
-impl Field for GpuTriplaneField {
-    fn name(&self) -> &str {
-        "triplane"
+impl TriplaneDecoder for DeviceDecoder {
+    fn channels(&self) -> usize {
+        self.host.channels
     }
 
-    fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]) {
-        self.cpu.eval_points_cpu(points, out)
+    fn res(&self) -> usize {
+        self.host.res
     }
 
-    fn cube_weights_cpu(&self, grid: &GridSpec, cubes: &[u32], out: &mut [[f32; N_CUBE_WEIGHTS]]) {
-        self.cpu.cube_weights_cpu(grid, cubes, out)
+    fn eval_points_cpu(&self, planes: &[f32], points: &[[f32; 3]], out: &mut [FieldSample]) {
+        self.host.eval_points_cpu(planes, points, out)
     }
 
-    /// Allocates the sub-batch scratch buffers (about 100 MB at full size). `gpu` must be the device the
-    /// planes live on.
-    fn device<'f>(&'f self, gpu: &Gpu) -> Result<Box<dyn DeviceField + 'f>> {
-        Ok(Box::new(DeviceTriplane::new(gpu, Held::Borrowed(self))?))
+    fn cube_weights_cpu(
+        &self,
+        planes: &[f32],
+        grid: &GridSpec,
+        cubes: &[u32],
+        out: &mut [[f32; N_CUBE_WEIGHTS]],
+    ) {
+        self.host.cube_weights_cpu(planes, grid, cubes, out)
+    }
+
+    /// Binds the resident MLPs; `gpu` must be the device they (and `planes`) live on.
+    fn bind<'f>(&'f self, gpu: &Gpu, planes: Arc<Tensor>) -> Result<Box<dyn DeviceField + 'f>> {
+        if !self.sdf.layers[0].w.buf.is_on(gpu) || !planes.buf.is_on(gpu) {
+            return Err(Error::invalid(
+                "triplane field: the decoder and the planes live on another device than the one asked",
+            ));
+        }
+        Ok(Box::new(DeviceTriplane::new(
+            gpu,
+            Held::Borrowed(self),
+            planes,
+        )?))
     }
 }
 
-/// The field a [`DeviceTriplane`] decodes: borrowed from a [`GpuTriplaneField`], or owned when a CPU
-/// [`TriplaneField`] was uploaded for one extraction.
+/// The decoder a [`DeviceTriplane`] runs: the model's resident one, or one uploaded for one extraction.
 enum Held<'f> {
-    Borrowed(&'f GpuTriplaneField),
-    Owned(Box<GpuTriplaneField>),
+    Borrowed(&'f DeviceDecoder),
+    Owned(Box<DeviceDecoder>),
 }
 
 impl std::ops::Deref for Held<'_> {
-    type Target = GpuTriplaneField;
-    fn deref(&self) -> &GpuTriplaneField {
+    type Target = DeviceDecoder;
+    fn deref(&self) -> &DeviceDecoder {
         match self {
-            Held::Borrowed(f) => f,
-            Held::Owned(f) => f,
+            Held::Borrowed(d) => d,
+            Held::Owned(d) => d,
         }
     }
 }
 
-/// Uploads a CPU triplane field (planes + decoder) and binds it to `gpu` for one extraction.
-pub(crate) fn upload_cpu_field(
-    gpu: &Gpu,
-    field: &TriplaneField,
-) -> Result<Box<dyn DeviceField + 'static>> {
-    let (decoder, planes, res) = field.parts();
-    let budget = Budget::new(u64::MAX);
-    let dec = Arc::new(DeviceDecoder::new(gpu, &budget, decoder.clone(), res)?);
-    let planes = Planes::from_host(gpu, planes, decoder.channels, res)?;
-    let owned = Box::new(GpuTriplaneField::new(dec, planes)?);
-    Ok(Box::new(DeviceTriplane::new(gpu, Held::Owned(owned))?))
-}
-
-/// [`GpuTriplaneField`] bound for one extraction: scratch for one sub-batch of points.
-pub struct DeviceTriplane<'f> {
-    field: Held<'f>,
+/// A decoder and planes bound for one extraction: scratch for one sub-batch of points.
+struct DeviceTriplane<'f> {
+    decoder: Held<'f>,
+    planes: Arc<Tensor>,
     gpu: Gpu,
     /// Points per sub-batch (a multiple of 8, so a cube sub-batch is `rows / 8` cubes).
     rows: usize,
@@ -237,9 +246,16 @@ pub struct DeviceTriplane<'f> {
 }
 
 impl<'f> DeviceTriplane<'f> {
-    fn new(gpu: &Gpu, field: Held<'f>) -> Result<Self> {
-        let d = field.decoder.clone();
-        let f = 3 * d.host.channels;
+    fn new(gpu: &Gpu, decoder: Held<'f>, planes: Arc<Tensor>) -> Result<Self> {
+        let d = &*decoder;
+        let (c, r) = (d.host.channels, d.host.res);
+        if planes.shape != [3, c, r, r] {
+            return Err(Error::invalid(format!(
+                "triplane field: planes of shape {:?}, the decoder reads [3, {c}, {r}, {r}]",
+                planes.shape
+            )));
+        }
+        let f = 3 * c;
         let widest = f.max(d.hidden()).max(HEADS) as u64 * 4;
         let rows = (gpu.max_binding_bytes() / widest).min(SUB_BATCH as u64) as usize / 8 * 8;
         if rows == 0 {
@@ -249,21 +265,23 @@ impl<'f> DeviceTriplane<'f> {
             )));
         }
         let bytes = |w: usize| (rows * w * 4) as u64;
+        let hidden = d.hidden().max(1);
         Ok(DeviceTriplane {
-            field,
             gpu: gpu.clone(),
             rows,
             xyz: gpu.buffer("triplane points", bytes(3))?,
             feats: gpu.buffer("triplane features", bytes(f))?,
             hid: [
-                gpu.buffer("decoder hidden 0", bytes(d.hidden().max(1)))?,
-                gpu.buffer("decoder hidden 1", bytes(d.hidden().max(1)))?,
+                gpu.buffer("decoder hidden 0", bytes(hidden))?,
+                gpu.buffer("decoder hidden 1", bytes(hidden))?,
             ],
             heads: gpu.buffer(
                 "decoder heads",
                 bytes(HEADS).max((rows / 8 * N_CUBE_WEIGHTS * 4) as u64),
             )?,
             axes: OnceLock::new(),
+            decoder,
+            planes,
         })
     }
 }
@@ -276,7 +294,7 @@ impl DeviceField for DeviceTriplane<'_> {
         samples: BufferSlice<'a>,
         count: u32,
     ) -> Result<()> {
-        let d = &self.field.decoder;
+        let d = &*self.decoder;
         let scale = d.host.deformation_scale;
         let heads = [
             (&d.sdf, HEAD_SDF),
@@ -289,7 +307,7 @@ impl DeviceField for DeviceTriplane<'_> {
         while base < count as usize {
             let n = (count as usize - base).min(self.rows);
             field_points::record_pack(rec, points, &self.xyz, base as u32, n as u32)?;
-            triplane_sample_rows(rec, &self.field.planes.tensor, &self.xyz, &self.feats, n)?;
+            triplane_sample_rows(rec, &self.planes, &self.xyz, &self.feats, n)?;
             for (mlp, col) in heads {
                 mlp.record(rec, &self.feats, &self.hid, &self.heads, HEADS, col, n)?;
             }
@@ -328,7 +346,7 @@ impl DeviceField for DeviceTriplane<'_> {
         let n_cubes = u32::try_from(grid.n_cubes())
             .map_err(|_| Error::OverBudget(format!("grid {:?}: cube ids exceed u32", grid.res)))?;
         let per = self.rows / 8;
-        let mlp = &self.field.decoder.weight;
+        let mlp = &self.decoder.weight;
         let mut base = 0usize;
         while base < count as usize {
             let n = (count as usize - base).min(per);
@@ -342,13 +360,7 @@ impl DeviceField for DeviceTriplane<'_> {
                 n as u32,
             )?;
             // [8n, 3C] features are the [n, 8*3C] corner-major net_weight input as they lie in memory.
-            triplane_sample_rows(
-                rec,
-                &self.field.planes.tensor,
-                &self.xyz,
-                &self.feats,
-                8 * n,
-            )?;
+            triplane_sample_rows(rec, &self.planes, &self.xyz, &self.feats, 8 * n)?;
             mlp.record(
                 rec,
                 &self.feats,
