@@ -5,7 +5,11 @@
 
 use std::time::Instant;
 
-use stdgen::extract::quality::chamfer_f1;
+#[allow(dead_code)]
+#[path = "../tests/support/quality.rs"]
+mod quality;
+
+use quality::chamfer_f1;
 use stdgen::field::reference::SplitMix64;
 use stdgen::field::Layer;
 use stdgen::field::{Field, FieldSample, ReferenceCharacter};

@@ -4,15 +4,13 @@
 
 mod support;
 
-use stdgen::extract::quality::{
-    chamfer_f1, closed_and_manifold, sample_mesh_surface, winding_numbers,
-};
 use stdgen::field::reference::ReferenceCharacter;
 use stdgen::field::Layer;
 use stdgen::field::{Field, FieldSample};
 use stdgen::mesh::model_to_output;
 use stdgen::pipeline::{generate_reference, GenerateOptions};
 use support::gpu::{with_gpu, Rng};
+use support::quality::{chamfer_f1, closed_and_manifold, sample_mesh_surface, winding_numbers};
 
 /// The field kernel against its CPU reference on odd point counts: sdf within 2e-6 absolute (the WGSL and
 /// Rust run the same f32 operations; GPU sqrt/exp may differ by an ulp or two), probabilities and colours

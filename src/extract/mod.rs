@@ -5,7 +5,6 @@ pub mod cpu;
 pub mod dmc_table;
 pub mod options;
 pub mod pipeline;
-pub mod quality;
 pub mod rules;
 
 pub use options::{

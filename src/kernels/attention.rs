@@ -3,7 +3,7 @@
 //! strided column slices (a packed `[L, 3E]` projection is bound once, three times, at element offsets).
 
 use crate::gpu::Tensor;
-use crate::gpu::{Buffer, Gpu, Recorder};
+use crate::gpu::{Buffer, Recorder};
 use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::KernelFamily;
 use crate::{check_params, kernel_def, Error, Result};
@@ -249,58 +249,4 @@ pub fn record_attention<'a>(
         o_stride: e,
     };
     record_attention_strided(rec, &q.buf, &k.buf, &v.buf, &out.buf, s, &o)
-}
-
-/// Times `iters` self-attention-shaped calls (separate contiguous q, k, v of `batch x lq|lk x heads*dh`) with
-/// GPU timestamps after one warm-up. Returns seconds per call and GFLOP/s counting `4 lq lk dh` per head
-/// and sequence (the two matrix products; exp and the softmax bookkeeping are not counted).
-pub fn bench_attention(
-    gpu: &Gpu,
-    family: KernelFamily,
-    s: &AttnShape,
-    iters: u32,
-) -> Result<(f64, f64)> {
-    let budget = crate::gpu::Budget::new(u64::MAX);
-    let e = s.heads * s.head_dim;
-    let s = AttnShape {
-        q_stride: e,
-        kv_stride: e,
-        ..*s
-    };
-    let q = Tensor::new(gpu, &budget, "bench attention q", &[s.batch, s.lq, e])?;
-    let k = Tensor::new(gpu, &budget, "bench attention k", &[s.batch, s.lk, e])?;
-    let v = Tensor::new(gpu, &budget, "bench attention v", &[s.batch, s.lk, e])?;
-    let out = Tensor::new(gpu, &budget, "bench attention out", &[s.batch, s.lq, e])?;
-    for t in [&q, &k, &v] {
-        let mut rec = gpu.record("bench attention clear");
-        rec.fill(&t.buf, 0);
-        rec.submit()?;
-    }
-    let mut rec = gpu.record("bench attention warm-up");
-    let o = AttnOffsets {
-        q_off: 0,
-        k_off: 0,
-        v_off: 0,
-        o_off: 0,
-        o_stride: e,
-    };
-    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
-    rec.submit()?;
-    let iters = iters.max(1);
-    let start = std::time::Instant::now();
-    let mut rec = gpu.record("bench attention");
-    for _ in 0..iters {
-        record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
-    }
-    let t = rec.submit()?;
-    let wall = start.elapsed().as_secs_f64();
-    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
-    let total = if t.total_ns > 0 {
-        t.total_ns as f64 * 1e-9
-    } else {
-        wall
-    };
-    let secs = total / iters as f64;
-    let flops = 4.0 * (s.batch * s.heads) as f64 * s.lq as f64 * s.lk as f64 * s.head_dim as f64;
-    Ok((secs, flops / secs.max(1e-12) * 1e-9))
 }

@@ -1,6 +1,9 @@
 //! Host side of `shaders/brick_samples.wgsl`: field points of the active bricks and the scatter of their samples (CPU reference
 //! [`super::cpu::brick_samples`]). Every entry point runs over `params.count` items from `params.base`.
 
+// Each recorder takes the entry point's bindings by name, as the WGSL declares them.
+#![allow(clippy::too_many_arguments)]
+
 use super::lattice::{LatticeBuffers, LatticeParams};
 use crate::gpu::{Buffer, Recorder};
 use crate::{check_params, kernel_def, Result};

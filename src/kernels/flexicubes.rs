@@ -1,6 +1,9 @@
 //! Host side of `shaders/flexicubes.wgsl`: FlexiCubes on the sparse lattice as a chain of passes compacted by scans in between (CPU reference
 //! [`super::cpu::flexicubes`]). Every entry point runs over `params.count` items from `params.base`.
 
+// Each recorder takes the entry point's bindings by name, as the WGSL declares them.
+#![allow(clippy::too_many_arguments)]
+
 use super::lattice::{LatticeBuffers, LatticeParams};
 use crate::gpu::{Buffer, Recorder};
 use crate::{check_params, kernel_def, Result};

@@ -3,7 +3,7 @@
 //! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
 
 use crate::gpu::Tensor;
-use crate::gpu::{Buffer, Gpu, KernelDef, Recorder};
+use crate::gpu::{Buffer, KernelDef, Recorder};
 use crate::kernels::{Act, KernelFamily};
 use crate::{check_params, kernel_def, Error, Result};
 
@@ -334,68 +334,4 @@ pub fn record_matmul<'a>(
         &out.buf,
         &MatmulLayout::dense(m, k, n),
     )
-}
-
-/// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on uninitialised data with
-/// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch). Returns the
-/// seconds per matmul and GFLOP/s (2 m n k flops each).
-pub fn bench_matmul(
-    gpu: &Gpu,
-    kernel: KernelFamily,
-    m: usize,
-    k: usize,
-    n: usize,
-    iters: u32,
-) -> Result<(f64, f64)> {
-    let budget = crate::gpu::Budget::new(u64::MAX);
-    let x = Tensor::new(gpu, &budget, "bench matmul x", &[m, k])?;
-    let w = Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?;
-    let b = Tensor::new(gpu, &budget, "bench matmul bias", &[n])?;
-    let y = Tensor::new(gpu, &budget, "bench matmul y", &[m, n])?;
-    // Zeros rather than whatever the allocator left: denormal or NaN garbage can change the timing.
-    for t in [&x, &w, &b] {
-        let mut rec = gpu.record("bench matmul clear");
-        rec.fill(&t.buf, 0);
-        rec.submit()?;
-    }
-    let mut rec = gpu.record("bench matmul warm-up");
-    record_matmul_kernel(
-        &mut rec,
-        kernel,
-        &x.buf,
-        &w.buf,
-        Some(&b.buf),
-        Residual::None,
-        Act::None,
-        &y.buf,
-        &MatmulLayout::dense(m, k, n),
-    )?;
-    rec.submit()?;
-    let iters = iters.max(1);
-    let start = std::time::Instant::now();
-    let mut rec = gpu.record("bench matmul");
-    for _ in 0..iters {
-        record_matmul_kernel(
-            &mut rec,
-            kernel,
-            &x.buf,
-            &w.buf,
-            Some(&b.buf),
-            Residual::None,
-            Act::None,
-            &y.buf,
-            &MatmulLayout::dense(m, k, n),
-        )?;
-    }
-    let t = rec.submit()?;
-    let wall = start.elapsed().as_secs_f64();
-    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
-    let total = if t.total_ns > 0 {
-        t.total_ns as f64 * 1e-9
-    } else {
-        wall
-    };
-    let secs = total / iters as f64;
-    let flops = 2.0 * m as f64 * n as f64 * k as f64;
-    Ok((secs, flops / secs.max(1e-12) * 1e-9))
 }

@@ -3,7 +3,7 @@
 
 pub mod trace;
 
-use crate::extract::{self as pipeline, ExtractOptions, ExtractStats, Progress};
+use crate::extract::{self, ExtractOptions, ExtractStats, Progress};
 use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
 use crate::field::Layer;
@@ -162,7 +162,7 @@ pub fn generate(
     progress: Progress<'_>,
 ) -> Result<Character> {
     opts.validate()?;
-    let ex = pipeline::extract(gpu, field, &opts.extract_options(), progress)?;
+    let ex = extract::extract(gpu, field, &opts.extract_options(), progress)?;
     let layers = ex
         .layers
         .into_iter()
@@ -291,7 +291,7 @@ pub fn generate_from_views(
         &cameras,
         crate::nn::Branch::Main,
         None,
-        &mut |f| progress(pipeline::Stage::Network, f),
+        &mut |f| progress(extract::Stage::Network, f),
         &mut fs,
     )?;
     let network_s = t0.elapsed().as_secs_f64();
@@ -307,7 +307,7 @@ pub fn generate_from_views(
     }
     c.stats.stages.insert(
         0,
-        pipeline::StageTime {
+        extract::StageTime {
             name: "network",
             wall_s: network_s,
             gpu_s,

@@ -1,0 +1,521 @@
+//! The benchmark programs: they print numbers (see BENCHMARKS.md for results, device and date).
+//!
+//! ```sh
+//! cargo run --release --example bench -- extract   # surface extraction of the reference character
+//! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
+//! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
+//! ```
+//! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
+//! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
+//! `STDGEN_BENCH_DENSE=0`, `STDGEN_BENCH_C2F=0` (model).
+
+use std::time::Instant;
+use stdgen::gpu::{Budget, DeviceChoice, Gpu, GpuOptions, Tensor};
+use stdgen::kernels::attention::{record_attention_kernel, AttnOffsets};
+use stdgen::kernels::cpu::attention::AttnShape;
+use stdgen::kernels::matmul::{record_matmul_kernel, MatmulLayout, Residual};
+use stdgen::kernels::{Act, KernelFamily};
+use stdgen::pipeline::{self, GenerateOptions};
+use stdgen::{Error, Result};
+
+fn open_gpu(device: &Option<String>) -> Result<Gpu> {
+    let device = device
+        .as_deref()
+        .map(DeviceChoice::parse)
+        .unwrap_or_default();
+    Gpu::new(&GpuOptions {
+        device,
+        validation: None,
+    })
+}
+
+fn mib(b: u64) -> f64 {
+    b as f64 / (1024.0 * 1024.0)
+}
+
+/// Peak resident set size of this process in bytes (VmHWM), where the OS reports it.
+/// Restarts the kernel's peak-RSS counter (Linux `clear_refs` 5) and returns the current RSS.
+fn reset_peak_rss() -> Option<u64> {
+    std::fs::write("/proc/self/clear_refs", "5").ok()?;
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Random weights of `cfg` written to a temporary safetensors (uniform with the variance of 1/fan_in;
+/// norms 1, biases 0: only speed is measured).
+fn random_weights(cfg: &stdgen::nn::config::ModelConfig, path: &std::path::Path) -> Result<()> {
+    let mut state = 0x5eed_u64;
+    let mut next = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, shape) in cfg.expected_layout() {
+        let n: usize = shape.iter().product();
+        let fan_in = if shape.len() >= 2 {
+            shape[1..].iter().product::<usize>()
+        } else {
+            1
+        };
+        let is_norm = name.contains("norm") || name.contains("layernorm");
+        let data: Vec<f32> = if name.ends_with(".bias") {
+            vec![0.0; n]
+        } else if is_norm && shape.len() == 1 {
+            vec![1.0; n]
+        } else {
+            let a = (3.0 / fan_in as f32).sqrt();
+            (0..n).map(|_| next() * a).collect()
+        };
+        tensors.push((name, shape, bytemuck::cast_slice(&data).to_vec()));
+    }
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, s, b)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+        })
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::internal(format!("random weights: {e}")))?;
+    let mut meta = std::collections::HashMap::new();
+    meta.insert(
+        stdgen::nn::config::METADATA_KEY.to_string(),
+        cfg.to_json_string(),
+    );
+    safetensors::serialize_to_file(views, Some(meta), path)
+        .map_err(|e| Error::io(path.display(), e))
+}
+
+fn bench_model(device: Option<String>) -> Result<()> {
+    use stdgen::nn::config::ModelConfig;
+    // STDGEN_BENCH_CONFIG=<config.json> (the slrm_tiny format) picks a model; without it the released
+    // full-size StdGEN configuration is used, which needs a real GPU (hours on lavapipe).
+    let cfg = match std::env::var("STDGEN_BENCH_CONFIG") {
+        Ok(p) => ModelConfig::from_config_file(std::path::Path::new(&p))?,
+        Err(_) => ModelConfig::stdgen(),
+    };
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    let dir = std::env::temp_dir().join(format!("stdgen-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(dir.display(), e))?;
+    // STDGEN_BENCH_WEIGHTS=<file>: benchmark that file (e.g. a converted checkpoint; its config wins); if it
+    // does not exist yet, the random weights are written there and kept, so a second run measures the load
+    // in a process that never held them.
+    let kept = std::env::var_os("STDGEN_BENCH_WEIGHTS").map(std::path::PathBuf::from);
+    let path = kept
+        .clone()
+        .unwrap_or_else(|| dir.join("random.safetensors"));
+    if kept.is_none() || !path.exists() {
+        random_weights(&cfg, &path)?;
+    }
+    let file_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    // The generator above held the whole file in memory: restart the high-water mark so the figure
+    // below is the load's own.
+    let rss_before = reset_peak_rss();
+    let t0 = Instant::now();
+    let model = pipeline::load_model(&gpu, &path, None)?;
+    println!(
+        "load: {:.2} s, {:.1} MiB of weights on the device, file {:.1} MiB, host RSS before {} / peak during load {}",
+        t0.elapsed().as_secs_f64(),
+        mib(model.weight_bytes()),
+        mib(file_bytes),
+        rss_before.map(|b| format!("{:.1} MiB", mib(b))).unwrap_or_else(|| "n/a".into()),
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
+    );
+    let cfg = model.config().clone();
+    // STDGEN_BENCH_STOP=load: only the load (the full-size forward takes long on CPU drivers).
+    if std::env::var("STDGEN_BENCH_STOP").is_ok_and(|v| v == "load") {
+        let _ = std::fs::remove_dir_all(&dir);
+        return Ok(());
+    }
+    let s = cfg.input_image_size;
+    let images: Vec<f32> = (0..6 * 3 * s * s)
+        .map(|i| (i % 251) as f32 / 250.0)
+        .collect();
+    let cameras = stdgen::nn::cameras::input_cameras_flat();
+    // STDGEN_BENCH_RUNS: forward passes (default 2: the first includes pipeline creation and shader JIT).
+    let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n >= 1)
+        .unwrap_or(2);
+    for run in 0..runs {
+        let mut stats = stdgen::nn::model::ForwardStats::default();
+        let t0 = Instant::now();
+        let planes = model.forward_timed(
+            &images,
+            &cameras,
+            stdgen::nn::Branch::Main,
+            None,
+            &mut |_| true,
+            &mut stats,
+        )?;
+        let wall = t0.elapsed().as_secs_f64();
+        println!("forward run {run}: wall {wall:.3} s");
+        for (stage, t) in &stats.stages {
+            let rate = |prefix: &str| {
+                t.gflops(prefix)
+                    .map(|g| format!("{g:.2}"))
+                    .unwrap_or_else(|| "n/a".into())
+            };
+            println!(
+                "  {stage:<12} gpu {:.3} s, {} dispatches; GFLOP/s matmul {} attention {}",
+                t.total_ns as f64 * 1e-9,
+                t.dispatches,
+                rate("matmul"),
+                rate("attention")
+            );
+            let mut k = t.kernels.clone();
+            k.sort_by_key(|x| std::cmp::Reverse(x.2));
+            for (name, n, ns) in k.iter().take(4) {
+                println!(
+                    "    {name:<32} {n:>5} dispatches {:.3} s",
+                    *ns as f64 * 1e-9
+                );
+            }
+        }
+        if run + 1 == runs {
+            println!(
+                "forward device memory: {:.1} MiB peak ({:.1} MiB of it weights)",
+                mib(gpu.memory().peak()),
+                mib(model.weight_bytes())
+            );
+            let field = model.field(planes)?;
+            // The decoder + extraction on the model's own grid (dense, as the reference runs it), then
+            // coarse-to-fine at the StdGEN++ grid. The random-weight field is no character: its surface (and
+            // so the coarse-to-fine active set) is whatever the random decoder makes; the evaluation counts
+            // printed say how much work that was. STDGEN_BENCH_DENSE=0 / STDGEN_BENCH_C2F=0 skip a run.
+            let on = |var: &str| std::env::var(var).map_or(true, |v| v != "0");
+            let model_grid = [
+                cfg.grid_res_xy as u32,
+                cfg.grid_res_xy as u32,
+                cfg.grid_res_z as u32,
+            ];
+            let mut cases = Vec::new();
+            if on("STDGEN_BENCH_DENSE") {
+                cases.push((model_grid, false));
+            }
+            if on("STDGEN_BENCH_C2F") {
+                cases.push((pipeline::GenerateOptions::default().grid, true));
+            }
+            for (grid, coarse_to_fine) in cases {
+                let opts = pipeline::GenerateOptions {
+                    grid,
+                    coarse_to_fine,
+                    ..Default::default()
+                };
+                let t0 = Instant::now();
+                let c = pipeline::generate(&gpu, &field, &opts, &mut |_, _| true)?;
+                let st: Vec<String> = c
+                    .stats
+                    .stages
+                    .iter()
+                    .map(|s| format!("{} {:.2}/{:.2}", s.name, s.wall_s, s.gpu_s))
+                    .collect();
+                let tris: usize = c.layers.iter().map(|l| l.mesh.indices.len() / 3).sum();
+                println!(
+                    "decoder + extraction {}x{}x{} ({}): wall {:.2} s [{}], field evals {}, {} triangles in {} layers, device {:.1} MiB",
+                    grid[0], grid[1], grid[2],
+                    if coarse_to_fine { "coarse-to-fine" } else { "dense" },
+                    t0.elapsed().as_secs_f64(), st.join(", "), c.stats.field_evals, tris, c.layers.len(),
+                    mib(c.stats.peak_device_bytes)
+                );
+            }
+        }
+    }
+    println!(
+        "peak host RSS {}",
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+fn bench_nn(device: Option<String>) -> Result<()> {
+    use stdgen::kernels::KernelFamily;
+    let gpu = open_gpu(&device)?;
+    println!(
+        "device: {} ({}); kernel family the model uses: {:?}",
+        gpu.info().name,
+        gpu.info().device_type,
+        KernelFamily::for_device(&gpu)
+    );
+    // Shapes of the released model: ViT qkv/MLP on 6 x 401 tokens, transformer MLP on 3072 tokens. Set
+    // STDGEN_BENCH_SCALE=full for those; the default divides the row counts by 8 so lavapipe finishes.
+    let full = std::env::var("STDGEN_BENCH_SCALE").is_ok_and(|v| v == "full");
+    let rows = |m: usize| if full { m } else { m.div_ceil(8) };
+    for (name, m, k, n) in [
+        ("vit mlp up", rows(2406), 768, 3072),
+        ("transformer mlp up", rows(3072), 1024, 4096),
+        // The decoder's first and hidden layers on one 64K-point batch.
+        ("decoder in", rows(65536), 240, 64),
+        ("decoder hidden", rows(65536), 64, 64),
+    ] {
+        for kernel in [KernelFamily::Tiled, KernelFamily::Broadcast] {
+            if !kernel.available(&gpu) {
+                continue;
+            }
+            let (s, gflops) = bench_matmul(&gpu, kernel, m, k, n, 2)?;
+            println!(
+                "matmul {name:<20} {m}x{k}x{n} {:<9}: {s:.3} s, {gflops:.2} GFLOP/s",
+                format!("{kernel:?}").to_lowercase()
+            );
+        }
+    }
+    let s = AttnShape {
+        batch: 1,
+        heads: 16,
+        lq: rows(3072),
+        lk: 2406,
+        head_dim: 64,
+        q_stride: 1024,
+        kv_stride: 1024,
+    };
+    for family in [KernelFamily::Tiled, KernelFamily::Broadcast] {
+        if !family.available(&gpu) {
+            continue;
+        }
+        let (t, gflops) = bench_attention(&gpu, family, &s, 1)?;
+        println!(
+            "attention cross 16 heads {}x{} dh 64 {:<9}: {t:.3} s, {gflops:.2} GFLOP/s",
+            s.lq,
+            s.lk,
+            format!("{family:?}").to_lowercase()
+        );
+    }
+    Ok(())
+}
+
+fn bench_extract(device: Option<String>) -> Result<()> {
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    let cases: [(&str, [u32; 3], bool); 3] = [
+        ("dense 100x100x150", [100, 100, 150], true),
+        ("dense 256x256x384", [256, 256, 384], true),
+        ("coarse-to-fine 256x256x384", [256, 256, 384], false),
+    ];
+    println!(
+        "{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10}",
+        "case", "field evals", "proposal", "field", "extract", "colors", "wall [s]", "device MiB"
+    );
+    for (name, grid, dense) in cases {
+        let opts = GenerateOptions {
+            grid,
+            coarse_to_fine: !dense,
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        match pipeline::generate_reference(&gpu, &opts, &mut |_, _| true) {
+            Ok(c) => {
+                let wall = t0.elapsed().as_secs_f64();
+                let st = |n: &str| {
+                    c.stats
+                        .stages
+                        .iter()
+                        .find(|s| s.name == n)
+                        .map(|s| format!("{:.2}/{:.2}", s.wall_s, s.gpu_s))
+                        .unwrap_or_else(|| "-".into())
+                };
+                println!(
+                    "{:<28} {:>12} {:>9} {:>9} {:>9} {:>9} {:>10.2} {:>10.1}",
+                    name,
+                    c.stats.field_evals,
+                    st("proposal"),
+                    st("field"),
+                    st("extract"),
+                    st("colors"),
+                    wall,
+                    mib(c.stats.peak_device_bytes)
+                );
+                let mut k = c.stats.kernels.kernels.clone();
+                k.sort_by_key(|x| std::cmp::Reverse(x.2));
+                let top: Vec<String> = k
+                    .iter()
+                    .take(5)
+                    .map(|(n, d, ns)| format!("{n} {:.2} s/{d}", *ns as f64 * 1e-9))
+                    .collect();
+                println!("{:<28}   slowest kernels: {}", "", top.join(", "));
+            }
+            Err(e) => println!("{name:<28} refused: {e}"),
+        }
+    }
+    println!("(stage columns: wall/gpu seconds)");
+    println!(
+        "peak host RSS {}",
+        peak_rss()
+            .map(|b| format!("{:.1} MiB", mib(b)))
+            .unwrap_or_else(|| "n/a".into())
+    );
+    Ok(())
+}
+
+/// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on uninitialised data with
+/// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch). Returns the
+/// seconds per matmul and GFLOP/s (2 m n k flops each).
+fn bench_matmul(
+    gpu: &Gpu,
+    kernel: KernelFamily,
+    m: usize,
+    k: usize,
+    n: usize,
+    iters: u32,
+) -> Result<(f64, f64)> {
+    let budget = Budget::new(u64::MAX);
+    let x = Tensor::new(gpu, &budget, "bench matmul x", &[m, k])?;
+    let w = Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?;
+    let b = Tensor::new(gpu, &budget, "bench matmul bias", &[n])?;
+    let y = Tensor::new(gpu, &budget, "bench matmul y", &[m, n])?;
+    // Zeros rather than whatever the allocator left: denormal or NaN garbage can change the timing.
+    for t in [&x, &w, &b] {
+        let mut rec = gpu.record("bench matmul clear");
+        rec.fill(&t.buf, 0);
+        rec.submit()?;
+    }
+    let mut rec = gpu.record("bench matmul warm-up");
+    record_matmul_kernel(
+        &mut rec,
+        kernel,
+        &x.buf,
+        &w.buf,
+        Some(&b.buf),
+        Residual::None,
+        Act::None,
+        &y.buf,
+        &MatmulLayout::dense(m, k, n),
+    )?;
+    rec.submit()?;
+    let iters = iters.max(1);
+    let start = std::time::Instant::now();
+    let mut rec = gpu.record("bench matmul");
+    for _ in 0..iters {
+        record_matmul_kernel(
+            &mut rec,
+            kernel,
+            &x.buf,
+            &w.buf,
+            Some(&b.buf),
+            Residual::None,
+            Act::None,
+            &y.buf,
+            &MatmulLayout::dense(m, k, n),
+        )?;
+    }
+    let t = rec.submit()?;
+    let wall = start.elapsed().as_secs_f64();
+    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
+    let total = if t.total_ns > 0 {
+        t.total_ns as f64 * 1e-9
+    } else {
+        wall
+    };
+    let secs = total / iters as f64;
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    Ok((secs, flops / secs.max(1e-12) * 1e-9))
+}
+
+/// Times `iters` self-attention-shaped calls (separate contiguous q, k, v of `batch x lq|lk x heads*dh`) with
+/// GPU timestamps after one warm-up. Returns seconds per call and GFLOP/s counting `4 lq lk dh` per head
+/// and sequence (the two matrix products; exp and the softmax bookkeeping are not counted).
+fn bench_attention(
+    gpu: &Gpu,
+    family: KernelFamily,
+    s: &AttnShape,
+    iters: u32,
+) -> Result<(f64, f64)> {
+    let budget = Budget::new(u64::MAX);
+    let e = s.heads * s.head_dim;
+    let s = AttnShape {
+        q_stride: e,
+        kv_stride: e,
+        ..*s
+    };
+    let q = Tensor::new(gpu, &budget, "bench attention q", &[s.batch, s.lq, e])?;
+    let k = Tensor::new(gpu, &budget, "bench attention k", &[s.batch, s.lk, e])?;
+    let v = Tensor::new(gpu, &budget, "bench attention v", &[s.batch, s.lk, e])?;
+    let out = Tensor::new(gpu, &budget, "bench attention out", &[s.batch, s.lq, e])?;
+    for t in [&q, &k, &v] {
+        let mut rec = gpu.record("bench attention clear");
+        rec.fill(&t.buf, 0);
+        rec.submit()?;
+    }
+    let mut rec = gpu.record("bench attention warm-up");
+    let o = AttnOffsets {
+        q_off: 0,
+        k_off: 0,
+        v_off: 0,
+        o_off: 0,
+        o_stride: e,
+    };
+    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
+    rec.submit()?;
+    let iters = iters.max(1);
+    let start = std::time::Instant::now();
+    let mut rec = gpu.record("bench attention");
+    for _ in 0..iters {
+        record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &out.buf, &s, &o)?;
+    }
+    let t = rec.submit()?;
+    let wall = start.elapsed().as_secs_f64();
+    // Without timestamps (a device may lack them) fall back to the wall clock of the submission.
+    let total = if t.total_ns > 0 {
+        t.total_ns as f64 * 1e-9
+    } else {
+        wall
+    };
+    let secs = total / iters as f64;
+    let flops = 4.0 * (s.batch * s.heads) as f64 * s.lq as f64 * s.lk as f64 * s.head_dim as f64;
+    Ok((secs, flops / secs.max(1e-12) * 1e-9))
+}
+
+fn main() -> std::process::ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut what = None;
+    let mut device = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--device" => device = it.next().cloned(),
+            w if what.is_none() => what = Some(w.to_string()),
+            other => {
+                eprintln!("unexpected argument '{other}'");
+                return std::process::ExitCode::from(2);
+            }
+        }
+    }
+    stdgen::log::set_sink(
+        stdgen::log::Level::Info,
+        Some(Box::new(|level, msg| {
+            eprintln!("[{}] {msg}", format!("{level:?}").to_lowercase())
+        })),
+    );
+    let r = match what.as_deref() {
+        Some("extract") => bench_extract(device),
+        Some("nn") => bench_nn(device),
+        Some("model") => bench_model(device),
+        other => Err(Error::invalid(format!(
+            "benchmark {other:?}: give one of extract, nn, model"
+        ))),
+    };
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
