@@ -88,6 +88,7 @@ pub unsafe extern "C" fn stdgen_model_load(
         let face = if d.face_path.is_null() {
             None
         } else {
+            // SAFETY: non-NULL, and per the header a NUL-terminated string.
             Some(unsafe { path_arg(d.face_path, "desc.face_path") }?)
         };
         // SAFETY: live context.

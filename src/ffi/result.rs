@@ -94,6 +94,7 @@ pub unsafe extern "C" fn stdgen_result_layer(
         let size = if view.is_null() {
             return Err(null("view"));
         } else {
+            // SAFETY: non-NULL, and per the header the caller set struct_size in *view.
             unsafe { (*view).struct_size }
         } as usize;
         if size < std::mem::size_of::<stdgen_layer_view>() {

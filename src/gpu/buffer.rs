@@ -320,9 +320,10 @@ impl Gpu {
             }
         };
         // SAFETY: memory from the allocator satisfies `requirements`; offset is its sub-allocation offset.
-        if let Err(e) =
-            unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }
-        {
+        let bound =
+            unsafe { dev.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) };
+        if let Err(e) = bound {
+            // SAFETY: binding failed, so the buffer was never bound or used.
             unsafe { dev.destroy_buffer(raw, None) };
             if let Some(a) = self.shared.allocator.lock().as_mut() {
                 let _ = a.free(allocation);

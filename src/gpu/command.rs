@@ -332,78 +332,94 @@ impl<'a> Recorder<'a> {
             submitted: false,
         };
 
-        // SAFETY: plain object creation on a valid device; `res` destroys everything on every exit path.
-        unsafe {
-            res.pool = dev
-                .create_command_pool(
-                    &vk::CommandPoolCreateInfo::default()
-                        .queue_family_index(shared.queue_family)
-                        .flags(vk::CommandPoolCreateFlags::TRANSIENT),
+        // Every object below is created on `dev` and owned by `res`, which destroys it on every exit path,
+        // after waiting for the fence if the work was submitted.
+        // SAFETY: a valid create info for a queue family of this device.
+        res.pool = unsafe {
+            dev.create_command_pool(
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(shared.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::TRANSIENT),
+                None,
+            )
+        }
+        .vk("vkCreateCommandPool")?;
+        shared.set_name(res.pool, self.label);
+        if n_dispatch > 0 {
+            let sizes = [vk::DescriptorPoolSize {
+                ty: vk::DescriptorType::STORAGE_BUFFER,
+                descriptor_count: n_desc.max(1),
+            }];
+            // SAFETY: one set per dispatch, one descriptor per binding: what the loop below allocates.
+            res.desc_pool = unsafe {
+                dev.create_descriptor_pool(
+                    &vk::DescriptorPoolCreateInfo::default()
+                        .max_sets(n_dispatch)
+                        .pool_sizes(&sizes),
                     None,
                 )
-                .vk("vkCreateCommandPool")?;
-            shared.set_name(res.pool, self.label);
-            if n_dispatch > 0 {
-                let sizes = [vk::DescriptorPoolSize {
-                    ty: vk::DescriptorType::STORAGE_BUFFER,
-                    descriptor_count: n_desc.max(1),
-                }];
-                res.desc_pool = dev
-                    .create_descriptor_pool(
-                        &vk::DescriptorPoolCreateInfo::default()
-                            .max_sets(n_dispatch)
-                            .pool_sizes(&sizes),
-                        None,
-                    )
-                    .vk("vkCreateDescriptorPool")?;
-                shared.set_name(res.desc_pool, self.label);
             }
-            let timestamps = shared.timestamps && n_dispatch > 0;
-            if timestamps {
-                res.query = dev
-                    .create_query_pool(
-                        &vk::QueryPoolCreateInfo::default()
-                            .query_type(vk::QueryType::TIMESTAMP)
-                            .query_count(n_dispatch + 1),
-                        None,
-                    )
-                    .vk("vkCreateQueryPool")?;
-                shared.set_name(res.query, self.label);
-            }
-            let cmd = dev
-                .allocate_command_buffers(
-                    &vk::CommandBufferAllocateInfo::default()
-                        .command_pool(res.pool)
-                        .level(vk::CommandBufferLevel::PRIMARY)
-                        .command_buffer_count(1),
+            .vk("vkCreateDescriptorPool")?;
+            shared.set_name(res.desc_pool, self.label);
+        }
+        let timestamps = shared.timestamps && n_dispatch > 0;
+        if timestamps {
+            // SAFETY: the queue family supports timestamps (checked when the device was opened).
+            res.query = unsafe {
+                dev.create_query_pool(
+                    &vk::QueryPoolCreateInfo::default()
+                        .query_type(vk::QueryType::TIMESTAMP)
+                        .query_count(n_dispatch + 1),
+                    None,
                 )
-                .vk("vkAllocateCommandBuffers")?[0];
-            shared.set_name(cmd, self.label);
+            }
+            .vk("vkCreateQueryPool")?;
+            shared.set_name(res.query, self.label);
+        }
+        // SAFETY: one primary buffer from the pool created above.
+        let cmd = unsafe {
+            dev.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default()
+                    .command_pool(res.pool)
+                    .level(vk::CommandBufferLevel::PRIMARY)
+                    .command_buffer_count(1),
+            )
+        }
+        .vk("vkAllocateCommandBuffers")?[0];
+        shared.set_name(cmd, self.label);
+        // SAFETY: a freshly allocated command buffer in the initial state.
+        unsafe {
             dev.begin_command_buffer(
                 cmd,
                 &vk::CommandBufferBeginInfo::default()
                     .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
             )
-            .vk("vkBeginCommandBuffer")?;
-            if timestamps {
+        }
+        .vk("vkBeginCommandBuffer")?;
+        if timestamps {
+            // SAFETY: `cmd` is recording; the pool holds n_dispatch + 1 queries, reset before first use.
+            unsafe {
                 dev.cmd_reset_query_pool(cmd, res.query, 0, n_dispatch + 1);
                 dev.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, res.query, 0);
             }
-            // Every step depends on the one before: a full memory barrier between steps keeps the recorded
-            // order the execution order (the graphs here are chains; finer barriers have not paid off yet).
-            let barrier = [vk::MemoryBarrier::default()
-                .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
-                .dst_access_mask(
-                    vk::AccessFlags::SHADER_READ
-                        | vk::AccessFlags::SHADER_WRITE
-                        | vk::AccessFlags::TRANSFER_READ
-                        | vk::AccessFlags::TRANSFER_WRITE,
-                )];
-            let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
-            let mut names = Vec::with_capacity(n_dispatch as usize);
-            let mut qi = 1u32;
-            for (i, op) in self.ops.iter().enumerate() {
-                if i > 0 {
+        }
+        // Every step depends on the one before: a full memory barrier between steps keeps the recorded
+        // order the execution order (the graphs here are chains; finer barriers have not paid off yet).
+        let barrier = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(
+                vk::AccessFlags::SHADER_READ
+                    | vk::AccessFlags::SHADER_WRITE
+                    | vk::AccessFlags::TRANSFER_READ
+                    | vk::AccessFlags::TRANSFER_WRITE,
+            )];
+        let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+        let mut names = Vec::with_capacity(n_dispatch as usize);
+        let mut qi = 1u32;
+        for (i, op) in self.ops.iter().enumerate() {
+            if i > 0 {
+                // SAFETY: `cmd` is recording; a global memory barrier between compute/transfer stages.
+                unsafe {
                     dev.cmd_pipeline_barrier(
                         cmd,
                         stages,
@@ -412,47 +428,56 @@ impl<'a> Recorder<'a> {
                         &barrier,
                         &[],
                         &[],
-                    );
-                }
-                match op {
-                    Op::Dispatch {
-                        pipeline,
-                        bindings,
-                        push,
-                        groups,
-                        flops,
-                    } => {
-                        let layouts = [pipeline.set_layout];
-                        let set = dev
-                            .allocate_descriptor_sets(
-                                &vk::DescriptorSetAllocateInfo::default()
-                                    .descriptor_pool(res.desc_pool)
-                                    .set_layouts(&layouts),
-                            )
-                            .vk("vkAllocateDescriptorSets")?[0];
-                        shared.set_name(set, pipeline.def.name);
-                        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bindings
-                            .iter()
-                            .map(|&(_, buf, off, size)| {
-                                [vk::DescriptorBufferInfo {
-                                    buffer: buf,
-                                    offset: off,
-                                    range: size,
-                                }]
-                            })
-                            .collect();
-                        let writes: Vec<vk::WriteDescriptorSet> = bindings
-                            .iter()
-                            .zip(&infos)
-                            .map(|(&(binding, ..), info)| {
-                                vk::WriteDescriptorSet::default()
-                                    .dst_set(set)
-                                    .dst_binding(binding)
-                                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                                    .buffer_info(info)
-                            })
-                            .collect();
-                        dev.update_descriptor_sets(&writes, &[]);
+                    )
+                };
+            }
+            match op {
+                Op::Dispatch {
+                    pipeline,
+                    bindings,
+                    push,
+                    groups,
+                    flops,
+                } => {
+                    let layouts = [pipeline.set_layout];
+                    // SAFETY: the pool was sized for one set per dispatch; the layout is the pipeline's.
+                    let set = unsafe {
+                        dev.allocate_descriptor_sets(
+                            &vk::DescriptorSetAllocateInfo::default()
+                                .descriptor_pool(res.desc_pool)
+                                .set_layouts(&layouts),
+                        )
+                    }
+                    .vk("vkAllocateDescriptorSets")?[0];
+                    shared.set_name(set, pipeline.def.name);
+                    let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bindings
+                        .iter()
+                        .map(|&(_, buf, off, size)| {
+                            [vk::DescriptorBufferInfo {
+                                buffer: buf,
+                                offset: off,
+                                range: size,
+                            }]
+                        })
+                        .collect();
+                    let writes: Vec<vk::WriteDescriptorSet> = bindings
+                        .iter()
+                        .zip(&infos)
+                        .map(|(&(binding, ..), info)| {
+                            vk::WriteDescriptorSet::default()
+                                .dst_set(set)
+                                .dst_binding(binding)
+                                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                                .buffer_info(info)
+                        })
+                        .collect();
+                    // SAFETY: the set is not in use; each binding is a storage buffer of the layout, and the
+                    // ranges were checked against the buffers and the device's limits when recorded.
+                    unsafe { dev.update_descriptor_sets(&writes, &[]) };
+                    // SAFETY: `cmd` is recording; pipeline, layout and set belong to this device, the push
+                    // constants match the layout's range (checked when recorded), and the buffers outlive
+                    // the submission (the recorder borrows them).
+                    unsafe {
                         dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
                         dev.cmd_bind_descriptor_sets(
                             cmd,
@@ -472,62 +497,74 @@ impl<'a> Recorder<'a> {
                             );
                         }
                         dev.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
-                        if timestamps {
+                    }
+                    if timestamps {
+                        // SAFETY: query `qi` <= n_dispatch lies in the pool and was reset above.
+                        unsafe {
                             dev.cmd_write_timestamp(
                                 cmd,
                                 vk::PipelineStageFlags::BOTTOM_OF_PIPE,
                                 res.query,
                                 qi,
-                            );
-                        }
-                        qi += 1;
-                        names.push((pipeline.def.name, *flops));
+                            )
+                        };
                     }
-                    Op::Fill {
-                        buffer,
-                        offset,
-                        size,
-                        value,
-                    } => dev.cmd_fill_buffer(cmd, *buffer, *offset, *size, *value),
-                    Op::Copy { src, dst, region } => {
-                        dev.cmd_copy_buffer(cmd, *src, *dst, std::slice::from_ref(region))
-                    }
+                    qi += 1;
+                    names.push((pipeline.def.name, *flops));
+                }
+                Op::Fill {
+                    buffer,
+                    offset,
+                    size,
+                    value,
+                } => {
+                    // SAFETY: `cmd` is recording; the buffer outlives the submission, the range is whole.
+                    unsafe { dev.cmd_fill_buffer(cmd, *buffer, *offset, *size, *value) }
+                }
+                Op::Copy { src, dst, region } => {
+                    // SAFETY: `cmd` is recording; the region was checked against both buffers.
+                    unsafe { dev.cmd_copy_buffer(cmd, *src, *dst, std::slice::from_ref(region)) }
                 }
             }
-            dev.end_command_buffer(cmd).vk("vkEndCommandBuffer")?;
-            res.fence = dev
-                .create_fence(&vk::FenceCreateInfo::default(), None)
-                .vk("vkCreateFence")?;
-            let cmds = [cmd];
-            let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
-            {
-                let queue = shared.queue.lock();
-                dev.queue_submit(*queue, &submit, res.fence)
-                    .vk("vkQueueSubmit")?;
-                res.submitted = true;
-            }
-            dev.wait_for_fences(&[res.fence], true, u64::MAX)
-                .vk("vkWaitForFences")?;
-            timings.dispatches = n_dispatch;
-            timings.submissions = 1;
-            if timestamps {
-                let mut stamps = vec![0u64; n_dispatch as usize + 1];
+        }
+        // SAFETY: `cmd` is recording.
+        unsafe { dev.end_command_buffer(cmd) }.vk("vkEndCommandBuffer")?;
+        // SAFETY: a plain fence create info.
+        res.fence = unsafe { dev.create_fence(&vk::FenceCreateInfo::default(), None) }
+            .vk("vkCreateFence")?;
+        let cmds = [cmd];
+        let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+        {
+            let queue = shared.queue.lock();
+            // SAFETY: the queue is externally synchronised by its mutex; `cmd` is executable and the fence
+            // unsignalled.
+            unsafe { dev.queue_submit(*queue, &submit, res.fence) }.vk("vkQueueSubmit")?;
+            res.submitted = true;
+        }
+        // SAFETY: the fence was submitted above.
+        unsafe { dev.wait_for_fences(&[res.fence], true, u64::MAX) }.vk("vkWaitForFences")?;
+        timings.dispatches = n_dispatch;
+        timings.submissions = 1;
+        if timestamps {
+            let mut stamps = vec![0u64; n_dispatch as usize + 1];
+            // SAFETY: the submission finished (fence waited); the slice holds every query of the pool.
+            unsafe {
                 dev.get_query_pool_results(
                     res.query,
                     0,
                     &mut stamps,
                     vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
                 )
-                .vk("vkGetQueryPoolResults")?;
-                let period = shared.info.limits.timestamp_period_ns as f64;
-                for (i, &(name, flops)) in names.iter().enumerate() {
-                    let ticks = stamps[i + 1].saturating_sub(stamps[i]);
-                    timings.add(name, (ticks as f64 * period) as u64, flops);
-                }
-            } else {
-                for &(name, flops) in &names {
-                    timings.add(name, 0, flops);
-                }
+            }
+            .vk("vkGetQueryPoolResults")?;
+            let period = shared.info.limits.timestamp_period_ns as f64;
+            for (i, &(name, flops)) in names.iter().enumerate() {
+                let ticks = stamps[i + 1].saturating_sub(stamps[i]);
+                timings.add(name, (ticks as f64 * period) as u64, flops);
+            }
+        } else {
+            for &(name, flops) in &names {
+                timings.add(name, 0, flops);
             }
         }
         Ok(timings)
@@ -546,24 +583,27 @@ struct Resources<'d> {
 
 impl Drop for Resources<'_> {
     fn drop(&mut self) {
-        // SAFETY: `submit` waited for the fence (or never submitted), so nothing here is in use.
-        unsafe {
-            if self.fence != vk::Fence::null() {
-                // If we bail out between submit and wait, wait now rather than free objects in flight.
-                if self.submitted {
-                    let _ = self.dev.wait_for_fences(&[self.fence], true, u64::MAX);
-                }
-                self.dev.destroy_fence(self.fence, None);
+        if self.fence != vk::Fence::null() {
+            // If we bail out between submit and wait, wait now rather than free objects in flight.
+            if self.submitted {
+                // SAFETY: the fence belongs to this device and was submitted.
+                let _ = unsafe { self.dev.wait_for_fences(&[self.fence], true, u64::MAX) };
             }
-            if self.query != vk::QueryPool::null() {
-                self.dev.destroy_query_pool(self.query, None);
-            }
-            if self.desc_pool != vk::DescriptorPool::null() {
-                self.dev.destroy_descriptor_pool(self.desc_pool, None);
-            }
-            if self.pool != vk::CommandPool::null() {
-                self.dev.destroy_command_pool(self.pool, None);
-            }
+            // SAFETY: the work that signals it is done (waited above, or never submitted).
+            unsafe { self.dev.destroy_fence(self.fence, None) };
+        }
+        // SAFETY (for the three below): no submission using them is in flight any more (see the fence).
+        if self.query != vk::QueryPool::null() {
+            // SAFETY: see above.
+            unsafe { self.dev.destroy_query_pool(self.query, None) };
+        }
+        if self.desc_pool != vk::DescriptorPool::null() {
+            // SAFETY: see above; destroying the pool frees its sets.
+            unsafe { self.dev.destroy_descriptor_pool(self.desc_pool, None) };
+        }
+        if self.pool != vk::CommandPool::null() {
+            // SAFETY: see above; destroying the pool frees its command buffer.
+            unsafe { self.dev.destroy_command_pool(self.pool, None) };
         }
     }
 }

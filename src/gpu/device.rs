@@ -78,16 +78,18 @@ impl DeviceShared {
 
 impl Drop for DeviceShared {
     fn drop(&mut self) {
-        // SAFETY: every object holding an `Arc<DeviceShared>` is gone, so nothing uses the device any more.
-        unsafe {
-            let _ = self.raw.device_wait_idle();
-            for (_, p) in self.pipelines.lock().drain() {
-                p.destroy(&self.raw);
-            }
-            // The allocator frees its memory blocks when dropped; it must go before the device.
-            drop(self.allocator.lock().take());
-            self.raw.destroy_device(None);
+        // Every object holding an `Arc<DeviceShared>` (buffers, recorders) is gone, so nothing but the
+        // pipelines and the allocator uses the device any more.
+        // SAFETY: a valid device; waiting is always allowed.
+        let _ = unsafe { self.raw.device_wait_idle() };
+        for (_, p) in self.pipelines.lock().drain() {
+            // SAFETY: the device is idle, so no submission uses the pipeline.
+            unsafe { p.destroy(&self.raw) };
         }
+        // The allocator frees its memory blocks when dropped; it must go before the device.
+        drop(self.allocator.lock().take());
+        // SAFETY: every child object (pipelines, buffers, memory) was destroyed above or by its owner.
+        unsafe { self.raw.destroy_device(None) };
     }
 }
 

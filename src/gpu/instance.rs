@@ -90,6 +90,7 @@ impl Instance {
         // SAFETY: plain enumeration calls on a valid entry.
         let layers = unsafe { entry.enumerate_instance_layer_properties() }
             .vk("vkEnumerateInstanceLayerProperties")?;
+        // SAFETY: as above.
         let exts = unsafe { entry.enumerate_instance_extension_properties(None) }
             .vk("vkEnumerateInstanceExtensionProperties")?;
         let has_layer = layers
@@ -186,7 +187,9 @@ impl Instance {
     fn describe(&self, index: u32, pd: vk::PhysicalDevice) -> DeviceInfo {
         // SAFETY: `pd` comes from this instance.
         let props = unsafe { self.raw.get_physical_device_properties(pd) };
+        // SAFETY: as above.
         let mem = unsafe { self.raw.get_physical_device_memory_properties(pd) };
+        // SAFETY: as above.
         let queues = unsafe { self.raw.get_physical_device_queue_family_properties(pd) };
         let l = &props.limits;
         let device_local: u64 = mem.memory_heaps[..mem.memory_heap_count as usize]
@@ -236,15 +239,14 @@ impl Instance {
 
 impl Drop for Instance {
     fn drop(&mut self) {
-        // SAFETY: the messenger and instance were created here and nothing derived from them outlives `self`.
-        unsafe {
-            if let Some(du) = &self.debug_utils {
-                if self.messenger != vk::DebugUtilsMessengerEXT::null() {
-                    du.destroy_debug_utils_messenger(self.messenger, None);
-                }
+        if let Some(du) = &self.debug_utils {
+            if self.messenger != vk::DebugUtilsMessengerEXT::null() {
+                // SAFETY: the messenger was created by this instance; no device outlives `self`.
+                unsafe { du.destroy_debug_utils_messenger(self.messenger, None) };
             }
-            self.raw.destroy_instance(None);
         }
+        // SAFETY: every object derived from the instance (devices, messenger) is gone.
+        unsafe { self.raw.destroy_instance(None) };
     }
 }
 

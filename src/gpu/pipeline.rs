@@ -70,13 +70,15 @@ impl Pipeline {
     /// # Safety
     /// No submission using the pipeline may be in flight.
     pub(crate) unsafe fn destroy(&self, dev: &ash::Device) {
-        // SAFETY: the caller guarantees no submission uses the pipeline; the objects belong to `dev`.
-        unsafe {
-            dev.destroy_pipeline(self.raw, None);
-            dev.destroy_pipeline_layout(self.layout, None);
-            dev.destroy_descriptor_set_layout(self.set_layout, None);
-            dev.destroy_shader_module(self.module, None);
-        }
+        // The caller guarantees no submission uses the pipeline; the objects belong to `dev`.
+        // SAFETY: see above.
+        unsafe { dev.destroy_pipeline(self.raw, None) };
+        // SAFETY: see above; the pipeline that used the layout is gone.
+        unsafe { dev.destroy_pipeline_layout(self.layout, None) };
+        // SAFETY: see above; the layout that used it is gone.
+        unsafe { dev.destroy_descriptor_set_layout(self.set_layout, None) };
+        // SAFETY: see above.
+        unsafe { dev.destroy_shader_module(self.module, None) };
     }
 }
 
@@ -198,17 +200,18 @@ struct Guard<'a> {
 
 impl Drop for Guard<'_> {
     fn drop(&mut self) {
-        // SAFETY: these objects were created by this device and never used by a submission.
-        unsafe {
-            if let Some(l) = self.layout {
-                self.dev.destroy_pipeline_layout(l, None);
-            }
-            if let Some(s) = self.set_layout {
-                self.dev.destroy_descriptor_set_layout(s, None);
-            }
-            if let Some(m) = self.module {
-                self.dev.destroy_shader_module(m, None);
-            }
+        // These objects were created by this device and never used by a submission.
+        if let Some(l) = self.layout {
+            // SAFETY: see above.
+            unsafe { self.dev.destroy_pipeline_layout(l, None) };
+        }
+        if let Some(s) = self.set_layout {
+            // SAFETY: see above.
+            unsafe { self.dev.destroy_descriptor_set_layout(s, None) };
+        }
+        if let Some(m) = self.module {
+            // SAFETY: see above.
+            unsafe { self.dev.destroy_shader_module(m, None) };
         }
     }
 }
