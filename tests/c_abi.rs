@@ -109,7 +109,7 @@ fn c_smoke_test_under_address_sanitizer() {
     let glb = tmp.join("smoke.glb");
     // The model part of the smoke test runs on the converted reference checkpoint.
     let weights = tmp.join("tiny.safetensors");
-    let golden = format!("{root}/../shared/golden/slrm_tiny");
+    let golden = format!("{root}/tests/data/golden/slrm_tiny");
     let cfg =
         stdgen::nn::config::ModelConfig::from_config_file(format!("{golden}/config.json").as_ref())
             .unwrap();

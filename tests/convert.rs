@@ -10,7 +10,7 @@ use stdgen::nn::pth::PthCheckpoint;
 use stdgen::nn::weights::Weights;
 use stdgen::Error;
 
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/golden/slrm_tiny");
+const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden/slrm_tiny");
 
 fn tiny(file: &str) -> PathBuf {
     Path::new(TINY).join(file)

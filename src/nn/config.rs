@@ -486,7 +486,7 @@ fn get_f64(obj: &Value, what: &str, key: &str) -> Result<f64> {
 mod tests {
     use super::*;
 
-    const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/golden");
+    const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden");
 
     #[test]
     fn stdgen_layout_equals_released_719_keys() {

@@ -12,13 +12,14 @@ pub struct Golden {
     bytes: Vec<u8>,
 }
 
-/// Path of a file under the project's `shared/golden` folder (next to the crate).
+/// Path of a file of the golden data the tests read: the repository's copy `tests/data/golden/` of the
+/// shared reference data (`tests/golden_copy.rs` fails if the two drift apart).
 pub fn golden_path(rel: &str) -> String {
-    format!("{}/../shared/golden/{rel}", env!("CARGO_MANIFEST_DIR"))
+    format!("{}/tests/data/golden/{rel}", env!("CARGO_MANIFEST_DIR"))
 }
 
 impl Golden {
-    /// Reads `shared/golden/<rel>`.
+    /// Reads `tests/data/golden/<rel>`.
     pub fn open(rel: &str) -> Golden {
         let path = golden_path(rel);
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("reading {path}: {e}"));
