@@ -49,7 +49,10 @@ fn golden_copy_equals_the_shared_reference_data() {
         let name = e.file_name();
         let (mine, theirs) = (e.path(), shared.join(&name));
         if !theirs.exists() {
-            problems.push(format!("{}: not in the shared data", name.to_string_lossy()));
+            problems.push(format!(
+                "{}: not in the shared data",
+                name.to_string_lossy()
+            ));
             continue;
         }
         let (mut a, mut b) = (BTreeMap::new(), BTreeMap::new());
@@ -61,11 +64,17 @@ fn golden_copy_equals_the_shared_reference_data() {
             b.insert(PathBuf::from(&name), theirs.clone());
         }
         for rel in b.keys().filter(|k| !a.contains_key(*k)) {
-            problems.push(format!("{}: in the shared data, missing from the copy", rel.display()));
+            problems.push(format!(
+                "{}: in the shared data, missing from the copy",
+                rel.display()
+            ));
         }
         for (rel, p) in &a {
             let Some(q) = b.get(rel) else {
-                problems.push(format!("{}: in the copy, not in the shared data", rel.display()));
+                problems.push(format!(
+                    "{}: in the copy, not in the shared data",
+                    rel.display()
+                ));
                 continue;
             };
             let (x, y) = (std::fs::read(p).unwrap(), std::fs::read(q).unwrap());
