@@ -4,10 +4,16 @@
 
 use crate::io::write_atomic;
 use crate::{Error, Result};
-use serde_json::json;
+use gltf::json;
+use gltf::json::accessor::{ComponentType, GenericComponentType, Type};
+use gltf::json::buffer::Target;
+use gltf::json::mesh::{Mode, Semantic};
+use gltf::json::validation::{Checked, USize64};
+use gltf::json::Index;
 use std::path::Path;
 
 /// One named mesh to write.
+#[derive(Clone, Copy)]
 pub struct GlbMesh<'a> {
     /// Node and mesh name.
     pub name: &'a str,
@@ -27,13 +33,78 @@ fn pad4(buf: &mut Vec<u8>, byte: u8) {
     }
 }
 
+/// The binary chunk and the document that describes it, built together.
+struct Builder {
+    root: json::Root,
+    bin: Vec<u8>,
+}
+
+impl Builder {
+    /// Appends `bytes` as a buffer view (4-byte aligned) and returns its index.
+    fn view(
+        &mut self,
+        bytes: &[u8],
+        target: Target,
+        stride: Option<usize>,
+    ) -> Index<json::buffer::View> {
+        pad4(&mut self.bin, 0);
+        let offset = self.bin.len();
+        self.bin.extend_from_slice(bytes);
+        self.root.push(json::buffer::View {
+            buffer: Index::new(0),
+            byte_length: USize64::from(bytes.len()),
+            byte_offset: Some(USize64::from(offset)),
+            byte_stride: stride.map(json::buffer::Stride),
+            name: None,
+            target: Some(Checked::Valid(target)),
+            extensions: None,
+            extras: Default::default(),
+        })
+    }
+
+    /// An accessor over a whole buffer view.
+    #[allow(clippy::too_many_arguments)]
+    fn accessor(
+        &mut self,
+        view: Index<json::buffer::View>,
+        count: usize,
+        component: ComponentType,
+        ty: Type,
+        normalized: bool,
+        min: Option<json::Value>,
+        max: Option<json::Value>,
+    ) -> Index<json::Accessor> {
+        self.root.push(json::Accessor {
+            buffer_view: Some(view),
+            byte_offset: None,
+            count: USize64::from(count),
+            component_type: Checked::Valid(GenericComponentType(component)),
+            extensions: None,
+            extras: Default::default(),
+            type_: Checked::Valid(ty),
+            min,
+            max,
+            name: None,
+            normalized,
+            sparse: None,
+        })
+    }
+}
+
 /// Encodes `meshes` as a GLB byte vector. Meshes without triangles are left out (glTF has no empty
 /// primitives).
 pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
-    let mut bin: Vec<u8> = Vec::new();
-    let mut views = Vec::new();
-    let mut accessors = Vec::new();
-    let mut gl_meshes = Vec::new();
+    let mut b = Builder {
+        root: json::Root {
+            asset: json::Asset {
+                generator: Some(concat!("stdgen ", env!("CARGO_PKG_VERSION")).to_string()),
+                version: "2.0".to_string(),
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        bin: Vec::new(),
+    };
     let mut nodes = Vec::new();
     for m in meshes {
         let n = m.positions.len();
@@ -69,18 +140,6 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 hi[a] = hi[a].max(p[a]);
             }
         }
-        let mut add_view = |bytes: &[u8], target: u32, stride: Option<u32>| {
-            pad4(&mut bin, 0);
-            let offset = bin.len();
-            bin.extend_from_slice(bytes);
-            let mut v = json!({"buffer": 0, "byteOffset": offset, "byteLength": bytes.len(), "target": target});
-            if let Some(s) = stride {
-                v["byteStride"] = json!(s);
-            }
-            views.push(v);
-            views.len() - 1
-        };
-        let pos_view = add_view(bytemuck::cast_slice(m.positions), 34962, Some(12));
         let normals: Vec<[f32; 3]> = m
             .normals
             .iter()
@@ -93,64 +152,121 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 }
             })
             .collect();
-        let nrm_view = add_view(bytemuck::cast_slice(&normals), 34962, Some(12));
         let colors: Vec<[u8; 4]> = m
             .colors
             .iter()
             .map(|c| c.map(|x| (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
             .collect();
-        let col_view = add_view(bytemuck::cast_slice(&colors), 34962, Some(4));
-        let idx_view = add_view(bytemuck::cast_slice(m.indices), 34963, None);
-        let a0 = accessors.len();
-        accessors.push(json!({"bufferView": pos_view, "componentType": 5126, "count": n, "type": "VEC3", "min": lo, "max": hi}));
-        accessors.push(
-            json!({"bufferView": nrm_view, "componentType": 5126, "count": n, "type": "VEC3"}),
+        let pos_view = b.view(
+            bytemuck::cast_slice(m.positions),
+            Target::ArrayBuffer,
+            Some(12),
         );
-        accessors.push(json!({"bufferView": col_view, "componentType": 5121, "normalized": true, "count": n, "type": "VEC4"}));
-        accessors.push(json!({"bufferView": idx_view, "componentType": 5125, "count": m.indices.len(), "type": "SCALAR"}));
-        gl_meshes.push(json!({
-            "name": m.name,
-            "primitives": [{
-                "attributes": {"POSITION": a0, "NORMAL": a0 + 1, "COLOR_0": a0 + 2},
-                "indices": a0 + 3,
-                "mode": 4
-            }]
+        let nrm_view = b.view(
+            bytemuck::cast_slice(&normals),
+            Target::ArrayBuffer,
+            Some(12),
+        );
+        let col_view = b.view(bytemuck::cast_slice(&colors), Target::ArrayBuffer, Some(4));
+        let idx_view = b.view(
+            bytemuck::cast_slice(m.indices),
+            Target::ElementArrayBuffer,
+            None,
+        );
+        let pos = b.accessor(
+            pos_view,
+            n,
+            ComponentType::F32,
+            Type::Vec3,
+            false,
+            Some(json::Value::from(lo.to_vec())),
+            Some(json::Value::from(hi.to_vec())),
+        );
+        let nrm = b.accessor(
+            nrm_view,
+            n,
+            ComponentType::F32,
+            Type::Vec3,
+            false,
+            None,
+            None,
+        );
+        let col = b.accessor(col_view, n, ComponentType::U8, Type::Vec4, true, None, None);
+        let idx = b.accessor(
+            idx_view,
+            m.indices.len(),
+            ComponentType::U32,
+            Type::Scalar,
+            false,
+            None,
+            None,
+        );
+        let attributes = [
+            (Semantic::Positions, pos),
+            (Semantic::Normals, nrm),
+            (Semantic::Colors(0), col),
+        ]
+        .into_iter()
+        .map(|(s, a)| (Checked::Valid(s), a))
+        .collect();
+        let mesh = b.root.push(json::Mesh {
+            extensions: None,
+            extras: Default::default(),
+            name: Some(m.name.to_string()),
+            primitives: vec![json::mesh::Primitive {
+                attributes,
+                extensions: None,
+                extras: Default::default(),
+                indices: Some(idx),
+                material: None,
+                mode: Checked::Valid(Mode::Triangles),
+                targets: None,
+            }],
+            weights: None,
+        });
+        nodes.push(b.root.push(json::Node {
+            mesh: Some(mesh),
+            name: Some(m.name.to_string()),
+            ..Default::default()
         }));
-        nodes.push(json!({"name": m.name, "mesh": gl_meshes.len() - 1}));
     }
-    pad4(&mut bin, 0);
-    let node_ids: Vec<usize> = (0..nodes.len()).collect();
-    let mut doc = json!({
-        "asset": {"version": "2.0", "generator": concat!("stdgen ", env!("CARGO_PKG_VERSION"))},
-        "scene": 0,
-        "scenes": [{"name": "character", "nodes": node_ids}],
-        "nodes": nodes,
+    pad4(&mut b.bin, 0);
+    let scene = b.root.push(json::Scene {
+        extensions: None,
+        extras: Default::default(),
+        name: Some("character".to_string()),
+        nodes,
     });
-    if !gl_meshes.is_empty() {
-        doc["meshes"] = json!(gl_meshes);
-        doc["accessors"] = json!(accessors);
-        doc["bufferViews"] = json!(views);
-        doc["buffers"] = json!([{"byteLength": bin.len()}]);
+    b.root.scene = Some(scene);
+    if !b.bin.is_empty() {
+        let len = b.bin.len();
+        b.root.push(json::Buffer {
+            byte_length: USize64::from(len),
+            name: None,
+            uri: None,
+            extensions: None,
+            extras: Default::default(),
+        });
     }
-    let mut text =
-        serde_json::to_vec(&doc).map_err(|e| Error::internal(format!("glTF JSON: {e}")))?;
+    let mut text = b
+        .root
+        .to_vec()
+        .map_err(|e| Error::internal(format!("glTF JSON: {e}")))?;
     pad4(&mut text, b' ');
-    let total = 12 + 8 + text.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
+    let total = 12 + 8 + text.len() + if b.bin.is_empty() { 0 } else { 8 + b.bin.len() };
     let total32 = u32::try_from(total)
         .map_err(|_| Error::OverBudget(format!("GLB of {total} bytes exceeds 4 GiB")))?;
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&total32.to_le_bytes());
-    out.extend_from_slice(&(text.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&text);
-    if !bin.is_empty() {
-        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-        out.extend_from_slice(b"BIN\0");
-        out.extend_from_slice(&bin);
-    }
-    Ok(out)
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: total32,
+        },
+        json: text.into(),
+        bin: (!b.bin.is_empty()).then(|| b.bin.into()),
+    };
+    glb.to_vec()
+        .map_err(|e| Error::internal(format!("GLB container: {e}")))
 }
 
 /// Writes `meshes` to `path` atomically (a temporary file renamed into place), so a failure never leaves
@@ -165,11 +281,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn glb_header_and_chunks_are_consistent() {
+    fn glb_reads_back_with_the_gltf_crate() {
         let m = GlbMesh {
             name: "body",
             positions: &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
-            normals: &[[0.0, 0.0, 1.0]; 3],
+            normals: &[[0.0, 0.0, 2.0]; 3],
             colors: &[[1.0, 0.5, 0.0, 1.0]; 3],
             indices: &[0, 1, 2],
         };
@@ -179,15 +295,22 @@ mod tests {
             u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize,
             b.len()
         );
-        let jlen = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
-        let doc: serde_json::Value = serde_json::from_slice(&b[20..20 + jlen]).unwrap();
-        assert_eq!(doc["nodes"][0]["name"], "body");
-        assert_eq!(doc["accessors"][0]["max"][0], 1.0);
-        let blen = u32::from_le_bytes(b[20 + jlen..24 + jlen].try_into().unwrap()) as usize;
-        assert_eq!(
-            blen,
-            doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize
-        );
+        let g = gltf::Gltf::from_slice(&b).unwrap();
+        let blob = g.blob.as_deref().unwrap();
+        let mesh = g.document.meshes().next().unwrap();
+        assert_eq!(mesh.name(), Some("body"));
+        assert_eq!(g.document.nodes().next().unwrap().name(), Some("body"));
+        let prim = mesh.primitives().next().unwrap();
+        let reader = prim.reader(|_| Some(blob));
+        let pos: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
+        assert_eq!(pos, m.positions);
+        let nrm: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
+        assert_eq!(nrm, vec![[0.0, 0.0, 1.0]; 3], "normals are unit length");
+        let col: Vec<[u8; 4]> = reader.read_colors(0).unwrap().into_rgba_u8().collect();
+        assert_eq!(col, vec![[255, 128, 0, 255]; 3]);
+        let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+        assert_eq!(idx, m.indices);
+        assert_eq!(prim.bounding_box().max, [1.0, 1.0, 0.0]);
     }
 
     #[test]
