@@ -1,0 +1,113 @@
+//! The kernels build.rs expands from templates (`shaders/templates/<template>.wgsl`) and their parameters: the
+//! broadcast family, whose subgroup lanes must be constant expressions, hence unrolled code.
+//!
+//! build.rs includes this file (`#[path]`) to expand the templates, and the host code takes its tile sizes
+//! from the same constants, so a kernel and the dispatch that covers it cannot drift. Plain constants and
+//! `const fn`s only: build.rs compiles the file on its own, without the crate or any dependency.
+
+/// A broadcast matmul kernel: `threads` threads compute `rows` rows x `threads * COLS_PER_THREAD` columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatmulBroadcast {
+    /// Kernel name (the generated module, and the Vulkan debug label `<name>.main`).
+    pub name: &'static str,
+    /// Rows of y per workgroup (`ROWS` in the template).
+    pub rows: u32,
+    /// Threads per workgroup, a multiple of the 8 broadcast lanes (`THREADS` in the template).
+    pub threads: u32,
+}
+
+impl MatmulBroadcast {
+    /// Columns per thread: fixed by the template, which keeps them in `vec4` registers.
+    pub const COLS_PER_THREAD: u32 = 4;
+
+    /// Columns of y per workgroup.
+    pub const fn cols(&self) -> u32 {
+        self.threads * Self::COLS_PER_THREAD
+    }
+}
+
+/// 64 x 256 tiles, for layers of 192 columns or more.
+pub const MATMUL_BROADCAST: MatmulBroadcast = MatmulBroadcast {
+    name: "matmul_broadcast",
+    rows: 64,
+    threads: 64,
+};
+
+/// 64 x 64 tiles, for the decoder's 64-wide layers.
+pub const MATMUL_BROADCAST_NARROW: MatmulBroadcast = MatmulBroadcast {
+    name: "matmul_broadcast_narrow",
+    rows: 64,
+    threads: 16,
+};
+
+/// A broadcast attention kernel: `threads` threads with `queries_per_thread` queries each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttentionBroadcast {
+    /// Kernel name (the generated module, and the Vulkan debug label `<name>.main`).
+    pub name: &'static str,
+    /// Threads per workgroup (`THREADS` in the template).
+    pub threads: u32,
+    /// Queries each thread keeps in registers (`QUERIES` in the template).
+    pub queries_per_thread: u32,
+}
+
+impl AttentionBroadcast {
+    /// Queries per workgroup.
+    pub const fn queries(&self) -> u32 {
+        self.threads * self.queries_per_thread
+    }
+}
+
+/// 64 threads with 4 queries each.
+pub const ATTENTION_BROADCAST: AttentionBroadcast = AttentionBroadcast {
+    name: "attention_broadcast",
+    threads: 64,
+    queries_per_thread: 4,
+};
+
+// Each 8 steps of k (matmul) or 8 keys (attention) come from lanes 0-7 of a subgroup, so a workgroup is
+// whole groups of 8 lanes.
+const _: () = assert!(
+    MATMUL_BROADCAST.threads % 8 == 0
+        && MATMUL_BROADCAST_NARROW.threads % 8 == 0
+        && ATTENTION_BROADCAST.threads % 8 == 0
+);
+
+/// One kernel to expand: its name, its template and the values of the template's parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct Variant {
+    /// Kernel name; build.rs writes `<name>.wgsl` to `OUT_DIR` and a generated module of that name.
+    pub name: &'static str,
+    /// Template file stem under `shaders/templates/`.
+    pub template: &'static str,
+    /// `(parameter, value)` pairs, named as the template writes them (`${ROWS}`).
+    pub params: &'static [(&'static str, u32)],
+}
+
+/// Every kernel build.rs expands (the permutation list).
+pub const VARIANTS: &[Variant] = &[
+    Variant {
+        name: MATMUL_BROADCAST.name,
+        template: "matmul_broadcast",
+        params: &[
+            ("ROWS", MATMUL_BROADCAST.rows),
+            ("THREADS", MATMUL_BROADCAST.threads),
+        ],
+    },
+    Variant {
+        name: MATMUL_BROADCAST_NARROW.name,
+        template: "matmul_broadcast",
+        params: &[
+            ("ROWS", MATMUL_BROADCAST_NARROW.rows),
+            ("THREADS", MATMUL_BROADCAST_NARROW.threads),
+        ],
+    },
+    Variant {
+        name: ATTENTION_BROADCAST.name,
+        template: "attention_broadcast",
+        params: &[
+            ("THREADS", ATTENTION_BROADCAST.threads),
+            ("QUERIES", ATTENTION_BROADCAST.queries_per_thread),
+        ],
+    },
+];
