@@ -8,11 +8,13 @@ use crate::kernels::KernelFamily;
 use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
+use crate::kernels::variants::ATTENTION_BROADCAST;
+
 /// Query rows per workgroup (one per thread).
 pub const QUERY_TILE: u64 = 64;
-/// Queries per workgroup of the broadcast kernel (`attention_cpu.wgsl`: 64 threads with 4 queries each;
-/// must match `tools/shadergen/attention_cpu.py`'s argument).
-pub const BROADCAST_QUERY_TILE: u64 = 256;
+/// Queries per workgroup of the broadcast kernel (`attention_broadcast`: [`ATTENTION_BROADCAST`], 64 threads
+/// with 4 queries each).
+pub const BROADCAST_QUERY_TILE: u64 = ATTENTION_BROADCAST.queries() as u64;
 /// Largest head_dim the kernel holds in registers.
 pub const MAX_HEAD_DIM: usize = 64;
 
@@ -46,7 +48,7 @@ pub struct AttentionParams {
     pub _p0: u32,
 }
 check_params!(
-    [attention::main, attention_cpu::main],
+    [attention::main, attention_broadcast::main],
     AttentionParams {
         lq,
         lk,
@@ -62,6 +64,18 @@ check_params!(
         _p0
     }
 );
+
+// The query tiles above size the dispatch: check them against the kernels build.rs compiled (the broadcast
+// one expanded from src/kernels/variants.rs).
+const _: () = {
+    use crate::gpu::shaders::{attention as tiled, attention_broadcast as broadcast};
+    assert!(
+        tiled::main::WORKGROUP_SIZE[0] as u64 == QUERY_TILE
+            && tiled::consts::BQ as u64 == QUERY_TILE
+    );
+    assert!(broadcast::main::WORKGROUP_SIZE[0] == ATTENTION_BROADCAST.threads);
+    assert!(broadcast::consts::BQ as u64 == BROADCAST_QUERY_TILE);
+};
 
 /// Element offsets of q, k, v and the output inside their buffers, and the output's row stride
 /// (`heads*head_dim` for the contiguous `[batch, lq, E]` output of the CPU reference).
@@ -204,7 +218,7 @@ pub fn record_attention_kernel<'a>(
                     "the broadcast kernel needs subgroups of 8+ lanes and head_dim, input strides and offsets multiples of 4",
                 ));
             }
-            kernel_def!(attention_cpu::main)
+            kernel_def!(attention_broadcast::main)
         }
     };
     rec.dispatch_groups(

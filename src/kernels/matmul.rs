@@ -7,6 +7,8 @@ use crate::kernels::{Act, KernelFamily};
 use crate::nn::tensor::Tensor;
 use crate::{check_params, kernel_def, Error, Result};
 
+use crate::kernels::variants::{MatmulBroadcast, MATMUL_BROADCAST, MATMUL_BROADCAST_NARROW};
+
 /// Rows and columns of y computed by one workgroup.
 pub const TILE: u64 = 64;
 
@@ -40,7 +42,11 @@ pub struct MatmulParams {
     pub _p0: u32,
 }
 check_params!(
-    [matmul::main, matmul_cpu::main, matmul_cpu_narrow::main],
+    [
+        matmul::main,
+        matmul_broadcast::main,
+        matmul_broadcast_narrow::main
+    ],
     MatmulParams {
         m,
         n,
@@ -129,14 +135,51 @@ fn span(rows: usize, cols: usize, ld: usize, off: usize) -> usize {
     }
 }
 
+// `entry` sizes its dispatch from these constants; check that the kernels build.rs compiled (the broadcast ones
+// expanded from src/kernels/variants.rs) really have those tiles.
+const _: () = {
+    const fn check(v: MatmulBroadcast, workgroup: [u32; 3], rows: u32, cols: u32) {
+        assert!(workgroup[0] == v.threads && workgroup[1] == 1 && workgroup[2] == 1);
+        assert!(rows == v.rows && cols == v.cols());
+    }
+    use crate::gpu::shaders::{self, matmul_broadcast as wide, matmul_broadcast_narrow as narrow};
+    check(
+        MATMUL_BROADCAST,
+        wide::main::WORKGROUP_SIZE,
+        wide::consts::ROWS,
+        wide::consts::COLS,
+    );
+    check(
+        MATMUL_BROADCAST_NARROW,
+        narrow::main::WORKGROUP_SIZE,
+        narrow::consts::ROWS,
+        narrow::consts::COLS,
+    );
+    assert!(
+        shaders::matmul::consts::BM as u64 == TILE && shaders::matmul::consts::BN as u64 == TILE
+    );
+};
+
+/// From this many columns on, the wide broadcast tile leaves at most a quarter of its columns idle; below
+/// (the decoder's 64-wide layers) the narrow one runs.
+const BROADCAST_WIDE_MIN_N: usize = 3 * MATMUL_BROADCAST.cols() as usize / 4;
+
 /// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
-/// The broadcast kernel comes in two widths: 64x256 tiles from 64 threads and, below 192 columns (the
-/// decoder's 64-wide layers), 64x64 tiles from 16 threads; both give each thread 4 columns of 64 rows.
+/// The broadcast kernel comes in two widths: [`MATMUL_BROADCAST`] (64x256 tiles from 64 threads) and, below
+/// [`BROADCAST_WIDE_MIN_N`] (192) columns, [`MATMUL_BROADCAST_NARROW`] (64x64 tiles from 16 threads); both
+/// give each thread 4 columns of 64 rows.
 fn entry(family: KernelFamily, n: usize) -> (KernelDef, u64, u64) {
+    let tile = |v: MatmulBroadcast| (v.rows as u64, v.cols() as u64);
     match family {
         KernelFamily::Tiled => (kernel_def!(matmul::main), TILE, TILE),
-        KernelFamily::Broadcast if n >= 192 => (kernel_def!(matmul_cpu::main), 64, 256),
-        KernelFamily::Broadcast => (kernel_def!(matmul_cpu_narrow::main), 64, 64),
+        KernelFamily::Broadcast if n >= BROADCAST_WIDE_MIN_N => {
+            let (tm, tn) = tile(MATMUL_BROADCAST);
+            (kernel_def!(matmul_broadcast::main), tm, tn)
+        }
+        KernelFamily::Broadcast => {
+            let (tm, tn) = tile(MATMUL_BROADCAST_NARROW);
+            (kernel_def!(matmul_broadcast_narrow::main), tm, tn)
+        }
     }
 }
 

@@ -17,6 +17,7 @@ pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
+pub mod variants;
 
 /// Which family of the matmul and attention kernels runs. Both compute the same sums in the same order
 /// per output; they differ in how they move data.
@@ -24,9 +25,10 @@ pub mod unary;
 pub enum KernelFamily {
     /// `matmul.wgsl`, `attention.wgsl`: tiles staged through workgroup memory, for GPUs.
     Tiled,
-    /// `matmul_cpu*.wgsl`, `attention_cpu.wgsl`: operands shared through `subgroupBroadcast`, for CPU
-    /// Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup memory
-    /// buys nothing.
+    /// `matmul_broadcast`, `matmul_broadcast_narrow`, `attention_broadcast` (expanded by build.rs from
+    /// `shaders/templates/` with the parameters in [`variants`]): operands shared through `subgroupBroadcast`,
+    /// for CPU Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup
+    /// memory buys nothing.
     Broadcast,
 }
 
