@@ -1,5 +1,5 @@
-// Parameters and the output binding shared by the two attention kernels (attention.wgsl, attention_cpu.wgsl);
-// each declares q, k and v (bindings 0-2) with its own element type.
+// Parameters and the output binding shared by the two attention kernels (attention.wgsl and
+// templates/attention_broadcast.wgsl); each declares q, k and v (bindings 0-2) with its own element type.
 
 struct Params {
     lq: u32,

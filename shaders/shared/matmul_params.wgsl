@@ -1,4 +1,5 @@
-// Parameters, bindings and epilogue shared by the two matmul kernels (matmul.wgsl, matmul_cpu.wgsl).
+// Parameters, bindings and epilogue shared by the two matmul kernels (matmul.wgsl and
+// templates/matmul_broadcast.wgsl).
 // Needs shared/activation.wgsl; each kernel declares x (binding 0) and w (binding 1) with its own element type.
 
 struct Params {
