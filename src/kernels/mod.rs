@@ -24,6 +24,7 @@ pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
+pub mod variants;
 
 /// Number of semantic classes.
 pub const N_CLASSES: usize = 4;
@@ -70,9 +71,10 @@ const _: () = {
 pub enum KernelFamily {
     /// `matmul.wgsl`, `attention.wgsl`: tiles staged through workgroup memory, for GPUs.
     Tiled,
-    /// `matmul_cpu*.wgsl`, `attention_cpu.wgsl`: operands shared through `subgroupBroadcast`, for CPU
-    /// Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup memory
-    /// buys nothing.
+    /// `matmul_broadcast`, `matmul_broadcast_narrow`, `attention_broadcast` (expanded by build.rs from
+    /// `shaders/templates/` with the parameters in [`variants`]): operands shared through `subgroupBroadcast`,
+    /// for CPU Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup
+    /// memory buys nothing.
     Broadcast,
 }
 
