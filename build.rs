@@ -4,7 +4,7 @@
 //! For every entry point the generated module gives the SPIR-V, the workgroup size, the storage bindings the
 //! entry point uses (with read-only flags) and the reflected layout of its push-constant (`var<immediate>`)
 //! struct; each module also gives the sizes of its named structs and the values of its `u32` constants.
-//! Host-side parameter structs are checked against that layout at compile time (see `gpu::kernel!`),
+//! Host-side parameter structs are checked against that layout at compile time (see `check_params!`),
 //! so a WGSL/Rust mismatch fails the build instead of corrupting parameters at run time.
 //! An invalid WGSL file fails the build with the file, line and column of the error (line numbers count the
 //! expanded text when the file uses `#include "shared/<name>.wgsl"`).

@@ -777,3 +777,78 @@ fn use_trees_expand() {
     .collect();
     assert_eq!(got, want);
 }
+
+/// Names of `fn`s in the test files, and the test files' text.
+fn test_sources() -> (Vec<String>, String) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    let mut fns = Vec::new();
+    let mut text = String::new();
+    for e in std::fs::read_dir(&dir).unwrap().flatten() {
+        if e.path().extension().is_some_and(|x| x == "rs") {
+            let t = std::fs::read_to_string(e.path()).unwrap();
+            for l in t.lines() {
+                if let Some(rest) = l.trim_start().strip_prefix("fn ") {
+                    fns.push(rest.chars().take_while(|&c| is_ident(c)).collect());
+                }
+            }
+            text.push_str(&t);
+        }
+    }
+    (fns, text)
+}
+
+#[test]
+fn every_kernel_has_one_name_everywhere() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut kernels: Vec<(String, String)> = Vec::new(); // (kernel, base)
+    for e in std::fs::read_dir(root.join("shaders")).unwrap().flatten() {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "wgsl") {
+            let k = p.file_stem().unwrap().to_string_lossy().to_string();
+            kernels.push((k.clone(), k));
+        }
+    }
+    // Generated variants: `name: "<base>_broadcast..."` in the permutation list.
+    let variants = std::fs::read_to_string(root.join("src/kernels/variants.rs")).unwrap();
+    for l in variants.lines() {
+        if let Some(rest) = l.trim().strip_prefix("name: \"") {
+            let name: String = rest.chars().take_while(|&c| c != '"').collect();
+            let base = name.split("_broadcast").next().unwrap_or(&name).to_string();
+            assert_ne!(base, name, "variant {name} is not named <kernel>_broadcast");
+            kernels.push((name, base));
+        }
+    }
+    kernels.sort();
+    kernels.dedup();
+    assert!(kernels.len() >= 20, "{kernels:?}");
+    let (fns, text) = test_sources();
+    let mut problems = Vec::new();
+    for (k, base) in &kernels {
+        for want in [
+            format!("src/kernels/{base}.rs"),
+            format!("src/kernels/cpu/{base}.rs"),
+        ] {
+            if !root.join(&want).exists() {
+                problems.push(format!("kernel {k}: no {want}"));
+            }
+        }
+        if k == base {
+            if !fns.iter().any(|f| f.contains(k.as_str())) {
+                problems.push(format!("kernel {k}: no test function in tests/ names it"));
+            }
+        } else if !text.contains(k.as_str()) {
+            problems.push(format!("kernel {k}: no test in tests/ names it"));
+        }
+        let host = std::fs::read_to_string(root.join(format!("src/kernels/{base}.rs")))
+            .unwrap_or_default();
+        if !host.contains(&format!("{k}::"))
+            && !host.contains(&format!("{}.", k.to_uppercase()))
+            && k == base
+        {
+            problems.push(format!(
+                "kernel {k}: src/kernels/{base}.rs never records `{k}::<entry>`"
+            ));
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}

@@ -15,7 +15,8 @@ mod instance;
 mod pipeline;
 mod tensor;
 
-/// The kernels build.rs compiled from `shaders/*.wgsl`: one module per file, one sub-module per entry point.
+/// The kernels build.rs compiled from `shaders/*.wgsl` and the variants it expands from
+/// `shaders/templates/` (`kernels::variants`): one module per kernel, one sub-module per entry point.
 // An entry point may share its file's name (`layer_sdf::layer_sdf`): the kernel keeps one name everywhere.
 #[allow(clippy::module_inception)]
 pub mod shaders {
