@@ -174,11 +174,7 @@ fn generate(
             .ok_or_else(|| Error::invalid(format!("--budget-mib {budget_mib} is too large")))?,
     };
     opts.validate()?;
-    let view_paths = match inputs.views.as_slice() {
-        [] => vec![],
-        [dir] if dir.is_dir() => pipeline::views_in_dir(dir)?,
-        paths => paths.to_vec(),
-    };
+    let view_paths = pipeline::view_paths(&inputs.views)?;
     if inputs.model.is_none() && (!view_paths.is_empty() || inputs.face_model.is_some()) {
         return Err(Error::invalid("--views and --face-model need --model"));
     }
@@ -204,6 +200,10 @@ fn generate(
     let c = match &inputs.model {
         None => pipeline::generate_reference(&gpu, &opts, &mut progress)?,
         Some(m) => {
+            if view_paths.len() != stdgen::nn::cameras::N_VIEWS {
+                // Before loading: read_views says the same, but only after the weights are on the device.
+                pipeline::read_views(&view_paths, 1)?;
+            }
             let model = pipeline::load_model(&gpu, m, inputs.face_model.as_deref())?;
             eprintln!(
                 "loaded {} ({:.1} MiB of weights on the device)",

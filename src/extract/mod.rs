@@ -10,4 +10,4 @@ pub mod rules;
 pub use options::{
     ExtractOptions, ExtractStats, Extraction, LayerMesh, Progress, Stage, StageTime,
 };
-pub use pipeline::extract;
+pub use pipeline::{extract, preflight};

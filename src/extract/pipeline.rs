@@ -58,23 +58,17 @@ fn cancelled(progress: &mut Progress<'_>, stage: Stage, f: f32) -> Result<()> {
     }
 }
 
-/// Extracts the requested layers of `field` on the GPU.
-pub fn extract(
-    gpu: &Gpu,
-    field: &dyn Field,
-    opts: &ExtractOptions,
-    mut progress: Progress<'_>,
-) -> Result<Extraction> {
+/// Everything about `opts` that can be refused before any field is evaluated on `gpu`: the options
+/// themselves, and a dense extraction's budget and binding sizes. The pipeline calls it before running the
+/// network, so a request that cannot be extracted fails in milliseconds, not after the forward pass.
+pub fn preflight(gpu: &Gpu, opts: &ExtractOptions) -> Result<()> {
     validate(opts)?;
-    let grid = &opts.grid;
-    let budget = Budget::new(opts.memory_budget);
-    let max_binding = gpu.max_binding_bytes();
-    let mut stats = ExtractStats::default();
-    let nb = brick_dims(grid.res);
-    stats.total_bricks = nb.iter().map(|&n| n as u64).product();
     super::rules::check_dense_budget(opts)?;
     if !opts.coarse_to_fine {
-        let per_binding = stats.total_bricks * BRICK_VERTS * 16;
+        let grid = &opts.grid;
+        let total_bricks: u64 = brick_dims(grid.res).iter().map(|&n| n as u64).product();
+        let per_binding = total_bricks * BRICK_VERTS * 16;
+        let max_binding = gpu.max_binding_bytes();
         if per_binding > max_binding {
             return Err(Error::OverBudget(format!(
                 "dense extraction of grid {}x{}x{} needs {per_binding} bytes in one binding (vertex semantics); the device binds at most {max_binding} bytes (use coarse-to-fine)",
@@ -82,6 +76,23 @@ pub fn extract(
             )));
         }
     }
+    Ok(())
+}
+
+/// Extracts the requested layers of `field` on the GPU.
+pub fn extract(
+    gpu: &Gpu,
+    field: &dyn Field,
+    opts: &ExtractOptions,
+    mut progress: Progress<'_>,
+) -> Result<Extraction> {
+    preflight(gpu, opts)?;
+    let grid = &opts.grid;
+    let budget = Budget::new(opts.memory_budget);
+    let max_binding = gpu.max_binding_bytes();
+    let mut stats = ExtractStats::default();
+    let nb = brick_dims(grid.res);
+    stats.total_bricks = nb.iter().map(|&n| n as u64).product();
     let dev_field = field.device(gpu)?;
     let dev_field: &dyn DeviceField = dev_field.as_ref();
     let mut params = LatticeParams::new(grid.res, nb);

@@ -243,6 +243,25 @@ pub fn read_views(paths: &[std::path::PathBuf], size: usize) -> Result<Vec<f32>>
     Ok(out)
 }
 
+/// The view files a caller named: one folder (its six views, see [`views_in_dir`]) or image paths, each of
+/// which must exist; errors name the missing path.
+pub fn view_paths(args: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
+    if let [dir] = args {
+        if dir.is_dir() {
+            return views_in_dir(dir);
+        }
+    }
+    for p in args {
+        if !p.exists() {
+            return Err(Error::io(
+                p.display(),
+                "does not exist (give a folder holding 0.png ... 5.png, or six image paths)",
+            ));
+        }
+    }
+    Ok(args.to_vec())
+}
+
 /// The six views of a folder: files whose names start with the view index 0-5 (e.g. `0.png` ... `5.png`).
 pub fn views_in_dir(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     let mut found: Vec<Option<std::path::PathBuf>> = vec![None; crate::nn::cameras::N_VIEWS];
@@ -283,6 +302,8 @@ pub fn generate_from_views(
     progress: Progress<'_>,
 ) -> Result<Character> {
     opts.validate()?;
+    // Refuse what the extraction would refuse before spending the forward pass on it.
+    extract::preflight(gpu, &opts.extract_options())?;
     let cameras = crate::nn::cameras::input_cameras_flat();
     let t0 = std::time::Instant::now();
     let mut fs = crate::nn::model::ForwardStats::default();
