@@ -42,6 +42,14 @@ enum Command {
         /// Device-memory budget in MiB.
         #[arg(long, default_value_t = 4096)]
         budget_mib: u64,
+        /// Triangles per layer after clean-up: `full`, `game` (body 40k, cloth 40k, hair 25k), one count for
+        /// every layer, or `body=N,cloth=N,hair=N` (meshoptimizer simplification).
+        #[arg(long, default_value = "full")]
+        triangles: String,
+        /// Keep every connected component (by default components under 2 voxels across, or enclosed in
+        /// another one of their layer, are removed).
+        #[arg(long)]
+        keep_islands: bool,
         /// S-LRM weights (safetensors from `stdgen convert`); without it the reference character is used.
         #[arg(long)]
         model: Option<PathBuf>,
@@ -149,6 +157,12 @@ fn print_stats(stats: &stdgen::extract::options::ExtractStats, wall: f64) {
     );
 }
 
+/// The mesh options of `generate`.
+struct MeshOptions {
+    triangles: String,
+    keep_islands: bool,
+}
+
 /// The model inputs of `generate`.
 struct Inputs {
     model: Option<PathBuf>,
@@ -163,9 +177,16 @@ fn generate(
     layers: String,
     device: Option<String>,
     budget_mib: u64,
+    mesh: MeshOptions,
     inputs: Inputs,
 ) -> Result<()> {
     let opts = GenerateOptions {
+        triangles: stdgen::pipeline::TriangleBudget::parse(&mesh.triangles)?,
+        min_island_voxels: if mesh.keep_islands {
+            0.0
+        } else {
+            stdgen::pipeline::DEFAULT_MIN_ISLAND_VOXELS
+        },
         grid: pipeline::parse_grid(&grid)?,
         layers: pipeline::parse_layers(&layers)?,
         coarse_to_fine: !dense,
@@ -361,6 +382,8 @@ fn main() -> ExitCode {
             layers,
             device,
             budget_mib,
+            triangles,
+            keep_islands,
             model,
             face_model,
             views,
@@ -371,6 +394,10 @@ fn main() -> ExitCode {
             layers,
             device,
             budget_mib,
+            MeshOptions {
+                triangles,
+                keep_islands,
+            },
             Inputs {
                 model,
                 face_model,

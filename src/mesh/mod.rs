@@ -1,4 +1,8 @@
-//! Triangle meshes as the extraction hands them out, and the frame they are handed out in.
+//! Triangle meshes as the extraction hands them out, the frame they are handed out in, and what makes them
+//! game assets: clean-up ([`clean`]) and simplification ([`simplify`]).
+
+pub mod clean;
+pub mod simplify;
 
 /// A triangle mesh in the output frame (glTF: +Y up, the character faces +Z), counter-clockwise front faces.
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -8,6 +8,8 @@ use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
 use crate::field::Layer;
 use crate::gpu::Gpu;
+use crate::mesh::clean::{remove_islands, CleanStats};
+use crate::mesh::simplify::{simplify, SimplifyStats};
 use crate::mesh::{model_to_output, Mesh};
 use crate::{Error, Result};
 use std::path::Path;
@@ -28,7 +30,15 @@ pub struct GenerateOptions {
     pub coarse_to_fine: bool,
     /// Device-memory budget in bytes.
     pub memory_budget: u64,
+    /// Clean-up: connected components whose bounding-box diagonal is below this many fine voxels, or that
+    /// are enclosed in another component of their layer, are removed (0 keeps every component).
+    pub min_island_voxels: f32,
+    /// Triangles per layer after the clean-up ([`TriangleBudget::full`] keeps every triangle).
+    pub triangles: TriangleBudget,
 }
+
+/// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
+pub const DEFAULT_MIN_ISLAND_VOXELS: f32 = 2.0;
 
 impl Default for GenerateOptions {
     fn default() -> Self {
@@ -37,7 +47,67 @@ impl Default for GenerateOptions {
             layers: Layer::DEFAULT.to_vec(),
             coarse_to_fine: true,
             memory_budget: DEFAULT_MEMORY_BUDGET,
+            min_island_voxels: DEFAULT_MIN_ISLAND_VOXELS,
+            triangles: TriangleBudget::full(),
         }
+    }
+}
+
+/// A triangle budget per layer (0 keeps the layer's full mesh).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TriangleBudget {
+    /// Triangles by layer level (0 whole ... 4 hair); 0 = every triangle.
+    pub per_level: [usize; 5],
+}
+
+impl TriangleBudget {
+    /// Every triangle of every layer.
+    pub fn full() -> TriangleBudget {
+        TriangleBudget::default()
+    }
+
+    /// Game-ready budgets: about 40k triangles for the body and the cloth, 25k for the hair, 80k for the
+    /// holistic layers.
+    pub fn game() -> TriangleBudget {
+        TriangleBudget {
+            per_level: [80_000, 80_000, 40_000, 40_000, 25_000],
+        }
+    }
+
+    /// The budget of `layer` (0 = full).
+    pub fn of(&self, layer: Layer) -> usize {
+        self.per_level[layer.level() as usize]
+    }
+
+    /// Parses `full`, `game`, one count for every layer (`30000`) or per-layer counts
+    /// (`body=40000,cloth=40000,hair=25000`, unnamed layers full); errors name the offending text.
+    pub fn parse(s: &str) -> Result<TriangleBudget> {
+        let s = s.trim();
+        match s {
+            "full" | "0" => return Ok(TriangleBudget::full()),
+            "game" => return Ok(TriangleBudget::game()),
+            _ => {}
+        }
+        let count = |t: &str| {
+            t.trim().parse::<usize>().map_err(|_| {
+                Error::invalid(format!(
+                    "triangle budget '{s}': '{t}' is not a non-negative integer (give full, game, N or layer=N,...)"
+                ))
+            })
+        };
+        if !s.contains('=') {
+            let n = count(s)?;
+            return Ok(TriangleBudget { per_level: [n; 5] });
+        }
+        let mut b = TriangleBudget::full();
+        for part in s.split(',') {
+            let (name, n) = part.split_once('=').ok_or_else(|| {
+                Error::invalid(format!("triangle budget '{s}': '{part}' is not layer=N"))
+            })?;
+            let layer = parse_layers(name)?;
+            b.per_level[layer[0].level() as usize] = count(n)?;
+        }
+        Ok(b)
     }
 }
 
@@ -65,6 +135,20 @@ impl GenerateOptions {
         }
         if self.memory_budget == 0 {
             return Err(Error::invalid("memory budget of 0 bytes"));
+        }
+        if !(self.min_island_voxels.is_finite() && self.min_island_voxels >= 0.0) {
+            return Err(Error::invalid(format!(
+                "island threshold of {} voxels must be >= 0",
+                self.min_island_voxels
+            )));
+        }
+        for (level, &n) in self.triangles.per_level.iter().enumerate() {
+            if n > 0 && n < 4 {
+                return Err(Error::invalid(format!(
+                    "triangle budget of {n} for layer '{}' is too small (0 keeps the full mesh; at least 4)",
+                    Layer::ALL[level].name()
+                )));
+            }
         }
         Ok(())
     }
@@ -125,6 +209,10 @@ pub struct CharacterLayer {
     pub bounds: ([f32; 3], [f32; 3]),
     /// Whether the field had nothing of this layer (the mesh is then empty).
     pub empty: bool,
+    /// What the clean-up removed.
+    pub clean: CleanStats,
+    /// What the simplification did (triangles before and after, error).
+    pub simplified: SimplifyStats,
 }
 
 /// A generated layered character.
@@ -162,25 +250,56 @@ pub fn generate(
     progress: Progress<'_>,
 ) -> Result<Character> {
     opts.validate()?;
-    let ex = extract::extract(gpu, field, &opts.extract_options(), progress)?;
-    let layers = ex
-        .layers
-        .into_iter()
-        .map(|l| {
-            let mesh = to_output_frame(l.mesh);
-            let bounds = mesh.bounds();
-            CharacterLayer {
-                layer: l.layer,
-                mesh,
-                bounds,
-                empty: l.empty,
-            }
-        })
-        .collect();
-    Ok(Character {
-        layers,
-        stats: ex.stats,
-    })
+    let eo = opts.extract_options();
+    let ex = extract::extract(gpu, field, &eo, progress)?;
+    let mut stats = ex.stats;
+    // The fine grid's largest voxel edge, for the clean-up threshold.
+    let voxel = (0..3)
+        .map(|a| eo.grid.scale[a] / eo.grid.res[a] as f32)
+        .fold(0.0f32, f32::max);
+    let (mut clean_s, mut simplify_s) = (0.0, 0.0);
+    let mut layers = Vec::with_capacity(ex.layers.len());
+    for l in ex.layers {
+        let t0 = std::time::Instant::now();
+        let (mesh, clean) = if opts.min_island_voxels > 0.0 {
+            remove_islands(&l.mesh, opts.min_island_voxels * voxel)
+        } else {
+            (l.mesh, CleanStats::default())
+        };
+        clean_s += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let target = opts.triangles.of(l.layer);
+        let (mesh, simplified) = if target > 0 {
+            simplify(&mesh, target)
+        } else {
+            let n = mesh.n_triangles();
+            let st = SimplifyStats {
+                triangles_before: n,
+                triangles_after: n,
+                error: 0.0,
+            };
+            (mesh, st)
+        };
+        simplify_s += t0.elapsed().as_secs_f64();
+        let mesh = to_output_frame(mesh);
+        let bounds = mesh.bounds();
+        layers.push(CharacterLayer {
+            layer: l.layer,
+            mesh,
+            bounds,
+            empty: l.empty,
+            clean,
+            simplified,
+        });
+    }
+    for (name, wall_s) in [("clean-up", clean_s), ("simplify", simplify_s)] {
+        stats.stages.push(extract::StageTime {
+            name,
+            wall_s,
+            gpu_s: 0.0,
+        });
+    }
+    Ok(Character { layers, stats })
 }
 
 /// Loads S-LRM weights (safetensors written by `stdgen convert`) and, optionally, the StdGEN++ face adapter
