@@ -165,6 +165,7 @@ struct MeshOptions {
 
 /// The model inputs of `generate`.
 struct Inputs {
+    device: Option<String>,
     model: Option<PathBuf>,
     face_model: Option<PathBuf>,
     views: Vec<PathBuf>,
@@ -175,11 +176,11 @@ fn generate(
     grid: String,
     dense: bool,
     layers: String,
-    device: Option<String>,
     budget_mib: u64,
     mesh: MeshOptions,
     inputs: Inputs,
 ) -> Result<()> {
+    let device = inputs.device.clone();
     let opts = GenerateOptions {
         triangles: stdgen::pipeline::TriangleBudget::parse(&mesh.triangles)?,
         min_island_voxels: if mesh.keep_islands {
@@ -392,13 +393,13 @@ fn main() -> ExitCode {
             grid,
             dense,
             layers,
-            device,
             budget_mib,
             MeshOptions {
                 triangles,
                 keep_islands,
             },
             Inputs {
+                device,
                 model,
                 face_model,
                 views,
