@@ -4,12 +4,17 @@
 //! cargo run --release --example bench -- extract   # surface extraction of the reference character
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
+//! cargo run --release --example bench -- mesh      # clean-up and simplification of the reference character
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
 //! `STDGEN_BENCH_DENSE=0`, `STDGEN_BENCH_C2F=0` (model).
 
 use std::time::Instant;
+
+#[allow(dead_code)]
+#[path = "../tests/support/quality.rs"]
+mod quality;
 use stdgen::gpu::{Budget, DeviceChoice, Gpu, GpuOptions, Tensor};
 use stdgen::kernels::attention::{record_attention_kernel, AttnOffsets};
 use stdgen::kernels::cpu::attention::AttnShape;
@@ -482,6 +487,56 @@ fn bench_attention(
     Ok((secs, flops / secs.max(1e-12) * 1e-9))
 }
 
+/// Clean-up and simplification of the reference character at the default grid: triangles, components,
+/// time, meshoptimizer's error and the Chamfer distance of each simplified layer to its full mesh.
+fn bench_mesh(device: Option<String>) -> Result<()> {
+    let gpu = open_gpu(&device)?;
+    println!("device: {} ({})", gpu.info().name, gpu.info().device_type);
+    let full = pipeline::generate_reference(&gpu, &GenerateOptions::default(), &mut |_, _| true)?;
+    let opts = GenerateOptions {
+        triangles: pipeline::TriangleBudget::game(),
+        ..Default::default()
+    };
+    let game = pipeline::generate_reference(&gpu, &opts, &mut |_, _| true)?;
+    let stage = |c: &pipeline::Character, n: &str| {
+        c.stats
+            .stages
+            .iter()
+            .find(|s| s.name == n)
+            .map_or(0.0, |s| s.wall_s)
+    };
+    println!(
+        "clean-up {:.3} s, simplify (game budgets) {:.3} s, for {} layers",
+        stage(&game, "clean-up"),
+        stage(&game, "simplify"),
+        game.layers.len()
+    );
+    println!(
+        "{:<6} {:>9} {:>9} {:>13} {:>9} {:>10} {:>10} {:>8}",
+        "layer", "raw tris", "clean", "components", "game", "mo error", "chamfer", "F1@1vox"
+    );
+    let voxel = 2.1 / 384.0;
+    for (f, g) in full.layers.iter().zip(&game.layers) {
+        let a = quality::sample_mesh_surface(&f.mesh.positions, &f.mesh.indices, 100_000, 1);
+        let b = quality::sample_mesh_surface(&g.mesh.positions, &g.mesh.indices, 100_000, 2);
+        let d = quality::chamfer_f1(&b, &a, voxel);
+        println!(
+            "{:<6} {:>9} {:>9} {:>6} -> {:<4} {:>9} {:>10.2e} {:>10.5} {:>8.4}",
+            g.layer.name(),
+            f.mesh.n_triangles() + f.clean.triangles_removed,
+            f.mesh.n_triangles(),
+            f.clean.components_before,
+            f.clean.components_after,
+            g.mesh.n_triangles(),
+            g.simplified.error,
+            d.chamfer,
+            d.f1
+        );
+    }
+    println!("(chamfer: mean of both directions over 1e5 samples each; two samplings of one surface are ~0.0018 apart)");
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut what = None;
@@ -507,8 +562,9 @@ fn main() -> std::process::ExitCode {
         Some("extract") => bench_extract(device),
         Some("nn") => bench_nn(device),
         Some("model") => bench_model(device),
+        Some("mesh") => bench_mesh(device),
         other => Err(Error::invalid(format!(
-            "benchmark {other:?}: give one of extract, nn, model"
+            "benchmark {other:?}: give one of extract, nn, model, mesh"
         ))),
     };
     match r {
