@@ -100,6 +100,58 @@ pub fn tiny_weights() -> stdgen::nn::weights::Weights {
     .unwrap()
 }
 
+/// The last bias of the decoder's sdf head: the reference's forced empty-shape cases (`fixpos_*`, `fixneg_*`)
+/// ran with it shifted by +100 / -100 (`config.json: forced_empty_fix_cases.*.net_sdf_last_bias_shift`).
+pub const NET_SDF_LAST_BIAS: &str = "synthesizer.decoder.net_sdf.6.bias";
+
+/// The golden prefixes of the forced empty-shape cases and their net_sdf bias shift.
+pub const FORCED_CASES: [(&str, f32); 2] = [("fixpos", 100.0), ("fixneg", -100.0)];
+
+/// The tiny reference weights with `shift` added (in f32) to [`NET_SDF_LAST_BIAS`], as the reference built its
+/// forced empty-shape cases: the network then computes their sdf itself, rounding included. Written to a
+/// fresh file in Cargo's scratch folder (tests of one binary run in parallel).
+pub fn tiny_weights_sdf_shifted(shift: f32) -> stdgen::nn::weights::Weights {
+    use safetensors::tensor::TensorView;
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(0);
+    let bytes = std::fs::read(golden_path("slrm_tiny/weights.safetensors")).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let mut found = false;
+    let data: Vec<(String, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, t)| {
+            assert_eq!(t.dtype(), Dtype::F32, "{name}");
+            let mut d = t.data().to_vec();
+            if name == NET_SDF_LAST_BIAS {
+                found = true;
+                for c in d.chunks_exact_mut(4) {
+                    let v = f32::from_le_bytes(c.try_into().unwrap()) + shift;
+                    c.copy_from_slice(&v.to_le_bytes());
+                }
+            }
+            (name, t.shape().to_vec(), d)
+        })
+        .collect();
+    assert!(found, "{NET_SDF_LAST_BIAS} not in the weights");
+    let views: Vec<(String, TensorView<'_>)> = data
+        .iter()
+        .map(|(n, s, d)| {
+            (
+                n.clone(),
+                TensorView::new(Dtype::F32, s.clone(), d).unwrap(),
+            )
+        })
+        .collect();
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
+        "tiny-sdf-shift{shift}-{}-{}.safetensors",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    safetensors::serialize_to_file(views, None, &path).unwrap();
+    stdgen::nn::weights::Weights::open_with_config(&path, tiny_config()).unwrap()
+}
+
 /// `||a - b||_2 / ||b||_2` in f64; a NaN/inf in `a` fails.
 pub fn rel_err(name: &str, a: &[f32], b: &[f32]) -> f64 {
     assert_eq!(a.len(), b.len(), "{name}: length");
