@@ -9,7 +9,9 @@ use stdgen::extract::cpu::dense_layer_sdf::layer_sdf;
 use stdgen::extract::dmc_table::{AmbiguityRule, DmcTable};
 use stdgen::field::{Field, FieldSample, GridField};
 use stdgen::field::{GridSpec, Layer};
-use support::meshcmp::{assert_matches, compare_meshes, golden_mesh, Comparison, VERTEX_TOL};
+use support::meshcmp::{
+    assert_matches_within, compare_meshes, golden_mesh, Comparison, REPLAY_VERTEX_TOL,
+};
 use support::Golden;
 
 const CASE: &str = "slrm_tiny/case.safetensors";
@@ -55,6 +57,20 @@ fn layer_sdf_equals_golden_bit_exactly() {
     }
 }
 
+/// Bound of [`empty_fix_reproduces_forced_cases`], in units of the spacing of f32 values at the golden value
+/// (`ulp(b) = 2^(exponent(b) - 23)`, 7.6e-6 near 100). The reference added its +-100 to the decoder's bias,
+/// before the last layer's rounding; shifting the rounded raw sdf instead moves every value by at most one
+/// rounding at |sdf| ~ 100, and the centre/boundary values (`1 - min`, `-1 - max`) by one more.
+/// Measured (printed): 1 ulp at the shifted vertices, 0 at the fixed ones; bound 2 ulp, i.e. 1.5e-5 near 100, against 0.1 (a quarter of the
+/// raw sdf's spread) that `1e-3 * |b|` allowed.
+const FORCED_SDF_ULPS: f32 = 2.0;
+
+/// Spacing of f32 values at `x`.
+fn ulp(x: f32) -> f32 {
+    let b = x.abs().to_bits() & 0x7f80_0000;
+    f32::from_bits(b).max(f32::MIN_POSITIVE) * f32::EPSILON
+}
+
 #[test]
 fn empty_fix_reproduces_forced_cases() {
     // The raw sdf of the forced cases is not stored; shifting the main case's raw sdf by the same +-100
@@ -62,26 +78,76 @@ fn empty_fix_reproduces_forced_cases() {
     let g = Golden::open(CASE);
     let sdf = g.f32("grid_sdf_raw");
     let sem = g.rows::<4>("grid_semantics");
+    let spec = grid();
     for (prefix, shift) in [("fixpos", 100.0f32), ("fixneg", -100.0f32)] {
         let shifted: Vec<f32> = sdf.iter().map(|s| s + shift).collect();
-        let got = layer_sdf(&grid(), &shifted, &sem, Layer::Whole).unwrap();
+        let got = layer_sdf(&spec, &shifted, &sem, Layer::Whole).unwrap();
         assert!(got.empty_fix_triggered, "{prefix}");
         let want = g.f32(&format!("{prefix}_level0_sdf"));
-        let spec = grid();
+        assert_eq!(got.sdf.len(), want.len(), "{prefix}: sdf length");
+        assert_eq!(
+            want.len() as u64,
+            spec.n_vertices(),
+            "{prefix}: one value per vertex"
+        );
+        // Worst error in ulps at the golden value, for the fixed (centre + boundary) and the other vertices.
+        let (mut fixed, mut other) = (0f32, 0f32);
         for (v, (a, b)) in got.sdf.iter().zip(&want).enumerate() {
             let i = spec.vertex_coord(v as u64);
-            // Only the fixed vertices are pinned down exactly; elsewhere the decoder bias was shifted
-            // before the last layer's rounding, so allow float noise.
-            if i == spec.center_vertex() || spec.is_boundary_vertex(i) {
-                assert!((a - b).abs() <= 1e-3 * b.abs(), "{prefix} v{v}: {a} vs {b}");
+            let e = (a - b).abs() / ulp(*b);
+            let is_fixed = i == spec.center_vertex() || spec.is_boundary_vertex(i);
+            if is_fixed {
+                fixed = fixed.max(e);
             } else {
-                assert!(
-                    (a - b).abs() <= 1e-3 * b.abs().max(1.0),
-                    "{prefix} v{v}: {a} vs {b}"
-                );
+                other = other.max(e);
             }
+            assert!(
+                e <= FORCED_SDF_ULPS,
+                "{prefix} v{v} ({}): {a} vs {b}: {e} ulp",
+                if is_fixed { "fixed" } else { "shifted" }
+            );
         }
+        println!("{prefix}: worst |sdf - golden| {fixed} ulp at the fixed vertices, {other} ulp elsewhere (bound {FORCED_SDF_ULPS})");
         assert_eq!(g.i32(&format!("{prefix}_level0_empty_fix_triggered"))[0], 1);
+    }
+}
+
+/// The vertices the empty-shape fix writes: the golden centre index and boundary shell are exactly what
+/// `GridSpec::center_vertex` / `is_boundary_vertex` name, and the fix writes `1 - min` / `-1 - max` there.
+#[test]
+fn empty_fix_centre_and_boundary_equal_golden_indices() {
+    let g = Golden::open(CASE);
+    let spec = grid();
+    let centre = g.i64("grid_center_indices");
+    assert_eq!(centre, [spec.vertex_index(spec.center_vertex()) as i64]);
+    let golden: Vec<i64> = g.i64("grid_boundary_indices");
+    let mut sorted = golden.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    assert_eq!(sorted.len(), golden.len(), "golden boundary indices repeat");
+    let ours: Vec<i64> = (0..spec.n_vertices())
+        .filter(|&v| spec.is_boundary_vertex(spec.vertex_coord(v)))
+        .map(|v| v as i64)
+        .collect();
+    println!(
+        "boundary shell: {} vertices (golden {}), centre {centre:?}",
+        ours.len(),
+        golden.len()
+    );
+    assert_eq!(ours, sorted, "boundary shell");
+    // The golden fix wrote exactly these: in the forced cases' level sdf, the vertices that are not the
+    // shifted raw sdf (within the bound of `empty_fix_reproduces_forced_cases`) are the centre and the shell.
+    let raw = g.f32("grid_sdf_raw");
+    let mut fixed = sorted.clone();
+    fixed.push(centre[0]);
+    fixed.sort_unstable();
+    for (prefix, shift) in [("fixpos", 100.0f32), ("fixneg", -100.0f32)] {
+        let s = g.f32(&format!("{prefix}_level0_sdf"));
+        let modified: Vec<i64> = (0..s.len())
+            .filter(|&v| (s[v] - (raw[v] + shift)).abs() > FORCED_SDF_ULPS * ulp(s[v]))
+            .map(|v| v as i64)
+            .collect();
+        assert_eq!(modified, fixed, "{prefix}: vertices the fix modified");
     }
 }
 
@@ -99,7 +165,11 @@ fn flexicubes_matches_golden_every_level() {
         let sdf = g.f32(&format!("flexi_level{l}_sdf"));
         let mesh = run_flexi(&g, &sdf, GammaRule::Half);
         let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
-        assert_matches(&format!("level {l}"), &compare(&mesh, &gv, &gf));
+        assert_matches_within(
+            &format!("level {l}"),
+            &compare(&mesh, &gv, &gf),
+            REPLAY_VERTEX_TOL,
+        );
     }
 }
 
@@ -110,7 +180,7 @@ fn flexicubes_matches_golden_forced_empty_fix() {
         let sdf = g.f32(&format!("{prefix}_level0_sdf"));
         let mesh = run_flexi(&g, &sdf, GammaRule::Half);
         let (gv, gf) = golden_mesh(&g, &format!("{prefix}_level0"));
-        assert_matches(prefix, &compare(&mesh, &gv, &gf));
+        assert_matches_within(prefix, &compare(&mesh, &gv, &gf), REPLAY_VERTEX_TOL);
     }
 }
 
@@ -121,6 +191,7 @@ fn flexicubes_output_order_matches_golden() {
         let sdf = g.f32(&format!("flexi_level{l}_sdf"));
         let mesh = run_flexi(&g, &sdf, GammaRule::Half);
         let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
+        assert_eq!(mesh.vertices.len(), gv.len(), "level {l}: vertex count");
         let max_err = mesh
             .vertices
             .iter()
@@ -128,7 +199,7 @@ fn flexicubes_output_order_matches_golden() {
             .map(|(p, q)| (0..3).map(|a| (p[a] - q[a]).abs()).fold(0f32, f32::max))
             .fold(0f32, f32::max);
         assert!(
-            max_err <= VERTEX_TOL,
+            max_err <= REPLAY_VERTEX_TOL,
             "level {l}: vertex order, max err {max_err}"
         );
         assert_eq!(mesh.faces, gf, "level {l}: face order");
@@ -175,8 +246,18 @@ fn grid_field_replays_samples() {
             pad: 0.0,
         })
         .collect();
-    assert!(GridField::new(spec, samples[1..].to_vec(), w.clone()).is_err());
-    assert!(GridField::new(spec, samples.clone(), w[1..].to_vec()).is_err());
+    let invalid = |e: stdgen::Error, needle: &str| {
+        assert!(matches!(e, stdgen::Error::InvalidArgument(_)), "{e:?}");
+        assert!(e.message().contains(needle), "'{needle}' not named: {e}");
+    };
+    invalid(
+        GridField::new(spec, samples[1..].to_vec(), w.clone()).unwrap_err(),
+        "has 1053 vertices but got 1052 samples",
+    );
+    invalid(
+        GridField::new(spec, samples.clone(), w[1..].to_vec()).unwrap_err(),
+        "has 768 cubes but got 767 weight rows",
+    );
     let field = GridField::new(spec, samples.clone(), w.clone()).unwrap();
     let pts = g.rows::<3>("grid_verts");
     let mut out = vec![FieldSample::default(); pts.len()];

@@ -7,7 +7,7 @@ use stdgen::extract::{extract, ExtractOptions};
 use stdgen::field::{FieldSample, GridField};
 use stdgen::field::{GridSpec, Layer};
 use support::gpu::with_gpu;
-use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
+use support::meshcmp::{assert_matches_within, compare_meshes, golden_mesh, REPLAY_VERTEX_TOL};
 use support::Golden;
 
 const CASE: &str = "slrm_tiny/case.safetensors";
@@ -55,11 +55,14 @@ fn gpu_flexicubes_matches_golden_every_level() {
         let g = Golden::open(CASE);
         let field = golden_field(&g, &g.f32("grid_sdf_raw"));
         let ex = extract(gpu, &field, &dense(Layer::ALL.to_vec()), &mut |_, _| true).unwrap();
+        assert_eq!(ex.layers.len(), Layer::ALL.len(), "one mesh per level");
         for (l, out) in ex.layers.iter().enumerate() {
+            assert_eq!(out.layer.level() as usize, l, "levels in order");
             let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
             let c = compare_meshes(&out.mesh.positions, &faces(&out.mesh.indices), &gv, &gf);
-            assert_matches(&format!("gpu level {l}"), &c);
-            assert!(!out.empty);
+            assert_matches_within(&format!("gpu level {l}"), &c, REPLAY_VERTEX_TOL);
+            let trig = g.i32(&format!("flexi_level{l}_empty_fix_triggered"))[0] != 0;
+            assert_eq!(out.empty, trig, "level {l}: empty flag");
         }
     });
 }
@@ -74,11 +77,12 @@ fn gpu_flexicubes_matches_golden_forced_empty_fix() {
             let raw: Vec<f32> = g.f32("grid_sdf_raw").iter().map(|s| s + shift).collect();
             let field = golden_field(&g, &raw);
             let ex = extract(gpu, &field, &dense(vec![Layer::Whole]), &mut |_, _| true).unwrap();
+            assert_eq!(ex.layers.len(), 1);
             let out = &ex.layers[0];
             assert!(out.empty, "{prefix}: the empty-shape fix must trigger");
             let (gv, gf) = golden_mesh(&g, &format!("{prefix}_level0"));
             let c = compare_meshes(&out.mesh.positions, &faces(&out.mesh.indices), &gv, &gf);
-            assert_matches(prefix, &c);
+            assert_matches_within(prefix, &c, REPLAY_VERTEX_TOL);
         }
     });
 }
