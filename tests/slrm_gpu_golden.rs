@@ -14,12 +14,29 @@ use stdgen::nn::model::{Model, Planes};
 use stdgen::nn::{Branch, Trace};
 use stdgen::Error;
 use support::gpu::{with_gpu, Rng};
-use support::meshcmp::{assert_matches, compare_meshes, golden_mesh};
-use support::{forward_names, rel_err, tiny_config, tiny_weights, Golden};
+use support::meshcmp::{
+    assert_matches, check_vertex_colours, compare_meshes, golden_mesh, triangles, Comparison,
+};
+use support::{
+    forward_names, rel_err, tiny_config, tiny_weights, tiny_weights_sdf_shifted, Golden,
+    FORCED_CASES,
+};
 
 const CASE: &str = "slrm_tiny/case.safetensors";
-/// Relative L2 error allowed per tensor, as for the CPU graph.
-const REL_TOL: f64 = 1e-4;
+/// Relative L2 error `||ours - golden||_2 / ||golden||_2` allowed per tensor, as for the CPU graph. Measured
+/// on lavapipe (`--nocapture`): worst 6.1e-7 with the broadcast kernels (`tr_layer0_cross_attn`), 6.4e-7 with
+/// `STDGEN_KERNELS=tiled` (`tr_layer0_mlp`). 2e-6: about 3x the worst measured.
+const REL_TOL: f64 = 2e-6;
+/// Largest |colour - golden| (colours in [0, 1], so absolute) at matched vertices of a mesh extracted from
+/// the golden planes, whose vertices sit within 2e-6 of the golden ones: measured worst 1.4e-6 (level 1/2),
+/// bound 5e-6.
+const COLOUR_TOL: f32 = 5e-6;
+/// The same for meshes from the images end to end: measured worst 3.3e-6 (level 2), bound 1e-5.
+const E2E_COLOUR_TOL: f32 = 1e-5;
+/// Relative L2 error of the GPU field's semantics at our own mesh vertices against the golden
+/// `*_vertex_semantic` (taken at the golden vertices): measured worst 1.6e-6 on the golden planes, 1.8e-6
+/// end to end; bound 5e-6.
+const VERTEX_SEMANTIC_TOL: f64 = 5e-6;
 
 fn check(name: &str, got: &[f32], want: &[f32]) -> f64 {
     let e = rel_err(name, got, want);
@@ -85,18 +102,30 @@ fn gpu_forward_cancels_and_refuses_bad_inputs() {
             calls += 1;
             calls < 2
         });
-        assert!(matches!(r, Err(Error::Cancelled)));
+        assert!(matches!(r, Err(Error::Cancelled)), "{:?}", r.err());
         assert_eq!(calls, 2);
         let none = &mut |_| true;
-        assert!(model
-            .forward(&img[1..], &cams, Branch::Main, None, none)
-            .is_err());
-        assert!(model
-            .forward(&img, &cams[1..], Branch::Main, None, none)
-            .is_err());
-        assert!(model
-            .forward(&img, &cams, Branch::Adapter, None, none)
-            .is_err());
+        let invalid = |r: stdgen::Result<Planes>, needle: &str| {
+            let e = r.err().expect("the call must fail");
+            assert!(matches!(e, Error::InvalidArgument(_)), "{e:?}");
+            assert!(e.message().contains(needle), "'{needle}' not named: {e}");
+        };
+        let n = img.len() - 1;
+        invalid(
+            model.forward(&img[1..], &cams, Branch::Main, None, none),
+            &format!(
+                "images hold {n} values, expected 6 x 3 x 64 x 64 = {}",
+                n + 1
+            ),
+        );
+        invalid(
+            model.forward(&img, &cams[1..], Branch::Main, None, none),
+            "cameras hold 95 values, expected 6 x 16",
+        );
+        invalid(
+            model.forward(&img, &cams, Branch::Adapter, None, none),
+            "adapter",
+        );
         // The main file's own LoRA as the adapter reproduces the main branch.
         let both = Model::load(gpu, &w, Some(&w)).unwrap();
         assert!(both.has_adapter() && !model.has_adapter());
@@ -191,6 +220,63 @@ fn gpu_field_matches_golden_at_points_and_grid() {
     });
 }
 
+/// Compares one extracted layer with the golden mesh `prefix` (counts, faces, vertices), its empty flag, and
+/// its colours and the GPU field's semantics at its vertices with the golden per-vertex values.
+fn check_layer(
+    gpu: &Gpu,
+    g: &Golden,
+    field: &dyn Field,
+    name: &str,
+    prefix: &str,
+    out: &stdgen::extract::LayerMesh,
+    colour_tol: f32,
+    semantic_tol: f64,
+) -> Comparison {
+    let (gv, gf) = golden_mesh(g, prefix);
+    let c = compare_meshes(&out.mesh.positions, &triangles(&out.mesh.indices), &gv, &gf);
+    assert_matches(&format!("{name} {prefix}"), &c);
+    let trig = g.i32(&format!("{prefix}_empty_fix_triggered"))[0] != 0;
+    assert_eq!(out.empty, trig, "{name} {prefix}: empty flag");
+    assert_eq!(out.mesh.colors.len(), out.mesh.positions.len());
+    assert!(
+        out.mesh.colors.iter().all(|c| c[3] == 1.0),
+        "{prefix}: alpha"
+    );
+    let rgb: Vec<[f32; 3]> = out.mesh.colors.iter().map(|c| [c[0], c[1], c[2]]).collect();
+    let bytes: Vec<[u8; 3]> = g
+        .u8(&format!("{prefix}_vertex_colors_u8"))
+        .chunks_exact(3)
+        .map(|b| [b[0], b[1], b[2]])
+        .collect();
+    check_vertex_colours(
+        &format!("{name} {prefix} colours"),
+        &rgb,
+        &c.golden_rows(&g.rows::<3>(&format!("{prefix}_vertex_rgb"))),
+        &c.golden_rows(&bytes).concat(),
+        colour_tol,
+    );
+    let s = gpu_samples(gpu, field, &out.mesh.positions);
+    let sem: Vec<f32> = s.iter().flat_map(|s| s.semantics).collect();
+    let want: Vec<f32> = c
+        .golden_rows(&g.rows::<4>(&format!("{prefix}_vertex_semantic")))
+        .concat();
+    let e = rel_err(prefix, &sem, &want);
+    println!("{name} {prefix}: semantics at the mesh vertices rel err {e:.3e} (bound {semantic_tol:.1e})");
+    assert!(
+        e <= semantic_tol,
+        "{name} {prefix}: semantics rel err {e:.3e}"
+    );
+    c
+}
+
+fn dense_options(layers: Vec<Layer>) -> ExtractOptions {
+    let mut o = ExtractOptions::new(grid());
+    o.layers = layers;
+    o.coarse_to_fine = false;
+    o.reference_empty_fix = true;
+    o
+}
+
 #[test]
 fn gpu_meshes_from_images_match_golden_every_level() {
     with_gpu(|gpu| {
@@ -198,28 +284,89 @@ fn gpu_meshes_from_images_match_golden_every_level() {
         let model = Model::load(gpu, &tiny_weights(), None).unwrap();
         let planes = forward(&model, &g, None);
         let field = model.field(planes).unwrap();
-        let mut o = ExtractOptions::new(grid());
-        o.layers = Layer::ALL.to_vec();
-        o.coarse_to_fine = false;
-        o.reference_empty_fix = true;
+        let o = dense_options(Layer::ALL.to_vec());
         let t0 = std::time::Instant::now();
         let ex = extract(gpu, &field, &o, &mut |_, _| true).unwrap();
         println!("extract: {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
+        assert_eq!(ex.layers.len(), Layer::ALL.len(), "one mesh per level");
         for (l, out) in ex.layers.iter().enumerate() {
-            let (gv, gf) = golden_mesh(&g, &format!("flexi_level{l}"));
-            let faces: Vec<[u32; 3]> = out
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect();
-            let c = compare_meshes(&out.mesh.positions, &faces, &gv, &gf);
-            println!(
-                "level {l}: {} vertices, {} faces",
-                out.mesh.positions.len(),
-                faces.len()
+            assert_eq!(out.layer.level() as usize, l, "levels in order");
+            check_layer(
+                gpu,
+                &g,
+                &field,
+                "gpu end to end",
+                &format!("flexi_level{l}"),
+                out,
+                E2E_COLOUR_TOL,
+                VERTEX_SEMANTIC_TOL,
             );
-            assert_matches(&format!("gpu end to end level {l}"), &c);
+        }
+    });
+}
+
+/// The GPU decoder on the golden planes, extracted on the GPU: every level, and the forced empty-shape cases
+/// from a model whose net_sdf bias is shifted by +-100 as the reference's was.
+#[test]
+fn gpu_field_on_golden_planes_extracts_golden_meshes_and_colours() {
+    with_gpu(|gpu| {
+        let g = Golden::open(CASE);
+        let cfg = tiny_config();
+        let planes = || {
+            Planes::from_host(
+                gpu,
+                &g.f32("planes"),
+                cfg.triplane_dim,
+                cfg.triplane_high_res,
+            )
+            .unwrap()
+        };
+        let model = Model::load(gpu, &tiny_weights(), None).unwrap();
+        let field = model.field(planes()).unwrap();
+        let ex = extract(
+            gpu,
+            &field,
+            &dense_options(Layer::ALL.to_vec()),
+            &mut |_, _| true,
+        )
+        .unwrap();
+        assert_eq!(ex.layers.len(), Layer::ALL.len(), "one mesh per level");
+        for (l, out) in ex.layers.iter().enumerate() {
+            assert_eq!(out.layer.level() as usize, l, "levels in order");
+            let prefix = format!("flexi_level{l}");
+            check_layer(
+                gpu,
+                &g,
+                &field,
+                "gpu golden planes",
+                &prefix,
+                out,
+                COLOUR_TOL,
+                VERTEX_SEMANTIC_TOL,
+            );
+        }
+        for (prefix, shift) in FORCED_CASES {
+            let model = Model::load(gpu, &tiny_weights_sdf_shifted(shift), None).unwrap();
+            let field = model.field(planes()).unwrap();
+            let ex = extract(
+                gpu,
+                &field,
+                &dense_options(vec![Layer::Whole]),
+                &mut |_, _| true,
+            )
+            .unwrap();
+            assert_eq!(ex.layers.len(), 1);
+            let prefix = format!("{prefix}_level0");
+            check_layer(
+                gpu,
+                &g,
+                &field,
+                "gpu golden planes",
+                &prefix,
+                &ex.layers[0],
+                COLOUR_TOL,
+                VERTEX_SEMANTIC_TOL,
+            );
         }
     });
 }
