@@ -10,8 +10,50 @@ use stdgen::nn::config::ModelConfig;
 use stdgen::nn::convert::{convert, ConvertOptions};
 use stdgen::pipeline::{generate_from_views, load_model, GenerateOptions};
 use support::gpu::with_gpu;
-use support::meshcmp::{assert_matches, compare_meshes};
-use support::{golden_path, Golden};
+use support::meshcmp::{
+    assert_matches, check_vertex_colours, compare_meshes, golden_mesh, triangles, Comparison,
+};
+use support::{forward_names, golden_path, rel_err, tiny_config, Golden};
+
+/// Relative L2 error allowed per traced tensor, as in the golden tests. Measured here: worst 8.4e-7
+/// (`points_semantic`, broadcast kernels), 9.0e-7 (tiled).
+const REL_TOL: f64 = 2e-6;
+/// Largest |colour - golden| of the end-to-end meshes, as in `slrm_gpu_golden.rs` (measured 3.3e-6 with the
+/// broadcast kernels, 8.0e-6 with the tiled ones).
+const E2E_COLOUR_TOL: f32 = 2e-5;
+/// The same for meshes from the golden planes (measured 9.8e-7 here, 1.4e-6 in `slrm_gpu_golden.rs`).
+const GOLDEN_PLANES_COLOUR_TOL: f32 = 5e-6;
+
+/// Checks a mesh's colours against the golden `prefix_vertex_rgb` / `_vertex_colors_u8` through the
+/// vertex match `c`.
+fn check_colours(
+    name: &str,
+    g: &Golden,
+    prefix: &str,
+    c: &Comparison,
+    colors: &[[f32; 4]],
+    tol: f32,
+) {
+    assert_eq!(
+        colors.len(),
+        c.n_vertices.0,
+        "{name}: one colour per vertex"
+    );
+    assert!(colors.iter().all(|c| c[3] == 1.0), "{name}: alpha");
+    let rgb: Vec<[f32; 3]> = colors.iter().map(|c| [c[0], c[1], c[2]]).collect();
+    let bytes: Vec<[u8; 3]> = g
+        .u8(&format!("{prefix}_vertex_colors_u8"))
+        .chunks_exact(3)
+        .map(|b| [b[0], b[1], b[2]])
+        .collect();
+    check_vertex_colours(
+        &format!("{name} colours"),
+        &rgb,
+        &c.golden_rows(&g.rows::<3>(&format!("{prefix}_vertex_rgb"))),
+        &c.golden_rows(&bytes).concat(),
+        tol,
+    );
+}
 
 fn converted(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("stdgen-e2e-{}-{name}", std::process::id()));
@@ -43,23 +85,25 @@ fn converted_checkpoint_reproduces_the_golden_meshes() {
             ..Default::default()
         };
         let c = generate_from_views(gpu, &model, &images, &opts, &mut |_, _| true).unwrap();
-        for l in &c.layers {
+        assert_eq!(c.layers.len(), Layer::ALL.len(), "one layer per level");
+        for (l, want) in c.layers.iter().zip(Layer::ALL) {
+            assert_eq!(l.layer, want, "layers in the requested order");
             let lv = l.layer.level();
-            let gv = g.rows::<3>(&format!("flexi_level{lv}_mesh_vertices_yzx"));
-            let gf: Vec<[u32; 3]> = g
-                .i64(&format!("flexi_level{lv}_mesh_faces"))
-                .chunks_exact(3)
-                .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
-                .collect();
-            let faces: Vec<[u32; 3]> = l
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0], t[1], t[2]])
-                .collect();
-            assert_matches(
+            let prefix = format!("flexi_level{lv}");
+            // The output frame is the reference's saved frame, `vertices[:, [1,2,0]]`.
+            let gv = g.rows::<3>(&format!("{prefix}_mesh_vertices_yzx"));
+            let (_, gf) = golden_mesh(&g, &prefix);
+            let cmp = compare_meshes(&l.mesh.positions, &triangles(&l.mesh.indices), &gv, &gf);
+            assert_matches(&format!("level {lv}"), &cmp);
+            let trig = g.i32(&format!("{prefix}_empty_fix_triggered"))[0] != 0;
+            assert_eq!(l.empty, trig, "level {lv}: empty flag");
+            check_colours(
                 &format!("level {lv}"),
-                &compare_meshes(&l.mesh.positions, &faces, &gv, &gf),
+                &g,
+                &prefix,
+                &cmp,
+                &l.mesh.colors,
+                E2E_COLOUR_TOL,
             );
         }
     });
@@ -144,56 +188,106 @@ fn trace_writes_the_reference_names_and_matches_the_golden_run() {
     let bytes = std::fs::read(&out).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let g = Golden::open("slrm_tiny/case.safetensors");
+    let golden_names: std::collections::HashSet<String> = safetensors::SafeTensors::deserialize(
+        &std::fs::read(golden_path("slrm_tiny/case.safetensors")).unwrap(),
+    )
+    .unwrap()
+    .names()
+    .into_iter()
+    .map(String::from)
+    .collect();
     let f32s = |name: &str| -> Vec<f32> {
         let t = st
             .tensor(name)
             .unwrap_or_else(|_| panic!("trace lacks {name}"));
+        assert_eq!(t.dtype(), safetensors::Dtype::F32, "{name}: dtype");
         t.data()
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect()
     };
-    for name in [
-        "enc_last_hidden_state",
-        "enc_layer1_out",
-        "tr_layer1_out",
-        "planes",
-        "points_sdf",
-        "points_semantic",
-        "points_rgb",
-        "points_deformation",
-        "grid_sdf_raw",
-        "grid_semantics",
-        "grid_deformation",
-        "grid_weight",
-        "grid_verts",
-    ] {
-        let (a, b) = (f32s(name), g.f32(name));
-        assert_eq!(a.len(), b.len(), "{name}: length");
-        let num: f64 = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| ((x - y) as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum::<f64>().sqrt();
-        println!("{name}: relative L2 error {:.2e}", num / den);
-        assert!(num / den <= 1e-4, "{name}: relative error {}", num / den);
+    // Every float tensor the trace shares with the golden run, compared; and the trace must share at least
+    // the forward intermediates and the decoder outputs at the golden points and grid.
+    let mut required = forward_names(&tiny_config());
+    required.extend(
+        [
+            "points_sdf",
+            "points_semantic",
+            "points_rgb",
+            "points_deformation",
+            "grid_sdf_raw",
+            "grid_semantics",
+            "grid_deformation",
+            "grid_weight",
+            "grid_verts",
+        ]
+        .map(String::from),
+    );
+    let mut names: Vec<String> = st.names().into_iter().map(String::from).collect();
+    names.sort();
+    for name in &required {
+        assert!(names.contains(name), "the trace lacks {name}");
     }
+    let (mut compared, mut worst) = (0, (String::new(), 0f64));
+    for name in &names {
+        let t = st.tensor(name).unwrap();
+        if t.dtype() != safetensors::Dtype::F32 || name.ends_with("_mesh_vertices") {
+            continue;
+        }
+        if !golden_names.contains(name) {
+            println!("{name}: not in the golden run");
+            continue;
+        }
+        assert_eq!(t.shape(), g.shape(name), "{name}: shape");
+        let e = rel_err(name, &f32s(name), &g.f32(name));
+        println!("{name:32} rel err {e:.3e}");
+        assert!(
+            e <= REL_TOL,
+            "{name}: relative error {e:.3e} over {REL_TOL}"
+        );
+        if e > worst.1 {
+            worst = (name.clone(), e);
+        }
+        compared += 1;
+    }
+    println!(
+        "{compared} tensors compared, worst {} {:.3e}",
+        worst.0, worst.1
+    );
+    assert!(compared >= required.len());
+    // The meshes: positions and faces as the other golden mesh tests compare them, and the empty flags.
     for l in 0..5 {
-        let v = f32s(&format!("flexi_level{l}_mesh_vertices"));
-        let faces = st.tensor(&format!("flexi_level{l}_mesh_faces")).unwrap();
+        let prefix = format!("flexi_level{l}");
+        let v: Vec<[f32; 3]> = f32s(&format!("{prefix}_mesh_vertices"))
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        let faces = st.tensor(&format!("{prefix}_mesh_faces")).unwrap();
         assert_eq!(faces.dtype(), safetensors::Dtype::I64);
         assert_eq!(
-            v.len() / 3,
-            g.rows::<3>(&format!("flexi_level{l}_mesh_vertices")).len(),
-            "level {l} vertices"
+            faces.shape(),
+            [faces.shape()[0], 3],
+            "{prefix}: faces shape"
         );
-        assert_eq!(
-            faces.shape()[0],
-            g.i64(&format!("flexi_level{l}_mesh_faces")).len() / 3,
-            "level {l} faces"
+        let faces: Vec<[u32; 3]> = faces
+            .data()
+            .chunks_exact(24)
+            .map(|c| {
+                std::array::from_fn(|k| {
+                    let i = i64::from_le_bytes(c[8 * k..8 * k + 8].try_into().unwrap());
+                    u32::try_from(i).unwrap_or_else(|_| panic!("{prefix}: face index {i}"))
+                })
+            })
+            .collect();
+        let (gv, gf) = golden_mesh(&g, &prefix);
+        assert_matches(
+            &format!("trace level {l}"),
+            &compare_meshes(&v, &faces, &gv, &gf),
         );
+        let name = format!("{prefix}_empty_fix_triggered");
+        let t = st.tensor(&name).unwrap();
+        assert_eq!(t.dtype(), safetensors::Dtype::I32, "{name}");
+        assert_eq!(t.data(), g.i32(&name)[0].to_le_bytes(), "{name}");
     }
 }
 
@@ -218,18 +312,21 @@ fn cpu_reference_field_extracts_on_the_gpu() {
         opts.layers = vec![Layer::Whole, Layer::Cloth];
         opts.coarse_to_fine = false;
         let ex = extract(gpu, &field, &opts, &mut |_, _| true).unwrap();
-        for l in &ex.layers {
+        assert_eq!(ex.layers.len(), 2, "the two requested layers");
+        for (l, want) in ex.layers.iter().zip([Layer::Whole, Layer::Cloth]) {
+            assert_eq!(l.layer, want, "layers in the requested order");
             let lv = l.layer.level();
-            let faces: Vec<[u32; 3]> = l
-                .mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0], t[1], t[2]])
-                .collect();
-            let (gv, gf) = support::meshcmp::golden_mesh(&g, &format!("flexi_level{lv}"));
-            assert_matches(
+            let prefix = format!("flexi_level{lv}");
+            let (gv, gf) = golden_mesh(&g, &prefix);
+            let cmp = compare_meshes(&l.mesh.positions, &triangles(&l.mesh.indices), &gv, &gf);
+            assert_matches(&format!("cpu field level {lv}"), &cmp);
+            check_colours(
                 &format!("cpu field level {lv}"),
-                &compare_meshes(&l.mesh.positions, &faces, &gv, &gf),
+                &g,
+                &prefix,
+                &cmp,
+                &l.mesh.colors,
+                GOLDEN_PLANES_COLOUR_TOL,
             );
         }
     });

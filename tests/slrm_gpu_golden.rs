@@ -31,12 +31,16 @@ const REL_TOL: f64 = 2e-6;
 /// the golden planes, whose vertices sit within 2e-6 of the golden ones: measured worst 1.4e-6 (level 1/2),
 /// bound 5e-6.
 const COLOUR_TOL: f32 = 5e-6;
-/// The same for meshes from the images end to end: measured worst 3.3e-6 (level 2), bound 1e-5.
-const E2E_COLOUR_TOL: f32 = 1e-5;
+/// The same for meshes from the images end to end, whose vertices FlexiCubes moves further (up to 6.2e-6
+/// with the tiled kernels, see `VERTEX_TOL`): measured worst 3.3e-6 (broadcast kernels), 8.0e-6 (tiled),
+/// both level 2; bound 2e-5.
+const E2E_COLOUR_TOL: f32 = 2e-5;
 /// Relative L2 error of the GPU field's semantics at our own mesh vertices against the golden
-/// `*_vertex_semantic` (taken at the golden vertices): measured worst 1.6e-6 on the golden planes, 1.8e-6
-/// end to end; bound 5e-6.
+/// `*_vertex_semantic` (taken at the golden vertices): measured worst 1.6e-6 on the golden planes (both
+/// kernel families); bound 5e-6.
 const VERTEX_SEMANTIC_TOL: f64 = 5e-6;
+/// The same end to end: measured worst 1.8e-6 (broadcast), 3.6e-6 (tiled); bound 1e-5.
+const E2E_VERTEX_SEMANTIC_TOL: f64 = 1e-5;
 
 fn check(name: &str, got: &[f32], want: &[f32]) -> f64 {
     let e = rel_err(name, got, want);
@@ -299,7 +303,7 @@ fn gpu_meshes_from_images_match_golden_every_level() {
                 &format!("flexi_level{l}"),
                 out,
                 E2E_COLOUR_TOL,
-                VERTEX_SEMANTIC_TOL,
+                E2E_VERTEX_SEMANTIC_TOL,
             );
         }
     });
