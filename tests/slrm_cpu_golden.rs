@@ -378,8 +378,8 @@ fn decoder_at_golden_mesh_vertices_matches_golden() {
         let sem: Vec<f32> = s.iter().flat_map(|s| s.semantics).collect();
         let golden_rgb = g.rows::<3>(&format!("{prefix}_vertex_rgb"));
         let flat_rgb: Vec<f32> = rgb.iter().flatten().copied().collect();
-        for (name, got) in [("vertex_rgb", &flat_rgb), ("vertex_semantic", &sem)] {
-            let name = format!("{prefix}_{name}");
+        for (suffix, got) in [("_vertex_rgb", &flat_rgb), ("_vertex_semantic", &sem)] {
+            let name = format!("{prefix}{suffix}");
             assert_eq!(got.len(), g.f32(&name).len(), "{name}: length");
             let e = rel_err(&name, got, &g.f32(&name));
             println!("{name:32} rel err {e:.3e}");
