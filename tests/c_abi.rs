@@ -1,9 +1,15 @@
-//! Compiles tests/c/smoke.c against include/stdgen.h and the cdylib with -Wall -Wextra -Werror and
-//! AddressSanitizer + UBSan, and runs it (the whole C path: errors, cancellation, generation, views, GLB).
-//! Also checks that the header compiles as C99 and as C++17 with -Wall -Werror.
+//! The C ABI from C: tests/c/smoke.c (the whole path: errors, cancellation, generation, every borrowed
+//! array read to its end, GLB writes that leave nothing behind on failure) and tests/c/threads.c (several
+//! threads sharing one context and one model, some cancelling), compiled against include/stdgen.h and the
+//! cdylib with -Wall -Wextra -Werror, AddressSanitizer + UBSan, and run under LeakSanitizer with
+//! tests/c/lsan.supp (the Vulkan driver's own leaks only). Also checks that the header compiles as C99 and
+//! as C++17 with -Wall -Werror: both compilers are required, a missing one fails.
 
-use std::path::PathBuf;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
 fn lib_dir() -> PathBuf {
     // target/<profile>/deps/c_abi-<hash> -> target/<profile>
@@ -11,26 +17,38 @@ fn lib_dir() -> PathBuf {
     exe.parent().unwrap().parent().unwrap().to_path_buf()
 }
 
-fn compiler(name: &str) -> Option<String> {
-    Command::new(name)
-        .arg("--version")
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|_| name.to_string())
+fn compiler(names: &[&str], what: &str) -> String {
+    for name in names {
+        let ok = Command::new(name)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if ok {
+            return name.to_string();
+        }
+    }
+    panic!(
+        "{what} is required ({} not found; Debian: apt install gcc g++, or run scripts/setup)",
+        names.join("/")
+    );
+}
+
+fn cc() -> String {
+    compiler(&["cc", "gcc"], "a C compiler")
+}
+
+fn scratch() -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("c_abi-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
 }
 
 #[test]
 fn header_compiles_as_c99_and_cpp17() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let tmp = std::env::temp_dir().join(format!("stdgen-header-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).unwrap();
+    let tmp = scratch();
     let src_c = tmp.join("h.c");
     std::fs::write(&src_c, "#include \"stdgen.h\"\nint main(void) { return (int)stdgen_abi_version() - STDGEN_ABI_VERSION; }\n").unwrap();
-    let cc = compiler("cc")
-        .or_else(|| compiler("gcc"))
-        .expect("a C compiler (cc/gcc) is required");
-    let st = Command::new(&cc)
+    let st = Command::new(cc())
         .args([
             "-std=c99",
             "-Wall",
@@ -40,62 +58,58 @@ fn header_compiles_as_c99_and_cpp17() {
             "-fsyntax-only",
             "-I",
         ])
-        .arg(format!("{root}/include"))
+        .arg(format!("{ROOT}/include"))
         .arg(&src_c)
         .status()
         .unwrap();
     assert!(st.success(), "stdgen.h does not compile as C99");
     let src_cpp = tmp.join("h.cpp");
     std::fs::write(&src_cpp, "#include \"stdgen.h\"\nint main() { return stdgen_abi_version() == STDGEN_ABI_VERSION ? 0 : 1; }\n").unwrap();
-    if let Some(cxx) = compiler("c++").or_else(|| compiler("g++")) {
-        let st = Command::new(cxx)
-            .args([
-                "-std=c++17",
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-fsyntax-only",
-                "-I",
-            ])
-            .arg(format!("{root}/include"))
-            .arg(&src_cpp)
-            .status()
-            .unwrap();
-        assert!(st.success(), "stdgen.h does not compile as C++17");
-    }
+    let st = Command::new(compiler(&["c++", "g++"], "a C++ compiler"))
+        .args([
+            "-std=c++17",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-fsyntax-only",
+            "-I",
+        ])
+        .arg(format!("{ROOT}/include"))
+        .arg(&src_cpp)
+        .status()
+        .unwrap();
+    assert!(st.success(), "stdgen.h does not compile as C++17");
 }
 
-#[test]
-fn c_smoke_test_under_address_sanitizer() {
-    let root = env!("CARGO_MANIFEST_DIR");
+/// Compiles `tests/c/<name>.c` with the sanitizers against the cdylib.
+fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
     let lib = lib_dir();
     assert!(
         lib.join("libstdgen.so").exists(),
-        "libstdgen.so not found in {}",
+        "libstdgen.so not found in {} (cargo build --release first)",
         lib.display()
     );
-    let tmp = std::env::temp_dir().join(format!("stdgen-c-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp).unwrap();
-    let exe = tmp.join("smoke");
-    let cc = compiler("cc")
-        .or_else(|| compiler("gcc"))
-        .expect("a C compiler (cc/gcc) is required");
-    let out = Command::new(cc)
+    let exe = scratch().join(name);
+    let out = Command::new(cc())
+        .arg(format!("-std={std}"))
         .args([
-            "-std=c99",
             "-Wall",
             "-Wextra",
             "-Werror",
             "-g",
             "-fsanitize=address,undefined",
             "-fno-omit-frame-pointer",
-            "-I",
         ])
-        .arg(format!("{root}/include"))
-        .arg(format!("{root}/tests/c/smoke.c"))
+        .args(extra)
+        .arg("-I")
+        .arg(format!("{ROOT}/include"))
+        .arg("-I")
+        .arg(format!("{ROOT}/tests/c"))
+        .arg(format!("{ROOT}/tests/c/{name}.c"))
         .arg("-L")
         .arg(&lib)
         .arg("-lstdgen")
+        .arg("-lm")
         .arg(format!("-Wl,-rpath,{}", lib.display()))
         .arg("-o")
         .arg(&exe)
@@ -103,43 +117,125 @@ fn c_smoke_test_under_address_sanitizer() {
         .unwrap();
     assert!(
         out.status.success(),
-        "compiling smoke.c failed:\n{}",
+        "compiling {name}.c failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let glb = tmp.join("smoke.glb");
-    // The model part of the smoke test runs on the converted reference checkpoint.
-    let weights = tmp.join("tiny.safetensors");
-    let golden = format!("{root}/tests/data/golden/slrm_tiny");
-    let cfg =
-        stdgen::nn::config::ModelConfig::from_config_file(format!("{golden}/config.json").as_ref())
-            .unwrap();
-    stdgen::nn::convert::convert(
-        format!("{golden}/weights.pth").as_ref(),
-        &weights,
-        &stdgen::nn::convert::ConvertOptions {
-            config: Some(cfg),
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let run = Command::new(&exe)
-        .arg(&glb)
-        .arg(&weights)
-        // The Vulkan loader and Mesa keep process-lifetime allocations that LeakSanitizer would report;
-        // our own handles are checked by the validation layer's object tracking instead.
-        .env("ASAN_OPTIONS", "detect_leaks=0:abort_on_error=1")
-        .env("UBSAN_OPTIONS", "halt_on_error=1:print_stacktrace=1")
-        .output()
+    exe
+}
+
+/// The converted reference checkpoint, made once per test process.
+fn weights() -> &'static Path {
+    static W: OnceLock<PathBuf> = OnceLock::new();
+    W.get_or_init(|| {
+        let path = scratch().join("tiny.safetensors");
+        let golden = format!("{ROOT}/tests/data/golden/slrm_tiny");
+        let cfg = stdgen::nn::config::ModelConfig::from_config_file(
+            format!("{golden}/config.json").as_ref(),
+        )
         .unwrap();
+        stdgen::nn::convert::convert(
+            format!("{golden}/weights.pth").as_ref(),
+            &path,
+            &stdgen::nn::convert::ConvertOptions {
+                config: Some(cfg),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        path
+    })
+}
+
+/// The lavapipe ICD library, from its loader manifest.
+fn lavapipe_library() -> Option<PathBuf> {
+    let dir = std::fs::read_dir("/usr/share/vulkan/icd.d").ok()?;
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.starts_with("lvp_icd") {
+            continue;
+        }
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(e.path()).ok()?).ok()?;
+        let lib = PathBuf::from(json["ICD"]["library_path"].as_str()?);
+        if lib.exists() {
+            return Some(lib);
+        }
+    }
+    None
+}
+
+/// Runs a sanitized test program with LeakSanitizer on and the driver's leaks suppressed; fails on any
+/// sanitizer report. Returns the program's output.
+fn run_sanitized(exe: &Path, args: &[&std::ffi::OsStr]) -> Output {
+    let supp = format!("{ROOT}/tests/c/lsan.supp");
+    let mut cmd = Command::new(exe);
+    cmd.args(args)
+        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=1")
+        .env(
+            "LSAN_OPTIONS",
+            format!("suppressions={supp}:print_suppressions=1"),
+        )
+        .env("UBSAN_OPTIONS", "halt_on_error=1:print_stacktrace=1");
+    // Keep the driver loaded to the end, so LeakSanitizer can name its module in the stacks the suppression
+    // file matches. The sanitizer runtime must come first in the preload list.
+    match lavapipe_library() {
+        Some(lvp) => {
+            let asan = Command::new(cc())
+                .arg("-print-file-name=libasan.so")
+                .output()
+                .unwrap();
+            let asan = String::from_utf8_lossy(&asan.stdout).trim().to_string();
+            assert!(
+                Path::new(&asan).is_absolute(),
+                "libasan.so not found: {asan}"
+            );
+            cmd.env("LD_PRELOAD", format!("{asan} {}", lvp.display()));
+        }
+        None => println!("lavapipe not installed: its leaks, if any, are not suppressed"),
+    }
+    let run = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
+    println!("{stdout}");
+    // LeakSanitizer's table of what the suppressions matched.
+    if let Some(i) = stderr.find("Suppressions used:") {
+        println!("{}", &stderr[i..]);
+    }
     assert!(
         run.status.success(),
-        "smoke test failed:\n{}\n{stderr}",
-        String::from_utf8_lossy(&run.stdout)
+        "{} failed ({}):\n{stdout}\n{stderr}",
+        exe.display(),
+        run.status
     );
+    for report in [
+        "ERROR: LeakSanitizer",
+        "ERROR: AddressSanitizer",
+        "runtime error:",
+    ] {
+        assert!(!stderr.contains(report), "sanitizer report:\n{stderr}");
+    }
     assert!(
         !stderr.contains("stdgen log 1") && !stderr.contains("validation"),
         "warnings or validation messages:\n{stderr}"
     );
-    assert!(glb.exists());
+    run
+}
+
+#[test]
+fn c_smoke_test_under_address_and_leak_sanitizer() {
+    let exe = build("smoke", "c99", &[]);
+    let glb = scratch().join("smoke.glb");
+    let _ = std::fs::remove_file(&glb);
+    run_sanitized(&exe, &[glb.as_os_str(), weights().as_os_str()]);
+    assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+}
+
+#[test]
+fn c_threads_share_one_context_and_model() {
+    let exe = build("threads", "c11", &["-pthread"]);
+    let run = run_sanitized(&exe, &[weights().as_os_str()]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
 }
