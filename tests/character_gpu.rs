@@ -46,6 +46,7 @@ fn reference_character_kernel_matches_cpu_reference() {
             let got: Vec<FieldSample> = out.read(0, n + 1).unwrap();
             let mut want = vec![FieldSample::default(); n];
             field.eval_points_cpu(&pts, &mut want);
+            assert_eq!(got.len(), n + 1);
             let (mut e_sdf, mut e_sem, mut e_rgb) = (0f32, 0f32, 0f32);
             for (g, w) in got.iter().zip(&want) {
                 assert!(
@@ -89,7 +90,15 @@ fn coarse_to_fine_equals_dense_at_128x128x192() {
             sparse.stats.field_evals < dense.stats.field_evals / 2,
             "coarse-to-fine must evaluate far less"
         );
+        assert_eq!(
+            sparse.layers.len(),
+            Layer::ALL.len(),
+            "coarse-to-fine layers"
+        );
+        assert_eq!(dense.layers.len(), Layer::ALL.len(), "dense layers");
         for (s, d) in sparse.layers.iter().zip(&dense.layers) {
+            assert_eq!(s.layer, d.layer, "layer order");
+            assert!(!d.mesh.indices.is_empty(), "{}: empty mesh", d.layer.name());
             let (sm, dm) = (&s.mesh, &d.mesh);
             println!(
                 "{}: {} / {} vertices, {} / {} triangles",
@@ -153,6 +162,8 @@ fn layers_match_the_analytic_truth_at_256x256x384() {
             ..Default::default()
         };
         let c = generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
+        let got: Vec<Layer> = c.layers.iter().map(|l| l.layer).collect();
+        assert_eq!(got, opts.layers, "the requested layers, in order");
         let truth = ReferenceCharacter::default();
         let whole = c.layer(Layer::Whole).unwrap();
         let (lo, hi) = whole.bounds;
@@ -253,7 +264,15 @@ fn generation_is_deterministic() {
         };
         let a = generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
         let b = generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
+        assert_eq!(a.layers.len(), Layer::DEFAULT.len(), "the default layers");
+        assert_eq!(
+            b.layers.len(),
+            a.layers.len(),
+            "layer count of the second run"
+        );
         for (x, y) in a.layers.iter().zip(&b.layers) {
+            assert_eq!(x.layer, y.layer);
+            assert!(!x.mesh.indices.is_empty(), "{}: empty mesh", x.layer.name());
             let bits = |m: &stdgen::mesh::Mesh| {
                 let mut v: Vec<u32> = m.positions.iter().flatten().map(|f| f.to_bits()).collect();
                 v.extend(m.normals.iter().flatten().map(|f| f.to_bits()));

@@ -225,6 +225,7 @@ fn merge_lora_output_equals_w_plus_ba_over_r() {
             ("converted", f32s(got.tensor(&t.base).unwrap().data())),
             ("Weights::merged", unmerged.merged(&t.base).unwrap()),
         ] {
+            assert_eq!(have.len(), want.len(), "{label} {}: length", t.base);
             for (i, (h, e)) in have.iter().zip(&want).enumerate() {
                 assert!(
                     (h - e).abs() <= 1e-6 * e.abs().max(1e-3),
@@ -346,6 +347,7 @@ fn missing_unexpected_and_misshaped_tensors_are_named() {
     let mut fewer = tiny_config();
     fewer.transformer_layers = 1;
     let err = expect_err(&pth, Some(fewer), &dir);
+    assert!(matches!(err, Error::WeightMismatch(_)), "{err}");
     assert!(
         err.message()
             .contains("unexpected transformer.layers.1.self_attn.qkv_lora_B [192, 4]"),
@@ -355,6 +357,7 @@ fn missing_unexpected_and_misshaped_tensors_are_named() {
     let mut wide = tiny_config();
     wide.vit_intermediate = 100;
     let err = expect_err(&pth, Some(wide), &dir);
+    assert!(matches!(err, Error::WeightMismatch(_)), "{err}");
     assert!(err.message().contains("mis-shaped encoder.model.encoder.layer.0.intermediate.dense.weight: found [96, 48], expected [100, 48]"), "{err}");
     assert!(
         err.message()

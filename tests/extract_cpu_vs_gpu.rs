@@ -209,6 +209,7 @@ fn assert_same_meshes(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f
         "{name}: cube-weight evaluations"
     );
     assert_eq!(cpu.layers.len(), gpu.layers.len(), "{name}: layers");
+    assert!(!cpu.layers.is_empty(), "{name}: no layer");
     let mut worst = [0.0f32; 3];
     for (c, g) in cpu.layers.iter().zip(&gpu.layers) {
         let l = format!("{name} {}", c.layer.name());
@@ -260,8 +261,23 @@ fn assert_same_meshes(name: &str, cpu: &Extraction, gpu: &Extraction, col_tol: f
     worst
 }
 
+/// The GPU extraction, which must return the requested layers in order.
 fn run_gpu(gpu: &Gpu, field: &dyn Field, opts: &ExtractOptions) -> Extraction {
-    extract(gpu, field, opts, &mut |_, _| true).unwrap()
+    let ex = extract(gpu, field, opts, &mut |_, _| true).unwrap();
+    assert_layers(&ex, opts, "gpu");
+    ex
+}
+
+/// The CPU port of the extraction, which must return the requested layers in order.
+fn run_cpu(field: &dyn Field, opts: &ExtractOptions) -> Extraction {
+    let ex = extract_cpu(field, opts).unwrap();
+    assert_layers(&ex, opts, "cpu");
+    ex
+}
+
+fn assert_layers(ex: &Extraction, opts: &ExtractOptions, what: &str) {
+    let got: Vec<Layer> = ex.layers.iter().map(|l| l.layer).collect();
+    assert_eq!(got, opts.layers, "{what}: the requested layers, in order");
 }
 
 #[test]
@@ -271,7 +287,7 @@ fn cpu_port_matches_gpu_on_golden_replay() {
         let field = golden_field(&g, 0.0);
         for c2f in [false, true] {
             let opts = options(golden_grid(), c2f);
-            let cpu = extract_cpu(&field, &opts).unwrap();
+            let cpu = run_cpu(&field, &opts);
             let gpu_ex = run_gpu(gpu, &field, &opts);
             let w = assert_same(&format!("golden c2f={c2f}"), &cpu, &gpu_ex, 0.0);
             println!("golden c2f={c2f}: worst {w:?}");
@@ -287,7 +303,7 @@ fn cpu_port_matches_gpu_on_golden_forced_empty_fix() {
             let field = golden_field(&g, shift);
             let mut opts = options(golden_grid(), false);
             opts.layers = vec![Layer::Whole];
-            let cpu = extract_cpu(&field, &opts).unwrap();
+            let cpu = run_cpu(&field, &opts);
             assert!(cpu.layers[0].empty, "shift {shift}: the fix must trigger");
             let gpu_ex = run_gpu(gpu, &field, &opts);
             assert_same(&format!("golden shift {shift}"), &cpu, &gpu_ex, 0.0);
@@ -303,7 +319,7 @@ fn cpu_port_matches_gpu_on_analytic_field_odd_grids() {
             let field = Blobs::new(grid);
             for c2f in [false, true] {
                 let opts = options(grid, c2f);
-                let cpu = extract_cpu(&field, &opts).unwrap();
+                let cpu = run_cpu(&field, &opts);
                 let gpu_ex = run_gpu(gpu, &field, &opts);
                 let name = format!("blobs {res:?} c2f={c2f}");
                 let w = assert_same(&name, &cpu, &gpu_ex, color_tol(&field.grid));
@@ -360,10 +376,10 @@ fn coarse_to_fine_equals_dense_for_lipschitz_field() {
     for res in [[31, 29, 45], [63, 61, 95]] {
         let grid = GridSpec::stdgen(res);
         let field = Blobs::new(grid);
-        let dense = extract_cpu(&field, &options(grid, false)).unwrap();
+        let dense = run_cpu(&field, &options(grid, false));
         let mut sparse_opts = options(grid, true);
         sparse_opts.reference_empty_fix = true;
-        let sparse = extract_cpu(&field, &sparse_opts).unwrap();
+        let sparse = run_cpu(&field, &sparse_opts);
         println!(
             "{res:?}: {} of {} bricks active",
             sparse.stats.active_bricks, sparse.stats.total_bricks
@@ -444,7 +460,7 @@ fn gpu_empty_fix_follows_the_reference_edge_cases() {
             let field = GridField::new(grid, samples, Vec::new()).unwrap();
             let mut opts = options(grid, false);
             opts.layers = vec![Layer::Whole];
-            let cpu = extract_cpu(&field, &opts).unwrap();
+            let cpu = run_cpu(&field, &opts);
             assert!(cpu.layers[0].empty);
             let gpu_ex = run_gpu(gpu, &field, &opts);
             // With a 4-cube axis the shell covers the centre: every vertex is inside, so no surface,

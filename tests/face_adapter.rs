@@ -24,8 +24,9 @@ use support::gpu::{with_gpu, Rng};
 use support::{golden_path, rel_err, tiny_config, tiny_weights, Golden};
 
 const CASE: &str = "slrm_tiny/case.safetensors";
-/// Relative L2 error allowed between GPU and CPU planes (as for the golden tests).
-const REL_TOL: f64 = 1e-4;
+/// Relative L2 error allowed between GPU and CPU (or golden) planes, as in the golden tests. Measured: 4.1e-7
+/// (GPU face branch vs CPU), 5.0e-7 (GPU body vs golden).
+const REL_TOL: f64 = 2e-6;
 /// The adapter branch must move the planes at least this much (relative L2) away from the main branch.
 const MIN_BRANCH_DIFF: f64 = 1e-3;
 /// Grid of the CLI traces: small, the planes do not depend on it.
@@ -255,6 +256,8 @@ fn adapter_factors_differ_clearly_from_the_main_lora() {
         let w = base.f32(&t.base).unwrap();
         let dm = delta(&f(&t.a), &f(&t.b), cfg.lora_scale);
         let da = delta(by_name[t.a.as_str()], by_name[t.b.as_str()], cfg.lora_scale);
+        assert_eq!(dm.len(), da.len(), "{}: update size", t.base);
+        assert_eq!(w.len(), dm.len(), "{}: weight size", t.base);
         let num: f64 = dm.iter().zip(&da).map(|(x, y)| (x - y).powi(2)).sum();
         let den: f64 = w
             .iter()

@@ -45,6 +45,7 @@ fn layer_sdf_equals_golden_bit_exactly() {
         let l = layer.level();
         let got = layer_sdf(&grid(), &sdf, &sem, layer).unwrap();
         let want = g.f32(&format!("flexi_level{l}_sdf"));
+        assert_eq!(got.sdf.len(), want.len(), "level {l}: sdf length");
         let n_diff = got
             .sdf
             .iter()

@@ -310,6 +310,8 @@ fn matmul_rejects_mismatched_shapes() {
         let y = Tensor::new(gpu, &budget, "y", &[4, 5]).unwrap();
         let mut rec = gpu.record("matmul bad");
         let e = record_matmul(&mut rec, &x, &w, None, None, Act::None, &y).unwrap_err();
+        // Operand shapes are the graph's to get right: a mismatch is a bug of stdgen (Internal).
+        assert!(matches!(e, stdgen::Error::Internal(_)), "{e:?}");
         assert!(e.message().contains("[5, 9]"), "{}", e.message());
         assert!(rec.is_empty());
     });

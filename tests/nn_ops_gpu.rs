@@ -175,7 +175,13 @@ fn layernorm_refuses_mismatched_shapes() {
         let mut rec = gpu.record("layernorm shapes");
         let err =
             kernels::layernorm::layernorm(&mut rec, &x, &g, &g, 1e-5, None, &out).unwrap_err();
-        assert!(err.message().contains("[2, 4]"), "{}", err.message());
+        // Operand shapes are the graph's to get right: a mismatch is a bug of stdgen (Internal).
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message().contains("x [2, 4], gamma [3]"),
+            "{}",
+            err.message()
+        );
         // A modulation tensor too short for the groups is refused too.
         let g4 = input(gpu, &b, "g4", &[4], &[0.0; 4]);
         let ada = input(gpu, &b, "ada", &[1, 16], &[0.0; 16]);
@@ -186,8 +192,14 @@ fn layernorm_refuses_mismatched_shapes() {
             rows_per_group: 1,
             stride: 16,
         };
+        let err =
+            kernels::layernorm::layernorm(&mut rec, &x, &g4, &g4, 1e-5, Some(m), &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
         assert!(
-            kernels::layernorm::layernorm(&mut rec, &x, &g4, &g4, 1e-5, Some(m), &out).is_err()
+            err.message()
+                .contains("needs 24 values, ada [1, 16] has 16"),
+            "{}",
+            err.message()
         );
     });
 }
@@ -210,6 +222,7 @@ fn add_matches_cpu_reference_exactly() {
             let want = cpu::add::add(&x, &y);
             let what = format!("add n {n}");
             let got = read(&out, &what);
+            assert_eq!(got.len(), want.len(), "{what}: length");
             assert!(
                 got.iter()
                     .zip(&want)

@@ -120,10 +120,16 @@ fn winding_number_is_one_inside_zero_outside() {
             )
         },
     ] {
-        for (q, w) in inside.iter().zip(winding_numbers(&p, &i, &inside)) {
+        let (w_in, w_out) = (
+            winding_numbers(&p, &i, &inside),
+            winding_numbers(&p, &i, &outside),
+        );
+        assert_eq!(w_in.len(), inside.len(), "one winding number per query");
+        assert_eq!(w_out.len(), outside.len(), "one winding number per query");
+        for (q, w) in inside.iter().zip(w_in) {
             assert!((w - 1.0).abs() < 1e-9, "inside {q:?}: {w}");
         }
-        for (q, w) in outside.iter().zip(winding_numbers(&p, &i, &outside)) {
+        for (q, w) in outside.iter().zip(w_out) {
             assert!(w.abs() < 1e-9, "outside {q:?}: {w}");
         }
     }

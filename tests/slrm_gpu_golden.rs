@@ -415,6 +415,7 @@ fn decoder_out_matches_cpu_reference_odd_sizes() {
             cpu::decoder_out::samples(&heads, base, 0.02, &mut want);
             let flat = |s: &[FieldSample]| -> Vec<f32> { bytemuck::cast_slice(s).to_vec() };
             let (g, w) = (flat(&got), flat(&want));
+            assert_eq!(g.len(), w.len(), "n {n}: length");
             let err = g
                 .iter()
                 .zip(&w)
