@@ -224,6 +224,22 @@ fn gpu_field_matches_golden_at_points_and_grid() {
     });
 }
 
+/// Bounds of the per-vertex values of an extracted mesh.
+#[derive(Clone, Copy)]
+struct VertexBounds {
+    colour: f32,
+    semantic: f64,
+}
+
+const GOLDEN_PLANES: VertexBounds = VertexBounds {
+    colour: COLOUR_TOL,
+    semantic: VERTEX_SEMANTIC_TOL,
+};
+const END_TO_END: VertexBounds = VertexBounds {
+    colour: E2E_COLOUR_TOL,
+    semantic: E2E_VERTEX_SEMANTIC_TOL,
+};
+
 /// Compares one extracted layer with the golden mesh `prefix` (counts, faces, vertices), its empty flag, and
 /// its colours and the GPU field's semantics at its vertices with the golden per-vertex values.
 fn check_layer(
@@ -233,9 +249,12 @@ fn check_layer(
     name: &str,
     prefix: &str,
     out: &stdgen::extract::LayerMesh,
-    colour_tol: f32,
-    semantic_tol: f64,
+    bounds: VertexBounds,
 ) -> Comparison {
+    let VertexBounds {
+        colour: colour_tol,
+        semantic: semantic_tol,
+    } = bounds;
     let (gv, gf) = golden_mesh(g, prefix);
     let c = compare_meshes(&out.mesh.positions, &triangles(&out.mesh.indices), &gv, &gf);
     assert_matches(&format!("{name} {prefix}"), &c);
@@ -302,8 +321,7 @@ fn gpu_meshes_from_images_match_golden_every_level() {
                 "gpu end to end",
                 &format!("flexi_level{l}"),
                 out,
-                E2E_COLOUR_TOL,
-                E2E_VERTEX_SEMANTIC_TOL,
+                END_TO_END,
             );
         }
     });
@@ -345,8 +363,7 @@ fn gpu_field_on_golden_planes_extracts_golden_meshes_and_colours() {
                 "gpu golden planes",
                 &prefix,
                 out,
-                COLOUR_TOL,
-                VERTEX_SEMANTIC_TOL,
+                GOLDEN_PLANES,
             );
         }
         for (prefix, shift) in FORCED_CASES {
@@ -368,8 +385,7 @@ fn gpu_field_on_golden_planes_extracts_golden_meshes_and_colours() {
                 "gpu golden planes",
                 &prefix,
                 &ex.layers[0],
-                COLOUR_TOL,
-                VERTEX_SEMANTIC_TOL,
+                GOLDEN_PLANES,
             );
         }
     });
