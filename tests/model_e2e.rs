@@ -82,6 +82,8 @@ fn converted_checkpoint_reproduces_the_golden_meshes() {
             grid: [8, 8, 12],
             layers: Layer::ALL.to_vec(),
             coarse_to_fine: false,
+            // The reference keeps every component and every dual vertex: no clean-up.
+            min_island_voxels: 0.0,
             ..Default::default()
         };
         let c = generate_from_views(gpu, &model, &images, &opts, &mut |_, _| true).unwrap();
