@@ -104,6 +104,19 @@ enum Command {
     },
     /// List the Vulkan devices and their limits.
     Devices,
+    /// Print a diffusers DDIM `scheduler_config.json` as stdgen reads it, the timesteps for --steps, and per
+    /// step the alpha products the sampler uses (check a checkpoint's scheduler with it).
+    Scheduler {
+        /// The checkpoint's `scheduler/scheduler_config.json`.
+        #[arg(long)]
+        config: PathBuf,
+        /// Number of inference steps.
+        #[arg(long)]
+        steps: usize,
+        /// DDIM eta, for the printed noise factor std_dev_t.
+        #[arg(long, default_value_t = 0.0)]
+        eta: f32,
+    },
 }
 
 fn init_log() {
@@ -372,6 +385,23 @@ fn devices() -> Result<()> {
     Ok(())
 }
 
+fn scheduler(config: PathBuf, steps: usize, eta: f32) -> Result<()> {
+    let mut s = stdgen::nn::diffusion::Ddim::from_file(&config)?;
+    println!("{}", s.config());
+    let ts = s.set_timesteps(steps)?.to_vec();
+    println!("final_alpha_cumprod: {}", s.final_alpha_cumprod());
+    println!("timesteps ({steps}): {ts:?}");
+    println!("step      t prev_t  alpha_prod_t  alpha_prod_t_prev  std_dev_t (eta {eta})");
+    for (i, &t) in ts.iter().enumerate() {
+        let n = s.step_numbers(t, eta)?;
+        println!(
+            "{i:4} {t:6} {:6}  {:.9}  {:.9}  {:.9}",
+            n.prev_t, n.alpha_prod_t, n.alpha_prod_t_prev, n.std_dev_t
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
@@ -422,6 +452,7 @@ fn main() -> ExitCode {
             device,
         } => trace(model, face_model, branch, input, out, grid, device),
         Command::Devices => devices(),
+        Command::Scheduler { config, steps, eta } => scheduler(config, steps, eta),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,6 +9,7 @@ pub mod attention;
 pub mod brick_samples;
 pub mod conv_transpose;
 pub mod cpu;
+pub mod ddim_step;
 pub mod decoder_out;
 pub mod field_points;
 pub mod flexicubes;

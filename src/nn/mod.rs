@@ -8,6 +8,7 @@ pub mod config;
 pub mod convert;
 pub mod decoder;
 mod device;
+pub mod diffusion;
 pub mod encoder;
 pub mod image;
 pub mod load;

@@ -9,6 +9,7 @@ pub mod attention;
 #[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
 pub mod conv_transpose;
+pub mod ddim_step;
 #[allow(clippy::needless_range_loop)]
 pub mod decoder_out;
 #[allow(clippy::needless_range_loop)]

@@ -1,0 +1,9 @@
+//! The diffusion sampler of the multi-view and canonicalisation stages: the DDIM scheduler configured from a
+//! checkpoint's `scheduler/scheduler_config.json` ([`ddim`]) and the seeded Gaussian noise source used where
+//! the caller supplies no noise ([`noise`]).
+
+pub mod ddim;
+pub mod noise;
+
+pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
+pub use noise::GaussianNoise;
