@@ -795,3 +795,55 @@ fn ddim_scheduler_command_prints_config_timesteps_and_alpha_products() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("num_inference_steps is 0"));
 }
+
+/// The step's scalars evaluated in f64 from the f32 alpha products and rounded once (the alternative to
+/// torch's f32 chain that the scheduler uses).
+fn coefficients_f64(s: &Ddim, t: i64, eta: f32) -> StepCoefficients {
+    let c = s.coefficients(t, eta).unwrap();
+    let n = s.step_numbers(t, eta).unwrap();
+    let (a, ap) = (n.alpha_prod_t as f64, n.alpha_prod_t_prev as f64);
+    let var = (1.0 - ap) / (1.0 - a) * (1.0 - a / ap);
+    let std = eta as f64 * var.sqrt();
+    StepCoefficients {
+        sqrt_alpha_prod_t: a.sqrt() as f32,
+        sqrt_beta_prod_t: (1.0 - a).sqrt() as f32,
+        sqrt_alpha_prod_t_prev: ap.sqrt() as f32,
+        direction: (1.0 - ap - std * std).sqrt() as f32,
+        std_dev_t: std as f32,
+        ..c
+    }
+}
+
+#[test]
+fn ddim_step_f32_coefficients_reproduce_diffusers_better_than_f64_ones() {
+    let (mut same_f32, mut same_f64, mut total) = (0usize, 0usize, 0usize);
+    for (s, steps) in golden_steps() {
+        for g in &steps {
+            let z = g.noise.clone().unwrap_or_default();
+            let n = g.latents_in.len();
+            for (f64_path, count) in [(false, &mut same_f32), (true, &mut same_f64)] {
+                let c = if f64_path {
+                    coefficients_f64(&s, g.t, g.eta)
+                } else {
+                    s.coefficients(g.t, g.eta).unwrap()
+                };
+                let got = cpu::ddim_step::ddim_step(
+                    &c.params(n as u32),
+                    &g.latents_in,
+                    &g.model_output,
+                    &z,
+                );
+                *count += got
+                    .iter()
+                    .zip(&g.latents_out)
+                    .filter(|(a, b)| a.to_bits() == b.to_bits())
+                    .count();
+            }
+            total += n;
+        }
+    }
+    println!(
+        "bitwise equal to diffusers over every golden step: f32 coefficients {same_f32} of {total}, f64-then-cast {same_f64} of {total}"
+    );
+    assert!(same_f32 > same_f64);
+}

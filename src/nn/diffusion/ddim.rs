@@ -8,6 +8,11 @@
 //! values diffusers produced. Every option is read from the file, none is assumed: the released checkpoints'
 //! scheduler files could not be checked when this was written. Options this scheduler does not implement
 //! (`thresholding`, another `_class_name`, an unknown key) are refused with the field and value named.
+//!
+//! Measured against the reference runs: `scaled_linear` alphas_cumprod bitwise equal; after the zero-SNR
+//! rescale within 3.6e-7 (a few ulps; the reference's rescaled values were not reproduced bitwise); the step
+//! scalars in f32 (torch's chain) reproduce 84% of the reference's step outputs bitwise, f64-then-rounded
+//! scalars 45%, so the f32 chain is what the kernel gets.
 
 use super::noise::GaussianNoise;
 use crate::gpu::{Budget, Gpu, Recorder, Tensor};
@@ -168,9 +173,11 @@ impl DdimConfig {
         };
         match m.get("_class_name") {
             Some(Value::String(s)) if s == "DDIMScheduler" => {}
-            Some(other) => return Err(Error::format(format!(
+            Some(other) => {
+                return Err(Error::format(format!(
                 "scheduler config: `_class_name` is {other}; only \"DDIMScheduler\" is implemented"
-            ))),
+            )))
+            }
             None => {
                 return Err(Error::format(
                     "scheduler config: no `_class_name` (expected \"DDIMScheduler\")",
