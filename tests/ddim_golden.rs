@@ -56,7 +56,8 @@ fn errors(what: &str, got: &[f32], want: &[f32]) -> (f64, f32) {
 
 // alphas_cumprod, f32 as torch computes it. mv_tiny (scaled_linear): bitwise equal (0 of 1000 differ).
 // canon_tiny (scaled_linear + zero-SNR rescale, followed op for op): measured max abs 3.58e-7, max relative
-// 3.8e-6 (709 of 1000 differ by a few ulps; the reference's rescaled values could not be reproduced bitwise).
+// 3.8e-6 (709 of 1000 differ by a few ulps). The reference's f32 sqrt is not always correctly rounded: one-ulp
+// changes to 162 of the 1000 square roots reproduce 993 of its values (see src/nn/diffusion/ddim.rs).
 const MV_ALPHAS_MAX_ABS: f32 = 0.0;
 const CANON_ALPHAS_MAX_ABS: f32 = 1e-6;
 const CANON_ALPHAS_MAX_REL: f32 = 1e-5;
@@ -566,6 +567,13 @@ fn ddim_beta_schedules_match_closed_forms() {
     let e = max_abs(s.alphas_cumprod(), &want);
     println!("squaredcos_cap_v2 vs the reference's noising alphas_cumprod: max abs {e:.2e}");
     assert!(e <= 1e-7, "squaredcos_cap_v2: {e:e}");
+    // clip_sample reaches the kernel's scalars.
+    let mut j = mv_json();
+    j["clip_sample"] = Value::from(true);
+    j["clip_sample_range"] = Value::from(2.5);
+    let mut s = Ddim::new(DdimConfig::from_json(&j.to_string()).unwrap()).unwrap();
+    s.set_timesteps(3).unwrap();
+    assert_eq!(s.coefficients(667, 0.0).unwrap().clip_range, Some(2.5));
     // set_alpha_to_one.
     let mut j = mv_json();
     j["set_alpha_to_one"] = Value::from(true);

@@ -10,9 +10,12 @@
 //! (`thresholding`, another `_class_name`, an unknown key) are refused with the field and value named.
 //!
 //! Measured against the reference runs: `scaled_linear` alphas_cumprod bitwise equal; after the zero-SNR
-//! rescale within 3.6e-7 (a few ulps; the reference's rescaled values were not reproduced bitwise); the step
-//! scalars in f32 (torch's chain) reproduce 84% of the reference's step outputs bitwise, f64-then-rounded
-//! scalars 45%, so the f32 chain is what the kernel gets.
+//! rescale within 3.6e-7 (a few ulps); the step scalars in f32 (torch's chain) reproduce 84% of the
+//! reference's step outputs bitwise, f64-then-rounded scalars 45%, so the f32 chain is what the kernel gets.
+//! The remaining differences all trace to square roots: the reference machine's torch f32 `sqrt` is not
+//! always correctly rounded (moving 162 of the 1000 square roots of the rescale by one ulp reproduces 993 of
+//! its 1000 values; at the mv_tiny step t = 667 exactly the two square-root scalars are one ulp above the
+//! IEEE value), which an IEEE `sqrt` here cannot follow.
 
 use super::noise::GaussianNoise;
 use crate::gpu::{Budget, Gpu, Recorder, Tensor};
