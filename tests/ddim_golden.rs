@@ -333,12 +333,14 @@ fn random_inputs(rng: &mut Rng, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     (x, m, g.draw(n))
 }
 
+const KERNEL_VS_CPU_MAX_ABS: f32 = 4e-6;
+
 #[test]
 fn ddim_step_kernel_matches_cpu_reference_on_odd_sizes() {
     with_gpu(|gpu| {
         let b = Budget::new(u64::MAX);
         let mut rng = Rng(77);
-        let mut cases = 0;
+        let (mut cases, mut worst) = (0, 0.0f32);
         for &n in &[1usize, 13, 255, 257, 100_003] {
             let (x, m, z) = random_inputs(&mut rng, n);
             let (xt, mt, zt) = (
@@ -375,25 +377,29 @@ fn ddim_step_kernel_matches_cpu_reference_on_odd_sizes() {
                     if let Some(i) = got.iter().position(|v| !v.is_finite()) {
                         panic!("{what}: value {i} is {}", got[i]);
                     }
-                    // Measured: bitwise equal (the same f32 operations; lavapipe contracts none of them).
+                    // Measured on lavapipe: bitwise equal (the same f32 operations, none contracted). SPIR-V
+                    // lets a driver fuse a multiply and an add, which moves a value by about an ulp of the
+                    // largest term (|terms| < 12 here): the bound allows that, not more.
                     let e = max_abs(&got, &want);
+                    worst = worst.max(e);
                     assert!(
-                        e == 0.0,
-                        "{what}: max abs {e:e} vs the CPU reference (bound 0)"
+                        e <= KERNEL_VS_CPU_MAX_ABS,
+                        "{what}: max abs {e:e} vs the CPU reference (bound {KERNEL_VS_CPU_MAX_ABS:e})"
                     );
-                    if let Some(r) = clip_range {
-                        // Clipping bounds x0, so prev is bounded by sqrt(a_prev) r + the other terms.
-                        assert!(
-                            got.iter()
-                                .all(|v| v.abs() <= 0.9f32.sqrt() * r + 2.0 * 3.0 + 6.0),
-                            "{what}"
-                        );
+                    if clip_range.is_some() && n >= 13 {
+                        // x0 reaches |x0| > 1 for these inputs, so clipping must change the result.
+                        let unclipped = StepCoefficients {
+                            clip_range: None,
+                            ..c
+                        };
+                        let u = cpu::ddim_step::ddim_step(&unclipped.params(n as u32), &x, &m, &z);
+                        assert!(u != want, "{what}: clipping changed nothing");
                     }
                     cases += 1;
                 }
             }
         }
-        println!("ddim_step: {cases} cases bitwise equal to the CPU reference");
+        println!("ddim_step: {cases} cases, worst max abs vs the CPU reference {worst:.3e} (bound {KERNEL_VS_CPU_MAX_ABS:.0e})");
     });
 }
 
