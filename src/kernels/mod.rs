@@ -14,6 +14,7 @@ pub mod decoder_out;
 pub mod field_points;
 pub mod flexicubes;
 pub mod grid_field;
+pub mod group_norm;
 pub mod lattice;
 pub mod layer_sdf;
 pub mod layernorm;

@@ -17,6 +17,7 @@ pub mod field_points;
 #[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
 pub mod grid_field;
+pub mod group_norm;
 pub mod lattice;
 #[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;

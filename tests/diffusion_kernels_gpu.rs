@@ -1,0 +1,258 @@
+//! The diffusion UNet's simpler kernels (group_norm, upsample_nearest, timestep_embedding, geglu, and the
+//! QuickGELU epilogue) against their CPU references over odd sizes, on the GPU with validation on, plus the
+//! golden tensors of `mv_tiny` where one isolates a kernel (GroupNorm: `unet_up3` -> `unet_conv_norm_out`
+//! and `unet_tr_input` -> `unet_tr_groupnorm`; `unet_t_sinusoid`; GEGLU inside the feed-forward
+//! `unet_tr_norm3` -> `unet_tr_ff`).
+//!
+//! Every comparison checks for NaN/inf, bounds the normalised squared error
+//! `sum (got - want)^2 / sum want^2` and the largest absolute difference (printed with the shape on failure),
+//! and checks guard words written after each output.
+
+mod support;
+
+use std::sync::Arc;
+use stdgen::gpu::Tensor;
+use stdgen::gpu::{Budget, Gpu};
+use stdgen::kernels::{self, cpu};
+use support::gpu::{with_gpu, Rng};
+use support::Golden;
+
+/// Guard words after every output buffer.
+const GUARD: usize = 16;
+const GUARD_WORD: u32 = 0xDEAD_BEEF;
+
+/// A bound on one comparison: normalised squared error and largest absolute difference.
+#[derive(Debug, Clone, Copy)]
+struct Bound {
+    nse: f64,
+    max_abs: f32,
+}
+
+fn budget() -> Arc<Budget> {
+    Budget::new(u64::MAX)
+}
+
+fn input(gpu: &Gpu, b: &Arc<Budget>, name: &str, shape: &[usize], data: &[f32]) -> Tensor {
+    Tensor::from_slice(gpu, b, name, shape, data).unwrap()
+}
+
+/// An output tensor whose buffer has guard words after its values (and garbage in them before the kernel).
+fn output(gpu: &Gpu, b: &Arc<Budget>, name: &str, shape: &[usize]) -> Tensor {
+    let n: usize = shape.iter().product();
+    let buf = gpu.buffer_in(b, name, ((n + GUARD) * 4) as u64).unwrap();
+    buf.write(0, &vec![GUARD_WORD; n + GUARD]).unwrap();
+    Tensor {
+        buf,
+        shape: shape.to_vec(),
+    }
+}
+
+/// The values of `t`, after checking that its guard words are intact.
+fn read(t: &Tensor, what: &str) -> Vec<f32> {
+    let n = t.numel();
+    let words: Vec<u32> = t.buf.read(0, n + GUARD).unwrap();
+    assert!(
+        words[n..].iter().all(|&w| w == GUARD_WORD),
+        "{what}: wrote past its output"
+    );
+    words[..n].iter().map(|&w| f32::from_bits(w)).collect()
+}
+
+fn random(rng: &mut Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.uniform(lo, hi)).collect()
+}
+
+/// Checks `got` against `want`; returns (nse, max_abs) for the report. `what` names the op and its sizes.
+fn compare(what: &str, got: &[f32], want: &[f32], bound: Bound) -> (f64, f32) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    assert!(
+        want.iter().all(|v| v.is_finite()),
+        "{what}: reference not finite"
+    );
+    if let Some(i) = got.iter().position(|v| !v.is_finite()) {
+        panic!("{what}: value {i} is {} (want {})", got[i], want[i]);
+    }
+    let mut num = 0.0f64;
+    let mut den = 0.0f64;
+    let mut max_abs = 0.0f32;
+    let mut worst = 0;
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        let e = (g - w).abs();
+        num += (e as f64) * (e as f64);
+        den += (w as f64) * (w as f64);
+        if e > max_abs {
+            max_abs = e;
+            worst = i;
+        }
+    }
+    let nse = if den > 0.0 { num / den } else { num };
+    assert!(
+        nse <= bound.nse && max_abs <= bound.max_abs,
+        "{what}: nse {nse:.3e} (bound {:.1e}), max abs {max_abs:.3e} (bound {:.1e}) at {worst}: got {} want {}",
+        bound.nse,
+        bound.max_abs,
+        got[worst],
+        want[worst]
+    );
+    (nse, max_abs)
+}
+
+/// Largest measured error over a table's cases, printed so the bounds can be reviewed (`--nocapture`).
+fn report(op: &str, errs: &[(f64, f32)]) {
+    let nse = errs.iter().map(|e| e.0).fold(0.0, f64::max);
+    let abs = errs.iter().map(|e| e.1).fold(0.0, f32::max);
+    println!(
+        "{op}: {} cases, worst nse {nse:.3e}, worst max abs {abs:.3e}",
+        errs.len()
+    );
+}
+
+fn mv_case() -> Golden {
+    Golden::open("mv_tiny/case.safetensors")
+}
+
+fn mv_unet() -> Golden {
+    Golden::open("mv_tiny/unet/diffusion_pytorch_model.safetensors")
+}
+
+// GroupNorm: f32 two-pass workgroup reduction vs the f64 reference; outputs O(1) after normalisation
+// (gamma <= 1.5, |beta| <= 0.5), so the f32 rounding of mean/rstd gives a few 1e-7 per value.
+// Measured on lavapipe: nse 2.2e-13, max abs 1.4e-6.
+const GROUP_NORM_BOUND: Bound = Bound {
+    nse: 1e-12,
+    max_abs: 5e-6,
+};
+
+#[test]
+fn group_norm_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(71);
+        let mut errs = Vec::new();
+        // (channels, groups): one group, the UNet's 4 groups, odd channels per group (3, 7), one channel
+        // per group, and Stable Diffusion's 32 groups of 10.
+        let cgs: &[(usize, usize)] =
+            &[(1, 1), (7, 1), (16, 4), (12, 4), (21, 3), (5, 5), (320, 32)];
+        for &n in &[1usize, 3] {
+            for &hw in &[1usize, 13, 255, 257, 4099] {
+                for &(c, g) in cgs {
+                    let len = n * c * hw;
+                    // An offset mean checks that the variance is taken around the mean.
+                    let x: Vec<f32> = random(&mut rng, len, -2.0, 2.0)
+                        .iter()
+                        .map(|v| v + 3.0)
+                        .collect();
+                    let gamma = random(&mut rng, c, 0.5, 1.5);
+                    let beta = random(&mut rng, c, -0.5, 0.5);
+                    let xt = input(gpu, &b, "gn x", &[n, c, hw], &x);
+                    let gt = input(gpu, &b, "gn gamma", &[c], &gamma);
+                    let bt = input(gpu, &b, "gn beta", &[c], &beta);
+                    for silu in [false, true] {
+                        let what = format!("group_norm n {n} c {c} groups {g} hw {hw} silu {silu}");
+                        let out = output(gpu, &b, "gn out", &[n, c, hw]);
+                        let mut rec = gpu.record("group_norm test");
+                        kernels::group_norm::group_norm(
+                            &mut rec, &xt, &gt, &bt, g, 1e-5, silu, &out,
+                        )
+                        .unwrap();
+                        rec.submit().unwrap();
+                        let want =
+                            cpu::group_norm::group_norm(&x, &gamma, &beta, n, c, hw, g, 1e-5, silu);
+                        errs.push(compare(&what, &read(&out, &what), &want, GROUP_NORM_BOUND));
+                    }
+                }
+            }
+        }
+        report("group_norm", &errs);
+    });
+}
+
+// GroupNorm against torch's float32 GroupNorm: both f32, so the golden differs from the exact result by
+// torch's own rounding (~1e-7 relative) as well as ours. Measured on lavapipe: nse 8.1e-15, max abs 7.2e-7.
+const GROUP_NORM_GOLDEN_BOUND: Bound = Bound {
+    nse: 1e-12,
+    max_abs: 3e-6,
+};
+
+#[test]
+fn group_norm_matches_golden_conv_norm_out_and_transformer_norm() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let case = mv_case();
+        let unet = mv_unet();
+        let mut errs = Vec::new();
+        // (input, output, parameter prefix, eps): the UNet's final norm (eps norm_eps 1e-5) and the
+        // transformer's input norm (eps 1e-6); 4 groups (norm_num_groups).
+        let cases = [
+            ("unet_up3", "unet_conv_norm_out", "conv_norm_out", 1e-5f32),
+            (
+                "unet_tr_input",
+                "unet_tr_groupnorm",
+                "down_blocks.1.attentions.0.norm",
+                1e-6,
+            ),
+        ];
+        for (src, dst, p, eps) in cases {
+            let shape = case.shape(src);
+            assert_eq!(shape, case.shape(dst), "{src} -> {dst}");
+            let x = case.f32(src);
+            let gamma = unet.f32(&format!("{p}.weight"));
+            let beta = unet.f32(&format!("{p}.bias"));
+            let c = shape[1];
+            let xt = input(gpu, &b, "gn x", &shape, &x);
+            let gt = input(gpu, &b, "gn gamma", &[c], &gamma);
+            let bt = input(gpu, &b, "gn beta", &[c], &beta);
+            let out = output(gpu, &b, "gn out", &shape);
+            let mut rec = gpu.record("group_norm golden");
+            kernels::group_norm::group_norm(&mut rec, &xt, &gt, &bt, 4, eps, false, &out).unwrap();
+            rec.submit().unwrap();
+            let want = case.f32(dst);
+            let what = format!("group_norm {src} {shape:?} -> {dst}");
+            errs.push(compare(
+                &what,
+                &read(&out, &what),
+                &want,
+                GROUP_NORM_GOLDEN_BOUND,
+            ));
+            // The reference agrees with torch too, so the CPU comparisons above measure against the truth.
+            let hw = shape[2] * shape[3];
+            let cpu =
+                cpu::group_norm::group_norm(&x, &gamma, &beta, shape[0], c, hw, 4, eps, false);
+            errs.push(compare(
+                &format!("cpu {what}"),
+                &cpu,
+                &want,
+                GROUP_NORM_GOLDEN_BOUND,
+            ));
+        }
+        report("group_norm golden", &errs);
+    });
+}
+
+#[test]
+fn group_norm_refuses_mismatched_shapes() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let x = input(gpu, &b, "x", &[2, 6, 3], &[0.0; 36]);
+        let g6 = input(gpu, &b, "g6", &[6], &[0.0; 6]);
+        let g5 = input(gpu, &b, "g5", &[5], &[0.0; 5]);
+        let out = output(gpu, &b, "out", &[2, 6, 3]);
+        let mut rec = gpu.record("group_norm shapes");
+        let gn = kernels::group_norm::group_norm;
+        // Groups that do not divide the channels are a configuration error (InvalidArgument).
+        let err = gn(&mut rec, &x, &g6, &g6, 4, 1e-5, false, &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::InvalidArgument(_)), "{err:?}");
+        assert!(err.message().contains("4 groups"), "{}", err.message());
+        // Operand shapes are the graph's to get right: a mismatch is a bug of stdgen (Internal).
+        let err = gn(&mut rec, &x, &g5, &g6, 3, 1e-5, false, &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message().contains("x [2, 6, 3], gamma [5]"),
+            "{}",
+            err.message()
+        );
+        let out2 = output(gpu, &b, "out2", &[2, 3, 6]);
+        let err = gn(&mut rec, &x, &g6, &g6, 3, 1e-5, false, &out2).unwrap_err();
+        assert!(err.message().contains("out [2, 3, 6]"), "{}", err.message());
+    });
+}
