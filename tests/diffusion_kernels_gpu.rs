@@ -256,3 +256,58 @@ fn group_norm_refuses_mismatched_shapes() {
         assert!(err.message().contains("out [2, 3, 6]"), "{}", err.message());
     });
 }
+
+#[test]
+fn upsample_nearest_matches_cpu_reference_exactly() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(72);
+        // (n, c, h, w): single value, odd sizes, the UNet's up-block sizes, rows of workgroup size +- 1,
+        // and one over 65535 * 256 outputs (a 2-D grid).
+        let cases: &[[usize; 4]] = &[
+            [1, 1, 1, 1],
+            [3, 5, 13, 7],
+            [24, 32, 4, 2],
+            [24, 16, 8, 4],
+            [1, 3, 255, 257],
+            [2, 1, 1, 4099],
+            [1, 4, 1024, 1100],
+        ];
+        for &[n, c, h, w] in cases {
+            let x = random(&mut rng, n * c * h * w, -10.0, 10.0);
+            let xt = input(gpu, &b, "up x", &[n, c, h, w], &x);
+            let out = output(gpu, &b, "up out", &[n, c, 2 * h, 2 * w]);
+            let mut rec = gpu.record("upsample_nearest test");
+            kernels::upsample_nearest::upsample_nearest(&mut rec, &xt, &out).unwrap();
+            rec.submit().unwrap();
+            let what = format!("upsample_nearest [{n}, {c}, {h}, {w}]");
+            let got = read(&out, &what);
+            let want = cpu::upsample_nearest::upsample_nearest(&x, n * c, h, w);
+            assert_eq!(got.len(), want.len(), "{what}: length");
+            if let Some(i) = (0..got.len()).find(|&i| got[i].to_bits() != want[i].to_bits()) {
+                panic!("{what}: value {i} is {} want {}", got[i], want[i]);
+            }
+            // The reference itself is torch's nearest rule: output (oy, ox) copies input (oy/2, ox/2).
+            let (h2, w2) = (2 * h, 2 * w);
+            for (i, &v) in want.iter().enumerate().step_by(97) {
+                let (p, oy, ox) = (i / (h2 * w2), i / w2 % h2, i % w2);
+                assert_eq!(
+                    v,
+                    x[(p * h + oy / 2) * w + ox / 2],
+                    "{what}: reference at {i}"
+                );
+            }
+        }
+        let xt = input(gpu, &b, "x", &[1, 2, 3, 4], &[0.0; 24]);
+        let out = output(gpu, &b, "out", &[1, 2, 6, 7]);
+        let mut rec = gpu.record("upsample_nearest shapes");
+        let err = kernels::upsample_nearest::upsample_nearest(&mut rec, &xt, &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message()
+                .contains("x [1, 2, 3, 4] and out [1, 2, 6, 7]"),
+            "{}",
+            err.message()
+        );
+    });
+}

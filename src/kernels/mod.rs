@@ -26,6 +26,7 @@ pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
+pub mod upsample_nearest;
 pub mod variants;
 
 /// Number of semantic classes.

@@ -31,3 +31,4 @@ pub mod reference_character;
 pub mod scan;
 pub mod triplane_sample;
 pub mod unary;
+pub mod upsample_nearest;
