@@ -13,6 +13,7 @@ mod support;
 use std::sync::Arc;
 use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
+use stdgen::kernels::timestep_embedding::TimestepEmbedding;
 use stdgen::kernels::{self, cpu};
 use support::gpu::{with_gpu, Rng};
 use support::Golden;
@@ -306,6 +307,130 @@ fn upsample_nearest_matches_cpu_reference_exactly() {
         assert!(
             err.message()
                 .contains("x [1, 2, 3, 4] and out [1, 2, 6, 7]"),
+            "{}",
+            err.message()
+        );
+    });
+}
+
+// timestep_embedding: the arguments a = scale * t * f reach ~1000 (2500 with scale 2.5), where one f32 ulp
+// of a is 6e-5 (2.4e-4) and sin/cos pass an argument error straight through. The kernel forms a in f32
+// exactly as the reference does except for exp (its own polynomial, ~1.5e-7 relative, vs the reference's
+// correctly rounded f64 exp; torch's own exp is within ~1 ulp), so the bound is a few ulps of the largest
+// argument; then the reduction to [-pi, pi] and the driver's sin/cos add ~1e-7. Measured on lavapipe:
+// max abs / largest argument 1.7e-7 (2.4e-4 at a ~ 2500); against the golden (t = 667) 6e-8.
+fn timestep_embedding_bound(max_arg: f32) -> Bound {
+    Bound {
+        nse: 1e-9,
+        max_abs: 2.5e-7 * max_arg + 2e-6,
+    }
+}
+
+#[test]
+fn timestep_embedding_matches_golden_unet_t_sinusoid() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let case = mv_case();
+        let want = case.f32("unet_t_sinusoid");
+        let shape = case.shape("unet_t_sinusoid");
+        let t = case.i64("unet_timestep");
+        assert_eq!(t.len(), 1);
+        // The first UNet call embeds one timestep for all 24 rows (`t.expand(batch)`).
+        let ts = vec![t[0] as f32; shape[0]];
+        // mv_tiny: time_proj = Timesteps(C0 = 16, flip_sin_to_cos True, freq_shift 0).
+        let e = TimestepEmbedding::unet(shape[1], true, 0.0);
+        let tt = input(gpu, &b, "timesteps", &[shape[0]], &ts);
+        let out = output(gpu, &b, "t_sinusoid", &shape);
+        let mut rec = gpu.record("timestep_embedding golden");
+        kernels::timestep_embedding::timestep_embedding(&mut rec, &tt, &e, &out).unwrap();
+        rec.submit().unwrap();
+        let what = format!("timestep_embedding t {} {shape:?} vs unet_t_sinusoid", t[0]);
+        let bound = timestep_embedding_bound(t[0] as f32);
+        let errs = [
+            compare(&what, &read(&out, &what), &want, bound),
+            compare(
+                &format!("cpu {what}"),
+                &cpu::timestep_embedding::timestep_embedding(&ts, &e),
+                &want,
+                bound,
+            ),
+        ];
+        report("timestep_embedding golden (gpu, cpu)", &errs);
+    });
+}
+
+#[test]
+fn timestep_embedding_matches_cpu_reference_on_odd_dims() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(73);
+        let mut errs = Vec::new();
+        // Largest error per unit of the largest argument, against the bound's 2.5e-7.
+        let mut per_arg = 0.0f32;
+        for &batch in &[1usize, 5, 300] {
+            for &dim in &[1usize, 2, 3, 13, 16, 255, 257, 320, 1280] {
+                // Integer timesteps as the schedulers give them, and fractional ones.
+                let ts: Vec<f32> = (0..batch)
+                    .map(|i| {
+                        let t = rng.uniform(0.0, 1000.0);
+                        if i % 2 == 0 {
+                            t.floor()
+                        } else {
+                            t
+                        }
+                    })
+                    .collect();
+                let tt = input(gpu, &b, "timesteps", &[batch], &ts);
+                for (flip, shift, scale) in
+                    [(true, 0.0f32, 1.0f32), (false, 1.0, 1.0), (true, 1.0, 2.5)]
+                {
+                    // dim 2 with shift 1 divides by zero: refused below.
+                    if dim / 2 == 1 && shift == 1.0 {
+                        continue;
+                    }
+                    let e = TimestepEmbedding {
+                        dim,
+                        flip_sin_to_cos: flip,
+                        downscale_freq_shift: shift,
+                        scale,
+                        max_period: 10000.0,
+                    };
+                    let out = output(gpu, &b, "temb out", &[batch, dim]);
+                    let mut rec = gpu.record("timestep_embedding test");
+                    kernels::timestep_embedding::timestep_embedding(&mut rec, &tt, &e, &out)
+                        .unwrap();
+                    rec.submit().unwrap();
+                    let what = format!("timestep_embedding batch {batch} {e:?}");
+                    let got = read(&out, &what);
+                    let want = cpu::timestep_embedding::timestep_embedding(&ts, &e);
+                    if dim % 2 == 1 {
+                        assert!(
+                            (0..batch).all(|r| got[r * dim + dim - 1].to_bits() == 0),
+                            "{what}: odd dim's last column is not +0"
+                        );
+                    }
+                    let max_arg = scale * ts.iter().fold(0.0f32, |m, t| m.max(t.abs()));
+                    let bound = timestep_embedding_bound(max_arg);
+                    let e = compare(&what, &got, &want, bound);
+                    per_arg = per_arg.max(e.1 / max_arg.max(1.0));
+                    errs.push(e);
+                }
+            }
+        }
+        report("timestep_embedding", &errs);
+        println!("timestep_embedding: worst max abs / largest argument {per_arg:.3e}");
+
+        let tt = input(gpu, &b, "t", &[3], &[1.0, 2.0, 3.0]);
+        let out = output(gpu, &b, "out", &[3, 2]);
+        let mut rec = gpu.record("timestep_embedding shapes");
+        let temb = kernels::timestep_embedding::timestep_embedding;
+        let err = temb(&mut rec, &tt, &TimestepEmbedding::unet(2, true, 1.0), &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::InvalidArgument(_)), "{err:?}");
+        let err = temb(&mut rec, &tt, &TimestepEmbedding::unet(4, true, 0.0), &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message()
+                .contains("timesteps [3] and out [3, 2] are not [B] and [B, 4]"),
             "{}",
             err.message()
         );

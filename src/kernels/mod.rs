@@ -24,6 +24,7 @@ pub mod pos_resize;
 pub mod proposal;
 pub mod reference_character;
 pub mod scan;
+pub mod timestep_embedding;
 pub mod triplane_sample;
 pub mod unary;
 pub mod upsample_nearest;
