@@ -13,8 +13,9 @@ mod support;
 use std::sync::Arc;
 use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
+use stdgen::kernels::matmul::record_matmul;
 use stdgen::kernels::timestep_embedding::TimestepEmbedding;
-use stdgen::kernels::{self, cpu};
+use stdgen::kernels::{self, cpu, Act};
 use support::gpu::{with_gpu, Rng};
 use support::Golden;
 
@@ -434,5 +435,104 @@ fn timestep_embedding_matches_cpu_reference_on_odd_dims() {
             "{}",
             err.message()
         );
+    });
+}
+
+// GEGLU: the shared erfc fit (fractional error < 1.2e-7) on gelu(gate) <= 8, times |a| <= 8, plus the f32
+// product's rounding. Measured on lavapipe: nse 8.2e-16, max abs 3.8e-6.
+const GEGLU_BOUND: Bound = Bound {
+    nse: 1e-12,
+    max_abs: 2e-5,
+};
+
+#[test]
+fn geglu_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(74);
+        let mut errs = Vec::new();
+        for &m in &[1usize, 13, 300] {
+            for &d in &[1usize, 13, 255, 256, 257, 1280] {
+                let mut x = random(&mut rng, m * 2 * d, -8.0, 8.0);
+                // Gates in GELU's tails (the last row's gate half).
+                let gate0 = (m - 1) * 2 * d + d;
+                for (i, v) in [0.0, -0.0, 30.0, -30.0, 100.0, -100.0, 1e-8]
+                    .iter()
+                    .enumerate()
+                {
+                    if i < d {
+                        x[gate0 + i] = *v;
+                    }
+                }
+                let xt = input(gpu, &b, "geglu x", &[m, 2 * d], &x);
+                let out = output(gpu, &b, "geglu out", &[m, d]);
+                let mut rec = gpu.record("geglu test");
+                kernels::geglu::geglu(&mut rec, &xt, &out).unwrap();
+                rec.submit().unwrap();
+                let what = format!("geglu m {m} d {d}");
+                let want = cpu::geglu::geglu(&x, m, d);
+                errs.push(compare(&what, &read(&out, &what), &want, GEGLU_BOUND));
+            }
+        }
+        report("geglu", &errs);
+
+        let xt = input(gpu, &b, "x", &[3, 8], &[0.0; 24]);
+        let out = output(gpu, &b, "out", &[3, 5]);
+        let mut rec = gpu.record("geglu shapes");
+        let err = kernels::geglu::geglu(&mut rec, &xt, &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message()
+                .contains("x [3, 8] is not [M, 2D] for out [3, 5]"),
+            "{}",
+            err.message()
+        );
+    });
+}
+
+// The feed-forward of down_blocks[1]'s transformer: Linear(16, 128) -> GEGLU -> Linear(64, 16), all f32 on
+// both sides (sums of 16 and 64 terms), outputs O(0.1). Measured on lavapipe: nse 2.8e-14, max abs 1.2e-6.
+const GEGLU_GOLDEN_BOUND: Bound = Bound {
+    nse: 1e-10,
+    max_abs: 1e-5,
+};
+
+#[test]
+fn geglu_feed_forward_matches_golden_unet_tr_ff() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let case = mv_case();
+        let unet = mv_unet();
+        let p = "down_blocks.1.attentions.0.transformer_blocks.0.ff.net";
+        let shape = case.shape("unet_tr_norm3");
+        let c = shape[2];
+        let w1 = unet.f32(&format!("{p}.0.proj.weight"));
+        let b1 = unet.f32(&format!("{p}.0.proj.bias"));
+        let w2 = unet.f32(&format!("{p}.2.weight"));
+        let b2 = unet.f32(&format!("{p}.2.bias"));
+        let inner = w1.len() / c / 2;
+        let xt = input(gpu, &b, "ff x", &shape, &case.f32("unet_tr_norm3"));
+        let w1t = input(gpu, &b, "ff w1", &[2 * inner, c], &w1);
+        let b1t = input(gpu, &b, "ff b1", &[2 * inner], &b1);
+        let w2t = input(gpu, &b, "ff w2", &[c, inner], &w2);
+        let b2t = input(gpu, &b, "ff b2", &[c], &b2);
+        let h = output(gpu, &b, "ff proj", &[shape[0], shape[1], 2 * inner]);
+        let g = output(gpu, &b, "ff gated", &[shape[0], shape[1], inner]);
+        let out = output(gpu, &b, "ff out", &shape);
+        let mut rec = gpu.record("geglu golden");
+        record_matmul(&mut rec, &xt, &w1t, Some(&b1t), None, Act::None, &h).unwrap();
+        kernels::geglu::geglu(&mut rec, &h, &g).unwrap();
+        record_matmul(&mut rec, &g, &w2t, Some(&b2t), None, Act::None, &out).unwrap();
+        rec.submit().unwrap();
+        read(&h, "ff proj");
+        read(&g, "ff gated");
+        let what = format!("geglu feed-forward {shape:?} (inner {inner}) vs unet_tr_ff");
+        let e = compare(
+            &what,
+            &read(&out, &what),
+            &case.f32("unet_tr_ff"),
+            GEGLU_GOLDEN_BOUND,
+        );
+        report("geglu golden", &[e]);
     });
 }

@@ -13,6 +13,7 @@ pub mod ddim_step;
 pub mod decoder_out;
 pub mod field_points;
 pub mod flexicubes;
+pub mod geglu;
 pub mod grid_field;
 pub mod group_norm;
 pub mod lattice;

@@ -16,6 +16,7 @@ pub mod decoder_out;
 pub mod field_points;
 #[allow(clippy::needless_range_loop)]
 pub mod flexicubes;
+pub mod geglu;
 pub mod grid_field;
 pub mod group_norm;
 pub mod lattice;
