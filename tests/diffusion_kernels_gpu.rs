@@ -13,9 +13,9 @@ mod support;
 use std::sync::Arc;
 use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
-use stdgen::kernels::matmul::record_matmul;
+use stdgen::kernels::matmul::{record_matmul, record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::timestep_embedding::TimestepEmbedding;
-use stdgen::kernels::{self, cpu, Act};
+use stdgen::kernels::{self, cpu, Act, KernelFamily};
 use support::gpu::{with_gpu, Rng};
 use support::Golden;
 
@@ -534,5 +534,99 @@ fn geglu_feed_forward_matches_golden_unet_tr_ff() {
             GEGLU_GOLDEN_BOUND,
         );
         report("geglu golden", &[e]);
+    });
+}
+
+// QuickGELU through unary: f32 exp rounding only (|x| <= 100 in the tails), as SiLU. Measured on lavapipe:
+// nse 2.2e-15, max abs 4.8e-7.
+const QUICK_GELU_UNARY_BOUND: Bound = Bound {
+    nse: 1e-12,
+    max_abs: 1e-5,
+};
+
+// QuickGELU in the matmul epilogue: the f32 sums dominate (as the matmul tests' own 1e-10 NMSE). Measured
+// on lavapipe (both kernel families): nse 3.8e-14, max abs 1.2e-6.
+const QUICK_GELU_MATMUL_BOUND: Bound = Bound {
+    nse: 1e-10,
+    max_abs: 1e-5,
+};
+
+#[test]
+fn quick_gelu_act_matches_cpu_reference_in_unary_and_matmul() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(75);
+        let mut errs = Vec::new();
+        for &n in &[1usize, 13, 255, 257, 100_003] {
+            let mut x = random(&mut rng, n, -8.0, 8.0);
+            for (i, v) in [0.0, -0.0, 30.0, -30.0, 60.0, -60.0, 100.0, -100.0, 1e-8]
+                .iter()
+                .enumerate()
+            {
+                if i < n {
+                    x[n - 1 - i] = *v;
+                }
+            }
+            let xt = input(gpu, &b, "qg x", &[n], &x);
+            let out = output(gpu, &b, "qg out", &[n]);
+            let mut rec = gpu.record("quick_gelu unary test");
+            kernels::unary::unary(&mut rec, &xt, Act::QuickGelu, &out).unwrap();
+            rec.submit().unwrap();
+            let what = format!("unary QuickGelu n {n}");
+            let want = cpu::unary::unary(&x, Act::QuickGelu);
+            errs.push(compare(
+                &what,
+                &read(&out, &what),
+                &want,
+                QUICK_GELU_UNARY_BOUND,
+            ));
+        }
+        report("quick_gelu unary", &errs);
+
+        let mut errs = Vec::new();
+        let families: Vec<KernelFamily> = [KernelFamily::Tiled, KernelFamily::Broadcast]
+            .into_iter()
+            .filter(|f| f.available(gpu))
+            .collect();
+        for &(m, k, n) in &[
+            (1usize, 1usize, 1usize),
+            (13, 37, 29),
+            (65, 64, 257),
+            (200, 96, 130),
+        ] {
+            let x = random(&mut rng, m * k, -1.0, 1.0);
+            let s = 2.0 / (k as f32).sqrt();
+            let w = random(&mut rng, n * k, -s, s);
+            let bias = random(&mut rng, n, -1.0, 1.0);
+            let xt = input(gpu, &b, "qg mm x", &[m, k], &x);
+            let wt = input(gpu, &b, "qg mm w", &[n, k], &w);
+            let bt = input(gpu, &b, "qg mm b", &[n], &bias);
+            let want = cpu::matmul::matmul(&x, &w, Some(&bias), m, k, n, Act::QuickGelu);
+            for &family in &families {
+                let out = output(gpu, &b, "qg mm out", &[m, n]);
+                let mut rec = gpu.record("quick_gelu matmul test");
+                record_matmul_kernel(
+                    &mut rec,
+                    family,
+                    &xt.buf,
+                    &wt.buf,
+                    Some(&bt.buf),
+                    Residual::None,
+                    Act::QuickGelu,
+                    &out.buf,
+                    &MatmulLayout::dense(m, k, n),
+                )
+                .unwrap();
+                rec.submit().unwrap();
+                let what = format!("matmul {family:?} m {m} k {k} n {n} act QuickGelu");
+                errs.push(compare(
+                    &what,
+                    &read(&out, &what),
+                    &want,
+                    QUICK_GELU_MATMUL_BOUND,
+                ));
+            }
+        }
+        report("quick_gelu matmul", &errs);
     });
 }

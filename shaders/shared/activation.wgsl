@@ -1,4 +1,5 @@
-// Activation epilogues (values of `kernels::Act`). CPU reference: src/kernels/cpu/activation.rs.
+// Activation epilogues (values of `kernels::Act`: 0 none, 1 exact GELU, 2 SiLU, 3 ReLU, 4 QuickGELU).
+// CPU reference: src/kernels/cpu/activation.rs.
 
 // erfc(z) for z >= 0 with fractional error < 1.2e-7 everywhere (Numerical Recipes `erfcc`, a Chebyshev fit):
 // relative accuracy matters for GELU's negative tail, where the result is a small multiple of erfc.
@@ -22,11 +23,17 @@ fn silu(x: f32) -> f32 {
     return x / (1.0 + exp(-x));
 }
 
+// QuickGELU x * sigmoid(1.702 x) (CLIP's `quick_gelu`); exp overflows to inf for x < -52, giving -0.
+fn quick_gelu(x: f32) -> f32 {
+    return x / (1.0 + exp(-1.702 * x));
+}
+
 fn apply_act(act: u32, x: f32) -> f32 {
     switch act {
         case 1u: { return gelu(x); }
         case 2u: { return silu(x); }
         case 3u: { return max(x, 0.0); }
+        case 4u: { return quick_gelu(x); }
         default: { return x; }
     }
 }

@@ -139,4 +139,6 @@ pub enum Act {
     Silu = 2,
     /// ReLU.
     Relu = 3,
+    /// QuickGELU (`x * sigmoid(1.702 x)`, CLIP's `quick_gelu`).
+    QuickGelu = 4,
 }

@@ -54,6 +54,12 @@ pub fn silu(x: f32) -> f32 {
     (x / (1.0 + (-x).exp())) as f32
 }
 
+/// QuickGELU, `x * sigmoid(1.702 x)` (the product `1.702 x` rounded to f32 first, as torch forms it).
+pub fn quick_gelu(x: f32) -> f32 {
+    let z = (1.702f32 * x) as f64;
+    (x as f64 / (1.0 + (-z).exp())) as f32
+}
+
 /// Applies `act` to `x` (the kernels' epilogue).
 pub fn apply(act: Act, x: f32) -> f32 {
     match act {
@@ -61,6 +67,7 @@ pub fn apply(act: Act, x: f32) -> f32 {
         Act::Gelu => gelu(x),
         Act::Silu => silu(x),
         Act::Relu => x.max(0.0),
+        Act::QuickGelu => quick_gelu(x),
     }
 }
 
@@ -98,6 +105,9 @@ mod tests {
         assert!((gelu(1.0) as f64 - 0.841_344_746_068_543).abs() < 1e-7);
         assert!((gelu(-1.0) as f64 + 0.158_655_253_931_457).abs() < 1e-7);
         assert!((silu(1.0) as f64 - 0.731_058_578_630_005).abs() < 1e-7);
+        // 1 / (1 + exp(-1.702)) = 0.845_795_77...
+        assert!((quick_gelu(1.0) as f64 - 0.845_795_8).abs() < 1e-6);
+        assert_eq!(quick_gelu(-100.0), -0.0);
         assert_eq!(apply(Act::Relu, -2.0), 0.0);
         assert_eq!(apply(Act::None, -2.0), -2.0);
     }
