@@ -118,12 +118,33 @@ fn mv_unet() -> Golden {
 }
 
 // GroupNorm: f32 two-pass workgroup reduction vs the f64 reference; outputs O(1) after normalisation
-// (gamma <= 1.5, |beta| <= 0.5), so the f32 rounding of mean/rstd gives a few 1e-7 per value.
-// Measured on lavapipe: nse 2.2e-13, max abs 1.4e-6.
-const GROUP_NORM_BOUND: Bound = Bound {
-    nse: 1e-12,
-    max_abs: 5e-6,
-};
+// (gamma <= 1.5, |beta| <= 0.5), so the f32 rounding of mean/rstd gives a few 1e-7 per value. A group of a
+// few nearly equal values is ill-conditioned in f32 (torch's too): rounding x and the mean (|x| * 2^-24 each)
+// is amplified by rstd, so the bound grows with max |x| * rstd * max gamma over the groups. Measured on
+// lavapipe: nse 2.2e-13, max abs 1.4e-6 on the table; 1.4e-5 where that amplification is ~200.
+fn group_norm_bound(
+    x: &[f32],
+    gamma: &[f32],
+    n: usize,
+    c: usize,
+    hw: usize,
+    g: usize,
+    eps: f32,
+) -> Bound {
+    let count = c / g * hw;
+    let gmax = gamma.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
+    let mut amp = 0.0f64;
+    for vals in x[..n * c * hw].chunks(count) {
+        let mean = vals.iter().map(|&v| v as f64).sum::<f64>() / count as f64;
+        let var = vals.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / count as f64;
+        let xmax = vals.iter().fold(0.0f64, |m, &v| m.max(v.abs() as f64));
+        amp = amp.max(xmax / (var + eps as f64).sqrt() * gmax);
+    }
+    Bound {
+        nse: 1e-12,
+        max_abs: (5e-6 + 4.0 * f32::EPSILON as f64 * amp) as f32,
+    }
+}
 
 #[test]
 fn group_norm_matches_cpu_reference_on_odd_shapes() {
@@ -131,6 +152,7 @@ fn group_norm_matches_cpu_reference_on_odd_shapes() {
         let b = budget();
         let mut rng = Rng(71);
         let mut errs = Vec::new();
+        let mut of_bound = 0.0f32;
         // (channels, groups): one group, the UNet's 4 groups, odd channels per group (3, 7), one channel
         // per group, and Stable Diffusion's 32 groups of 10.
         let cgs: &[(usize, usize)] =
@@ -160,12 +182,34 @@ fn group_norm_matches_cpu_reference_on_odd_shapes() {
                         rec.submit().unwrap();
                         let want =
                             cpu::group_norm::group_norm(&x, &gamma, &beta, n, c, hw, g, 1e-5, silu);
-                        errs.push(compare(&what, &read(&out, &what), &want, GROUP_NORM_BOUND));
+                        let bound = group_norm_bound(&x, &gamma, n, c, hw, g, 1e-5);
+                        let e = compare(&what, &read(&out, &what), &want, bound);
+                        of_bound = of_bound.max(e.1 / bound.max_abs);
+                        errs.push(e);
                     }
                 }
             }
         }
+        // More (n, group) pairs than one grid dimension holds (65535 on lavapipe): a 2-D grid of workgroups.
+        let (n, c, g, hw) = (2100usize, 32usize, 32usize, 3usize);
+        let x = random(&mut rng, n * c * hw, -2.0, 2.0);
+        let gamma = random(&mut rng, c, 0.5, 1.5);
+        let beta = random(&mut rng, c, -0.5, 0.5);
+        let xt = input(gpu, &b, "gn x", &[n, c, hw], &x);
+        let gt = input(gpu, &b, "gn gamma", &[c], &gamma);
+        let bt = input(gpu, &b, "gn beta", &[c], &beta);
+        let out = output(gpu, &b, "gn out", &[n, c, hw]);
+        let mut rec = gpu.record("group_norm test");
+        kernels::group_norm::group_norm(&mut rec, &xt, &gt, &bt, g, 1e-6, true, &out).unwrap();
+        rec.submit().unwrap();
+        let want = cpu::group_norm::group_norm(&x, &gamma, &beta, n, c, hw, g, 1e-6, true);
+        let what = format!("group_norm n {n} c {c} groups {g} hw {hw} silu true (2-D grid)");
+        let bound = group_norm_bound(&x, &gamma, n, c, hw, g, 1e-6);
+        let e = compare(&what, &read(&out, &what), &want, bound);
+        of_bound = of_bound.max(e.1 / bound.max_abs);
+        errs.push(e);
         report("group_norm", &errs);
+        println!("group_norm: worst max abs / its bound {of_bound:.3}");
     });
 }
 
