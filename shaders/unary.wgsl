@@ -1,4 +1,4 @@
-// Elementwise activation out = act(x), act as in `kernels::Act` (0 none, 1 exact GELU, 2 SiLU, 3 ReLU).
+// Elementwise activation out = act(x), act as in `kernels::Act` (0 none, 1 exact GELU, 2 SiLU, 3 ReLU, 4 QuickGELU).
 // The activations are the shared epilogue code of the matmul kernels, so both paths round alike.
 
 struct Params {
