@@ -4,7 +4,7 @@
 //! cargo run --release --example bench -- extract   # surface extraction of the reference character
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
-//! cargo run --release --example bench -- mesh      # clean-up and simplification of the reference character
+//! cargo run --release --example bench -- mesh      # clean-up, simplification and UV atlas of the reference character
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -534,6 +534,57 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
         );
     }
     println!("(chamfer: mean of both directions over 1e5 samples each; two samplings of one surface are ~0.0018 apart)");
+
+    // The UV atlas of each game-budget layer, at the texture sizes (STDGEN_BENCH_TEXTURE, default 1024 and
+    // 2048) and chart options (STDGEN_BENCH_CHART_ANGLE, STDGEN_BENCH_AREA_DISTORTION) asked for.
+    let sizes: Vec<u32> = std::env::var("STDGEN_BENCH_TEXTURE")
+        .unwrap_or_else(|_| "1024,2048".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let env_f32 = |k: &str, d: f32| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let defaults = stdgen::mesh::atlas::AtlasOptions::default();
+    println!(
+        "{:<6} {:>7} {:>8} {:>7} {:>8} {:>7} {:>18} {:>8}",
+        "layer", "texture", "tris", "charts", "util", "L2", "vertices", "time"
+    );
+    for &texture_size in &sizes {
+        let a = stdgen::mesh::atlas::AtlasOptions {
+            texture_size,
+            max_chart_angle: env_f32("STDGEN_BENCH_CHART_ANGLE", defaults.max_chart_angle),
+            max_area_distortion: env_f32(
+                "STDGEN_BENCH_AREA_DISTORTION",
+                defaults.max_area_distortion,
+            ),
+            ..defaults
+        };
+        for g in &game.layers {
+            let (_, st) = stdgen::mesh::atlas::unwrap(&g.mesh, &a)?;
+            println!(
+                "{:<6} {:>7} {:>8} {:>7} {:>8.3} {:>7.3} {:>8} -> {:<8} {:>7.2}s",
+                g.layer.name(),
+                texture_size,
+                g.mesh.n_triangles(),
+                st.charts,
+                st.utilisation,
+                st.stretch,
+                st.vertices_before,
+                st.vertices_after,
+                st.time_s
+            );
+        }
+    }
+    println!(
+        "(padding {} texels, chart angle {}, area distortion {}; utilisation over the square texture)",
+        defaults.padding_texels,
+        env_f32("STDGEN_BENCH_CHART_ANGLE", defaults.max_chart_angle),
+        env_f32("STDGEN_BENCH_AREA_DISTORTION", defaults.max_area_distortion)
+    );
     Ok(())
 }
 

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
+use stdgen::mesh::atlas::AtlasOptions;
 use stdgen::pipeline::{self, GenerateOptions};
 use stdgen::{Error, Result};
 
@@ -43,9 +44,14 @@ enum Command {
         #[arg(long, default_value_t = 4096)]
         budget_mib: u64,
         /// Triangles per layer after clean-up: `full`, `game` (body 40k, cloth 40k, hair 25k), one count for
-        /// every layer, or `body=N,cloth=N,hair=N` (meshoptimizer simplification).
-        #[arg(long, default_value = "full")]
-        triangles: String,
+        /// every layer, or `body=N,cloth=N,hair=N` (meshoptimizer simplification). Default `full`, or `game`
+        /// with --texture-size.
+        #[arg(long)]
+        triangles: Option<String>,
+        /// Make a UV atlas per layer for an N x N texture (64..=4096, a multiple of 4) and write TEXCOORD_0;
+        /// the textures themselves come with the bake.
+        #[arg(long, value_name = "N")]
+        texture_size: Option<u32>,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -172,8 +178,9 @@ fn print_stats(stats: &stdgen::extract::options::ExtractStats, wall: f64) {
 
 /// The mesh options of `generate`.
 struct MeshOptions {
-    triangles: String,
+    triangles: Option<String>,
     keep_islands: bool,
+    texture_size: Option<u32>,
 }
 
 /// The model inputs of `generate`.
@@ -194,8 +201,25 @@ fn generate(
     inputs: Inputs,
 ) -> Result<()> {
     let device = inputs.device.clone();
+    // An atlas needs a budget; without one given, the game budgets.
+    let triangles = mesh
+        .triangles
+        .as_deref()
+        .unwrap_or(match mesh.texture_size {
+            Some(_) => "game",
+            None => "full",
+        });
+    let atlas = mesh.texture_size.map(|texture_size| AtlasOptions {
+        texture_size,
+        ..Default::default()
+    });
+    if let Some(a) = &atlas {
+        a.validate()
+            .map_err(|e| Error::invalid(format!("--texture-size: {}", e.message())))?;
+    }
     let opts = GenerateOptions {
-        triangles: stdgen::pipeline::TriangleBudget::parse(&mesh.triangles)?,
+        triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
+        atlas,
         min_island_voxels: if mesh.keep_islands {
             0.0
         } else {
@@ -261,6 +285,12 @@ fn generate(
             l.mesh.n_triangles(),
             if l.empty { " (empty)" } else { "" }
         );
+        if let Some(a) = &l.atlas {
+            eprintln!(
+                "      atlas {} charts, utilisation {:.3}, L2 stretch {:.3}, {} -> {} vertices, {:.2} s",
+                a.charts, a.utilisation, a.stretch, a.vertices_before, a.vertices_after, a.time_s
+            );
+        }
     }
     print_stats(&c.stats, wall);
     eprintln!("wrote {}", out.display());
@@ -415,6 +445,7 @@ fn main() -> ExitCode {
             budget_mib,
             triangles,
             keep_islands,
+            texture_size,
             model,
             face_model,
             views,
@@ -427,6 +458,7 @@ fn main() -> ExitCode {
             MeshOptions {
                 triangles,
                 keep_islands,
+                texture_size,
             },
             Inputs {
                 device,

@@ -1,5 +1,6 @@
 //! GLB (binary glTF 2.0) writer: one node and one mesh per layer, named after the layer, with POSITION,
-//! NORMAL, COLOR_0 (unsigned-byte normalised RGBA) and u32 indices. Meshes are expected in the output frame
+//! NORMAL, COLOR_0 (unsigned-byte normalised RGBA), TEXCOORD_0 (f32, where the mesh has a UV atlas) and u32
+//! indices. Meshes are expected in the output frame
 //! (+Y up, facing +Z, counter-clockwise front faces), which is glTF's own.
 
 use crate::io::write_atomic;
@@ -23,6 +24,8 @@ pub struct GlbMesh<'a> {
     pub normals: &'a [[f32; 3]],
     /// RGBA colours in [0, 1].
     pub colors: &'a [[f32; 4]],
+    /// Texture coordinates in [0, 1], glTF's convention (origin at the image's top-left); empty for none.
+    pub uvs: &'a [[f32; 2]],
     /// Triangle indices.
     pub indices: &'a [u32],
 }
@@ -117,6 +120,19 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 m.colors.len()
             )));
         }
+        if !m.uvs.is_empty() && m.uvs.len() != n {
+            return Err(Error::internal(format!(
+                "mesh '{}': {n} positions, {} texture coordinates",
+                m.name,
+                m.uvs.len()
+            )));
+        }
+        if let Some(uv) = m.uvs.iter().find(|uv| !uv.iter().all(|x| x.is_finite())) {
+            return Err(Error::internal(format!(
+                "mesh '{}': non-finite texture coordinate {uv:?}",
+                m.name
+            )));
+        }
         if m.indices.is_empty() || n == 0 {
             continue;
         }
@@ -201,14 +217,28 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             None,
             None,
         );
-        let attributes = [
+        let mut attributes = vec![
             (Semantic::Positions, pos),
             (Semantic::Normals, nrm),
             (Semantic::Colors(0), col),
-        ]
-        .into_iter()
-        .map(|(s, a)| (Checked::Valid(s), a))
-        .collect();
+        ];
+        if !m.uvs.is_empty() {
+            let uv_view = b.view(bytemuck::cast_slice(m.uvs), Target::ArrayBuffer, Some(8));
+            let uv = b.accessor(
+                uv_view,
+                n,
+                ComponentType::F32,
+                Type::Vec2,
+                false,
+                None,
+                None,
+            );
+            attributes.push((Semantic::TexCoords(0), uv));
+        }
+        let attributes = attributes
+            .into_iter()
+            .map(|(s, a)| (Checked::Valid(s), a))
+            .collect();
         let mesh = b.root.push(json::Mesh {
             extensions: None,
             extras: Default::default(),
@@ -287,6 +317,7 @@ mod tests {
             positions: &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             normals: &[[0.0, 0.0, 2.0]; 3],
             colors: &[[1.0, 0.5, 0.0, 1.0]; 3],
+            uvs: &[[0.0, 0.0], [1.0, 0.0], [0.25, 1.0]],
             indices: &[0, 1, 2],
         };
         let b = encode(&[m]).unwrap();
@@ -310,6 +341,8 @@ mod tests {
         assert_eq!(col, vec![[255, 128, 0, 255]; 3]);
         let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
         assert_eq!(idx, m.indices);
+        let uv: Vec<[f32; 2]> = reader.read_tex_coords(0).unwrap().into_f32().collect();
+        assert_eq!(uv, m.uvs);
         assert_eq!(prim.bounding_box().max, [1.0, 1.0, 0.0]);
     }
 
@@ -320,6 +353,7 @@ mod tests {
             positions: &[[0.0; 3]],
             normals: &[[0.0; 3]],
             colors: &[[0.0; 4]],
+            uvs: &[],
             indices: &[0, 0, 5],
         };
         assert!(encode(&[m]).is_err());

@@ -15,6 +15,7 @@ fn meshes(c: &Character) -> Vec<GlbMesh<'_>> {
             positions: &l.mesh.positions,
             normals: &l.mesh.normals,
             colors: &l.mesh.colors,
+            uvs: &l.mesh.uvs,
             indices: &l.mesh.indices,
         })
         .collect()

@@ -473,6 +473,8 @@ impl Resident<'_> {
             normals: nrm.iter().map(|n| [n[0], n[1], n[2]]).collect(),
             colors,
             indices,
+            uvs: Vec::new(),
+            weld: Vec::new(),
         };
         Ok(LayerMesh { layer, mesh, empty })
     }

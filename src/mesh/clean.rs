@@ -142,6 +142,13 @@ pub fn remove_islands(mesh: &Mesh, min_extent: f32) -> (Mesh, CleanStats) {
         out.positions.push(mesh.positions[v]);
         out.normals.push(mesh.normals[v]);
         out.colors.push(mesh.colors[v]);
+        // Whole components go, and charts never span components, so an atlas stays valid.
+        if !mesh.uvs.is_empty() {
+            out.uvs.push(mesh.uvs[v]);
+        }
+        if !mesh.weld.is_empty() {
+            out.weld.push(mesh.weld[v]);
+        }
     }
     for t in mesh.indices.chunks_exact(3) {
         if keep_component(label[t[0] as usize] as usize) {

@@ -1,6 +1,7 @@
 //! Triangle meshes as the extraction hands them out, the frame they are handed out in, and what makes them
-//! game assets: clean-up ([`clean`]) and simplification ([`simplify`]).
+//! game assets: clean-up ([`clean`]), simplification ([`simplify`]) and a UV atlas ([`atlas`]).
 
+pub mod atlas;
 pub mod clean;
 pub mod simplify;
 
@@ -15,6 +16,13 @@ pub struct Mesh {
     pub colors: Vec<[f32; 4]>,
     /// Triangle vertex indices, three per triangle.
     pub indices: Vec<u32>,
+    /// Texture coordinates from the UV atlas ([`atlas::unwrap`]), glTF's convention (`(0, 0)` is the
+    /// image's top-left corner, v grows downwards); empty when the mesh has no atlas.
+    pub uvs: Vec<[f32; 2]>,
+    /// With an atlas, for every render vertex the index of the vertex it was split from in the mesh that
+    /// was unwrapped (render vertices with one value are one welded vertex, duplicated at a UV seam); empty
+    /// when the mesh has no atlas.
+    pub weld: Vec<u32>,
 }
 
 impl Mesh {

@@ -18,7 +18,8 @@ pub struct SimplifyStats {
 
 /// Simplifies `mesh` to at most `target_triangles` (0, or a target above the mesh's count, keeps every
 /// triangle), then orders triangles for the post-transform vertex cache and vertices for fetch locality.
-/// Vertices no triangle uses are dropped.
+/// Vertices no triangle uses are dropped, and so is an atlas (`uvs`, `weld`): edge collapses across seams
+/// would fold charts over each other, so the atlas is made after simplifying.
 pub fn simplify(mesh: &Mesh, target_triangles: usize) -> (Mesh, SimplifyStats) {
     let before = mesh.n_triangles();
     let mut indices = mesh.indices.clone();

@@ -8,6 +8,7 @@ use crate::field::grid::{GridSpec, MAX_RES};
 use crate::field::Field;
 use crate::field::Layer;
 use crate::gpu::Gpu;
+use crate::mesh::atlas::{self, AtlasOptions, AtlasStats};
 use crate::mesh::clean::{remove_islands, CleanStats};
 use crate::mesh::simplify::{simplify, SimplifyStats};
 use crate::mesh::{model_to_output, Mesh};
@@ -35,6 +36,9 @@ pub struct GenerateOptions {
     pub min_island_voxels: f32,
     /// Triangles per layer after the clean-up ([`TriangleBudget::full`] keeps every triangle).
     pub triangles: TriangleBudget,
+    /// A UV atlas per layer, made after the simplification (`None`, the default: no UVs). Needs a triangle
+    /// budget for every layer: unwrapping a full-resolution layer takes minutes.
+    pub atlas: Option<AtlasOptions>,
 }
 
 /// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
@@ -49,6 +53,7 @@ impl Default for GenerateOptions {
             memory_budget: DEFAULT_MEMORY_BUDGET,
             min_island_voxels: DEFAULT_MIN_ISLAND_VOXELS,
             triangles: TriangleBudget::full(),
+            atlas: None,
         }
     }
 }
@@ -150,6 +155,17 @@ impl GenerateOptions {
                 )));
             }
         }
+        if let Some(a) = &self.atlas {
+            a.validate()?;
+            for l in &self.layers {
+                if self.triangles.of(*l) == 0 {
+                    return Err(Error::invalid(format!(
+                        "a UV atlas needs a triangle budget: layer '{}' has the full mesh (give --triangles game or N)",
+                        l.name()
+                    )));
+                }
+            }
+        }
         Ok(())
     }
 
@@ -213,6 +229,8 @@ pub struct CharacterLayer {
     pub clean: CleanStats,
     /// What the simplification did (triangles before and after, error).
     pub simplified: SimplifyStats,
+    /// What the UV atlas did (`None` without one).
+    pub atlas: Option<AtlasStats>,
 }
 
 /// A generated layered character.
@@ -257,7 +275,7 @@ pub fn generate(
     let voxel = (0..3)
         .map(|a| eo.grid.scale[a] / eo.grid.res[a] as f32)
         .fold(0.0f32, f32::max);
-    let (mut clean_s, mut simplify_s) = (0.0, 0.0);
+    let (mut clean_s, mut simplify_s, mut atlas_s) = (0.0, 0.0, 0.0);
     let mut layers = Vec::with_capacity(ex.layers.len());
     for l in ex.layers {
         let t0 = std::time::Instant::now();
@@ -282,6 +300,19 @@ pub fn generate(
         };
         simplify_s += t0.elapsed().as_secs_f64();
         let mesh = to_output_frame(mesh);
+        let (mesh, atlas) = match &opts.atlas {
+            Some(a) => {
+                let (m, st) = atlas::unwrap(&mesh, a).map_err(|e| match e {
+                    Error::InvalidArgument(m) => {
+                        Error::InvalidArgument(format!("layer '{}': {m}", l.layer.name()))
+                    }
+                    e => e,
+                })?;
+                atlas_s += st.time_s;
+                (m, Some(st))
+            }
+            None => (mesh, None),
+        };
         let bounds = mesh.bounds();
         layers.push(CharacterLayer {
             layer: l.layer,
@@ -290,9 +321,14 @@ pub fn generate(
             empty: l.empty,
             clean,
             simplified,
+            atlas,
         });
     }
-    for (name, wall_s) in [("clean-up", clean_s), ("simplify", simplify_s)] {
+    let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
+    if opts.atlas.is_some() {
+        mesh_stages.push(("atlas", atlas_s));
+    }
+    for (name, wall_s) in mesh_stages {
         stats.stages.push(extract::StageTime {
             name,
             wall_s,

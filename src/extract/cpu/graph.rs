@@ -263,6 +263,8 @@ impl Store<'_> {
             normals: normals[..nv].iter().map(|&n| xyz(n).to_array()).collect(),
             colors: samples.iter().map(|s| rules::vertex_color(s.rgb)).collect(),
             indices,
+            uvs: Vec::new(),
+            weld: Vec::new(),
         };
         Ok(LayerMesh { layer, mesh, empty })
     }
