@@ -190,7 +190,7 @@ fn atlas_of_the_reference_character() {
 
             // Gutter: texels of different charts are at least 2 x padding apart (Chebyshev), i.e. at least
             // 2 x padding - 1 empty texels between any two charts (7 for the default 4).
-            let d = min_chart_distance(&owner, SIZE, 2 * pad);
+            let d = min_chart_distance(&owner, SIZE, 4 * pad);
             println!(
                 "{name}: nearest texels of two charts {d} texels apart (searched up to {})",
                 2 * pad

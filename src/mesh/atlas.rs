@@ -34,8 +34,10 @@ impl Default for AtlasOptions {
         AtlasOptions {
             texture_size: DEFAULT_TEXTURE_SIZE,
             padding_texels: 4,
-            // uvunwrap's defaults (measured in BENCHMARKS.md against the alternatives).
-            max_chart_angle: 70.0,
+            // 85 instead of uvunwrap's 70: fewer charts and seam vertices and more utilisation on all three
+            // layers at the same stretch (BENCHMARKS.md "UV atlas"). The distortion bound is uvunwrap's
+            // (16 changed nothing measurable).
+            max_chart_angle: 85.0,
             max_area_distortion: 4.0,
         }
     }
