@@ -338,6 +338,35 @@ mod tests {
     }
 
     #[test]
+    fn charts_that_need_a_second_page_are_refused_by_name() {
+        // 40 separate spheres: at least 80 charts, each with an 8-texel gutter, cannot share 64 x 64 texels.
+        let mut m = Mesh::default();
+        let s = sphere(4, 6);
+        for k in 0..40 {
+            let base = m.positions.len() as u32;
+            let off = [3.0 * k as f32, 0.0, 0.0];
+            m.positions
+                .extend(s.positions.iter().map(|p| [p[0] + off[0], p[1], p[2]]));
+            m.normals.extend(&s.normals);
+            m.colors.extend(&s.colors);
+            m.indices.extend(s.indices.iter().map(|&i| base + i));
+        }
+        let o = AtlasOptions {
+            texture_size: 64,
+            ..Default::default()
+        };
+        let e = unwrap(&m, &o).unwrap_err();
+        assert!(matches!(e, Error::InvalidArgument(_)), "{e:?}");
+        assert!(e.to_string().contains("texture size 64"), "{e}");
+        let o = AtlasOptions {
+            texture_size: 1024,
+            ..Default::default()
+        };
+        let (_, st) = unwrap(&m, &o).unwrap();
+        assert!(st.charts >= 80 && st.pages == 1, "{st:?}");
+    }
+
+    #[test]
     fn an_empty_mesh_unwraps_to_itself() {
         let (a, st) = unwrap(&Mesh::default(), &AtlasOptions::default()).unwrap();
         assert_eq!(a, Mesh::default());
