@@ -57,7 +57,7 @@ impl AtlasOptions {
                 "texture size {s} is not a multiple of 4 (compressed textures use 4x4 blocks)"
             )));
         }
-        if self.padding_texels == 0 || self.padding_texels * 4 >= s {
+        if self.padding_texels == 0 || u64::from(self.padding_texels) * 4 >= u64::from(s) {
             return Err(Error::invalid(format!(
                 "atlas padding of {} texels must be at least 1 and under a quarter of the texture size {s}",
                 self.padding_texels

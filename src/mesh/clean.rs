@@ -214,6 +214,24 @@ mod tests {
     }
 
     #[test]
+    fn uvs_and_weld_follow_their_vertices() {
+        let mut m = Mesh::default();
+        tetra(&mut m, [0.0; 3], 1.0);
+        tetra(&mut m, [5.0, 0.0, 0.0], 0.01);
+        tetra(&mut m, [-5.0, 0.0, 0.0], 0.5);
+        m.uvs = (0..12).map(|i| [i as f32 / 12.0, 0.5]).collect();
+        m.weld = (0..12).map(|i| 100 + i).collect();
+        let (out, _) = remove_islands(&m, 0.1);
+        assert_eq!(out.uvs, [&m.uvs[..4], &m.uvs[8..]].concat());
+        assert_eq!(out.weld, [&m.weld[..4], &m.weld[8..]].concat());
+        // Without an atlas, none is made up.
+        m.uvs.clear();
+        m.weld.clear();
+        let (out, _) = remove_islands(&m, 0.1);
+        assert!(out.uvs.is_empty() && out.weld.is_empty());
+    }
+
+    #[test]
     fn a_cavity_inside_another_component_goes() {
         let mut m = Mesh::default();
         tetra(&mut m, [0.0; 3], 3.0);

@@ -111,6 +111,17 @@ mod tests {
     }
 
     #[test]
+    fn simplifying_drops_an_atlas() {
+        let mut m = sphere(10, 12);
+        m.uvs = vec![[0.5; 2]; m.positions.len()];
+        m.weld = (0..m.positions.len() as u32).collect();
+        for target in [0, 100] {
+            let (s, _) = simplify(&m, target);
+            assert!(s.uvs.is_empty() && s.weld.is_empty(), "budget {target}");
+        }
+    }
+
+    #[test]
     fn zero_budget_keeps_every_triangle() {
         let m = sphere(10, 12);
         let (s, st) = simplify(&m, 0);
