@@ -189,11 +189,12 @@ fn atlas_of_the_reference_character() {
             );
 
             // Gutter: texels of different charts are at least 2 x padding apart (Chebyshev), i.e. at least
-            // 2 x padding - 1 empty texels between any two charts (7 for the default 4).
+            // 2 x padding - 1 empty texels between any two charts (7 for the default 4), uvunwrap's promise
+            // for padding. Measured: 9 on all three layers (8 empty texels).
             let d = min_chart_distance(&owner, SIZE, 4 * pad);
             println!(
                 "{name}: nearest texels of two charts {d} texels apart (searched up to {})",
-                2 * pad
+                4 * pad
             );
             assert!(
                 d >= 2 * pad,
