@@ -142,6 +142,13 @@ pub fn remove_islands(mesh: &Mesh, min_extent: f32) -> (Mesh, CleanStats) {
         out.positions.push(mesh.positions[v]);
         out.normals.push(mesh.normals[v]);
         out.colors.push(mesh.colors[v]);
+        // Whole components go, and charts never span components, so an atlas stays valid.
+        if !mesh.uvs.is_empty() {
+            out.uvs.push(mesh.uvs[v]);
+        }
+        if !mesh.weld.is_empty() {
+            out.weld.push(mesh.weld[v]);
+        }
     }
     for t in mesh.indices.chunks_exact(3) {
         if keep_component(label[t[0] as usize] as usize) {
@@ -204,6 +211,24 @@ mod tests {
             (3, 0, 1)
         );
         assert_eq!(out.indices.len(), m.indices.len());
+    }
+
+    #[test]
+    fn uvs_and_weld_follow_their_vertices() {
+        let mut m = Mesh::default();
+        tetra(&mut m, [0.0; 3], 1.0);
+        tetra(&mut m, [5.0, 0.0, 0.0], 0.01);
+        tetra(&mut m, [-5.0, 0.0, 0.0], 0.5);
+        m.uvs = (0..12).map(|i| [i as f32 / 12.0, 0.5]).collect();
+        m.weld = (0..12).map(|i| 100 + i).collect();
+        let (out, _) = remove_islands(&m, 0.1);
+        assert_eq!(out.uvs, [&m.uvs[..4], &m.uvs[8..]].concat());
+        assert_eq!(out.weld, [&m.weld[..4], &m.weld[8..]].concat());
+        // Without an atlas, none is made up.
+        m.uvs.clear();
+        m.weld.clear();
+        let (out, _) = remove_islands(&m, 0.1);
+        assert!(out.uvs.is_empty() && out.weld.is_empty());
     }
 
     #[test]

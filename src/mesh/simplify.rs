@@ -18,7 +18,8 @@ pub struct SimplifyStats {
 
 /// Simplifies `mesh` to at most `target_triangles` (0, or a target above the mesh's count, keeps every
 /// triangle), then orders triangles for the post-transform vertex cache and vertices for fetch locality.
-/// Vertices no triangle uses are dropped.
+/// Vertices no triangle uses are dropped, and so is an atlas (`uvs`, `weld`): edge collapses across seams
+/// would fold charts over each other, so the atlas is made after simplifying.
 pub fn simplify(mesh: &Mesh, target_triangles: usize) -> (Mesh, SimplifyStats) {
     let before = mesh.n_triangles();
     let mut indices = mesh.indices.clone();
@@ -107,6 +108,17 @@ mod tests {
             assert_eq!(s.normals[i], *p);
         }
         assert!(s.indices.iter().all(|&i| (i as usize) < s.positions.len()));
+    }
+
+    #[test]
+    fn simplifying_drops_an_atlas() {
+        let mut m = sphere(10, 12);
+        m.uvs = vec![[0.5; 2]; m.positions.len()];
+        m.weld = (0..m.positions.len() as u32).collect();
+        for target in [0, 100] {
+            let (s, _) = simplify(&m, target);
+            assert!(s.uvs.is_empty() && s.weld.is_empty(), "budget {target}");
+        }
     }
 
     #[test]
