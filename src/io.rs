@@ -64,10 +64,37 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     ));
     std::fs::write(&tmp, bytes).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        Error::io(tmp.display(), e)
+        // Name the path the caller gave: the temporary file is ours.
+        Error::io(path.display(), e)
     })?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         Error::io(path.display(), e)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_names_the_callers_path_and_leaves_nothing() {
+        let dir = std::env::temp_dir().join(format!("stdgen-io-{}", std::process::id()));
+        let path = dir.join("missing-folder").join("out.glb");
+        let e = write_atomic(&path, b"x").unwrap_err();
+        assert!(matches!(e, Error::Io(_)), "{e}");
+        assert!(e.message().starts_with(&path.display().to_string()), "{e}");
+        assert!(!path.exists());
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = dir.join("ok.bin");
+        write_atomic(&ok, b"abc").unwrap();
+        assert_eq!(std::fs::read(&ok).unwrap(), b"abc");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
