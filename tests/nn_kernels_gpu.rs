@@ -154,7 +154,7 @@ fn matmul_matches_cpu_reference_on_odd_shapes() {
                 vec![(true, true, Act::Gelu)]
             } else {
                 let mut v = Vec::new();
-                for act in [Act::None, Act::Gelu, Act::Silu, Act::Relu] {
+                for act in [Act::None, Act::Gelu, Act::Silu, Act::Relu, Act::QuickGelu] {
                     for (bias, res) in [(false, false), (true, false), (false, true), (true, true)]
                     {
                         v.push((bias, res, act));

@@ -247,7 +247,7 @@ fn unary_matches_cpu_reference() {
         let b = budget();
         let mut rng = Rng(13);
         let mut errs = Vec::new();
-        for act in [Act::None, Act::Gelu, Act::Silu, Act::Relu] {
+        for act in [Act::None, Act::Gelu, Act::Silu, Act::Relu, Act::QuickGelu] {
             for &n in &[1usize, 13, 255, 257, 100_003] {
                 let mut x = random(&mut rng, n, -8.0, 8.0);
                 // Tails where erf and exp saturate.
