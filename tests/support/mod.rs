@@ -3,6 +3,7 @@
 
 pub mod gpu;
 pub mod meshcmp;
+pub mod ops;
 pub mod quality;
 
 use safetensors::{Dtype, SafeTensors};
