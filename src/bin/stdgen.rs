@@ -259,10 +259,6 @@ fn generate(
     let c = match &inputs.model {
         None => pipeline::generate_reference(&gpu, &opts, &mut progress)?,
         Some(m) => {
-            if view_paths.len() != stdgen::nn::cameras::N_VIEWS {
-                // Before loading: read_views says the same, but only after the weights are on the device.
-                pipeline::read_views(&view_paths, 1)?;
-            }
             let model = pipeline::load_model(&gpu, m, inputs.face_model.as_deref())?;
             eprintln!(
                 "loaded {} ({:.1} MiB of weights on the device)",

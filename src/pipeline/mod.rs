@@ -384,13 +384,7 @@ pub fn load_model(gpu: &Gpu, path: &Path, face: Option<&Path>) -> Result<crate::
 /// Reads six input views (PNG/JPEG) and prepares them for `model`: composited on white, resized to the
 /// model's input size like the reference (antialiased bicubic), clamped to [0, 1]; `[6, 3, S, S]`.
 pub fn read_views(paths: &[std::path::PathBuf], size: usize) -> Result<Vec<f32>> {
-    if paths.len() != crate::nn::cameras::N_VIEWS {
-        return Err(Error::invalid(format!(
-            "{} input views given; the model takes exactly {} (azimuth 0, 45, 90, 180, 270, 315)",
-            paths.len(),
-            crate::nn::cameras::N_VIEWS
-        )));
-    }
+    check_view_count(paths.len())?;
     let mut out = Vec::with_capacity(paths.len() * 3 * size * size);
     for p in paths {
         out.extend(crate::nn::image::input_view_from_file(p, size)?);
@@ -398,8 +392,19 @@ pub fn read_views(paths: &[std::path::PathBuf], size: usize) -> Result<Vec<f32>>
     Ok(out)
 }
 
-/// The view files a caller named: one folder (its six views, see [`views_in_dir`]) or image paths, each of
-/// which must exist; errors name the missing path.
+/// Refuses any number of views but the model's six, naming the count.
+fn check_view_count(n: usize) -> Result<()> {
+    if n != crate::nn::cameras::N_VIEWS {
+        return Err(Error::invalid(format!(
+            "{n} input views given; the model takes exactly {} (azimuth 0, 45, 90, 180, 270, 315)",
+            crate::nn::cameras::N_VIEWS
+        )));
+    }
+    Ok(())
+}
+
+/// The view files a caller named: none, one folder (its six views, see [`views_in_dir`]) or six image
+/// paths, each of which must exist; errors name the missing path or the wrong count.
 pub fn view_paths(args: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>> {
     if let [dir] = args {
         if dir.is_dir() {
@@ -413,6 +418,9 @@ pub fn view_paths(args: &[std::path::PathBuf]) -> Result<Vec<std::path::PathBuf>
                 "does not exist (give a folder holding 0.png ... 5.png, or six image paths)",
             ));
         }
+    }
+    if !args.is_empty() {
+        check_view_count(args.len())?;
     }
     Ok(args.to_vec())
 }
