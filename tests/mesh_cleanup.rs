@@ -45,12 +45,34 @@ fn clean_up_keeps_layers_closed_and_the_cloth_one_shell() {
                 (0, 0, 0),
                 "{name}: {m:?}"
             );
-            // Every kept component is at least 2 voxels across.
+            // Indices in range, and every kept component at least 2 voxels across (bounding-box diagonal).
             assert!(l
                 .mesh
                 .indices
                 .iter()
                 .all(|&v| (v as usize) < l.mesh.positions.len()));
+            let (label, _) = components(&l.mesh);
+            let mut bb = std::collections::BTreeMap::<u32, ([f32; 3], [f32; 3])>::new();
+            for &v in &l.mesh.indices {
+                let p = l.mesh.positions[v as usize];
+                let e = bb
+                    .entry(label[v as usize])
+                    .or_insert(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]));
+                for a in 0..3 {
+                    e.0[a] = e.0[a].min(p[a]);
+                    e.1[a] = e.1[a].max(p[a]);
+                }
+            }
+            for (lo, hi) in bb.values() {
+                let d: f64 = (0..3)
+                    .map(|a| f64::from(hi[a] - lo[a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(
+                    d >= 2.0 * VOXEL * 0.999,
+                    "{name}: a kept component {d} across"
+                );
+            }
         }
         let (body, cloth, hair) = (&c.layers[0], &c.layers[1], &c.layers[2]);
         assert_eq!(
