@@ -58,9 +58,9 @@ fn clean_up_keeps_layers_closed_and_the_cloth_one_shell() {
                 let e = bb
                     .entry(label[v as usize])
                     .or_insert(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]));
-                for a in 0..3 {
-                    e.0[a] = e.0[a].min(p[a]);
-                    e.1[a] = e.1[a].max(p[a]);
+                for ((lo, hi), x) in e.0.iter_mut().zip(e.1.iter_mut()).zip(p) {
+                    *lo = lo.min(x);
+                    *hi = hi.max(x);
                 }
             }
             for (lo, hi) in bb.values() {
