@@ -36,7 +36,12 @@ sys_manifest="$(cargo metadata --quiet --format-version 1 --offline --manifest-p
 headers="$(dirname "$sys_manifest")/godot_headers"
 [[ -f "$headers/gdnative_api_struct.gen.h" ]] || { echo "godot3/build.sh: no gdnative_api_struct.gen.h under $headers" >&2; exit 1; }
 
+# The newest core API version the headers declare; tools/clients/run.sh checks that the Godot it runs offers it.
+node -e 'let c=JSON.parse(require("fs").readFileSync(process.argv[1],"utf8")).core;while(c.next)c=c.next;console.log(c.version.major+"."+c.version.minor)' \
+    "$headers/gdnative_api.json" >"$here/bin.core-version.tmp"
+
 mkdir -p "$here/bin"
+mv -f "$here/bin.core-version.tmp" "$here/bin/gdnative-headers-core-version.txt"
 cp -f "$lib" "$here/bin/libstdgen.so"
 # -isystem: warnings are for this plugin's code, not Godot's headers.
 gcc -std=c11 -O2 -g -Wall -Wextra -Werror -fPIC -shared -fvisibility=hidden \
@@ -44,4 +49,4 @@ gcc -std=c11 -O2 -g -Wall -Wextra -Werror -fPIC -shared -fvisibility=hidden \
     "$@" "$here/native/stdgen_godot3.c" \
     -L "$here/bin" -lstdgen -Wl,-rpath,'$ORIGIN' -Wl,--no-undefined \
     -o "$here/bin/libstdgen_godot3.so"
-echo "godot3/build.sh: built $here/bin/libstdgen_godot3.so (headers: $headers)"
+echo "godot3/build.sh: built $here/bin/libstdgen_godot3.so (headers: $headers, GDNative core API up to $(cat "$here/bin/gdnative-headers-core-version.txt"))"

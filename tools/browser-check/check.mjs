@@ -1,4 +1,4 @@
-// node check.mjs IN.glb OUT.png [--self-test]
+// node check.mjs IN.glb OUT.png [--self-test] [--require-attribute=NAME ...]
 //
 // Loads IN.glb with three.js's GLTFLoader in headless Chromium (Debian's `chromium`, SwiftShader WebGL,
 // driven by playwright-core) and checks what three.js made of it against the GLB's own JSON:
@@ -7,6 +7,8 @@
 //   - every mesh has POSITION, NORMAL and COLOR_0 (TEXCOORD_0 / TANGENT are compared when the file has them);
 //   - the front view was drawn (triangles submitted, the character covers part of the picture, lit).
 // Saves a screenshot (front and three-quarter views) to OUT.png. Exits 1 with one line per failure.
+// --require-attribute=NAME adds NAME (e.g. TEXCOORD_0 for a GLB made with --texture-size) to the attributes
+// every mesh must have.
 // --self-test also loads broken copies of IN.glb (a layer renamed, COLOR_0 dropped, the file truncated) and
 // fails unless each one is refused with the expected message, so the check itself is shown to catch them.
 // Files are served from 127.0.0.1 only (this folder's page and node_modules/three); nothing comes from outside.
@@ -17,12 +19,21 @@ import path from 'node:path';
 
 const REQUIRED_MESHES = ['body', 'cloth', 'hair'];
 const REQUIRED_ATTRIBUTES = ['POSITION', 'NORMAL', 'COLOR_0'];
+const KNOWN_ATTRIBUTES = ['POSITION', 'NORMAL', 'COLOR_0', 'TEXCOORD_0', 'TANGENT'];
 const VIEW = { w: 320, h: 480 };
 const CHROMIUM = process.env.STDGEN_CHROMIUM || '/usr/bin/chromium';
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const args = process.argv.slice(2);
 const selfTest = args.includes('--self-test');
+for (const a of args.filter((x) => x.startsWith('--') && x !== '--self-test')) {
+  const m = /^--require-attribute=(.+)$/.exec(a);
+  if (!m || !KNOWN_ATTRIBUTES.includes(m[1])) {
+    console.error(`browser-check: unknown option '${a}' (--self-test, --require-attribute=${KNOWN_ATTRIBUTES.join('|')})`);
+    process.exit(2);
+  }
+  if (!REQUIRED_ATTRIBUTES.includes(m[1])) REQUIRED_ATTRIBUTES.push(m[1]);
+}
 const [glbPath, pngPath] = args.filter((a) => !a.startsWith('--'));
 if (!glbPath || !pngPath) {
   console.error('usage: node check.mjs IN.glb OUT.png [--self-test]');

@@ -39,6 +39,14 @@ check_browser() {
     step "three.js in Chromium"
     node tools/browser-check/check.mjs "$glb" "$target_dir/browser-check/character.png" --self-test
     step_done "three.js in Chromium"
+    # The same with a UV atlas, so TEXCOORD_0 is required and compared too.
+    step "three.js in Chromium, GLB with TEXCOORD_0 (--texture-size 512, grid 128x128x192)"
+    local uv_glb="$target_dir/browser-check/character-uv.glb"
+    mkdir -p "$target_dir/browser-check"
+    "$target_dir/release/stdgen" generate --texture-size 512 --grid 128x128x192 --out "$uv_glb" 2>"$target_dir/browser-check/character-uv.log" ||
+        { cat "$target_dir/browser-check/character-uv.log" >&2; return 1; }
+    node tools/browser-check/check.mjs "$uv_glb" "$target_dir/browser-check/character-uv.png" --require-attribute=TEXCOORD_0
+    step_done "three.js in Chromium, GLB with TEXCOORD_0"
 }
 
 # Runs Godot with a clean user-data folder, a fixed locale and no audio; fails on a timeout, a non-zero exit,
@@ -58,8 +66,8 @@ run_godot() {
         echo "tools/clients/run.sh: $binary exited with $rc" >&2
         return 1
     fi
-    if grep -E '^(SCRIPT )?ERROR:' "$log" >&2; then
-        echo "tools/clients/run.sh: $binary printed the error lines above" >&2
+    if grep -E '^(SCRIPT )?(ERROR|WARNING):' "$log" >&2; then
+        echo "tools/clients/run.sh: $binary printed the error/warning lines above" >&2
         return 1
     fi
     grep -q "^$want: PASS" "$log" || { echo "tools/clients/run.sh: $binary printed no '$want: PASS' line" >&2; return 1; }
@@ -78,7 +86,7 @@ check_godot3() {
         echo "tools/clients/run.sh: the Godot 3 test did not catch the unconverted winding (exit $rc)" >&2
         return 1
     fi
-    grep -o "^STDGEN_GODOT3_TEST: FAIL body: [^;]*" "$log" | sed 's/^/refused as expected: /'
+    grep -o "body: only [^;]*" "$log" | sed 's/^/== clients: refused as expected: /'
     step_done "Godot 3 winding self-test"
 
     step "Godot 3 plugin build"
@@ -88,6 +96,15 @@ check_godot3() {
     step "Godot 3 headless test ($GODOT3_SERVER --no-window)"
     run_godot "$GODOT3_SERVER" STDGEN_GODOT3_TEST "$target_dir/godot3/test.log" \
         "$GODOT3_SERVER" --no-window --stdgen-test
+    # The headers the plugin was compiled against must not be newer than the Godot that loads it.
+    local headers_core
+    headers_core="$(cat godot_sample/godot3/bin/gdnative-headers-core-version.txt)"
+    if ! grep -Eq "^stdgen: Godot GDNative core API( [0-9.]+)* ${headers_core//./\\.}( |\$)" "$target_dir/godot3/test.log"; then
+        echo "tools/clients/run.sh: the gdnative headers declare core API $headers_core, which this Godot does not offer" \
+            "($(grep '^stdgen: Godot GDNative core API' "$target_dir/godot3/test.log"))" >&2
+        return 1
+    fi
+    echo "== clients: gdnative headers' core API $headers_core is offered by $($GODOT3_SERVER --version)"
     step_done "Godot 3 headless test"
 
     step "Godot 3 screenshot (xvfb-run $GODOT3)"
