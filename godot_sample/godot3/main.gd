@@ -165,6 +165,13 @@ func run_test():
 		problems.append("generate(-3, 64, 96) succeeded")
 	elif character.get_error().find("grid_x = -3") < 0:
 		problems.append("generate(-3, 64, 96) failed without naming grid_x = -3: '%s'" % character.get_error())
+	# The library's own refusal comes through with its status and message (grids start at 2 cubes).
+	if character.generate(1, 64, 96):
+		problems.append("generate(1, 64, 96) succeeded")
+	elif character.get_error().find("stdgen_generate_reference: ") < 0 or character.get_error().find("x = 1") < 0:
+		problems.append("generate(1, 64, 96) failed without the library's message naming x = 1: '%s'" % character.get_error())
+	else:
+		print("stdgen: refused as expected: " + character.get_error())
 	if character.layer_info(n) != null:
 		problems.append("layer_info(%d) returned something for a %d-layer result" % [n, n])
 	elif character.get_error().find("layer index %d" % n) < 0:

@@ -6,7 +6,8 @@
  * GDScript methods:
  *   generate(grid_x, grid_y, grid_z) -> bool   Generates the built-in reference character. Blocks for the
  *                                               whole generation; safe to call from a Thread (it touches no
- *                                               node). On false, get_error() says why.
+ *                                               node). On false, get_error() says why and the
+ *                                               previous result, if any, is kept.
  *   build_meshes() -> int                      Main thread: one ArrayMesh + MeshInstance child per layer,
  *                                               named after the layer, vertex colours as albedo. Returns the
  *                                               number of MeshInstances added, -1 on failure.
@@ -205,8 +206,6 @@ static GDCALLINGCONV godot_variant m_generate(godot_object *obj, void *md, void 
             return v_bool(0);
         }
     }
-    stdgen_result_destroy(c->result);
-    c->result = NULL;
     stdgen_generate_desc gd;
     memset(&gd, 0, sizeof gd);
     gd.struct_size = sizeof gd;
@@ -219,6 +218,8 @@ static GDCALLINGCONV godot_variant m_generate(godot_object *obj, void *md, void 
         set_stdgen_error(c, "stdgen_generate_reference", s);
         return v_bool(0);
     }
+    /* The previous result (and layer_info on it) stays until a new one exists. */
+    stdgen_result_destroy(c->result);
     c->result = r;
     c->error[0] = 0;
     return v_bool(1);
