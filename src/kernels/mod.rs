@@ -7,6 +7,7 @@
 pub mod add;
 pub mod attention;
 pub mod brick_samples;
+pub mod conv2d;
 pub mod conv_transpose;
 pub mod cpu;
 pub mod ddim_step;

@@ -8,6 +8,7 @@ pub mod add;
 pub mod attention;
 #[allow(clippy::needless_range_loop)]
 pub mod brick_samples;
+pub mod conv2d;
 pub mod conv_transpose;
 pub mod ddim_step;
 #[allow(clippy::needless_range_loop)]

@@ -1,0 +1,216 @@
+//! The `conv2d` kernel (implicit GEMM) against its CPU reference over odd sizes, strides 1 and 2, 1x1 and
+//! 3x3 kernels, symmetric and asymmetric (Downsample2D) padding, bias / residual epilogues and the NCHW and
+//! channels-last layouts, on the GPU with validation on; plus the reference itself against a direct
+//! evaluation of PyTorch's Conv2d formula, and shape errors.
+
+mod support;
+
+use stdgen::kernels::conv2d::{conv2d, Conv2dShape};
+use stdgen::kernels::cpu;
+use support::gpu::{with_gpu, Rng};
+use support::ops::*;
+
+// f32 sums of K = cin*kh*kw products of values in [-1, 1] in k order against the f64 reference: the
+// rounding error grows like sqrt(K) * 2^-24 * |terms|; K <= 171 here, outputs are O(1..10).
+// Measured on lavapipe: worst nse 5.2e-14, worst max abs 7.2e-6 (K = 171, |out| up to ~15) over the table.
+const BOUND: Bound = Bound {
+    nse: 1e-12,
+    max_abs: 2e-5,
+};
+
+fn shape(
+    [n, cin, h, w, cout]: [usize; 5],
+    k: usize,
+    stride: usize,
+    pad: [usize; 4],
+    layouts: (bool, bool),
+) -> Conv2dShape {
+    Conv2dShape {
+        n,
+        cin,
+        h,
+        w,
+        cout,
+        kh: k,
+        kw: k,
+        stride,
+        pad,
+        in_nhwc: layouts.0,
+        out_nhwc: layouts.1,
+    }
+}
+
+#[test]
+fn conv2d_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(91);
+        let mut errs = Vec::new();
+        let nchw = (false, false);
+        // (sizes [n, cin, h, w, cout], k, stride, pad, layouts, bias, residual)
+        let cases: Vec<(Conv2dShape, bool, bool)> = vec![
+            (shape([2, 5, 13, 7, 3], 3, 1, [1; 4], nchw), true, false),
+            (shape([2, 5, 13, 7, 3], 1, 1, [0; 4], nchw), true, true),
+            (
+                shape([2, 5, 13, 7, 3], 3, 2, [0, 1, 0, 1], nchw),
+                true,
+                false,
+            ),
+            (shape([2, 5, 13, 7, 3], 3, 2, [1; 4], nchw), false, false),
+            (shape([1, 1, 1, 1, 1], 1, 1, [0; 4], nchw), true, false),
+            (shape([1, 1, 1, 1, 1], 3, 1, [1; 4], nchw), true, true),
+            // Output channels and pixels across several 64-wide tiles (65 = tile + 1, 63 = tile - 1).
+            (shape([2, 19, 9, 11, 65], 3, 1, [1; 4], nchw), true, true),
+            (
+                shape([1, 16, 16, 8, 63], 3, 2, [0, 1, 0, 1], nchw),
+                true,
+                false,
+            ),
+            (
+                shape([3, 7, 5, 17, 2], 3, 1, [2, 0, 1, 2], nchw),
+                true,
+                false,
+            ),
+            // Tokens in and out (the VAE attention's projections).
+            (
+                shape([2, 5, 13, 7, 3], 1, 1, [0; 4], (false, true)),
+                true,
+                false,
+            ),
+            (
+                shape([2, 5, 13, 7, 3], 1, 1, [0; 4], (true, false)),
+                true,
+                true,
+            ),
+            (
+                shape([2, 5, 13, 7, 3], 3, 1, [1; 4], (true, true)),
+                true,
+                true,
+            ),
+        ];
+        for (s, with_bias, with_res) in cases {
+            let (oh, ow) = s.out_size().unwrap();
+            let n_out = s.n * s.cout * oh * ow;
+            let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
+            let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
+            let bias = random(&mut rng, s.cout, -1.0, 1.0);
+            let res = random(&mut rng, n_out, -1.0, 1.0);
+            let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
+            let wt = input(gpu, &b, "conv w", &[s.cout, s.cin, s.kh, s.kw], &w);
+            let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
+            let rt = input(gpu, &b, "conv residual", &[n_out], &res);
+            let out = output(gpu, &b, "conv out", &[n_out]);
+            let mut rec = gpu.record("conv2d test");
+            conv2d(
+                &mut rec,
+                &xt,
+                &wt,
+                with_bias.then_some(&bt),
+                with_res.then_some(&rt),
+                &s,
+                &out,
+            )
+            .unwrap();
+            rec.submit().unwrap();
+            let what = format!("conv2d {s:?} bias {with_bias} residual {with_res}");
+            let got = read(&out, &what);
+            let want = cpu::conv2d::conv2d(
+                &x,
+                &w,
+                with_bias.then_some(&bias[..]),
+                with_res.then_some(&res[..]),
+                &s,
+            );
+            errs.push(compare(&what, &got, &want, BOUND));
+        }
+        report("conv2d", &errs);
+    });
+}
+
+/// The reference against PyTorch's Conv2d formula written out directly (padded input, NCHW), so a shared
+/// indexing mistake of kernel and reference cannot pass the GPU test.
+#[test]
+fn conv2d_reference_is_pytorch_conv2d() {
+    let mut rng = Rng(92);
+    for (s, pad) in [
+        (
+            shape([2, 3, 6, 5, 4], 3, 2, [0, 1, 0, 1], (false, false)),
+            [0, 1, 0, 1],
+        ),
+        (shape([1, 2, 5, 7, 3], 3, 1, [1; 4], (false, false)), [1; 4]),
+    ] {
+        let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
+        let w = random(&mut rng, s.cout * s.cin * 9, -1.0, 1.0);
+        let got = cpu::conv2d::conv2d(&x, &w, None, None, &s);
+        let (ph, pw) = (s.h + pad[0] + pad[1], s.w + pad[2] + pad[3]);
+        let mut xp = vec![0.0f64; s.n * s.cin * ph * pw];
+        for b in 0..s.n {
+            for c in 0..s.cin {
+                for y in 0..s.h {
+                    for xx in 0..s.w {
+                        xp[((b * s.cin + c) * ph + y + pad[0]) * pw + xx + pad[2]] =
+                            x[((b * s.cin + c) * s.h + y) * s.w + xx] as f64;
+                    }
+                }
+            }
+        }
+        let (oh, ow) = ((ph - 3) / s.stride + 1, (pw - 3) / s.stride + 1);
+        assert_eq!(got.len(), s.n * s.cout * oh * ow);
+        for b in 0..s.n {
+            for o in 0..s.cout {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut acc = 0.0f64;
+                        for c in 0..s.cin {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    acc += w[((o * s.cin + c) * 3 + ky) * 3 + kx] as f64
+                                        * xp[((b * s.cin + c) * ph + oy * s.stride + ky) * pw
+                                            + ox * s.stride
+                                            + kx];
+                                }
+                            }
+                        }
+                        let g = got[((b * s.cout + o) * oh + oy) * ow + ox];
+                        assert!((g as f64 - acc).abs() < 1e-6, "{s:?} at {b} {o} {oy} {ox}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn conv2d_refuses_shapes_that_do_not_agree() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let s = Conv2dShape::nchw(1, 2, 4, 4, 3, 3, 1, 1);
+        let x = input(gpu, &b, "x", &[1, 2, 4, 4], &[0.0; 32]);
+        let w_bad = input(gpu, &b, "w", &[3, 2, 1, 1], &[0.0; 6]);
+        let w = input(gpu, &b, "w", &[3, 2, 3, 3], &[0.0; 54]);
+        let out = output(gpu, &b, "out", &[1, 3, 4, 4]);
+        let out_bad = output(gpu, &b, "out", &[1, 3, 2, 2]);
+        let mut rec = gpu.record("conv2d shapes");
+        let err = conv2d(&mut rec, &x, &w_bad, None, None, &s, &out).unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message().contains("weight [3, 2, 1, 1]"),
+            "{}",
+            err.message()
+        );
+        let err = conv2d(&mut rec, &x, &w, None, None, &s, &out_bad).unwrap_err();
+        assert!(
+            err.message().contains("out [1, 3, 2, 2]"),
+            "{}",
+            err.message()
+        );
+        let tiny = Conv2dShape::nchw(1, 2, 1, 1, 3, 3, 1, 0);
+        let x1 = input(gpu, &b, "x1", &[1, 2, 1, 1], &[0.0; 2]);
+        let err = conv2d(&mut rec, &x1, &w, None, None, &tiny, &out).unwrap_err();
+        assert!(
+            err.message().contains("larger than the padded input"),
+            "{}",
+            err.message()
+        );
+    });
+}
