@@ -137,39 +137,7 @@ impl Weights {
 
     /// Tensor `name` as f32: borrowed from the map when stored as aligned f32, converted from f16/bf16.
     pub fn f32(&self, name: &str) -> Result<Cow<'_, [f32]>> {
-        let info = self.info(name)?;
-        let (a, b) = info.data_offsets;
-        let bytes = self
-            .map
-            .get(self.data_start + a..self.data_start + b)
-            .ok_or_else(|| Error::format(format!("tensor {name}: data outside the file")))?;
-        match info.dtype {
-            Dtype::F32 => match bytemuck::try_cast_slice::<u8, f32>(bytes) {
-                Ok(s) => Ok(Cow::Borrowed(s)),
-                // Unaligned (a header length that is not a multiple of 4): copy.
-                Err(_) => Ok(Cow::Owned(
-                    bytes
-                        .chunks_exact(4)
-                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                        .collect(),
-                )),
-            },
-            Dtype::F16 => Ok(Cow::Owned(
-                bytes
-                    .chunks_exact(2)
-                    .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
-                    .collect(),
-            )),
-            Dtype::BF16 => Ok(Cow::Owned(
-                bytes
-                    .chunks_exact(2)
-                    .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
-                    .collect(),
-            )),
-            other => Err(Error::format(format!(
-                "tensor {name}: unsupported dtype {other:?}"
-            ))),
-        }
+        tensor_f32(&self.map, self.data_start, name, self.info(name)?)
     }
 
     /// `W + scale * B @ A` for a LoRA-adapted base weight, or `W` itself for any other tensor and for files
@@ -292,4 +260,95 @@ pub fn check_layout_lists(
         msg.push_str(&format!("; ... and {} more", problems.len() - SHOWN));
     }
     Err(Error::WeightMismatch(msg))
+}
+
+/// Tensor `name` described by `info` in the mapped file `map` whose data section starts at `data_start`,
+/// as f32: borrowed when stored as aligned f32, converted from f16/bf16.
+fn tensor_f32<'m>(
+    map: &'m MappedFile,
+    data_start: usize,
+    name: &str,
+    info: &TensorInfo,
+) -> Result<Cow<'m, [f32]>> {
+    let (a, b) = info.data_offsets;
+    let bytes = map
+        .get(data_start + a..data_start + b)
+        .ok_or_else(|| Error::format(format!("tensor {name}: data outside the file")))?;
+    match info.dtype {
+        Dtype::F32 => match bytemuck::try_cast_slice::<u8, f32>(bytes) {
+            Ok(s) => Ok(Cow::Borrowed(s)),
+            // Unaligned (a header length that is not a multiple of 4): copy.
+            Err(_) => Ok(Cow::Owned(
+                bytes
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            )),
+        },
+        Dtype::F16 => Ok(Cow::Owned(
+            bytes
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+        )),
+        Dtype::BF16 => Ok(Cow::Owned(
+            bytes
+                .chunks_exact(2)
+                .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+        )),
+        other => Err(Error::format(format!(
+            "tensor {name}: unsupported dtype {other:?}"
+        ))),
+    }
+}
+
+/// A plain safetensors file (e.g. a diffusers component's `diffusion_pytorch_model.safetensors`), mapped,
+/// without a stdgen model config: the diffusion components take their configs from their own
+/// `config.json`.
+pub struct TensorFile {
+    map: MappedFile,
+    data_start: usize,
+    metadata: Metadata,
+    path: String,
+}
+
+impl TensorFile {
+    /// Maps `path` and validates its header.
+    pub fn open(path: &Path) -> Result<TensorFile> {
+        let shown = path.display().to_string();
+        let map = MappedFile::open(path)?;
+        let (n, metadata) = SafeTensors::read_metadata(&map)
+            .map_err(|e| Error::format(format!("{shown}: not a valid safetensors file: {e}")))?;
+        SafeTensors::deserialize(&map)
+            .map_err(|e| Error::format(format!("{shown}: not a valid safetensors file: {e}")))?;
+        Ok(TensorFile {
+            map,
+            data_start: 8 + n,
+            metadata,
+            path: shown,
+        })
+    }
+
+    /// The file's path, for messages.
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Names and shapes of every tensor in the file, sorted by name.
+    pub fn layout(&self) -> BTreeMap<String, Vec<usize>> {
+        self.metadata
+            .tensors()
+            .into_iter()
+            .map(|(k, v)| (k, v.shape.clone()))
+            .collect()
+    }
+
+    /// Tensor `name` as f32 (converted from f16/bf16); a missing tensor is a named error.
+    pub fn f32(&self, name: &str) -> Result<Cow<'_, [f32]>> {
+        let info = self.metadata.info(name).ok_or_else(|| {
+            Error::WeightMismatch(format!("{}: tensor {name} is not in the file", self.path))
+        })?;
+        tensor_f32(&self.map, self.data_start, name, info)
+    }
 }

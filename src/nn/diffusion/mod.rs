@@ -1,9 +1,11 @@
 //! The diffusion sampler of the multi-view and canonicalisation stages: the DDIM scheduler configured from a
 //! checkpoint's `scheduler/scheduler_config.json` ([`ddim`]) and the seeded Gaussian noise source used where
-//! the caller supplies no noise ([`noise`]).
+//! the caller supplies no noise ([`noise`]); the latent autoencoder of both pipelines ([`vae`]).
 
 pub mod ddim;
 pub mod noise;
+pub mod vae;
 
 pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
 pub use noise::GaussianNoise;
+pub use vae::{Vae, VaeConfig};
