@@ -123,6 +123,26 @@ enum Command {
         #[arg(long, default_value_t = 0.0)]
         eta: f32,
     },
+    /// Run the diffusion pipelines' VAE (diffusers AutoencoderKL): --encode an image (sides multiples of
+    /// the VAE's downscale, 8 for the released model) into latents (`mode() * scaling_factor`, safetensors
+    /// tensor `latents`), or --decode such latents into a PNG.
+    Vae {
+        /// The diffusers VAE folder (`config.json`, `diffusion_pytorch_model.safetensors`).
+        #[arg(long)]
+        model: PathBuf,
+        /// PNG/JPEG image to encode.
+        #[arg(long, conflicts_with = "decode", required_unless_present = "decode")]
+        encode: Option<PathBuf>,
+        /// Latents safetensors file to decode.
+        #[arg(long)]
+        decode: Option<PathBuf>,
+        /// Output: latents.safetensors (--encode) or image.png (--decode; several images get -<i>).
+        #[arg(long)]
+        out: PathBuf,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
+    },
 }
 
 fn init_log() {
@@ -428,6 +448,58 @@ fn scheduler(config: PathBuf, steps: usize, eta: f32) -> Result<()> {
     Ok(())
 }
 
+fn vae(
+    model: PathBuf,
+    encode: Option<PathBuf>,
+    decode: Option<PathBuf>,
+    out: PathBuf,
+    device: Option<String>,
+) -> Result<()> {
+    use stdgen::nn::diffusion::latents;
+    let gpu = open_gpu(&device)?;
+    let t0 = Instant::now();
+    let vae = stdgen::nn::diffusion::Vae::load(&gpu, &model)?;
+    let cfg = vae.config().clone();
+    eprintln!(
+        "loaded {} in {:.2} s",
+        model.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    let t1 = Instant::now();
+    match (encode, decode) {
+        (Some(image), None) => {
+            let (pixels, shape) = latents::read_image(&image, cfg.downscale())?;
+            let enc = vae.encode(&pixels, shape, None)?;
+            latents::write_latents(&out, &enc.latents, enc.latent_shape, cfg.scaling_factor)?;
+            eprintln!(
+                "encoded {} {shape:?} -> {} {:?} in {:.2} s",
+                image.display(),
+                out.display(),
+                enc.latent_shape,
+                t1.elapsed().as_secs_f64()
+            );
+        }
+        (None, Some(file)) => {
+            let (z, shape) = latents::read_latents(&file)?;
+            let images = vae.decode(&z, shape, None)?;
+            let f = cfg.downscale();
+            let out_shape = [shape[0], cfg.out_channels, shape[2] * f, shape[3] * f];
+            let written = latents::write_images(&out, &images, out_shape)?;
+            eprintln!(
+                "decoded {} {shape:?} -> {written:?} in {:.2} s",
+                file.display(),
+                t1.elapsed().as_secs_f64()
+            );
+        }
+        _ => {
+            return Err(Error::invalid(
+                "vae: give exactly one of --encode IMAGE or --decode LATENTS",
+            ))
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
@@ -481,6 +553,13 @@ fn main() -> ExitCode {
         } => trace(model, face_model, branch, input, out, grid, device),
         Command::Devices => devices(),
         Command::Scheduler { config, steps, eta } => scheduler(config, steps, eta),
+        Command::Vae {
+            model,
+            encode,
+            decode,
+            out,
+            device,
+        } => vae(model, encode, decode, out, device),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
