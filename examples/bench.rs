@@ -5,6 +5,7 @@
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
 //! cargo run --release --example bench -- mesh      # clean-up, simplification and UV atlas of the reference character
+//! cargo run --release --example bench -- vae       # the diffusion VAE: tiny encode/decode, conv2d at full-size layers
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -588,6 +589,236 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
     Ok(())
 }
 
+/// Multiply-add FLOPs (2 per MAC) of every convolution of the VAE `cfg` for one `h x w` image: the encoder
+/// (down to `h/f x w/f`) and the decoder (from there back up), counted from the same walk as the network.
+fn vae_conv_flops(cfg: &stdgen::nn::diffusion::VaeConfig, h: usize, w: usize) -> (f64, f64) {
+    let conv =
+        |cin: usize, cout: usize, k: usize, hw: usize| 2.0 * (cin * cout * k * k * hw) as f64;
+    let resnet = |cin: usize, cout: usize, hw: usize| {
+        conv(cin, cout, 3, hw)
+            + conv(cout, cout, 3, hw)
+            + if cin != cout {
+                conv(cin, cout, 1, hw)
+            } else {
+                0.0
+            }
+    };
+    let boc = &cfg.block_out_channels;
+    let last = *boc.last().unwrap();
+    let lat = cfg.latent_channels;
+    let mid = |c: usize, hw: usize| {
+        2.0 * resnet(c, c, hw) + 4.0 * conv(c, c, 1, hw) + 4.0 * (hw * hw * c) as f64
+    };
+    let mut hw = h * w;
+    let mut enc = conv(cfg.in_channels, boc[0], 3, hw);
+    let mut cin = boc[0];
+    for (i, &c) in boc.iter().enumerate() {
+        for j in 0..cfg.layers_per_block {
+            enc += resnet(if j == 0 { cin } else { c }, c, hw);
+        }
+        if i + 1 < boc.len() {
+            hw /= 4;
+            enc += conv(c, c, 3, hw);
+        }
+        cin = c;
+    }
+    enc += mid(last, hw) + conv(last, 2 * lat, 3, hw) + conv(2 * lat, 2 * lat, 1, hw);
+    let mut dec = conv(lat, lat, 1, hw) + conv(lat, last, 3, hw) + mid(last, hw);
+    let mut prev = last;
+    for (i, &c) in boc.iter().rev().enumerate() {
+        for j in 0..=cfg.layers_per_block {
+            dec += resnet(if j == 0 { prev } else { c }, c, hw);
+        }
+        if i + 1 < boc.len() {
+            hw *= 4;
+            dec += conv(c, c, 3, hw);
+        }
+        prev = c;
+    }
+    dec += conv(boc[0], cfg.out_channels, 3, hw);
+    (enc, dec)
+}
+
+/// The diffusion VAE: encode and decode with the tiny golden VAE (the condition image, and the 12 views the
+/// multi-view pipeline decodes), then the conv2d kernel at the full-size VAE's latent-level layer and an
+/// extrapolation of the full-size encode/decode from its rate (marked as such).
+fn bench_vae(device: Option<String>) -> Result<()> {
+    use stdgen::kernels::conv2d::{conv2d, Conv2dShape};
+    use stdgen::nn::diffusion::vae::{ForwardStats, Vae, VaeConfig, STAGE_DECODE, STAGE_ENCODE};
+    let gpu = open_gpu(&device)?;
+    let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden/mv_tiny/vae");
+    let t0 = Instant::now();
+    let vae = Vae::load(&gpu, &dir)?;
+    println!(
+        "tiny VAE {:?}: load {:.1} ms",
+        vae.config().block_out_channels,
+        t0.elapsed().as_secs_f64() * 1e3
+    );
+    let f = vae.config().downscale();
+    let gpu_ms = |s: &ForwardStats, stage: &str| {
+        s.stages
+            .iter()
+            .filter(|x| x.0 == stage)
+            .map(|x| x.1.total_ns as f64 * 1e-6)
+            .sum::<f64>()
+    };
+    for &(n, h, w) in &[(1usize, 128usize, 64usize), (12, 128, 64)] {
+        let img: Vec<f32> = (0..n * 3 * h * w)
+            .map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0)
+            .collect();
+        let lat: Vec<f32> = (0..n * 4 * (h / f) * (w / f))
+            .map(|i| ((i * 104729) % 2001) as f32 / 5000.0 - 0.2)
+            .collect();
+        for r in 0..runs {
+            let mut se = ForwardStats::default();
+            let t = Instant::now();
+            vae.encode_timed(&img, [n, 3, h, w], None, &mut se)?;
+            let enc = t.elapsed().as_secs_f64() * 1e3;
+            let mut sd = ForwardStats::default();
+            let t = Instant::now();
+            vae.decode_timed(&lat, [n, 4, h / f, w / f], None, &mut sd)?;
+            let dec = t.elapsed().as_secs_f64() * 1e3;
+            println!(
+                "tiny n={n} {h}x{w} run {r}: encode {enc:.1} ms wall ({:.1} ms GPU), decode {dec:.1} ms wall ({:.1} ms GPU)",
+                gpu_ms(&se, STAGE_ENCODE),
+                gpu_ms(&sd, STAGE_DECODE)
+            );
+            if r + 1 == runs {
+                for (stage, t) in se.stages.iter().chain(&sd.stages) {
+                    for (k, d, ns) in &t.kernels {
+                        println!(
+                            "   {stage}: {k:14} {d:4} dispatches {:8.2} ms",
+                            *ns as f64 * 1e-6
+                        );
+                    }
+                }
+            }
+        }
+    }
+    // The full-size VAE (stdgen_diffusion_full layout.json): its mid-block attention is one head of 512
+    // channels, which the attention kernel (head_dim <= 64) does not run, so it is not run end to end here;
+    // the conv2d kernel's rate at its latent-level layer gives the extrapolation.
+    let full = VaeConfig::from_json(
+        r#"{"_class_name": "AutoencoderKL", "block_out_channels": [128, 256, 512, 512], "layers_per_block": 2,
+            "norm_num_groups": 32, "latent_channels": 4, "in_channels": 3, "out_channels": 3,
+            "scaling_factor": 0.18215}"#,
+        "full-size VAE config",
+    )?;
+    // The 512-channel 3x3 conv of the full-size mid block / first up block, on a quarter of the 128x72
+    // latent map to keep the run short on CPU drivers; the same GEMM through the tiled matmul in the same
+    // run shows what the implicit im2col gather costs.
+    let (lh, lw) = (64usize, 36usize);
+    let s = Conv2dShape::nchw(1, 512, lh, lw, 512, 3, 1, 1);
+    let b = Budget::new(u64::MAX);
+    let x = Tensor::new(&gpu, &b, "bench conv x", &[1, 512, lh, lw])?;
+    let wt = Tensor::new(&gpu, &b, "bench conv w", &[512, 512, 3, 3])?;
+    let bias = Tensor::new(&gpu, &b, "bench conv b", &[512])?;
+    let out = Tensor::new(&gpu, &b, "bench conv out", &[1, 512, lh, lw])?;
+    for t in [&x, &wt, &bias] {
+        let mut rec = gpu.record("bench conv clear");
+        rec.fill(&t.buf, 0);
+        rec.submit()?;
+    }
+    // Warm-up (lavapipe compiles a pipeline at its first dispatch) on a small map of the same channels.
+    let xw = Tensor::new(&gpu, &b, "bench conv warm x", &[1, 512, 8, 8])?;
+    let ow = Tensor::new(&gpu, &b, "bench conv warm out", &[1, 512, 8, 8])?;
+    let mut rec = gpu.record("bench conv clear");
+    rec.fill(&xw.buf, 0);
+    rec.submit()?;
+    let mut rec = gpu.record("bench conv warm-up");
+    conv2d(
+        &mut rec,
+        &xw,
+        &wt,
+        Some(&bias),
+        None,
+        &Conv2dShape::nchw(1, 512, 8, 8, 512, 3, 1, 1),
+        &ow,
+    )?;
+    rec.submit()?;
+    let mut rec = gpu.record("bench conv");
+    conv2d(&mut rec, &x, &wt, Some(&bias), None, &s, &out)?;
+    let t = Instant::now();
+    let tm = rec.submit()?;
+    let wall = t.elapsed().as_secs_f64();
+    let secs = if tm.total_ns > 0 {
+        tm.total_ns as f64 * 1e-9
+    } else {
+        wall
+    };
+    let flops = 2.0 * (512 * 512 * 9 * lh * lw) as f64;
+    let rate = flops / secs;
+    println!(
+        "conv2d 512->512 3x3 at {lh}x{lw}: {:.1} GFLOP in {:.2} s = {:.2} GFLOP/s",
+        flops * 1e-9,
+        secs,
+        rate * 1e-9
+    );
+    drop((x, out));
+    let (m, k) = (lh * lw, 512 * 9);
+    let xm = Tensor::new(&gpu, &b, "bench gemm x", &[m, k])?;
+    let wm = Tensor::new(&gpu, &b, "bench gemm w", &[512, k])?;
+    let ym = Tensor::new(&gpu, &b, "bench gemm y", &[m, 512])?;
+    let mut rec = gpu.record("bench gemm clear");
+    rec.fill(&xm.buf, 0);
+    rec.fill(&wm.buf, 0);
+    rec.submit()?;
+    let l = MatmulLayout::dense(m, k, 512);
+    let mut rec = gpu.record("bench gemm warm-up");
+    record_matmul_kernel(
+        &mut rec,
+        KernelFamily::Tiled,
+        &xm.buf,
+        &wm.buf,
+        None,
+        Residual::None,
+        Act::None,
+        &ym.buf,
+        &MatmulLayout::dense(64, k, 512),
+    )?;
+    rec.submit()?;
+    let mut rec = gpu.record("bench gemm");
+    record_matmul_kernel(
+        &mut rec,
+        KernelFamily::Tiled,
+        &xm.buf,
+        &wm.buf,
+        None,
+        Residual::None,
+        Act::None,
+        &ym.buf,
+        &l,
+    )?;
+    let t = Instant::now();
+    let tm = rec.submit()?;
+    let gsecs = if tm.total_ns > 0 {
+        tm.total_ns as f64 * 1e-9
+    } else {
+        t.elapsed().as_secs_f64()
+    };
+    println!(
+        "the same GEMM ({m}x{k} . {k}x512) through matmul (tiled): {:.2} s = {:.2} GFLOP/s",
+        gsecs,
+        flops / gsecs * 1e-9
+    );
+    let (ih, iw) = (1024, 576);
+    let (enc, dec) = vae_conv_flops(&full, ih, iw);
+    println!(
+        "full-size VAE at {ih}x{iw} (EXTRAPOLATED from the conv2d rate above; convolutions and attention only): \
+         encode {:.0} GFLOP ~ {:.0} s, decode {:.0} GFLOP ~ {:.0} s per image",
+        enc * 1e-9,
+        enc / rate,
+        dec * 1e-9,
+        dec / rate
+    );
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut what = None;
@@ -614,8 +845,9 @@ fn main() -> std::process::ExitCode {
         Some("nn") => bench_nn(device),
         Some("model") => bench_model(device),
         Some("mesh") => bench_mesh(device),
+        Some("vae") => bench_vae(device),
         other => Err(Error::invalid(format!(
-            "benchmark {other:?}: give one of extract, nn, model, mesh"
+            "benchmark {other:?}: give one of extract, nn, model, mesh, vae"
         ))),
     };
     match r {

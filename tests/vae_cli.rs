@@ -95,8 +95,7 @@ fn vae_cli_encodes_and_decodes_the_tiny_vae() {
             "the CLI's latents differ from the library's"
         );
         // 8-bit quantisation of the input moves the latents from the golden ones (measured 2.0e-2 relative
-        // with the tiny random VAE); the latents of
-        // the image turned upside down are far further away.
+        // with the tiny random VAE); those of the image turned upside down are far further away (1.1).
         let e = rel_err("cli latents", &z, &g.f32("vae_latents_scaled"));
         println!("latents of the 8-bit image vs golden: rel {e:.2e}");
         assert!(e < 5e-2, "{e:.3e}");

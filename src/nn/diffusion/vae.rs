@@ -27,7 +27,8 @@ use crate::kernels::conv2d::{conv2d, Conv2dShape};
 use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::group_norm::group_norm;
 use crate::kernels::upsample_nearest::upsample_nearest;
-use crate::nn::device::{ForwardStats, Run};
+pub use crate::nn::device::ForwardStats;
+use crate::nn::device::Run;
 use crate::nn::trace::Trace;
 use crate::nn::weights::{check_layout_lists, TensorFile};
 use serde_json::Value;
@@ -816,8 +817,19 @@ impl Vae {
     pub fn encode(
         &self,
         images: &[f32],
+        shape: [usize; 4],
+        trace: Option<&mut Trace>,
+    ) -> Result<Encoded> {
+        self.encode_timed(images, shape, trace, &mut ForwardStats::default())
+    }
+
+    /// [`Vae::encode`], adding the GPU time per kernel to `stats` (stage [`STAGE_ENCODE`]).
+    pub fn encode_timed(
+        &self,
+        images: &[f32],
         [n, c, h, w]: [usize; 4],
         trace: Option<&mut Trace>,
+        stats: &mut ForwardStats,
     ) -> Result<Encoded> {
         let cfg = &self.cfg;
         let f = cfg.downscale();
@@ -829,12 +841,11 @@ impl Vae {
             )));
         }
         check_values("VAE encode: image", images, n * c * h * w)?;
-        let mut stats = ForwardStats::default();
         let mut progress = |_: f32| true;
         let mut run = Run {
             trace,
             progress: &mut progress,
-            stats: &mut stats,
+            stats,
             done: 0.0,
             steps: 1.0,
         };
@@ -922,8 +933,19 @@ impl Vae {
     pub fn decode(
         &self,
         latents: &[f32],
+        shape: [usize; 4],
+        trace: Option<&mut Trace>,
+    ) -> Result<Vec<f32>> {
+        self.decode_timed(latents, shape, trace, &mut ForwardStats::default())
+    }
+
+    /// [`Vae::decode`], adding the GPU time per kernel to `stats` (stage [`STAGE_DECODE`]).
+    pub fn decode_timed(
+        &self,
+        latents: &[f32],
         [n, c, h, w]: [usize; 4],
         trace: Option<&mut Trace>,
+        stats: &mut ForwardStats,
     ) -> Result<Vec<f32>> {
         let cfg = &self.cfg;
         if n == 0 || c != cfg.latent_channels || h == 0 || w == 0 {
@@ -933,12 +955,11 @@ impl Vae {
             )));
         }
         check_values("VAE decode: latents", latents, n * c * h * w)?;
-        let mut stats = ForwardStats::default();
         let mut progress = |_: f32| true;
         let mut run = Run {
             trace,
             progress: &mut progress,
-            stats: &mut stats,
+            stats,
             done: 0.0,
             steps: 1.0,
         };
