@@ -1,5 +1,5 @@
 //! The diffusers `AutoencoderKL` on the GPU against the original code's run (`golden/mv_tiny`,
-//! `golden/canon_tiny`): every encoder and decoder intermediate the golden case records, the moments,
+//! `golden/canon_tiny`), and its CPU reference graph against both: every encoder and decoder intermediate the golden case records, the moments,
 //! mean / logvar and scaled latents, and the decoded image; a weight perturbed by 1% in one layer is
 //! detected; bad folders and weights give named errors.
 //!
@@ -12,6 +12,7 @@ mod support;
 use std::path::{Path, PathBuf};
 use stdgen::gpu::Gpu;
 use stdgen::nn::diffusion::vae::{Vae, WEIGHTS_FILE};
+use stdgen::nn::diffusion::vae_reference::CpuVae;
 use stdgen::nn::Trace;
 use support::gpu::with_gpu;
 use support::{golden_path, rel_err, Golden};
@@ -112,6 +113,14 @@ fn vae_encoder_matches_mv_tiny_intermediates() {
             .unwrap();
         let worst = check(&trace, &g, &encoder_names());
         println!("encoder worst {worst:.2e}");
+        // The GPU graph against the CPU reference graph, op for op the same.
+        let cpu = CpuVae::load(&vae_dir("mv_tiny"))
+            .unwrap()
+            .encode(&g.f32("cond_image"), shape4(&g, "cond_image"), None)
+            .unwrap();
+        let e = rel_err("GPU vs CPU moments", &enc.moments, &cpu.moments);
+        println!("GPU vs CPU reference moments: rel {e:.2e}");
+        assert!(e <= REL_TOL, "GPU vs CPU moments {e:.3e}");
         assert_eq!(enc.latents, trace.get("vae_latents_scaled").unwrap().data);
         // The same latents are what the pipeline feeds the UNet as image latents (row 6: colour, cond).
         let cfg = g.f32("pipe_image_latents_cfg");
@@ -152,8 +161,49 @@ fn vae_decoder_matches_mv_tiny_intermediates() {
             .unwrap();
         let worst = check(&trace, &g, &decoder_names());
         println!("decoder worst {worst:.2e}");
+        let cpu = CpuVae::load(&vae_dir("mv_tiny"))
+            .unwrap()
+            .decode(
+                &g.f32("vae_latents_scaled"),
+                shape4(&g, "vae_latents_scaled"),
+                None,
+            )
+            .unwrap();
+        let e = rel_err("GPU vs CPU decoded", &out, &cpu);
+        println!("GPU vs CPU reference decoded: rel {e:.2e}");
+        assert!(e <= REL_TOL, "GPU vs CPU decoded {e:.3e}");
         assert_eq!(out, trace.get("vae_decoded").unwrap().data);
     });
+}
+
+/// The CPU reference graph (the kernels' CPU references, f64 sums) against the golden run, every
+/// intermediate of encoder and decoder; no device needed.
+#[test]
+fn vae_cpu_reference_matches_mv_tiny_intermediates() {
+    let g = Golden::open("mv_tiny/case.safetensors");
+    let vae = CpuVae::load(&vae_dir("mv_tiny")).unwrap();
+    let mut trace = Trace::default();
+    vae.encode(
+        &g.f32("cond_image"),
+        shape4(&g, "cond_image"),
+        Some(&mut trace),
+    )
+    .unwrap();
+    vae.decode(
+        &g.f32("vae_latents_scaled"),
+        shape4(&g, "vae_latents_scaled"),
+        Some(&mut trace),
+    )
+    .unwrap();
+    let mut names = encoder_names();
+    names.extend(decoder_names());
+    let worst = check(&trace, &g, &names);
+    println!("CPU reference worst {worst:.2e}");
+    let e = CpuVae::load(&vae_dir("mv_tiny"))
+        .unwrap()
+        .encode(&[0.0; 3 * 12 * 8], [1, 3, 12, 8], None)
+        .unwrap_err();
+    assert!(e.message().contains("multiples of 8"), "{}", e.message());
 }
 
 /// Writes a copy of the mv_tiny VAE folder with `edit` applied to its tensors.

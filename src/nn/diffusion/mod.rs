@@ -1,12 +1,14 @@
 //! The diffusion sampler of the multi-view and canonicalisation stages: the DDIM scheduler configured from a
 //! checkpoint's `scheduler/scheduler_config.json` ([`ddim`]) and the seeded Gaussian noise source used where
-//! the caller supplies no noise ([`noise`]); the latent autoencoder of both pipelines ([`vae`])
+//! the caller supplies no noise ([`noise`]); the latent autoencoder of both pipelines ([`vae`], and on the CPU
+//! references [`vae_reference`])
 //! and its image and latents files ([`latents`]).
 
 pub mod ddim;
 pub mod latents;
 pub mod noise;
 pub mod vae;
+pub mod vae_reference;
 
 pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
 pub use noise::GaussianNoise;

@@ -282,18 +282,25 @@ impl VaeConfig {
     }
 }
 
-/// A convolution's weights on the device.
-struct Conv {
-    w: Tensor,
-    b: Tensor,
-    cin: usize,
-    cout: usize,
-    k: usize,
+/// A convolution's weights (`T`: a device [`Tensor`] or host values).
+pub(crate) struct Conv<T> {
+    pub(crate) w: T,
+    pub(crate) b: T,
+    pub(crate) cin: usize,
+    pub(crate) cout: usize,
+    pub(crate) k: usize,
 }
 
-impl Conv {
+impl<T> Conv<T> {
     /// The geometry for `n` images of `h x w` with this layer's padding `pad` and `stride`.
-    fn shape(&self, n: usize, h: usize, w: usize, stride: usize, pad: [usize; 4]) -> Conv2dShape {
+    pub(crate) fn shape(
+        &self,
+        n: usize,
+        h: usize,
+        w: usize,
+        stride: usize,
+        pad: [usize; 4],
+    ) -> Conv2dShape {
         Conv2dShape {
             n,
             cin: self.cin,
@@ -310,53 +317,72 @@ impl Conv {
     }
 
     /// A 3x3 conv keeps the size with padding 1; a 1x1 conv has none.
-    fn same(&self, n: usize, h: usize, w: usize) -> Conv2dShape {
+    pub(crate) fn same(&self, n: usize, h: usize, w: usize) -> Conv2dShape {
         self.shape(n, h, w, 1, [self.k / 2; 4])
     }
 }
 
-/// A GroupNorm's affine parameters on the device.
-struct Norm {
-    gamma: Tensor,
-    beta: Tensor,
+/// A GroupNorm's affine parameters.
+pub(crate) struct Norm<T> {
+    pub(crate) gamma: T,
+    pub(crate) beta: T,
 }
 
-struct Resnet {
-    norm1: Norm,
-    conv1: Conv,
-    norm2: Norm,
-    conv2: Conv,
-    shortcut: Option<Conv>,
+pub(crate) struct Resnet<T> {
+    pub(crate) norm1: Norm<T>,
+    pub(crate) conv1: Conv<T>,
+    pub(crate) norm2: Norm<T>,
+    pub(crate) conv2: Conv<T>,
+    pub(crate) shortcut: Option<Conv<T>>,
 }
 
-struct Attention {
-    norm: Norm,
+pub(crate) struct Attention<T> {
+    pub(crate) norm: Norm<T>,
     /// q|k|v as one 1x1 conv `[3C, C, 1, 1]` writing tokens `[n, hw, 3C]`.
-    qkv: Conv,
-    out: Conv,
+    pub(crate) qkv: Conv<T>,
+    pub(crate) out: Conv<T>,
 }
 
-struct Mid {
-    r0: Resnet,
-    attn: Option<Attention>,
-    r1: Resnet,
+pub(crate) struct Mid<T> {
+    pub(crate) r0: Resnet<T>,
+    pub(crate) attn: Option<Attention<T>>,
+    pub(crate) r1: Resnet<T>,
 }
 
 /// One level: its resnets, then the down- or upsampler's conv (none on the last level).
-struct Level {
-    resnets: Vec<Resnet>,
-    sampler: Option<Conv>,
+pub(crate) struct Level<T> {
+    pub(crate) resnets: Vec<Resnet<T>>,
+    pub(crate) sampler: Option<Conv<T>>,
 }
 
-/// Uploads tensors from the file by key (the layout was checked before).
-struct Loader<'f> {
+/// Every layer of the VAE, on the device (`Layers<Tensor>`) or on the host (`Layers<Vec<f32>>`, the CPU
+/// reference), loaded by one walk of the state dict ([`load_layers`]).
+pub(crate) struct Layers<T> {
+    pub(crate) enc_conv_in: Conv<T>,
+    pub(crate) enc_levels: Vec<Level<T>>,
+    pub(crate) enc_mid: Mid<T>,
+    pub(crate) enc_norm_out: Norm<T>,
+    pub(crate) enc_conv_out: Conv<T>,
+    pub(crate) quant_conv: Option<Conv<T>>,
+    pub(crate) post_quant_conv: Option<Conv<T>>,
+    pub(crate) dec_conv_in: Conv<T>,
+    pub(crate) dec_mid: Mid<T>,
+    pub(crate) dec_levels: Vec<Level<T>>,
+    pub(crate) dec_norm_out: Norm<T>,
+    pub(crate) dec_conv_out: Conv<T>,
+}
+
+/// Makes a `T` from a tensor's name, shape and values.
+type Make<'m, T> = dyn Fn(&str, &[usize], &[f32]) -> Result<T> + 'm;
+
+/// Reads tensors from the file by key (the layout was checked before) and hands them to `make`.
+struct Loader<'f, T> {
     file: &'f TensorFile,
-    gpu: &'f Gpu,
-    budget: Arc<Budget>,
+    make: &'f Make<'f, T>,
 }
 
-impl Loader<'_> {
-    fn tensor(&self, key: &str, shape: &[usize]) -> Result<Tensor> {
+impl<T> Loader<'_, T> {
+    fn tensor(&self, key: &str, shape: &[usize]) -> Result<T> {
         let data = self.file.f32(key)?;
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(Error::WeightMismatch(format!(
@@ -365,10 +391,10 @@ impl Loader<'_> {
                 data[i]
             )));
         }
-        Tensor::from_slice(self.gpu, &self.budget, key, shape, &data)
+        (self.make)(key, shape, &data)
     }
 
-    fn conv(&self, key: &str, cout: usize, cin: usize, k: usize) -> Result<Conv> {
+    fn conv(&self, key: &str, cout: usize, cin: usize, k: usize) -> Result<Conv<T>> {
         Ok(Conv {
             w: self.tensor(&format!("{key}.weight"), &[cout, cin, k, k])?,
             b: self.tensor(&format!("{key}.bias"), &[cout])?,
@@ -378,14 +404,14 @@ impl Loader<'_> {
         })
     }
 
-    fn norm(&self, key: &str, c: usize) -> Result<Norm> {
+    fn norm(&self, key: &str, c: usize) -> Result<Norm<T>> {
         Ok(Norm {
             gamma: self.tensor(&format!("{key}.weight"), &[c])?,
             beta: self.tensor(&format!("{key}.bias"), &[c])?,
         })
     }
 
-    fn resnet(&self, key: &str, cin: usize, cout: usize) -> Result<Resnet> {
+    fn resnet(&self, key: &str, cin: usize, cout: usize) -> Result<Resnet<T>> {
         Ok(Resnet {
             norm1: self.norm(&format!("{key}.norm1"), cin)?,
             conv1: self.conv(&format!("{key}.conv1"), cout, cin, 3)?,
@@ -399,7 +425,7 @@ impl Loader<'_> {
         })
     }
 
-    fn mid(&self, key: &str, c: usize, with_attention: bool) -> Result<Mid> {
+    fn mid(&self, key: &str, c: usize, with_attention: bool) -> Result<Mid<T>> {
         let attn = if with_attention {
             let a = format!("{key}.attentions.0");
             let mut qkv_w = Vec::with_capacity(3 * c * c);
@@ -417,20 +443,8 @@ impl Loader<'_> {
             Some(Attention {
                 norm: self.norm(&format!("{a}.group_norm"), c)?,
                 qkv: Conv {
-                    w: Tensor::from_slice(
-                        self.gpu,
-                        &self.budget,
-                        &format!("{a} qkv"),
-                        &[3 * c, c, 1, 1],
-                        &qkv_w,
-                    )?,
-                    b: Tensor::from_slice(
-                        self.gpu,
-                        &self.budget,
-                        &format!("{a} qkv bias"),
-                        &[3 * c],
-                        &qkv_b,
-                    )?,
+                    w: (self.make)(&format!("{a} qkv"), &[3 * c, c, 1, 1], &qkv_w)?,
+                    b: (self.make)(&format!("{a} qkv bias"), &[3 * c], &qkv_b)?,
                     cin: c,
                     cout: 3 * c,
                     k: 1,
@@ -446,6 +460,124 @@ impl Loader<'_> {
             r1: self.resnet(&format!("{key}.resnets.1"), c, c)?,
         })
     }
+}
+
+/// Reads a diffusers VAE folder: parses `config.json`, checks every key and shape of the weights against
+/// the layout the config implies (missing, unexpected and mis-shaped tensors named in one error), then
+/// loads every layer through `make`.
+pub(crate) fn load_layers<T>(dir: &Path, make: &Make<'_, T>) -> Result<(VaeConfig, Layers<T>)> {
+    if !dir.is_dir() {
+        return Err(Error::invalid(format!(
+            "VAE folder {} does not exist or is not a folder",
+            dir.display()
+        )));
+    }
+    let cfg = VaeConfig::from_dir(dir)?;
+    let path = dir.join(WEIGHTS_FILE);
+    if !path.is_file() {
+        return Err(Error::invalid(format!(
+            "VAE folder {}: no {WEIGHTS_FILE}",
+            dir.display()
+        )));
+    }
+    let file = TensorFile::open(&path)?;
+    let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
+    check_layout_lists(&cfg.expected_layout(), &have)
+        .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+    let ld = Loader { file: &file, make };
+    let boc = &cfg.block_out_channels;
+    let last = *boc.last().unwrap_or(&1);
+    let lat = cfg.latent_channels;
+    let mut enc_levels = Vec::new();
+    let mut cin = boc[0];
+    for (i, &c) in boc.iter().enumerate() {
+        let resnets = (0..cfg.layers_per_block)
+            .map(|j| {
+                ld.resnet(
+                    &format!("encoder.down_blocks.{i}.resnets.{j}"),
+                    if j == 0 { cin } else { c },
+                    c,
+                )
+            })
+            .collect::<Result<_>>()?;
+        let sampler = if i + 1 < boc.len() {
+            Some(ld.conv(
+                &format!("encoder.down_blocks.{i}.downsamplers.0.conv"),
+                c,
+                c,
+                3,
+            )?)
+        } else {
+            None
+        };
+        enc_levels.push(Level { resnets, sampler });
+        cin = c;
+    }
+    let mut dec_levels = Vec::new();
+    let mut prev = last;
+    for (i, &c) in boc.iter().rev().enumerate() {
+        let resnets = (0..=cfg.layers_per_block)
+            .map(|j| {
+                ld.resnet(
+                    &format!("decoder.up_blocks.{i}.resnets.{j}"),
+                    if j == 0 { prev } else { c },
+                    c,
+                )
+            })
+            .collect::<Result<_>>()?;
+        let sampler = if i + 1 < boc.len() {
+            Some(ld.conv(&format!("decoder.up_blocks.{i}.upsamplers.0.conv"), c, c, 3)?)
+        } else {
+            None
+        };
+        dec_levels.push(Level { resnets, sampler });
+        prev = c;
+    }
+    let layers = Layers {
+        enc_conv_in: ld.conv("encoder.conv_in", boc[0], cfg.in_channels, 3)?,
+        enc_levels,
+        enc_mid: ld.mid("encoder.mid_block", last, cfg.mid_attention)?,
+        enc_norm_out: ld.norm("encoder.conv_norm_out", last)?,
+        enc_conv_out: ld.conv("encoder.conv_out", 2 * lat, last, 3)?,
+        quant_conv: if cfg.quant_conv {
+            Some(ld.conv("quant_conv", 2 * lat, 2 * lat, 1)?)
+        } else {
+            None
+        },
+        post_quant_conv: if cfg.post_quant_conv {
+            Some(ld.conv("post_quant_conv", lat, lat, 1)?)
+        } else {
+            None
+        },
+        dec_conv_in: ld.conv("decoder.conv_in", last, lat, 3)?,
+        dec_mid: ld.mid("decoder.mid_block", last, cfg.mid_attention)?,
+        dec_levels,
+        dec_norm_out: ld.norm("decoder.conv_norm_out", boc[0])?,
+        dec_conv_out: ld.conv("decoder.conv_out", cfg.out_channels, boc[0], 3)?,
+    };
+    Ok((cfg, layers))
+}
+
+/// Splits moments `[n, 2L, hw]` into (mean, logvar clamped to [-30, 20], latents = mean * scaling factor),
+/// in f32 as diffusers' `DiagonalGaussianDistribution` and the pipelines compute them.
+pub(crate) fn split_moments(
+    moments: &[f32],
+    lat: usize,
+    hw: usize,
+    scaling_factor: f32,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut mean = Vec::with_capacity(moments.len() / 2);
+    let mut logvar = Vec::with_capacity(moments.len() / 2);
+    for img in moments.chunks_exact(2 * lat * hw) {
+        mean.extend_from_slice(&img[..lat * hw]);
+        logvar.extend(
+            img[lat * hw..]
+                .iter()
+                .map(|v| v.clamp(LOGVAR_RANGE.0, LOGVAR_RANGE.1)),
+        );
+    }
+    let latents = mean.iter().map(|v| v * scaling_factor).collect();
+    (mean, logvar, latents)
 }
 
 /// What [`Vae::encode`] returns, all `[n, latent_channels, h/f, w/f]` except the moments.
@@ -467,18 +599,7 @@ pub struct Encoded {
 pub struct Vae {
     gpu: Gpu,
     cfg: VaeConfig,
-    enc_conv_in: Conv,
-    enc_levels: Vec<Level>,
-    enc_mid: Mid,
-    enc_norm_out: Norm,
-    enc_conv_out: Conv,
-    quant_conv: Option<Conv>,
-    post_quant_conv: Option<Conv>,
-    dec_conv_in: Conv,
-    dec_mid: Mid,
-    dec_levels: Vec<Level>,
-    dec_norm_out: Norm,
-    dec_conv_out: Conv,
+    net: Layers<Tensor>,
 }
 
 /// The size of a feature map as it flows through the network.
@@ -494,24 +615,14 @@ impl Vae {
     /// parsed, every key and shape of the weights checked (missing, unexpected and mis-shaped tensors are
     /// named), then the weights are uploaded.
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<Vae> {
-        if !dir.is_dir() {
-            return Err(Error::invalid(format!(
+        // The head size is known from the config alone: refuse before any weight is read.
+        let cfg = VaeConfig::from_dir(dir).map_err(|e| match dir.is_dir() {
+            true => e,
+            false => Error::invalid(format!(
                 "VAE folder {} does not exist or is not a folder",
                 dir.display()
-            )));
-        }
-        let cfg = VaeConfig::from_dir(dir)?;
-        let path = dir.join(WEIGHTS_FILE);
-        if !path.is_file() {
-            return Err(Error::invalid(format!(
-                "VAE folder {}: no {WEIGHTS_FILE}",
-                dir.display()
-            )));
-        }
-        let file = TensorFile::open(&path)?;
-        let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
-        check_layout_lists(&cfg.expected_layout(), &have)
-            .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+            )),
+        })?;
         let last = *cfg.block_out_channels.last().unwrap_or(&1);
         if cfg.mid_attention && last > MAX_HEAD_DIM {
             return Err(Error::invalid(format!(
@@ -520,81 +631,15 @@ impl Vae {
                 dir.display()
             )));
         }
-        let ld = Loader {
-            file: &file,
-            gpu,
-            budget: Budget::new(u64::MAX),
+        let budget = Budget::new(u64::MAX);
+        let make = |name: &str, shape: &[usize], data: &[f32]| {
+            Tensor::from_slice(gpu, &budget, name, shape, data)
         };
-        let boc = &cfg.block_out_channels;
-        let lat = cfg.latent_channels;
-        let mut enc_levels = Vec::new();
-        let mut cin = boc[0];
-        for (i, &c) in boc.iter().enumerate() {
-            let resnets = (0..cfg.layers_per_block)
-                .map(|j| {
-                    ld.resnet(
-                        &format!("encoder.down_blocks.{i}.resnets.{j}"),
-                        if j == 0 { cin } else { c },
-                        c,
-                    )
-                })
-                .collect::<Result<_>>()?;
-            let sampler = if i + 1 < boc.len() {
-                Some(ld.conv(
-                    &format!("encoder.down_blocks.{i}.downsamplers.0.conv"),
-                    c,
-                    c,
-                    3,
-                )?)
-            } else {
-                None
-            };
-            enc_levels.push(Level { resnets, sampler });
-            cin = c;
-        }
-        let mut dec_levels = Vec::new();
-        let mut prev = last;
-        for (i, &c) in boc.iter().rev().enumerate() {
-            let resnets = (0..=cfg.layers_per_block)
-                .map(|j| {
-                    ld.resnet(
-                        &format!("decoder.up_blocks.{i}.resnets.{j}"),
-                        if j == 0 { prev } else { c },
-                        c,
-                    )
-                })
-                .collect::<Result<_>>()?;
-            let sampler = if i + 1 < boc.len() {
-                Some(ld.conv(&format!("decoder.up_blocks.{i}.upsamplers.0.conv"), c, c, 3)?)
-            } else {
-                None
-            };
-            dec_levels.push(Level { resnets, sampler });
-            prev = c;
-        }
+        let (cfg, net) = load_layers(dir, &make)?;
         Ok(Vae {
             gpu: gpu.clone(),
-            enc_conv_in: ld.conv("encoder.conv_in", boc[0], cfg.in_channels, 3)?,
-            enc_levels,
-            enc_mid: ld.mid("encoder.mid_block", last, cfg.mid_attention)?,
-            enc_norm_out: ld.norm("encoder.conv_norm_out", last)?,
-            enc_conv_out: ld.conv("encoder.conv_out", 2 * lat, last, 3)?,
-            quant_conv: if cfg.quant_conv {
-                Some(ld.conv("quant_conv", 2 * lat, 2 * lat, 1)?)
-            } else {
-                None
-            },
-            post_quant_conv: if cfg.post_quant_conv {
-                Some(ld.conv("post_quant_conv", lat, lat, 1)?)
-            } else {
-                None
-            },
-            dec_conv_in: ld.conv("decoder.conv_in", last, lat, 3)?,
-            dec_mid: ld.mid("decoder.mid_block", last, cfg.mid_attention)?,
-            dec_levels,
-            dec_norm_out: ld.norm("decoder.conv_norm_out", boc[0])?,
-            dec_conv_out: ld.conv("decoder.conv_out", cfg.out_channels, boc[0], 3)?,
             cfg,
+            net,
         })
     }
 
@@ -614,7 +659,7 @@ impl Vae {
         run: &mut Run<'_>,
         stage: &'static str,
         x: &Tensor,
-        c: &Conv,
+        c: &Conv<Tensor>,
         s: Conv2dShape,
     ) -> Result<Tensor> {
         let (oh, ow) = s.out_size().ok_or_else(|| {
@@ -635,8 +680,8 @@ impl Vae {
         run: &mut Run<'_>,
         stage: &'static str,
         x: &Tensor,
-        norm: &Norm,
-        c: &Conv,
+        norm: &Norm<Tensor>,
+        c: &Conv<Tensor>,
         sz: Size,
     ) -> Result<Tensor> {
         let g = self.tensor(b, "vae norm out", &x.shape)?;
@@ -660,7 +705,7 @@ impl Vae {
         &self,
         rec: &mut Recorder<'a>,
         x: &'a Tensor,
-        n: &'a Norm,
+        n: &'a Norm<Tensor>,
         silu: bool,
         out: &'a Tensor,
     ) -> Result<()> {
@@ -683,7 +728,7 @@ impl Vae {
         run: &mut Run<'_>,
         stage: &'static str,
         x: &Tensor,
-        r: &Resnet,
+        r: &Resnet<Tensor>,
         sz: Size,
     ) -> Result<Tensor> {
         let (cin, cout) = (r.conv1.cin, r.conv1.cout);
@@ -743,7 +788,7 @@ impl Vae {
         run: &mut Run<'_>,
         stage: &'static str,
         x: &Tensor,
-        a: &Attention,
+        a: &Attention<Tensor>,
         sz: Size,
     ) -> Result<Tensor> {
         let c = a.out.cout;
@@ -800,7 +845,7 @@ impl Vae {
         run: &mut Run<'_>,
         stage: &'static str,
         x: &Tensor,
-        m: &Mid,
+        m: &Mid<Tensor>,
         sz: Size,
     ) -> Result<Tensor> {
         let mut h = self.resnet(b, run, stage, x, &m.r0, sz)?;
@@ -832,15 +877,7 @@ impl Vae {
         stats: &mut ForwardStats,
     ) -> Result<Encoded> {
         let cfg = &self.cfg;
-        let f = cfg.downscale();
-        if n == 0 || c != cfg.in_channels || h == 0 || w == 0 || h % f != 0 || w % f != 0 {
-            return Err(Error::invalid(format!(
-                "VAE encode: images [{n}, {c}, {h}, {w}]: want [n >= 1, {}, h, w] with h and w positive \
-                 multiples of {f}",
-                cfg.in_channels
-            )));
-        }
-        check_values("VAE encode: image", images, n * c * h * w)?;
+        check_encode_input(cfg, images, [n, c, h, w])?;
         let mut progress = |_: f32| true;
         let mut run = Run {
             trace,
@@ -859,11 +896,11 @@ impl Vae {
             &mut run,
             stage,
             &x,
-            &self.enc_conv_in,
-            self.enc_conv_in.same(n, h, w),
+            &self.net.enc_conv_in,
+            self.net.enc_conv_in.same(n, h, w),
         )?;
         run.trace("vae_enc_conv_in", &t.shape.clone(), &t)?;
-        for (i, level) in self.enc_levels.iter().enumerate() {
+        for (i, level) in self.net.enc_levels.iter().enumerate() {
             for r in &level.resnets {
                 t = self.resnet(&b, &mut run, stage, &t, r, sz)?;
             }
@@ -882,34 +919,23 @@ impl Vae {
             }
             run.trace(&format!("vae_enc_down{i}"), &t.shape.clone(), &t)?;
         }
-        t = self.mid(&b, &mut run, stage, &t, &self.enc_mid, sz)?;
+        t = self.mid(&b, &mut run, stage, &t, &self.net.enc_mid, sz)?;
         run.trace("vae_enc_mid", &t.shape.clone(), &t)?;
         t = self.run_norm_conv(
             &b,
             &mut run,
             stage,
             &t,
-            &self.enc_norm_out,
-            &self.enc_conv_out,
+            &self.net.enc_norm_out,
+            &self.net.enc_conv_out,
             sz,
         )?;
         run.trace("vae_enc_conv_out", &t.shape.clone(), &t)?;
-        if let Some(q) = &self.quant_conv {
+        if let Some(q) = &self.net.quant_conv {
             t = self.run_conv(&b, &mut run, stage, &t, q, q.same(n, sz.h, sz.w))?;
         }
         let moments = t.to_vec()?;
-        let hw = sz.h * sz.w;
-        let mut mean = Vec::with_capacity(n * lat * hw);
-        let mut logvar = Vec::with_capacity(n * lat * hw);
-        for img in moments.chunks_exact(2 * lat * hw) {
-            mean.extend_from_slice(&img[..lat * hw]);
-            logvar.extend(
-                img[lat * hw..]
-                    .iter()
-                    .map(|v| v.clamp(LOGVAR_RANGE.0, LOGVAR_RANGE.1)),
-            );
-        }
-        let latents: Vec<f32> = mean.iter().map(|v| v * cfg.scaling_factor).collect();
+        let (mean, logvar, latents) = split_moments(&moments, lat, sz.h * sz.w, cfg.scaling_factor);
         let latent_shape = [n, lat, sz.h, sz.w];
         if let Some(tr) = run.trace.as_deref_mut() {
             tr.record("vae_moments", &[n, 2 * lat, sz.h, sz.w], &moments);
@@ -948,13 +974,7 @@ impl Vae {
         stats: &mut ForwardStats,
     ) -> Result<Vec<f32>> {
         let cfg = &self.cfg;
-        if n == 0 || c != cfg.latent_channels || h == 0 || w == 0 {
-            return Err(Error::invalid(format!(
-                "VAE decode: latents [{n}, {c}, {h}, {w}]: want [n >= 1, {}, h >= 1, w >= 1]",
-                cfg.latent_channels
-            )));
-        }
-        check_values("VAE decode: latents", latents, n * c * h * w)?;
+        check_decode_input(cfg, latents, [n, c, h, w])?;
         let mut progress = |_: f32| true;
         let mut run = Run {
             trace,
@@ -969,7 +989,7 @@ impl Vae {
         let z: Vec<f32> = latents.iter().map(|v| v / cfg.scaling_factor).collect();
         let mut t = Tensor::from_slice(&self.gpu, &b, "vae latents", &[n, c, h, w], &z)?;
         let mut sz = Size { n, h, w };
-        if let Some(q) = &self.post_quant_conv {
+        if let Some(q) = &self.net.post_quant_conv {
             t = self.run_conv(&b, &mut run, stage, &t, q, q.same(n, h, w))?;
             run.trace("vae_dec_post_quant_conv", &t.shape.clone(), &t)?;
         }
@@ -978,13 +998,13 @@ impl Vae {
             &mut run,
             stage,
             &t,
-            &self.dec_conv_in,
-            self.dec_conv_in.same(n, h, w),
+            &self.net.dec_conv_in,
+            self.net.dec_conv_in.same(n, h, w),
         )?;
         run.trace("vae_dec_conv_in", &t.shape.clone(), &t)?;
-        t = self.mid(&b, &mut run, stage, &t, &self.dec_mid, sz)?;
+        t = self.mid(&b, &mut run, stage, &t, &self.net.dec_mid, sz)?;
         run.trace("vae_dec_mid", &t.shape.clone(), &t)?;
-        for (i, level) in self.dec_levels.iter().enumerate() {
+        for (i, level) in self.net.dec_levels.iter().enumerate() {
             for r in &level.resnets {
                 t = self.resnet(&b, &mut run, stage, &t, r, sz)?;
             }
@@ -1015,8 +1035,8 @@ impl Vae {
             &mut run,
             stage,
             &t,
-            &self.dec_norm_out,
-            &self.dec_conv_out,
+            &self.net.dec_norm_out,
+            &self.net.dec_conv_out,
             sz,
         )?;
         let out = t.to_vec()?;
@@ -1039,5 +1059,40 @@ fn check_values(what: &str, data: &[f32], want: usize) -> Result<()> {
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid(format!("{what}: value {i} is {}", data[i])));
     }
+    Ok(())
+}
+
+/// Checks images for [`Vae::encode`]: `[n >= 1, in_channels, h, w]`, sides multiples of the downscale,
+/// finite values.
+pub(crate) fn check_encode_input(
+    cfg: &VaeConfig,
+    images: &[f32],
+    [n, c, h, w]: [usize; 4],
+) -> Result<()> {
+    let f = cfg.downscale();
+    if n == 0 || c != cfg.in_channels || h == 0 || w == 0 || h % f != 0 || w % f != 0 {
+        return Err(Error::invalid(format!(
+            "VAE encode: images [{n}, {c}, {h}, {w}]: want [n >= 1, {}, h, w] with h and w positive \
+             multiples of {f}",
+            cfg.in_channels
+        )));
+    }
+    check_values("VAE encode: image", images, n * c * h * w)?;
+    Ok(())
+}
+
+/// Checks latents for [`Vae::decode`]: `[n >= 1, latent_channels, h >= 1, w >= 1]`, finite values.
+pub(crate) fn check_decode_input(
+    cfg: &VaeConfig,
+    latents: &[f32],
+    [n, c, h, w]: [usize; 4],
+) -> Result<()> {
+    if n == 0 || c != cfg.latent_channels || h == 0 || w == 0 {
+        return Err(Error::invalid(format!(
+            "VAE decode: latents [{n}, {c}, {h}, {w}]: want [n >= 1, {}, h >= 1, w >= 1]",
+            cfg.latent_channels
+        )));
+    }
+    check_values("VAE decode: latents", latents, n * c * h * w)?;
     Ok(())
 }
