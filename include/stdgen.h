@@ -1,23 +1,34 @@
 /*
  * stdgen: pictures of an anime-style character in, a layered 3D character out.
  *
- * Usage (see tests/c/smoke.c for the whole path in one file):
+ * Usage (examples/hello.c is the whole integration in one file; tests/c/ exercises every call):
  *   stdgen_context_desc cd = {sizeof cd, STDGEN_ABI_VERSION, -1, 0};
  *   stdgen_context *ctx; stdgen_context_create(&cd, &ctx);
  *   stdgen_generate_desc gd = {0}; gd.struct_size = sizeof gd;       // zeros = defaults
- *   stdgen_result *r; stdgen_generate_reference(ctx, &gd, &r);
- *   uint32_t n; stdgen_result_layer_count(r, &n);
+ *   stdgen_job *job; stdgen_job_submit_reference(ctx, &gd, &job);   // returns at once
+ *   stdgen_job_progress p = {0}; p.struct_size = sizeof p;
+ *   do stdgen_job_poll(job, &p); while (p.state <= STDGEN_JOB_RUNNING);   // e.g. once per frame
+ *   stdgen_result *r; stdgen_job_take_result(job, &r); stdgen_job_destroy(job);
  *   stdgen_layer_view v = {0}; v.struct_size = sizeof v; stdgen_result_layer(r, 0, &v);
  *   stdgen_result_save_glb(r, "character.glb");
  *   stdgen_result_destroy(r); stdgen_context_destroy(ctx);
  *
  * Rules:
- *   - Every fallible call returns stdgen_status (STDGEN_STATUS_OK = 0). Outputs are written only on
- *     success. stdgen_last_error_message() gives the calling thread's last failure with the offending value.
- *   - Descriptors begin with uint32_t struct_size and only grow at the end.
- *   - Views are borrowed: valid until their owner is destroyed. *_destroy(NULL) does nothing.
+ *   - Every fallible call returns stdgen_status (STDGEN_STATUS_OK = 0) and its doc lists the statuses it
+ *     can return. Outputs are written only on success. stdgen_last_error_message() gives the calling
+ *     thread's last failure with the offending value. Status codes are never renumbered.
+ *   - Structs (descriptors and out-structs) begin with uint32_t struct_size, only grow at the end, and have
+ *     no tail padding. Set struct_size = sizeof(the struct) as your header declares it: any size from the
+ *     struct's STDGEN_*_SIZE_V2 up is accepted. Fields your (older) struct lacks take their defaults;
+ *     fields your (newer) struct has beyond this library's are ignored in descriptors and left untouched in
+ *     out-structs, whose struct_size stdgen sets to the bytes it filled. A smaller size is refused with
+ *     STDGEN_STATUS_STRUCT_SIZE naming the struct, the size given and the minimum.
+ *   - Handles: contexts, models and results are reference-counted inside; a job holds references to the
+ *     context and model it uses, so they may be destroyed while it runs. *_destroy(NULL) does nothing.
+ *     Views are borrowed: valid until their result is destroyed.
  *   - No call panics or aborts on bad input; a bug is reported as STDGEN_STATUS_INTERNAL.
- *   - Threads: a context may be shared between threads; a result is used by one thread at a time.
+ *   - Threads: each function's doc states its rule. Contexts, models and results may be used by several
+ *     threads at once; a handle may not be destroyed while another thread uses it.
  */
 
 
@@ -29,6 +40,24 @@
 #include <stdint.h>
 #include <stddef.h>
 
+/* STDGEN_API marks every function of the library. Building libstdgen itself defines STDGEN_BUILD; a caller
+ * linking the shared library gets the import form. Define STDGEN_API yourself to override (e.g. empty for
+ * a static build). */
+#ifndef STDGEN_API
+#  if defined(_WIN32)
+#    if defined(STDGEN_BUILD)
+#      define STDGEN_API __declspec(dllexport)
+#    else
+#      define STDGEN_API __declspec(dllimport)
+#    endif
+#  elif defined(__GNUC__) || defined(__clang__)
+#    define STDGEN_API __attribute__((visibility("default")))
+#  else
+#    define STDGEN_API
+#  endif
+#endif
+
+
 // Major version.
 #define STDGEN_VERSION_MAJOR 0
 
@@ -38,8 +67,9 @@
 // Patch version.
 #define STDGEN_VERSION_PATCH 0
 
-// ABI version: bumped on any incompatible change of this header. Pass it to `stdgen_context_create`.
-#define STDGEN_ABI_VERSION 1
+// ABI version: bumped on any incompatible change of this header (appending a struct field or a function is
+// compatible; see the preamble). Pass it to `stdgen_context_create`.
+#define STDGEN_ABI_VERSION 2
 
 // Layer kinds (`stdgen_layer_view.semantic`) and bits of `stdgen_generate_desc.layers`.
 #define STDGEN_LAYER_WHOLE (1 << 0)
@@ -65,6 +95,65 @@
 // `stdgen_context_desc.flags`: enable the Khronos validation layer (development builds).
 #define STDGEN_CONTEXT_VALIDATION (1 << 0)
 
+// Progress stages (`stage` of the progress callback and of `stdgen_job_progress`), numbered in the order
+// they run. The network runs only for generations from images.
+#define STDGEN_STAGE_NETWORK 1
+
+// Coarse field evaluation and the proposal of the active set.
+#define STDGEN_STAGE_PROPOSAL 2
+
+// Fine field evaluation on the active set.
+#define STDGEN_STAGE_FIELD 3
+
+// Layer SDFs and FlexiCubes extraction.
+#define STDGEN_STAGE_EXTRACT 4
+
+// Vertex colours.
+#define STDGEN_STAGE_COLORS 5
+
+// Device types (`stdgen_device_info.device_type`; the values of `VkPhysicalDeviceType`). `stdgen devices`
+// prints the same names.
+#define STDGEN_DEVICE_TYPE_OTHER 0
+
+// An integrated GPU.
+#define STDGEN_DEVICE_TYPE_INTEGRATED 1
+
+// A discrete GPU.
+#define STDGEN_DEVICE_TYPE_DISCRETE 2
+
+// A virtual GPU.
+#define STDGEN_DEVICE_TYPE_VIRTUAL 3
+
+// A CPU implementation (lavapipe).
+#define STDGEN_DEVICE_TYPE_CPU 4
+
+// Minimum (first ABI 2) layout sizes in bytes: a caller's `struct_size` may be any value from these up.
+#define STDGEN_CONTEXT_DESC_SIZE_V2 16
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_DEVICE_INFO_SIZE_V2 296
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_GENERATE_DESC_SIZE_V2 48
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_MODEL_DESC_SIZE_V2 24
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_IMAGE_SIZE_V2 32
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_LAYER_VIEW_SIZE_V2 96
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_JOB_PROGRESS_SIZE_V2 24
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_COPY_DESC_SIZE_V2 112
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_COPY_SIZES_SIZE_V2 56
+
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
 
@@ -77,19 +166,40 @@
 // Details.
 #define STDGEN_LOG_DEBUG 4
 
+// `stdgen_job_progress.state`: submitted, its thread has not started the work yet.
+#define STDGEN_JOB_QUEUED 1
+
+// Running.
+#define STDGEN_JOB_RUNNING 2
+
+// Finished with a result (`stdgen_job_take_result` hands it out).
+#define STDGEN_JOB_DONE 3
+
+// Finished with an error (`stdgen_job_progress.status`; `stdgen_job_take_result` gives its message).
+#define STDGEN_JOB_FAILED 4
+
+// Stopped by `stdgen_job_cancel` (or the progress callback) before it finished.
+#define STDGEN_JOB_CANCELLED 5
+
+// `stdgen_job_wait`: no timeout.
+#define STDGEN_WAIT_FOREVER UINT32_MAX
+
 // `stdgen_image.format`: 4 bytes per pixel, R, G, B, A (straight alpha; composited on white).
 #define STDGEN_PIXEL_RGBA8 1
 
 // `stdgen_image.format`: 3 bytes per pixel, R, G, B.
 #define STDGEN_PIXEL_RGB8 2
 
-// A Vulkan device and everything created on it. Opaque.
+// A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
 
-// Loaded S-LRM weights on a context's device. Opaque.
+// A generation running on a thread stdgen owns. Opaque.
+typedef struct stdgen_job stdgen_job;
+
+// Loaded S-LRM weights on a context's device. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_model stdgen_model;
 
-// A generated layered character. Opaque; used by one thread at a time.
+// A generated layered character. Opaque and immutable: any number of threads may read one result at once.
 typedef struct stdgen_result stdgen_result;
 
 // Status code of every fallible call. Codes live in blocks that are never renumbered:
@@ -97,13 +207,13 @@ typedef struct stdgen_result stdgen_result;
 typedef uint32_t stdgen_status;
 
 // Log callback: `user_data` first, then the level (`STDGEN_LOG_*`) and a NUL-terminated message valid
-// only during the call. Called on whichever thread logs (the thread running a stdgen call).
+// only during the call. Called on whichever thread logs (a thread running a stdgen call or a job).
 typedef void (*stdgen_log_fn)(void *user_data, uint32_t level, const char *message);
 
 // How to create a context. Zero-initialise, then set `struct_size = sizeof(stdgen_context_desc)` and
 // `abi_version = STDGEN_ABI_VERSION`.
 typedef struct {
-    // `sizeof(stdgen_context_desc)`.
+    // `sizeof(stdgen_context_desc)`; at least `STDGEN_CONTEXT_DESC_SIZE_V2`.
     uint32_t struct_size;
     // `STDGEN_ABI_VERSION` as the caller was compiled with.
     uint32_t abi_version;
@@ -116,14 +226,18 @@ typedef struct {
 
 // One Vulkan device as `stdgen_device_list` reports it.
 typedef struct {
+    // Set by the caller in `out[0]` (see `stdgen_device_list`); at least `STDGEN_DEVICE_INFO_SIZE_V2`.
+    uint32_t struct_size;
     // Index to pass as `stdgen_context_desc.device_index`.
     uint32_t index;
-    // 0 other, 1 integrated, 2 discrete, 3 virtual, 4 CPU (VkPhysicalDeviceType).
+    // `STDGEN_DEVICE_TYPE_*`.
     uint32_t device_type;
     // Whether stdgen can use it.
     uint32_t usable;
     // Subgroup size of compute shaders.
     uint32_t subgroup_size;
+    // Zero.
+    uint32_t reserved;
     // Total device-local heap size in bytes.
     uint64_t device_local_bytes;
     // Largest storage-buffer binding in bytes.
@@ -132,15 +246,15 @@ typedef struct {
     char name[256];
 } stdgen_device_info;
 
-// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours,
-// 5 network) and
-// the fraction done in [0, 1]. Return non-zero to cancel: the call then returns `STDGEN_STATUS_CANCELLED`.
-// Called on the thread that made the call, between GPU submissions.
+// Progress callback: `user_data` first, then the stage (`STDGEN_STAGE_*`, in run order) and the fraction
+// of that stage done in [0, 1]. Return non-zero to cancel: the call (or job) then ends with
+// `STDGEN_STATUS_CANCELLED`. Called between GPU submissions, on the thread that made the call (for a job:
+// on the job's thread).
 typedef int32_t (*stdgen_progress_fn)(void *user_data, uint32_t stage, float fraction);
 
 // What to generate. Zero-initialise, set `struct_size = sizeof(stdgen_generate_desc)`; zeros mean defaults.
 typedef struct {
-    // `sizeof(stdgen_generate_desc)`.
+    // `sizeof(stdgen_generate_desc)`; at least `STDGEN_GENERATE_DESC_SIZE_V2`.
     uint32_t struct_size;
     // Grid cubes along x, y (depth/width) and z (height); all 0 = 256 x 256 x 384.
     uint32_t grid_x;
@@ -161,19 +275,14 @@ typedef struct {
     void *progress_user_data;
 } stdgen_generate_desc;
 
-// How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
-typedef struct {
-    // `sizeof(stdgen_model_desc)`.
-    uint32_t struct_size;
-    // UTF-8 path of the weights (safetensors written by `stdgen convert`).
-    const char *path;
-    // Optional UTF-8 path of the StdGEN++ face adapter (LoRA tensors only), or NULL.
-    const char *face_path;
-} stdgen_model_desc;
-
 // One input view in host memory. Any size: views are composited on white and resized to the model's input
-// size the way the reference does.
+// size the way the reference does. In an array of views every entry has the same `struct_size`, and the
+// entries are that many bytes apart.
 typedef struct {
+    // `sizeof(stdgen_image)`; at least `STDGEN_IMAGE_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_PIXEL_*`.
+    uint32_t format;
     // Top-left pixel first.
     const uint8_t *pixels;
     // Width in pixels.
@@ -182,15 +291,44 @@ typedef struct {
     uint32_t height;
     // Bytes between the starts of two rows (>= width * bytes per pixel).
     uint32_t row_stride;
-    // `STDGEN_PIXEL_*`.
-    uint32_t format;
+    // Zero.
+    uint32_t reserved;
 } stdgen_image;
+
+// What `stdgen_job_poll` reports.
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_job_progress)` (at least `STDGEN_JOB_PROGRESS_SIZE_V2`);
+    // stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // `STDGEN_JOB_*`.
+    uint32_t state;
+    // `STDGEN_STAGE_*` of the last progress report (0 before the first).
+    uint32_t stage;
+    // Fraction of that stage done, in [0, 1].
+    float fraction;
+    // `STDGEN_STATUS_OK` while queued, running or done; the final status when failed or cancelled.
+    stdgen_status status;
+    // Zero.
+    uint32_t reserved;
+} stdgen_job_progress;
+
+// How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
+typedef struct {
+    // `sizeof(stdgen_model_desc)`; at least `STDGEN_MODEL_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // UTF-8 path of the weights (safetensors written by `stdgen convert`).
+    const char *path;
+    // Optional UTF-8 path of the StdGEN++ face adapter (LoRA tensors only), or NULL.
+    const char *face_path;
+} stdgen_model_desc;
 
 // A borrowed view of one layer, valid until its result is destroyed. Arrays are tightly packed:
 // `positions` and `normals` hold 3 floats per vertex, `colors` 4 (RGBA in [0,1]), `indices` 3 per
 // triangle (counter-clockwise front faces). Frame: glTF's (+Y up, the character faces +Z, metres).
+// `stdgen_result_layer_copy` writes the same data in the caller's formats, strides, frame and winding.
 typedef struct {
-    // Set by the caller to `sizeof(stdgen_layer_view)` before the call.
+    // Set by the caller to `sizeof(stdgen_layer_view)` (at least `STDGEN_LAYER_VIEW_SIZE_V2`) before the
+    // call; stdgen sets it to the number of bytes it filled.
     uint32_t struct_size;
     // `STDGEN_LAYER_*` bit of this layer.
     uint32_t semantic;
@@ -214,6 +352,10 @@ typedef struct {
     float bounds_max[3];
     // 1 when the field had nothing of this layer (the mesh is then empty).
     uint32_t empty;
+    // 1 when `uvs` holds texture coordinates, else 0.
+    uint32_t has_uvs;
+    // `vertex_count * 2` floats (glTF convention: (0, 0) is the image's top-left), or NULL (`has_uvs` = 0).
+    const float *uvs;
 } stdgen_layer_view;
 
 // Success.
@@ -228,8 +370,15 @@ typedef struct {
 // The caller was compiled against another ABI version.
 #define STDGEN_STATUS_ABI_MISMATCH 102
 
-// A descriptor's `struct_size` is smaller than this version's first layout.
+// A struct's `struct_size` is smaller than its minimum (`STDGEN_*_SIZE_V2`).
 #define STDGEN_STATUS_STRUCT_SIZE 103
+
+// A caller buffer is too small for what was asked (the message names the buffer, its size and the size
+// needed); nothing was written.
+#define STDGEN_STATUS_BUFFER_TOO_SMALL 104
+
+// A requested format cannot hold the data (e.g. 16-bit indices for more than 65535 vertices).
+#define STDGEN_STATUS_FORMAT_UNSUPPORTED 105
 
 // The request exceeds the memory budget or a device limit.
 #define STDGEN_STATUS_OVER_BUDGET 200
@@ -255,8 +404,14 @@ typedef struct {
 // Weights do not match the model layout.
 #define STDGEN_STATUS_WEIGHT_MISMATCH 402
 
-// The progress callback asked to stop.
+// The progress callback asked to stop, or the job was cancelled.
 #define STDGEN_STATUS_CANCELLED 500
+
+// `stdgen_job_wait`: the job did not finish within the timeout.
+#define STDGEN_STATUS_TIMEOUT 501
+
+// `stdgen_job_take_result`: the job has not finished yet, or its result was already taken.
+#define STDGEN_STATUS_NOT_READY 502
 
 // A bug in stdgen (including a caught panic).
 #define STDGEN_STATUS_INTERNAL 900
@@ -267,69 +422,157 @@ extern "C" {
 
 // The packed library version: `major << 22 | minor << 12 | patch`.
 //
-// Thread-safe.
-uint32_t stdgen_version(void);
+// Returns no status. Thread-safe.
+STDGEN_API uint32_t stdgen_version(void);
 
 // The ABI version the library implements (compare with `STDGEN_ABI_VERSION`).
 //
-// Thread-safe.
-uint32_t stdgen_abi_version(void);
+// Returns no status. Thread-safe.
+STDGEN_API uint32_t stdgen_abi_version(void);
 
 // A static, NUL-terminated name for a status code ("STDGEN_STATUS_OK", ...; "unknown status" otherwise).
 //
-// Thread-safe.
-const char *stdgen_status_string(stdgen_status status);
+// Returns no status. Thread-safe.
+STDGEN_API const char *stdgen_status_string(stdgen_status status);
 
 // The calling thread's last failure in words, with the offending value ("" if none). The pointer stays
 // valid until the next failing stdgen call on this thread.
 //
-// Thread-safe (the message is per thread).
-const char *stdgen_last_error_message(void);
+// Returns no status. Thread-safe (the message is per thread).
+STDGEN_API const char *stdgen_last_error_message(void);
 
 // Installs the global log callback for messages at `max_level` or more severe; `callback = NULL` removes
 // it. Without a callback stdgen prints nothing.
 //
+// Statuses: OK, INVALID_ARGUMENT (`max_level` not 1..4).
 // Thread-safe; the callback may be called concurrently from several threads.
-stdgen_status stdgen_set_log_callback(stdgen_log_fn callback, void *user_data, uint32_t max_level);
+STDGEN_API stdgen_status stdgen_set_log_callback(stdgen_log_fn callback, void *user_data, uint32_t max_level);
 
-// Creates a context. Refuses an ABI mismatch with `STDGEN_STATUS_ABI_MISMATCH`. Writes `*out` only on success.
+// Creates a context. Writes `*out` only on success.
 //
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, ABI_MISMATCH (`abi_version` is not this library's, e.g. an
+// ABI 1 caller), INVALID_ARGUMENT, NO_DEVICE, DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
 // Thread-safe. The context may be shared between threads afterwards.
-stdgen_status stdgen_context_create(const stdgen_context_desc *desc,
-                                    stdgen_context **out);
+STDGEN_API stdgen_status stdgen_context_create(const stdgen_context_desc *desc, stdgen_context **out);
 
-// Destroys a context; NULL does nothing. Every result made from it must be destroyed first.
+// Releases the caller's reference to a context; NULL does nothing. Results, models and jobs made from it
+// keep the device alive until they are destroyed too.
 //
-// Not thread-safe with respect to other calls on the same context.
-void stdgen_context_destroy(stdgen_context *ctx);
+// Returns no status. Thread-safe, but the caller's handle is invalid afterwards: no other thread may be
+// using it.
+STDGEN_API void stdgen_context_destroy(stdgen_context *ctx);
 
 // Lists the Vulkan devices: writes up to `capacity` entries to `out` (which may be NULL when capacity is 0)
-// and the total number of devices to `*count`.
+// and the total number of devices to `*count`. With `capacity > 0` the caller sets `out[0].struct_size`;
+// entries are that many bytes apart (an array of the caller's `stdgen_device_info`), each filled up to
+// that size.
 //
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, DEVICE_ERROR, INTERNAL.
 // Thread-safe.
-stdgen_status stdgen_device_list(stdgen_device_info *out, uint32_t capacity, uint32_t *count);
+STDGEN_API stdgen_status stdgen_device_list(stdgen_device_info *out, uint32_t capacity, uint32_t *count);
 
-// Generates the built-in analytic reference character (no model needed). Writes `*out` only on success.
+// Generates the built-in analytic reference character (no model needed), blocking the calling thread
+// (`stdgen_job_submit_reference` does the same on a thread of stdgen's). Writes `*out` only on success.
 //
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
+// DEVICE_LOST, CANCELLED (the progress callback asked), INTERNAL.
 // Thread-safe: a context may run several generations at once from different threads.
+STDGEN_API
 stdgen_status stdgen_generate_reference(const stdgen_context *ctx,
                                         const stdgen_generate_desc *desc,
                                         stdgen_result **out);
 
+// Starts `stdgen_generate_reference(ctx, desc)` as a job and returns at once with `*job`. The descriptor
+// is checked now (its errors are returned here, nothing is started); its progress callback, if any, is
+// called on the job's thread and may cancel too. The job holds its own reference to `ctx`.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, INTERNAL.
+// Thread-safe: several jobs may run at once on one context.
+STDGEN_API
+stdgen_status stdgen_job_submit_reference(const stdgen_context *ctx,
+                                          const stdgen_generate_desc *desc,
+                                          stdgen_job **job);
+
+// Starts `stdgen_generate_from_images(ctx, model, views, view_count, desc)` as a job and returns at once
+// with `*job`. The views are checked and converted now (the caller's pixels may be freed on return), and
+// so is the descriptor; its progress callback, if any, is called on the job's thread. The job holds its
+// own references to `ctx` and `model`.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, INTERNAL.
+// Thread-safe: several jobs may run at once on one context and one model.
+STDGEN_API
+stdgen_status stdgen_job_submit_images(const stdgen_context *ctx,
+                                       const stdgen_model *model,
+                                       const stdgen_image *views,
+                                       uint32_t view_count,
+                                       const stdgen_generate_desc *desc,
+                                       stdgen_job **job);
+
+// Writes the job's state, stage and fraction to `*progress` (whose `struct_size` the caller set). Never
+// blocks on the work: call it from a game loop.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INTERNAL.
+// Thread-safe: any threads may poll, wait on and cancel one job at once.
+STDGEN_API stdgen_status stdgen_job_poll(const stdgen_job *job, stdgen_job_progress *progress);
+
+// Blocks until the job has finished (done, failed or cancelled) or `timeout_ms` milliseconds passed
+// (`STDGEN_WAIT_FOREVER`: no limit; 0: just check). Returns OK when it has finished (whatever its
+// outcome: see `stdgen_job_take_result`), `STDGEN_STATUS_TIMEOUT` otherwise.
+//
+// Statuses: OK, TIMEOUT, NULL_POINTER, INTERNAL.
+// Thread-safe: any threads may poll, wait on and cancel one job at once.
+STDGEN_API stdgen_status stdgen_job_wait(const stdgen_job *job, uint32_t timeout_ms);
+
+// Asks the job to stop; returns at once. It stops at its next progress point (between GPU submissions)
+// and then reports `STDGEN_JOB_CANCELLED`; a job that finished first stays done.
+//
+// Statuses: OK, NULL_POINTER, INTERNAL.
+// Thread-safe: any threads may poll, wait on and cancel one job at once.
+STDGEN_API stdgen_status stdgen_job_cancel(const stdgen_job *job);
+
+// Hands out the result of a done job as a new `stdgen_result` (once; destroy it as any result). For a
+// failed or cancelled job returns the job's status and sets the calling thread's last error message to
+// the job's. Writes `*result` only on success.
+//
+// Statuses: OK, NOT_READY (still running, or the result was already taken), NULL_POINTER, CANCELLED,
+// and for a failed job its status (OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR, DEVICE_LOST, INTERNAL).
+// Thread-safe.
+STDGEN_API stdgen_status stdgen_job_take_result(const stdgen_job *job, stdgen_result **result);
+
+// Destroys a job; NULL does nothing. A job still running is cancelled and joined first (this blocks until
+// its next progress point). A result already taken stays valid.
+//
+// Returns no status. No other thread may be using the job.
+STDGEN_API void stdgen_job_destroy(stdgen_job *job);
+
 // Loads a model onto `ctx`'s device (LoRA merged at load). Writes `*out` only on success; every missing,
 // unexpected or mis-shaped tensor is reported by name (`STDGEN_STATUS_WEIGHT_MISMATCH`).
 //
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, IO, FORMAT, WEIGHT_MISMATCH, OUT_OF_MEMORY,
+// DEVICE_ERROR, INTERNAL.
 // Thread-safe. The model may be shared between threads and used by several generations at once.
-stdgen_status stdgen_model_load(const stdgen_context *ctx, const stdgen_model_desc *desc, stdgen_model **out);
+STDGEN_API
+stdgen_status stdgen_model_load(const stdgen_context *ctx,
+                                const stdgen_model_desc *desc,
+                                stdgen_model **out);
 
-// Destroys a model; NULL does nothing. No generation may be using it.
-void stdgen_model_destroy(stdgen_model *model);
+// Releases the caller's reference to a model; NULL does nothing. Jobs still using it keep it alive until
+// they end.
+//
+// Returns no status. Thread-safe, but the caller's handle is invalid afterwards: no other thread may be
+// using it (a synchronous `stdgen_generate_from_images` with it must have returned).
+STDGEN_API void stdgen_model_destroy(stdgen_model *model);
 
 // Generates a layered character from six views (`views[0..6]`, in the order of the StdGEN cameras:
-// azimuth 0 = front, 45, 90, 180, 270, 315) with `model`. `desc` as for `stdgen_generate_reference`; its
-// progress callback also reports the network as stage 5. Writes `*out` only on success.
+// azimuth 0 = front, 45, 90, 180, 270, 315) with `model`, blocking the calling thread
+// (`stdgen_job_submit_images` does the same on a thread of stdgen's). `desc` as for
+// `stdgen_generate_reference`; its progress callback also reports the network (`STDGEN_STAGE_NETWORK`).
+// Writes `*out` only on success.
 //
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
+// DEVICE_LOST, CANCELLED, INTERNAL.
 // Thread-safe: one context and one model may serve several threads at once.
+STDGEN_API
 stdgen_status stdgen_generate_from_images(const stdgen_context *ctx,
                                           const stdgen_model *model,
                                           const stdgen_image *views,
@@ -339,23 +582,29 @@ stdgen_status stdgen_generate_from_images(const stdgen_context *ctx,
 
 // Number of layers in `result` (written to `*count`).
 //
-// Use a result from one thread at a time.
-stdgen_status stdgen_result_layer_count(const stdgen_result *result, uint32_t *count);
+// Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
+STDGEN_API stdgen_status stdgen_result_layer_count(const stdgen_result *result, uint32_t *count);
 
 // Fills `*view` (whose `struct_size` the caller set) with borrowed pointers into layer `index` of
-// `result`; the pointers stay valid until `stdgen_result_destroy(result)`.
+// `result`; the pointers stay valid until `stdgen_result_destroy(result)`. Nothing is written on failure.
 //
-// Use a result from one thread at a time.
-stdgen_status stdgen_result_layer(const stdgen_result *result, uint32_t index, stdgen_layer_view *view);
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_layer(const stdgen_result *result,
+                                  uint32_t index,
+                                  stdgen_layer_view *view);
 
 // Writes `result` as GLB (one named node/mesh per non-empty layer) to the UTF-8 `path`. Nothing is
 // written on failure (the file is created atomically).
 //
-// Use a result from one thread at a time.
-stdgen_status stdgen_result_save_glb(const stdgen_result *result, const char *path);
+// Statuses: OK, NULL_POINTER, INVALID_ARGUMENT, IO, INTERNAL. Thread-safe (two saves to one path race:
+// the last rename wins, each file is whole).
+STDGEN_API stdgen_status stdgen_result_save_glb(const stdgen_result *result, const char *path);
 
-// Destroys a result; NULL does nothing. Views into it become invalid.
-void stdgen_result_destroy(stdgen_result *result);
+// Releases a result; NULL does nothing. Views into it become invalid.
+//
+// Returns no status. The handle is invalid afterwards: no other thread may be using it.
+STDGEN_API void stdgen_result_destroy(stdgen_result *result);
 
 #ifdef __cplusplus
 }  // extern "C"

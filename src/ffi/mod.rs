@@ -8,9 +8,11 @@
 #![allow(non_camel_case_types)]
 #![allow(clippy::missing_safety_doc)]
 
+mod job;
 mod model;
 mod result;
 
+pub use job::*;
 pub use model::*;
 pub use result::*;
 
@@ -21,6 +23,7 @@ use crate::Error;
 use std::cell::RefCell;
 use std::ffi::{c_char, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Arc;
 
 /// Major version.
 pub const STDGEN_VERSION_MAJOR: u32 = 0;
@@ -28,8 +31,9 @@ pub const STDGEN_VERSION_MAJOR: u32 = 0;
 pub const STDGEN_VERSION_MINOR: u32 = 1;
 /// Patch version.
 pub const STDGEN_VERSION_PATCH: u32 = 0;
-/// ABI version: bumped on any incompatible change of this header. Pass it to `stdgen_context_create`.
-pub const STDGEN_ABI_VERSION: u32 = 1;
+/// ABI version: bumped on any incompatible change of this header (appending a struct field or a function is
+/// compatible; see the preamble). Pass it to `stdgen_context_create`.
+pub const STDGEN_ABI_VERSION: u32 = 2;
 
 /// Status code of every fallible call. Codes live in blocks that are never renumbered:
 /// 0 success, 1xx caller errors, 2xx resources, 3xx device, 4xx data, 5xx control, 9xx internal.
@@ -42,8 +46,13 @@ pub const STDGEN_STATUS_INVALID_ARGUMENT: stdgen_status = 100;
 pub const STDGEN_STATUS_NULL_POINTER: stdgen_status = 101;
 /// The caller was compiled against another ABI version.
 pub const STDGEN_STATUS_ABI_MISMATCH: stdgen_status = 102;
-/// A descriptor's `struct_size` is smaller than this version's first layout.
+/// A struct's `struct_size` is smaller than its minimum (`STDGEN_*_SIZE_V2`).
 pub const STDGEN_STATUS_STRUCT_SIZE: stdgen_status = 103;
+/// A caller buffer is too small for what was asked (the message names the buffer, its size and the size
+/// needed); nothing was written.
+pub const STDGEN_STATUS_BUFFER_TOO_SMALL: stdgen_status = 104;
+/// A requested format cannot hold the data (e.g. 16-bit indices for more than 65535 vertices).
+pub const STDGEN_STATUS_FORMAT_UNSUPPORTED: stdgen_status = 105;
 /// The request exceeds the memory budget or a device limit.
 pub const STDGEN_STATUS_OVER_BUDGET: stdgen_status = 200;
 /// Host or device memory ran out.
@@ -60,8 +69,12 @@ pub const STDGEN_STATUS_IO: stdgen_status = 400;
 pub const STDGEN_STATUS_FORMAT: stdgen_status = 401;
 /// Weights do not match the model layout.
 pub const STDGEN_STATUS_WEIGHT_MISMATCH: stdgen_status = 402;
-/// The progress callback asked to stop.
+/// The progress callback asked to stop, or the job was cancelled.
 pub const STDGEN_STATUS_CANCELLED: stdgen_status = 500;
+/// `stdgen_job_wait`: the job did not finish within the timeout.
+pub const STDGEN_STATUS_TIMEOUT: stdgen_status = 501;
+/// `stdgen_job_take_result`: the job has not finished yet, or its result was already taken.
+pub const STDGEN_STATUS_NOT_READY: stdgen_status = 502;
 /// A bug in stdgen (including a caught panic).
 pub const STDGEN_STATUS_INTERNAL: stdgen_status = 900;
 
@@ -82,6 +95,75 @@ pub const STDGEN_LAYERS_DEFAULT: u32 = STDGEN_LAYER_BODY | STDGEN_LAYER_CLOTH | 
 pub const STDGEN_GENERATE_DENSE: u32 = 1 << 0;
 /// `stdgen_context_desc.flags`: enable the Khronos validation layer (development builds).
 pub const STDGEN_CONTEXT_VALIDATION: u32 = 1 << 0;
+
+/// Progress stages (`stage` of the progress callback and of `stdgen_job_progress`), numbered in the order
+/// they run. The network runs only for generations from images.
+pub const STDGEN_STAGE_NETWORK: u32 = 1;
+/// Coarse field evaluation and the proposal of the active set.
+pub const STDGEN_STAGE_PROPOSAL: u32 = 2;
+/// Fine field evaluation on the active set.
+pub const STDGEN_STAGE_FIELD: u32 = 3;
+/// Layer SDFs and FlexiCubes extraction.
+pub const STDGEN_STAGE_EXTRACT: u32 = 4;
+/// Vertex colours.
+pub const STDGEN_STAGE_COLORS: u32 = 5;
+
+/// The header's number of a pipeline stage.
+pub(crate) fn stage_code(s: crate::extract::options::Stage) -> u32 {
+    use crate::extract::options::Stage;
+    match s {
+        Stage::Network => STDGEN_STAGE_NETWORK,
+        Stage::Proposal => STDGEN_STAGE_PROPOSAL,
+        Stage::Field => STDGEN_STAGE_FIELD,
+        Stage::Extract => STDGEN_STAGE_EXTRACT,
+        Stage::Colors => STDGEN_STAGE_COLORS,
+    }
+}
+
+/// Device types (`stdgen_device_info.device_type`; the values of `VkPhysicalDeviceType`). `stdgen devices`
+/// prints the same names.
+pub const STDGEN_DEVICE_TYPE_OTHER: u32 = 0;
+/// An integrated GPU.
+pub const STDGEN_DEVICE_TYPE_INTEGRATED: u32 = 1;
+/// A discrete GPU.
+pub const STDGEN_DEVICE_TYPE_DISCRETE: u32 = 2;
+/// A virtual GPU.
+pub const STDGEN_DEVICE_TYPE_VIRTUAL: u32 = 3;
+/// A CPU implementation (lavapipe).
+pub const STDGEN_DEVICE_TYPE_CPU: u32 = 4;
+
+/// The `STDGEN_DEVICE_TYPE_*` constant for a device type as `Gpu::devices` names it, and the constant's name.
+pub fn device_type_code(name: &str) -> (u32, &'static str) {
+    match name {
+        "integrated" => (
+            STDGEN_DEVICE_TYPE_INTEGRATED,
+            "STDGEN_DEVICE_TYPE_INTEGRATED",
+        ),
+        "discrete" => (STDGEN_DEVICE_TYPE_DISCRETE, "STDGEN_DEVICE_TYPE_DISCRETE"),
+        "virtual" => (STDGEN_DEVICE_TYPE_VIRTUAL, "STDGEN_DEVICE_TYPE_VIRTUAL"),
+        "cpu" => (STDGEN_DEVICE_TYPE_CPU, "STDGEN_DEVICE_TYPE_CPU"),
+        _ => (STDGEN_DEVICE_TYPE_OTHER, "STDGEN_DEVICE_TYPE_OTHER"),
+    }
+}
+
+/// Minimum (first ABI 2) layout sizes in bytes: a caller's `struct_size` may be any value from these up.
+pub const STDGEN_CONTEXT_DESC_SIZE_V2: u32 = 16;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_DEVICE_INFO_SIZE_V2: u32 = 296;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_GENERATE_DESC_SIZE_V2: u32 = 48;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_MODEL_DESC_SIZE_V2: u32 = 24;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_IMAGE_SIZE_V2: u32 = 32;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_LAYER_VIEW_SIZE_V2: u32 = 96;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_JOB_PROGRESS_SIZE_V2: u32 = 24;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_COPY_DESC_SIZE_V2: u32 = 112;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_COPY_SIZES_SIZE_V2: u32 = 56;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;
@@ -119,8 +201,11 @@ pub fn status_of(e: &Error) -> stdgen_status {
     }
 }
 
-/// An error carrying its own status (for NULL pointers and struct sizes, which have no [`Error`] variant).
-pub(crate) struct Failure(stdgen_status, String);
+/// An error carrying its own status (for NULL pointers and struct sizes, which have no [`Error`] variant):
+/// the status and the message.
+#[doc(hidden)]
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure(pub stdgen_status, pub String);
 
 impl From<Error> for Failure {
     fn from(e: Error) -> Self {
@@ -135,8 +220,9 @@ pub(crate) fn null(what: &str) -> Failure {
     )
 }
 
-/// Runs `f` at the C boundary: a panic becomes `STDGEN_STATUS_INTERNAL`, an error sets the thread's last
-/// error message, and the status is returned.
+/// The C boundary: every export's body runs inside it, destroy functions included (tests/ffi_structs.rs
+/// checks that). A panic becomes `STDGEN_STATUS_INTERNAL`, an error sets the calling thread's last error
+/// message, and the status is returned (a destroy function drops it: it has nothing to report).
 pub(crate) fn boundary(f: impl FnOnce() -> Result<(), Failure>) -> stdgen_status {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(())) => STDGEN_STATUS_OK,
@@ -156,56 +242,149 @@ pub(crate) fn boundary(f: impl FnOnce() -> Result<(), Failure>) -> stdgen_status
     }
 }
 
-/// Reads a descriptor whose first field is `uint32_t struct_size`, refusing NULL and too-small sizes.
+/// [`boundary`] for the few exports that return a value instead of a status (versions, names): `fallback`
+/// if `f` panics.
+pub(crate) fn boundary_value<T: Copy>(fallback: T, f: impl FnOnce() -> T) -> T {
+    let mut value = fallback;
+    let _ = boundary(|| {
+        value = f();
+        Ok(())
+    });
+    value
+}
+
+/// A struct of the C ABI: it begins with `uint32_t struct_size`, only ever grows at the end, and has no
+/// tail padding (so a field appended later starts past every older caller's `sizeof`).
 ///
 /// # Safety
-/// `p` is NULL or points to at least `struct_size` readable bytes.
-pub(crate) unsafe fn read_desc<T: Copy>(p: *const T, what: &str) -> Result<T, Failure> {
-    if p.is_null() {
-        return Err(null(what));
-    }
-    // SAFETY: non-null; every descriptor starts with a u32 struct_size.
-    let size = unsafe { *(p as *const u32) } as usize;
-    if size < std::mem::size_of::<T>() {
+/// All-zero bytes are a valid value of the type (NULL pointers, absent callbacks) and mean "defaults".
+pub(crate) unsafe trait AbiStruct: Copy {
+    /// The C name, for messages.
+    const NAME: &'static str;
+    /// The first (smallest accepted) layout size of this ABI.
+    const MIN_SIZE: u32;
+    /// The name of the header constant holding `MIN_SIZE`.
+    const MIN_SIZE_NAME: &'static str;
+}
+
+/// Declares `$t` an [`AbiStruct`] whose minimum size is the constant `$min` and whose last field is
+/// `$last: $last_ty`, and checks the layout rules at compile time.
+macro_rules! abi_struct {
+    ($t:ident, $min:ident, $last:ident: $last_ty:ty) => {
+        // SAFETY: every field of $t is an integer, a float, an array of them, a raw pointer or an
+        // `Option<extern fn>`: all-zero is valid for each.
+        unsafe impl $crate::ffi::AbiStruct for $t {
+            const NAME: &'static str = stringify!($t);
+            const MIN_SIZE: u32 = $min;
+            const MIN_SIZE_NAME: &'static str = stringify!($min);
+        }
+        const _: () = {
+            assert!(std::mem::offset_of!($t, struct_size) == 0);
+            // No tail padding: appending a field never lands in an older caller's padding.
+            assert!(
+                std::mem::offset_of!($t, $last) + std::mem::size_of::<$last_ty>()
+                    == std::mem::size_of::<$t>()
+            );
+            assert!(std::mem::size_of::<$t>() >= $min as usize);
+        };
+    };
+}
+pub(crate) use abi_struct;
+
+/// Checks a caller's `struct_size` against `T`'s minimum; returns how many bytes both sides know.
+pub(crate) fn known_size<T: AbiStruct>(size: u32, what: &str) -> Result<usize, Failure> {
+    if size < T::MIN_SIZE {
         return Err(Failure(
             STDGEN_STATUS_STRUCT_SIZE,
             format!(
-                "{what}.struct_size = {size} is smaller than {} (this version's layout)",
-                std::mem::size_of::<T>()
+                "{what}.struct_size = {size} is smaller than the minimum size of {}, {} ({})",
+                T::NAME,
+                T::MIN_SIZE,
+                T::MIN_SIZE_NAME
             ),
         ));
     }
-    // SAFETY: at least size_of::<T>() bytes are readable; fields added later (beyond T) are ignored.
-    Ok(unsafe { std::ptr::read_unaligned(p) })
+    Ok((size as usize).min(std::mem::size_of::<T>()))
+}
+
+/// Reads a caller's descriptor of any size the ABI accepts: fields the caller's (older) struct lacks are
+/// zero (= defaults), fields a newer caller added beyond this version are ignored.
+///
+/// # Safety
+/// `p` is NULL or points to at least `struct_size` readable bytes.
+pub(crate) unsafe fn read_desc<T: AbiStruct>(p: *const T, what: &str) -> Result<T, Failure> {
+    if p.is_null() {
+        return Err(null(what));
+    }
+    // SAFETY: non-null; every ABI struct starts with a u32 struct_size.
+    let size = unsafe { (p as *const u32).read_unaligned() };
+    let n = known_size::<T>(size, what)?;
+    let mut v = std::mem::MaybeUninit::<T>::zeroed();
+    // SAFETY: the caller's struct has `size >= n` readable bytes, ours has size_of::<T>() >= n; all-zero
+    // bytes are a valid T (AbiStruct), and so is any mix of zeros and caller bytes at field boundaries.
+    unsafe {
+        std::ptr::copy_nonoverlapping(p as *const u8, v.as_mut_ptr() as *mut u8, n);
+        Ok(v.assume_init())
+    }
+}
+
+/// Checks an out-struct before any work is done: NULL and a too-small `struct_size` are refused.
+/// Returns the number of bytes [`write_out`] will fill.
+///
+/// # Safety
+/// `p` is NULL or points to a struct whose `struct_size` the caller set.
+pub(crate) unsafe fn out_size<T: AbiStruct>(p: *mut T, what: &str) -> Result<usize, Failure> {
+    if p.is_null() {
+        return Err(null(what));
+    }
+    // SAFETY: non-null; every ABI struct starts with a u32 struct_size the caller set.
+    let size = unsafe { (p as *const u32).read_unaligned() };
+    known_size::<T>(size, what)
+}
+
+/// Fills the first `n` bytes (from [`out_size`]) of the caller's out-struct with `v`, and sets its
+/// `struct_size` to `n`: a newer caller's bigger struct then says which fields this library filled.
+///
+/// # Safety
+/// `p` points to at least `n` writable bytes.
+pub(crate) unsafe fn write_out<T: AbiStruct>(p: *mut T, v: T, n: usize) {
+    let mut v = v;
+    let vp = &mut v as *mut T as *mut u8;
+    // SAFETY: struct_size is the first field (checked by abi_struct!); n <= size_of::<T>() and the
+    // caller's struct holds n bytes.
+    unsafe {
+        (vp as *mut u32).write_unaligned(n as u32);
+        std::ptr::copy_nonoverlapping(vp as *const u8, p as *mut u8, n);
+    }
 }
 
 /// The packed library version: `major << 22 | minor << 12 | patch`.
 ///
-/// Thread-safe.
+/// Returns no status. Thread-safe.
 #[no_mangle]
 pub extern "C" fn stdgen_version() -> u32 {
-    (STDGEN_VERSION_MAJOR << 22) | (STDGEN_VERSION_MINOR << 12) | STDGEN_VERSION_PATCH
+    boundary_value(0, || {
+        (STDGEN_VERSION_MAJOR << 22) | (STDGEN_VERSION_MINOR << 12) | STDGEN_VERSION_PATCH
+    })
 }
 
 /// The ABI version the library implements (compare with `STDGEN_ABI_VERSION`).
 ///
-/// Thread-safe.
+/// Returns no status. Thread-safe.
 #[no_mangle]
 pub extern "C" fn stdgen_abi_version() -> u32 {
-    STDGEN_ABI_VERSION
+    boundary_value(0, || STDGEN_ABI_VERSION)
 }
 
-/// A static, NUL-terminated name for a status code ("STDGEN_STATUS_OK", ...; "unknown status" otherwise).
-///
-/// Thread-safe.
-#[no_mangle]
-pub extern "C" fn stdgen_status_string(status: stdgen_status) -> *const c_char {
-    let s: &'static CStr = match status {
+fn status_name(status: stdgen_status) -> &'static CStr {
+    match status {
         STDGEN_STATUS_OK => c"STDGEN_STATUS_OK",
         STDGEN_STATUS_INVALID_ARGUMENT => c"STDGEN_STATUS_INVALID_ARGUMENT",
         STDGEN_STATUS_NULL_POINTER => c"STDGEN_STATUS_NULL_POINTER",
         STDGEN_STATUS_ABI_MISMATCH => c"STDGEN_STATUS_ABI_MISMATCH",
         STDGEN_STATUS_STRUCT_SIZE => c"STDGEN_STATUS_STRUCT_SIZE",
+        STDGEN_STATUS_BUFFER_TOO_SMALL => c"STDGEN_STATUS_BUFFER_TOO_SMALL",
+        STDGEN_STATUS_FORMAT_UNSUPPORTED => c"STDGEN_STATUS_FORMAT_UNSUPPORTED",
         STDGEN_STATUS_OVER_BUDGET => c"STDGEN_STATUS_OVER_BUDGET",
         STDGEN_STATUS_OUT_OF_MEMORY => c"STDGEN_STATUS_OUT_OF_MEMORY",
         STDGEN_STATUS_NO_DEVICE => c"STDGEN_STATUS_NO_DEVICE",
@@ -215,23 +394,32 @@ pub extern "C" fn stdgen_status_string(status: stdgen_status) -> *const c_char {
         STDGEN_STATUS_FORMAT => c"STDGEN_STATUS_FORMAT",
         STDGEN_STATUS_WEIGHT_MISMATCH => c"STDGEN_STATUS_WEIGHT_MISMATCH",
         STDGEN_STATUS_CANCELLED => c"STDGEN_STATUS_CANCELLED",
+        STDGEN_STATUS_TIMEOUT => c"STDGEN_STATUS_TIMEOUT",
+        STDGEN_STATUS_NOT_READY => c"STDGEN_STATUS_NOT_READY",
         STDGEN_STATUS_INTERNAL => c"STDGEN_STATUS_INTERNAL",
         _ => c"unknown status",
-    };
-    s.as_ptr()
+    }
+}
+
+/// A static, NUL-terminated name for a status code ("STDGEN_STATUS_OK", ...; "unknown status" otherwise).
+///
+/// Returns no status. Thread-safe.
+#[no_mangle]
+pub extern "C" fn stdgen_status_string(status: stdgen_status) -> *const c_char {
+    boundary_value(c"unknown status".as_ptr(), || status_name(status).as_ptr())
 }
 
 /// The calling thread's last failure in words, with the offending value ("" if none). The pointer stays
 /// valid until the next failing stdgen call on this thread.
 ///
-/// Thread-safe (the message is per thread).
+/// Returns no status. Thread-safe (the message is per thread).
 #[no_mangle]
 pub extern "C" fn stdgen_last_error_message() -> *const c_char {
-    LAST_ERROR.with(|e| e.borrow().as_ptr())
+    boundary_value(c"".as_ptr(), || LAST_ERROR.with(|e| e.borrow().as_ptr()))
 }
 
 /// Log callback: `user_data` first, then the level (`STDGEN_LOG_*`) and a NUL-terminated message valid
-/// only during the call. Called on whichever thread logs (the thread running a stdgen call).
+/// only during the call. Called on whichever thread logs (a thread running a stdgen call or a job).
 pub type stdgen_log_fn =
     Option<unsafe extern "C" fn(user_data: *mut c_void, level: u32, message: *const c_char)>;
 
@@ -240,6 +428,7 @@ struct LogTarget(unsafe extern "C" fn(*mut c_void, u32, *const c_char), usize);
 /// Installs the global log callback for messages at `max_level` or more severe; `callback = NULL` removes
 /// it. Without a callback stdgen prints nothing.
 ///
+/// Statuses: OK, INVALID_ARGUMENT (`max_level` not 1..4).
 /// Thread-safe; the callback may be called concurrently from several threads.
 #[no_mangle]
 pub extern "C" fn stdgen_set_log_callback(
@@ -283,7 +472,7 @@ pub extern "C" fn stdgen_set_log_callback(
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct stdgen_context_desc {
-    /// `sizeof(stdgen_context_desc)`.
+    /// `sizeof(stdgen_context_desc)`; at least `STDGEN_CONTEXT_DESC_SIZE_V2`.
     pub struct_size: u32,
     /// `STDGEN_ABI_VERSION` as the caller was compiled with.
     pub abi_version: u32,
@@ -293,14 +482,52 @@ pub struct stdgen_context_desc {
     /// `STDGEN_CONTEXT_*` flags.
     pub flags: u32,
 }
+abi_struct!(stdgen_context_desc, STDGEN_CONTEXT_DESC_SIZE_V2, flags: u32);
 
-/// A Vulkan device and everything created on it. Opaque.
+/// A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 pub struct stdgen_context {
     pub(crate) gpu: Gpu,
 }
 
-/// Creates a context. Refuses an ABI mismatch with `STDGEN_STATUS_ABI_MISMATCH`. Writes `*out` only on success.
+/// Borrows a live handle made by `Arc::into_raw`.
 ///
+/// # Safety
+/// `p` is NULL or a live handle of this type.
+pub(crate) unsafe fn handle<'a, T>(p: *const T, what: &str) -> Result<&'a T, Failure> {
+    if p.is_null() {
+        return Err(null(what));
+    }
+    // SAFETY: a live handle per the caller.
+    Ok(unsafe { &*p })
+}
+
+/// A new strong reference to a live `Arc`-backed handle.
+///
+/// # Safety
+/// `p` is a live, non-NULL handle made by `Arc::into_raw`.
+pub(crate) unsafe fn share<T>(p: *const T) -> Arc<T> {
+    // SAFETY: p came from Arc::into_raw and is live, so its count is at least 1.
+    unsafe {
+        Arc::increment_strong_count(p);
+        Arc::from_raw(p)
+    }
+}
+
+/// Releases a handle made by `Arc::into_raw`; NULL does nothing.
+///
+/// # Safety
+/// `p` is NULL or a live handle, released once.
+pub(crate) unsafe fn release<T>(p: *const T) {
+    if !p.is_null() {
+        // SAFETY: per the caller.
+        drop(unsafe { Arc::from_raw(p) });
+    }
+}
+
+/// Creates a context. Writes `*out` only on success.
+///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, ABI_MISMATCH (`abi_version` is not this library's, e.g. an
+/// ABI 1 caller), INVALID_ARGUMENT, NO_DEVICE, DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
 /// Thread-safe. The context may be shared between threads afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_context_create(
@@ -308,17 +535,29 @@ pub unsafe extern "C" fn stdgen_context_create(
     out: *mut *mut stdgen_context,
 ) -> stdgen_status {
     boundary(|| {
-        // SAFETY: per the header, desc is NULL or points to a descriptor of struct_size bytes.
-        let d = unsafe { read_desc(desc, "desc") }?;
+        if desc.is_null() {
+            return Err(null("desc"));
+        }
+        // Every ABI's context descriptor starts with struct_size, abi_version: a caller of another ABI is
+        // refused by its version before its size is judged by this ABI's rules.
+        // SAFETY: non-NULL; struct_size is the first field.
+        let size = unsafe { (desc as *const u32).read_unaligned() };
+        if size < 8 {
+            known_size::<stdgen_context_desc>(size, "desc")?;
+        }
+        // SAFETY: the caller's descriptor holds at least 8 bytes.
+        let abi = unsafe { (desc as *const u32).add(1).read_unaligned() };
         if out.is_null() {
             return Err(null("out"));
         }
-        if d.abi_version != STDGEN_ABI_VERSION {
+        if abi != STDGEN_ABI_VERSION {
             return Err(Failure(
                 STDGEN_STATUS_ABI_MISMATCH,
-                format!("caller was compiled against ABI version {}, this library implements {STDGEN_ABI_VERSION}", d.abi_version),
+                format!("caller was compiled against ABI version {abi}, this library implements {STDGEN_ABI_VERSION}"),
             ));
         }
+        // SAFETY: per the header, desc points to a descriptor of struct_size bytes.
+        let d = unsafe { read_desc(desc, "desc") }?;
         let device = match d.device_index {
             -1 => DeviceChoice::Auto,
             i if i >= 0 => DeviceChoice::Index(i as u32),
@@ -331,39 +570,43 @@ pub unsafe extern "C" fn stdgen_context_create(
         };
         let validation = (d.flags & STDGEN_CONTEXT_VALIDATION != 0).then_some(true);
         let gpu = Gpu::new(&GpuOptions { device, validation })?;
-        let ctx = Box::new(stdgen_context { gpu });
+        let ctx = Arc::new(stdgen_context { gpu });
         // SAFETY: out is non-null and writable per the header.
-        unsafe { *out = Box::into_raw(ctx) };
+        unsafe { *out = Arc::into_raw(ctx) as *mut stdgen_context };
         Ok(())
     })
 }
 
-/// Destroys a context; NULL does nothing. Every result made from it must be destroyed first.
+/// Releases the caller's reference to a context; NULL does nothing. Results, models and jobs made from it
+/// keep the device alive until they are destroyed too.
 ///
-/// Not thread-safe with respect to other calls on the same context.
+/// Returns no status. Thread-safe, but the caller's handle is invalid afterwards: no other thread may be
+/// using it.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_context_destroy(ctx: *mut stdgen_context) {
-    if ctx.is_null() {
-        return;
-    }
-    let _ = catch_unwind(AssertUnwindSafe(|| {
-        // SAFETY: ctx came from stdgen_context_create and is destroyed once.
-        drop(unsafe { Box::from_raw(ctx) });
-    }));
+    let _ = boundary(|| {
+        // SAFETY: ctx is NULL or came from stdgen_context_create and is destroyed once.
+        unsafe { release(ctx as *const stdgen_context) };
+        Ok(())
+    });
 }
 
 /// One Vulkan device as `stdgen_device_list` reports it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct stdgen_device_info {
+    /// Set by the caller in `out[0]` (see `stdgen_device_list`); at least `STDGEN_DEVICE_INFO_SIZE_V2`.
+    pub struct_size: u32,
     /// Index to pass as `stdgen_context_desc.device_index`.
     pub index: u32,
-    /// 0 other, 1 integrated, 2 discrete, 3 virtual, 4 CPU (VkPhysicalDeviceType).
+    /// `STDGEN_DEVICE_TYPE_*`.
     pub device_type: u32,
     /// Whether stdgen can use it.
     pub usable: u32,
     /// Subgroup size of compute shaders.
     pub subgroup_size: u32,
+    /// Zero.
+    pub reserved: u32,
     /// Total device-local heap size in bytes.
     pub device_local_bytes: u64,
     /// Largest storage-buffer binding in bytes.
@@ -371,10 +614,14 @@ pub struct stdgen_device_info {
     /// NUL-terminated device name (truncated to 255 bytes).
     pub name: [c_char; 256],
 }
+abi_struct!(stdgen_device_info, STDGEN_DEVICE_INFO_SIZE_V2, name: [c_char; 256]);
 
 /// Lists the Vulkan devices: writes up to `capacity` entries to `out` (which may be NULL when capacity is 0)
-/// and the total number of devices to `*count`.
+/// and the total number of devices to `*count`. With `capacity > 0` the caller sets `out[0].struct_size`;
+/// entries are that many bytes apart (an array of the caller's `stdgen_device_info`), each filled up to
+/// that size.
 ///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, DEVICE_ERROR, INTERNAL.
 /// Thread-safe.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_device_list(
@@ -389,30 +636,40 @@ pub unsafe extern "C" fn stdgen_device_list(
         if out.is_null() && capacity > 0 {
             return Err(null("out (with capacity > 0)"));
         }
+        let (stride, n) = if capacity > 0 {
+            // SAFETY: non-NULL, the caller set out[0].struct_size.
+            let n = unsafe { out_size(out, "out[0]") }?;
+            // SAFETY: as above; out_size accepted it.
+            let size = unsafe { (out as *const u32).read_unaligned() };
+            (size as usize, n)
+        } else {
+            (0, 0)
+        };
         let devices = Gpu::devices()?;
         for (i, d) in devices.iter().take(capacity as usize).enumerate() {
             let mut name = [0 as c_char; 256];
             for (j, b) in d.name.bytes().take(255).enumerate() {
                 name[j] = b as c_char;
             }
-            let device_type = match d.device_type {
-                "integrated" => 1,
-                "discrete" => 2,
-                "virtual" => 3,
-                "cpu" => 4,
-                _ => 0,
-            };
             let info = stdgen_device_info {
+                struct_size: 0,
                 index: d.index,
-                device_type,
+                device_type: device_type_code(d.device_type).0,
                 usable: d.usable() as u32,
                 subgroup_size: d.limits.subgroup_size,
+                reserved: 0,
                 device_local_bytes: d.limits.device_local_bytes,
                 max_storage_buffer_range: d.limits.max_storage_buffer_range,
                 name,
             };
-            // SAFETY: out holds capacity entries per the header; i < capacity.
-            unsafe { out.add(i).write(info) };
+            // SAFETY: out holds capacity entries of `stride` bytes per the header; i < capacity, n <= stride.
+            unsafe {
+                write_out(
+                    (out as *mut u8).add(i * stride) as *mut stdgen_device_info,
+                    info,
+                    n,
+                )
+            };
         }
         // SAFETY: count is non-null.
         unsafe { *count = devices.len() as u32 };
@@ -420,10 +677,10 @@ pub unsafe extern "C" fn stdgen_device_list(
     })
 }
 
-/// Progress callback: `user_data` first, then the stage (1 proposal, 2 field, 3 extraction, 4 colours,
-/// 5 network) and
-/// the fraction done in [0, 1]. Return non-zero to cancel: the call then returns `STDGEN_STATUS_CANCELLED`.
-/// Called on the thread that made the call, between GPU submissions.
+/// Progress callback: `user_data` first, then the stage (`STDGEN_STAGE_*`, in run order) and the fraction
+/// of that stage done in [0, 1]. Return non-zero to cancel: the call (or job) then ends with
+/// `STDGEN_STATUS_CANCELLED`. Called between GPU submissions, on the thread that made the call (for a job:
+/// on the job's thread).
 pub type stdgen_progress_fn =
     Option<unsafe extern "C" fn(user_data: *mut c_void, stage: u32, fraction: f32) -> i32>;
 
@@ -431,7 +688,7 @@ pub type stdgen_progress_fn =
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct stdgen_generate_desc {
-    /// `sizeof(stdgen_generate_desc)`.
+    /// `sizeof(stdgen_generate_desc)`; at least `STDGEN_GENERATE_DESC_SIZE_V2`.
     pub struct_size: u32,
     /// Grid cubes along x, y (depth/width) and z (height); all 0 = 256 x 256 x 384.
     pub grid_x: u32,
@@ -451,6 +708,7 @@ pub struct stdgen_generate_desc {
     /// Passed to `progress`.
     pub progress_user_data: *mut c_void,
 }
+abi_struct!(stdgen_generate_desc, STDGEN_GENERATE_DESC_SIZE_V2, progress_user_data: *mut c_void);
 
 pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptions, Failure> {
     let mut o = GenerateOptions::default();
@@ -490,8 +748,29 @@ pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptio
     Ok(o)
 }
 
-/// Generates the built-in analytic reference character (no model needed). Writes `*out` only on success.
+/// The caller's progress callback, if any, as the pipeline's progress function.
+pub(crate) struct HostProgress(stdgen_progress_fn, usize);
+
+impl HostProgress {
+    pub(crate) fn new(d: &stdgen_generate_desc) -> Self {
+        HostProgress(d.progress, d.progress_user_data as usize)
+    }
+
+    /// Reports `stage` to the host; false when it asks to stop.
+    pub(crate) fn report(&self, stage: crate::extract::options::Stage, f: f32) -> bool {
+        match self.0 {
+            // SAFETY: the host's callback, called with its own user data.
+            Some(cb) => unsafe { cb(self.1 as *mut c_void, stage_code(stage), f) == 0 },
+            None => true,
+        }
+    }
+}
+
+/// Generates the built-in analytic reference character (no model needed), blocking the calling thread
+/// (`stdgen_job_submit_reference` does the same on a thread of stdgen's). Writes `*out` only on success.
 ///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
+/// DEVICE_LOST, CANCELLED (the progress callback asked), INTERNAL.
 /// Thread-safe: a context may run several generations at once from different threads.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_generate_reference(
@@ -500,26 +779,18 @@ pub unsafe extern "C" fn stdgen_generate_reference(
     out: *mut *mut stdgen_result,
 ) -> stdgen_status {
     boundary(|| {
-        if ctx.is_null() {
-            return Err(null("ctx"));
-        }
+        // SAFETY: per the header.
+        let ctx = unsafe { handle(ctx, "ctx") }?;
         // SAFETY: per the header.
         let d = unsafe { read_desc(desc, "desc") }?;
         if out.is_null() {
             return Err(null("out"));
         }
         let opts = generate_options(&d)?;
-        // SAFETY: ctx is a live context per the header.
-        let ctx = unsafe { &*ctx };
-        let mut progress = |stage: crate::extract::options::Stage, f: f32| match d.progress {
-            // SAFETY: the host's callback, called with its own user data.
-            Some(cb) => unsafe { cb(d.progress_user_data, stage as u32, f) == 0 },
-            None => true,
-        };
-        let c = pipeline::generate_reference(&ctx.gpu, &opts, &mut progress)?;
-        let r = Box::new(stdgen_result::new(c));
+        let host = HostProgress::new(&d);
+        let c = pipeline::generate_reference(&ctx.gpu, &opts, &mut |s, f| host.report(s, f))?;
         // SAFETY: out is non-null.
-        unsafe { *out = Box::into_raw(r) };
+        unsafe { *out = stdgen_result::new_handle(c) };
         Ok(())
     })
 }

@@ -1,12 +1,16 @@
 //! The result handle: a generated character and borrowed views of its layers.
 
-use super::{boundary, null, stdgen_status, Failure, STDGEN_STATUS_INVALID_ARGUMENT};
+use super::{
+    abi_struct, boundary, handle, null, out_size, release, stdgen_status, write_out, Failure,
+    STDGEN_LAYER_VIEW_SIZE_V2, STDGEN_STATUS_INVALID_ARGUMENT,
+};
 use crate::pipeline::Character;
 use crate::Error;
 use std::ffi::{c_char, CStr, CString};
 use std::path::Path;
+use std::sync::Arc;
 
-/// A generated layered character. Opaque; used by one thread at a time.
+/// A generated layered character. Opaque and immutable: any number of threads may read one result at once.
 pub struct stdgen_result {
     pub(crate) character: Character,
     names: Vec<CString>,
@@ -21,15 +25,33 @@ impl stdgen_result {
             .collect();
         stdgen_result { character, names }
     }
+
+    /// A new handle owning `character`.
+    pub(crate) fn new_handle(character: Character) -> *mut stdgen_result {
+        Arc::into_raw(Arc::new(stdgen_result::new(character))) as *mut stdgen_result
+    }
+
+    /// Layer `index`, or an error naming it and the layer count.
+    pub(crate) fn layer(&self, index: u32) -> Result<&crate::pipeline::CharacterLayer, Failure> {
+        let n = self.character.layers.len();
+        self.character.layers.get(index as usize).ok_or_else(|| {
+            Failure(
+                STDGEN_STATUS_INVALID_ARGUMENT,
+                format!("layer index {index} out of range (the result has {n} layers)"),
+            )
+        })
+    }
 }
 
 /// A borrowed view of one layer, valid until its result is destroyed. Arrays are tightly packed:
 /// `positions` and `normals` hold 3 floats per vertex, `colors` 4 (RGBA in [0,1]), `indices` 3 per
 /// triangle (counter-clockwise front faces). Frame: glTF's (+Y up, the character faces +Z, metres).
+/// `stdgen_result_layer_copy` writes the same data in the caller's formats, strides, frame and winding.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct stdgen_layer_view {
-    /// Set by the caller to `sizeof(stdgen_layer_view)` before the call.
+    /// Set by the caller to `sizeof(stdgen_layer_view)` (at least `STDGEN_LAYER_VIEW_SIZE_V2`) before the
+    /// call; stdgen sets it to the number of bytes it filled.
     pub struct_size: u32,
     /// `STDGEN_LAYER_*` bit of this layer.
     pub semantic: u32,
@@ -53,33 +75,37 @@ pub struct stdgen_layer_view {
     pub bounds_max: [f32; 3],
     /// 1 when the field had nothing of this layer (the mesh is then empty).
     pub empty: u32,
+    /// 1 when `uvs` holds texture coordinates, else 0.
+    pub has_uvs: u32,
+    /// `vertex_count * 2` floats (glTF convention: (0, 0) is the image's top-left), or NULL (`has_uvs` = 0).
+    pub uvs: *const f32,
 }
+abi_struct!(stdgen_layer_view, STDGEN_LAYER_VIEW_SIZE_V2, uvs: *const f32);
 
 /// Number of layers in `result` (written to `*count`).
 ///
-/// Use a result from one thread at a time.
+/// Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_result_layer_count(
     result: *const stdgen_result,
     count: *mut u32,
 ) -> stdgen_status {
     boundary(|| {
-        if result.is_null() {
-            return Err(null("result"));
-        }
+        // SAFETY: per the header.
+        let r = unsafe { handle(result, "result") }?;
         if count.is_null() {
             return Err(null("count"));
         }
-        // SAFETY: live result per the header; count is writable.
-        unsafe { *count = (*result).character.layers.len() as u32 };
+        // SAFETY: count is writable.
+        unsafe { *count = r.character.layers.len() as u32 };
         Ok(())
     })
 }
 
 /// Fills `*view` (whose `struct_size` the caller set) with borrowed pointers into layer `index` of
-/// `result`; the pointers stay valid until `stdgen_result_destroy(result)`.
+/// `result`; the pointers stay valid until `stdgen_result_destroy(result)`. Nothing is written on failure.
 ///
-/// Use a result from one thread at a time.
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range), INTERNAL. Thread-safe.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_result_layer(
     result: *const stdgen_result,
@@ -87,37 +113,15 @@ pub unsafe extern "C" fn stdgen_result_layer(
     view: *mut stdgen_layer_view,
 ) -> stdgen_status {
     boundary(|| {
-        if result.is_null() {
-            return Err(null("result"));
-        }
+        // SAFETY: per the header.
+        let r = unsafe { handle(result, "result") }?;
         // SAFETY: per the header the caller set struct_size in *view.
-        let size = if view.is_null() {
-            return Err(null("view"));
-        } else {
-            // SAFETY: non-NULL, and per the header the caller set struct_size in *view.
-            unsafe { (*view).struct_size }
-        } as usize;
-        if size < std::mem::size_of::<stdgen_layer_view>() {
-            return Err(Failure(
-                super::STDGEN_STATUS_STRUCT_SIZE,
-                format!(
-                    "view.struct_size = {size} is smaller than {}",
-                    std::mem::size_of::<stdgen_layer_view>()
-                ),
-            ));
-        }
-        // SAFETY: live result.
-        let r = unsafe { &*result };
-        let n = r.character.layers.len();
-        let l = r.character.layers.get(index as usize).ok_or_else(|| {
-            Failure(
-                STDGEN_STATUS_INVALID_ARGUMENT,
-                format!("layer index {index} out of range (the result has {n} layers)"),
-            )
-        })?;
+        let n = unsafe { out_size(view, "view") }?;
+        let l = r.layer(index)?;
         let m = &l.mesh;
+        let has_uvs = !m.uvs.is_empty() && m.uvs.len() == m.positions.len();
         let v = stdgen_layer_view {
-            struct_size: std::mem::size_of::<stdgen_layer_view>() as u32,
+            struct_size: 0,
             semantic: 1 << l.layer.level(),
             name: r.names[index as usize].as_ptr(),
             vertex_count: m.positions.len() as u32,
@@ -129,9 +133,15 @@ pub unsafe extern "C" fn stdgen_result_layer(
             bounds_min: l.bounds.0,
             bounds_max: l.bounds.1,
             empty: l.empty as u32,
+            has_uvs: has_uvs as u32,
+            uvs: if has_uvs {
+                m.uvs.as_ptr() as *const f32
+            } else {
+                std::ptr::null()
+            },
         };
-        // SAFETY: view is non-null and large enough (checked above).
-        unsafe { view.write(v) };
+        // SAFETY: view holds n bytes (checked by out_size).
+        unsafe { write_out(view, v, n) };
         Ok(())
     })
 }
@@ -139,7 +149,8 @@ pub unsafe extern "C" fn stdgen_result_layer(
 /// Writes `result` as GLB (one named node/mesh per non-empty layer) to the UTF-8 `path`. Nothing is
 /// written on failure (the file is created atomically).
 ///
-/// Use a result from one thread at a time.
+/// Statuses: OK, NULL_POINTER, INVALID_ARGUMENT, IO, INTERNAL. Thread-safe (two saves to one path race:
+/// the last rename wins, each file is whole).
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_result_save_glb(
     result: *const stdgen_result,
@@ -159,20 +170,26 @@ pub unsafe extern "C" fn stdgen_result_save_glb(
         if p.is_empty() {
             return Err(Error::invalid("path is empty").into());
         }
-        // SAFETY: live result.
-        crate::export::save_glb(&unsafe { &*result }.character, Path::new(p))?;
+        // SAFETY: per the header.
+        let r = unsafe { handle(result, "result") }?;
+        crate::export::save_glb(&r.character, Path::new(p))?;
         Ok(())
     })
 }
 
-/// Destroys a result; NULL does nothing. Views into it become invalid.
+/// Releases a result; NULL does nothing. Views into it become invalid.
+///
+/// Returns no status. The handle is invalid afterwards: no other thread may be using it.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_result_destroy(result: *mut stdgen_result) {
-    if result.is_null() {
-        return;
-    }
-    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        // SAFETY: result came from a stdgen_generate_* call and is destroyed once.
-        drop(unsafe { Box::from_raw(result) });
-    }));
+    let _ = boundary(|| {
+        // SAFETY: result is NULL or came from stdgen; destroyed once.
+        unsafe { release(result as *const stdgen_result) };
+        Ok(())
+    });
 }
+
+const _: () = {
+    const fn shareable<T: Send + Sync>() {}
+    shareable::<stdgen_result>();
+};

@@ -18,7 +18,7 @@ static int cancel_at_field(void *user, uint32_t stage, float fraction) {
     int *calls = (int *)user;
     (*calls)++;
     (void)fraction;
-    return stage >= 2; /* stop once fine field evaluation starts */
+    return stage >= STDGEN_STAGE_FIELD; /* stop once fine field evaluation starts */
 }
 
 static stdgen_generate_desc small_desc(void) {
@@ -34,7 +34,7 @@ static stdgen_generate_desc small_desc(void) {
 static int cancel_in_network(void *user, uint32_t stage, float fraction) {
     (void)user;
     (void)fraction;
-    return stage == 5;
+    return stage == STDGEN_STAGE_NETWORK;
 }
 
 /* The names in folder `dir` (without "." and ".."), sorted, joined by spaces into `out`. */
@@ -138,6 +138,7 @@ static void model_checks(stdgen_context *ctx, const char *weights, const char *n
                 p[2] = (uint8_t)(128 + v);
                 p[3] = (uint8_t)((x + y) % 2 ? 255 : 128);
             }
+        views[v].struct_size = sizeof views[v];
         views[v].pixels = pixels[v];
         views[v].width = W;
         views[v].height = H;
@@ -193,13 +194,15 @@ static void device_checks(void) {
     EXPECT_FAIL(stdgen_device_list(NULL, 0, NULL), STDGEN_STATUS_NULL_POINTER, "count is NULL");
     if (n == 0) return;
     stdgen_device_info *info = (stdgen_device_info *)malloc(n * sizeof *info);
+    info[0].struct_size = sizeof *info;
     uint32_t listed = 0, usable = 0;
     CHECK(stdgen_device_list(info, n, &listed) == STDGEN_STATUS_OK && listed == n, "device list %u of %u", listed, n);
     for (uint32_t i = 0; i < listed && i < n; i++) {
         const stdgen_device_info *d = &info[i];
         CHECK(memchr(d->name, 0, sizeof d->name) != NULL && strlen(d->name) > 0, "device %u: name not a NUL-terminated string", i);
         CHECK(d->index < n, "device %u: index %u", i, d->index);
-        CHECK(d->device_type <= 4, "device %u: type %u", i, d->device_type);
+        CHECK(d->struct_size == sizeof *d, "device %u: struct_size %u", i, d->struct_size);
+        CHECK(d->device_type <= STDGEN_DEVICE_TYPE_CPU, "device %u: type %u", i, d->device_type);
         CHECK(d->usable <= 1, "device %u: usable %u", i, d->usable);
         if (d->usable) {
             usable++;
@@ -210,6 +213,7 @@ static void device_checks(void) {
     }
     CHECK(usable > 0, "no usable device among %u", n);
     stdgen_device_info *one = (stdgen_device_info *)malloc(sizeof *one);
+    one->struct_size = sizeof *one;
     uint32_t count = 0;
     CHECK(stdgen_device_list(one, 1, &count) == STDGEN_STATUS_OK && count == n, "capacity 1: count %u of %u", count, n);
     CHECK(memcmp(one, &info[0], sizeof *one) == 0, "capacity 1: a different first entry");
@@ -251,7 +255,13 @@ int main(int argc, char **argv) {
     EXPECT_FAIL(stdgen_context_create(&cd, NULL), STDGEN_STATUS_NULL_POINTER, "out is NULL");
     stdgen_context_desc bad = cd;
     bad.abi_version = STDGEN_ABI_VERSION + 1;
-    EXPECT_FAIL(stdgen_context_create(&bad, &ctx), STDGEN_STATUS_ABI_MISMATCH, "ABI version 2");
+    EXPECT_FAIL(stdgen_context_create(&bad, &ctx), STDGEN_STATUS_ABI_MISMATCH, "ABI version 3");
+    /* An ABI 1 caller (its descriptor had the same four fields). */
+    bad = cd;
+    bad.abi_version = 1;
+    EXPECT_FAIL(stdgen_context_create(&bad, &ctx), STDGEN_STATUS_ABI_MISMATCH, "compiled against ABI version 1");
+    bad.struct_size = 12; /* the version is checked before the size: an old caller learns why */
+    EXPECT_FAIL(stdgen_context_create(&bad, &ctx), STDGEN_STATUS_ABI_MISMATCH, "compiled against ABI version 1");
     bad = cd;
     bad.struct_size = 4;
     EXPECT_FAIL(stdgen_context_create(&bad, &ctx), STDGEN_STATUS_STRUCT_SIZE, "desc.struct_size = 4");

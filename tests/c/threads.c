@@ -41,6 +41,7 @@ static void make_views(void) {
             pixels[v][3 * i + 1] = (uint8_t)(i / W * 5);
             pixels[v][3 * i + 2] = (uint8_t)(200 - v * 9);
         }
+        views[v].struct_size = sizeof views[v];
         views[v].pixels = pixels[v];
         views[v].width = W;
         views[v].height = H;
@@ -106,7 +107,7 @@ static void *run_job(void *arg) {
             break;
         case CANCEL_REFERENCE:
             /* Round 0 in the proposal, round 1 in the fine field evaluation. */
-            c.stage = round == 0 ? 1 : 2;
+            c.stage = round == 0 ? STDGEN_STAGE_PROPOSAL : STDGEN_STAGE_FIELD;
             d.progress = cancel_cb;
             d.progress_user_data = &c;
             EXPECT_FAIL(stdgen_generate_reference(j->ctx, &d, &r), STDGEN_STATUS_CANCELLED, "cancelled");
@@ -114,7 +115,7 @@ static void *run_job(void *arg) {
             break;
         case CANCEL_MODEL:
             /* Round 0 in the network, round 1 in the extraction. */
-            c.stage = round == 0 ? 5 : 3;
+            c.stage = round == 0 ? STDGEN_STAGE_NETWORK : STDGEN_STAGE_EXTRACT;
             d.progress = cancel_cb;
             d.progress_user_data = &c;
             EXPECT_FAIL(stdgen_generate_from_images(j->ctx, j->model, views, 6, &d, &r), STDGEN_STATUS_CANCELLED,
