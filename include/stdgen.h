@@ -105,11 +105,9 @@
 // Fine field evaluation on the active set.
 #define STDGEN_STAGE_FIELD 3
 
-// Layer SDFs and FlexiCubes extraction.
+// Per layer: the layer's SDF, FlexiCubes extraction and vertex colours (the fraction counts finished
+// layers). The last stage: a job's last report before it is done is this stage at fraction 1.
 #define STDGEN_STAGE_EXTRACT 4
-
-// Vertex colours.
-#define STDGEN_STAGE_COLORS 5
 
 // Device types (`stdgen_device_info.device_type`; the values of `VkPhysicalDeviceType`). `stdgen devices`
 // prints the same names.

@@ -239,3 +239,13 @@ fn c_threads_share_one_context_and_model() {
         "the program did not finish its checks"
     );
 }
+
+#[test]
+fn c_jobs_run_concurrently_cancel_and_destroy_while_running() {
+    let exe = build("jobs", "c11", &["-pthread"]);
+    let run = run_sanitized(&exe, &[weights().as_os_str()]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}

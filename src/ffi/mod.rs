@@ -103,10 +103,9 @@ pub const STDGEN_STAGE_NETWORK: u32 = 1;
 pub const STDGEN_STAGE_PROPOSAL: u32 = 2;
 /// Fine field evaluation on the active set.
 pub const STDGEN_STAGE_FIELD: u32 = 3;
-/// Layer SDFs and FlexiCubes extraction.
+/// Per layer: the layer's SDF, FlexiCubes extraction and vertex colours (the fraction counts finished
+/// layers). The last stage: a job's last report before it is done is this stage at fraction 1.
 pub const STDGEN_STAGE_EXTRACT: u32 = 4;
-/// Vertex colours.
-pub const STDGEN_STAGE_COLORS: u32 = 5;
 
 /// The header's number of a pipeline stage.
 pub(crate) fn stage_code(s: crate::extract::options::Stage) -> u32 {
@@ -115,8 +114,8 @@ pub(crate) fn stage_code(s: crate::extract::options::Stage) -> u32 {
         Stage::Network => STDGEN_STAGE_NETWORK,
         Stage::Proposal => STDGEN_STAGE_PROPOSAL,
         Stage::Field => STDGEN_STAGE_FIELD,
-        Stage::Extract => STDGEN_STAGE_EXTRACT,
-        Stage::Colors => STDGEN_STAGE_COLORS,
+        // Colours are computed inside each layer's extraction step and reported with it.
+        Stage::Extract | Stage::Colors => STDGEN_STAGE_EXTRACT,
     }
 }
 

@@ -158,15 +158,16 @@ pub(crate) unsafe fn input_views(
             ))
             .into());
         }
-        let (format, bpp) =
-            match v.format {
-                STDGEN_PIXEL_RGBA8 => (PixelFormat::Rgba8, 4u64),
-                STDGEN_PIXEL_RGB8 => (PixelFormat::Rgb8, 3u64),
-                f => return Err(Error::invalid(format!(
+        let (format, bpp) = match v.format {
+            STDGEN_PIXEL_RGBA8 => (PixelFormat::Rgba8, 4u64),
+            STDGEN_PIXEL_RGB8 => (PixelFormat::Rgb8, 3u64),
+            f => {
+                return Err(Error::invalid(format!(
                     "{what}.format = {f} is not STDGEN_PIXEL_RGBA8 (1) or STDGEN_PIXEL_RGB8 (2)"
                 ))
-                .into()),
-            };
+                .into())
+            }
+        };
         if v.pixels.is_null() {
             return Err(null(&format!("{what}.pixels")));
         }
