@@ -249,3 +249,13 @@ fn c_jobs_run_concurrently_cancel_and_destroy_while_running() {
         "the program did not finish its checks"
     );
 }
+
+#[test]
+fn c_structs_at_minimum_smaller_and_bigger_sizes() {
+    let exe = build("structs", "c11", &[]);
+    let run = run_sanitized(&exe, &[weights().as_os_str()]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}
