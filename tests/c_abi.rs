@@ -259,3 +259,67 @@ fn c_structs_at_minimum_smaller_and_bigger_sizes() {
         "the program did not finish its checks"
     );
 }
+
+/// The functions include/stdgen.h declares, each checked to carry `STDGEN_API`.
+fn header_functions() -> std::collections::BTreeSet<String> {
+    let header = std::fs::read_to_string(format!("{ROOT}/include/stdgen.h")).unwrap();
+    let mut names = std::collections::BTreeSet::new();
+    // cbindgen puts the prefix on a line of its own before a long declaration.
+    let mut api_line = false;
+    for line in header.lines() {
+        let t = line.trim_start();
+        let after_api = std::mem::replace(&mut api_line, t == "STDGEN_API");
+        if t.starts_with("//") || t.starts_with('#') || t.starts_with('*') || t.starts_with("/*") {
+            continue;
+        }
+        if t.starts_with("typedef") || line.starts_with(' ') {
+            continue; // callback types; parameters and struct fields are indented
+        }
+        let Some(open) = t.find('(') else { continue };
+        let before = &t[..open];
+        let name = before
+            .rsplit(|c: char| !(c.is_alphanumeric() || c == '_'))
+            .next()
+            .unwrap_or("");
+        if !name.starts_with("stdgen_") {
+            continue;
+        }
+        assert!(
+            t.starts_with("STDGEN_API ") || after_api,
+            "include/stdgen.h declares {name} without STDGEN_API: {line}"
+        );
+        names.insert(name.to_string());
+    }
+    names
+}
+
+#[test]
+fn the_library_exports_exactly_the_header_functions() {
+    let declared = header_functions();
+    assert!(
+        declared.len() >= 20 && declared.contains("stdgen_job_destroy"),
+        "header parse found only {declared:?}"
+    );
+    let lib = lib_dir().join("libstdgen.so");
+    let out = Command::new("nm")
+        .args(["-D", "--defined-only"])
+        .arg(&lib)
+        .output()
+        .expect("nm is required (Debian: binutils)");
+    assert!(out.status.success(), "nm failed on {}", lib.display());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let exported: std::collections::BTreeSet<String> = text
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .map(|s| s.split('@').next().unwrap_or(s).to_string())
+        .collect();
+    // Nothing else: no Rust symbols, no allocator or unwinder symbols (the cdylib's version script keeps
+    // only the #[no_mangle] extern "C" functions).
+    assert_eq!(
+        exported,
+        declared,
+        "exported but not declared: {:?}; declared but not exported: {:?}",
+        exported.difference(&declared).collect::<Vec<_>>(),
+        declared.difference(&exported).collect::<Vec<_>>()
+    );
+}
