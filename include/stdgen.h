@@ -147,10 +147,10 @@
 #define STDGEN_JOB_PROGRESS_SIZE_V2 24
 
 // See `STDGEN_CONTEXT_DESC_SIZE_V2`.
-#define STDGEN_COPY_DESC_SIZE_V2 112
+#define STDGEN_COPY_DESC_SIZE_V2 168
 
 // See `STDGEN_CONTEXT_DESC_SIZE_V2`.
-#define STDGEN_COPY_SIZES_SIZE_V2 56
+#define STDGEN_COPY_SIZES_SIZE_V2 72
 
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
@@ -163,6 +163,46 @@
 
 // Details.
 #define STDGEN_LOG_DEBUG 4
+
+// `stdgen_copy_desc.frame`: glTF's frame as the layer views give it: +Y up, the character faces +Z, +X is
+// its left, metres, right-handed. Godot uses the same frame.
+#define STDGEN_FRAME_GLTF 0
+
+// Godot: the same as `STDGEN_FRAME_GLTF`.
+#define STDGEN_FRAME_GODOT 0
+
+// Unreal: +Z up, the character faces +X, +Y is its right, centimetres, left-handed. A glTF point
+// (x, y, z) becomes (100 z, -100 x, 100 y); a normal (x, y, z) becomes (z, -x, y). The mapping mirrors
+// (determinant -1), as going from a right- to a left-handed frame must: the character looks the same.
+#define STDGEN_FRAME_UNREAL 1
+
+// `stdgen_copy_desc.winding`: keep the layer's order (counter-clockwise front faces in glTF's frame).
+#define STDGEN_WINDING_CCW 0
+
+// Reverse every triangle (a, b, c) -> (a, c, b). Unreal's ProceduralMeshComponent wants this together
+// with `STDGEN_FRAME_UNREAL`: its front faces are clockwise as seen in its left-handed frame.
+#define STDGEN_WINDING_CW 1
+
+// `stdgen_copy_desc.index_format`: 32-bit indices.
+#define STDGEN_INDEX_U32 0
+
+// 16-bit indices; refused (`STDGEN_STATUS_FORMAT_UNSUPPORTED`) for a layer of more than 65536 vertices.
+#define STDGEN_INDEX_U16 1
+
+// 16-bit indices where they fit, else 32-bit (`stdgen_copy_sizes.index_size` says which).
+#define STDGEN_INDEX_AUTO 2
+
+// `stdgen_copy_desc.color_format`: 4 floats (RGBA in [0, 1]) per vertex.
+#define STDGEN_COLOR_F32X4 0
+
+// 4 bytes (RGBA, round(255 c)) per vertex.
+#define STDGEN_COLOR_UNORM8X4 1
+
+// `stdgen_copy_desc.uv_format`: 2 floats per vertex.
+#define STDGEN_UV_F32X2 0
+
+// 2 IEEE half floats per vertex.
+#define STDGEN_UV_F16X2 1
 
 // `stdgen_job_progress.state`: submitted, its thread has not started the work yet.
 #define STDGEN_JOB_QUEUED 1
@@ -272,6 +312,79 @@ typedef struct {
     // Passed to `progress`.
     void *progress_user_data;
 } stdgen_generate_desc;
+
+// One caller buffer of `stdgen_copy_desc`. `data = NULL`: this attribute is not copied.
+typedef struct {
+    // Where element 0 goes.
+    void *data;
+    // Bytes writable from `data`: at least `(count - 1) * stride + element size` (see
+    // `stdgen_result_layer_copy_bounds`), else `STDGEN_STATUS_BUFFER_TOO_SMALL` and nothing is written.
+    uint64_t size;
+    // Bytes from one element's start to the next; 0 = the element size (tightly packed). Bytes between
+    // elements are left untouched.
+    uint32_t stride;
+    // Zero.
+    uint32_t reserved;
+} stdgen_buffer;
+
+// How `stdgen_result_layer_copy` writes a layer. Zero-initialise, set `struct_size`; zeros mean glTF
+// frame, counter-clockwise, 32-bit indices, f32 colours and UVs, nothing copied.
+typedef struct {
+    // `sizeof(stdgen_copy_desc)`; at least `STDGEN_COPY_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_FRAME_*`: applies to positions and normals.
+    uint32_t frame;
+    // `STDGEN_WINDING_*`.
+    uint32_t winding;
+    // `STDGEN_INDEX_*`.
+    uint32_t index_format;
+    // `STDGEN_COLOR_*`.
+    uint32_t color_format;
+    // `STDGEN_UV_*`.
+    uint32_t uv_format;
+    // 3 floats per vertex.
+    stdgen_buffer positions;
+    // 3 floats per vertex (unit length, or zero for a vertex no triangle uses).
+    stdgen_buffer normals;
+    // Per `color_format`.
+    stdgen_buffer colors;
+    // Per `uv_format`; only for a layer with texture coordinates (`stdgen_copy_sizes.has_uvs`), else
+    // `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
+    stdgen_buffer uvs;
+    // 4 floats per vertex (xyz, handedness w) once layers have tangents (`stdgen_copy_sizes.has_tangents`);
+    // no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
+    stdgen_buffer tangents;
+    // 3 indices per triangle, per `index_format`.
+    stdgen_buffer indices;
+} stdgen_copy_desc;
+
+// What a copy of a layer needs, from `stdgen_result_layer_copy_bounds`.
+typedef struct {
+    // Set by the caller (at least `STDGEN_COPY_SIZES_SIZE_V2`); stdgen sets it to the bytes it filled.
+    uint32_t struct_size;
+    // Vertices.
+    uint32_t vertex_count;
+    // Indices (3 per triangle).
+    uint32_t index_count;
+    // Bytes per index the descriptor's `index_format` gives for this layer (2 or 4).
+    uint32_t index_size;
+    // 1 when the layer has texture coordinates.
+    uint32_t has_uvs;
+    // 1 when the layer has tangents (never in this version).
+    uint32_t has_tangents;
+    // Bytes the positions buffer needs at the descriptor's stride.
+    uint64_t positions_bytes;
+    // Bytes the normals buffer needs.
+    uint64_t normals_bytes;
+    // Bytes the colours buffer needs.
+    uint64_t colors_bytes;
+    // Bytes the UV buffer needs (0 without UVs).
+    uint64_t uvs_bytes;
+    // Bytes the tangents buffer needs (0 without tangents).
+    uint64_t tangents_bytes;
+    // Bytes the index buffer needs.
+    uint64_t indices_bytes;
+} stdgen_copy_sizes;
 
 // One input view in host memory. Any size: views are composited on white and resized to the model's input
 // size the way the reference does. In an array of views every entry has the same `struct_size`, and the
@@ -479,6 +592,30 @@ STDGEN_API
 stdgen_status stdgen_generate_reference(const stdgen_context *ctx,
                                         const stdgen_generate_desc *desc,
                                         stdgen_result **out);
+
+// Fills `*sizes` with the counts and the byte sizes each buffer of `desc` needs for layer `layer` (the
+// buffers' `data` and `size` are ignored). Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
+// below the element size), FORMAT_UNSUPPORTED (16-bit indices that do not fit), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_layer_copy_bounds(const stdgen_result *result,
+                                              uint32_t layer,
+                                              const stdgen_copy_desc *desc,
+                                              stdgen_copy_sizes *sizes);
+
+// Writes layer `layer` of `result` into the caller's buffers named in `desc` (those with `data != NULL`),
+// in its formats, strides, frame and winding. Every buffer is checked before anything is written: on
+// failure nothing is.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
+// below the element size), BUFFER_TOO_SMALL (the message names the buffer, its size and the size needed),
+// FORMAT_UNSUPPORTED (16-bit indices that do not fit; UVs or tangents the layer does not have), INTERNAL.
+// Thread-safe (several threads may copy from one result at once; their buffers must not overlap).
+STDGEN_API
+stdgen_status stdgen_result_layer_copy(const stdgen_result *result,
+                                       uint32_t layer,
+                                       const stdgen_copy_desc *desc);
 
 // Starts `stdgen_generate_reference(ctx, desc)` as a job and returns at once with `*job`. The descriptor
 // is checked now (its errors are returned here, nothing is started); its progress callback, if any, is

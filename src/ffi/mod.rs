@@ -8,10 +8,12 @@
 #![allow(non_camel_case_types)]
 #![allow(clippy::missing_safety_doc)]
 
+mod copy;
 mod job;
 mod model;
 mod result;
 
+pub use copy::*;
 pub use job::*;
 pub use model::*;
 pub use result::*;
@@ -160,9 +162,9 @@ pub const STDGEN_LAYER_VIEW_SIZE_V2: u32 = 96;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 pub const STDGEN_JOB_PROGRESS_SIZE_V2: u32 = 24;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
-pub const STDGEN_COPY_DESC_SIZE_V2: u32 = 112;
+pub const STDGEN_COPY_DESC_SIZE_V2: u32 = 168;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
-pub const STDGEN_COPY_SIZES_SIZE_V2: u32 = 56;
+pub const STDGEN_COPY_SIZES_SIZE_V2: u32 = 72;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;

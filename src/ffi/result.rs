@@ -26,8 +26,10 @@ impl stdgen_result {
         stdgen_result { character, names }
     }
 
-    /// A new handle owning `character`.
-    pub(crate) fn new_handle(character: Character) -> *mut stdgen_result {
+    /// A new handle owning `character` (also for tests that make a character by hand; release it with
+    /// `stdgen_result_destroy`).
+    #[doc(hidden)]
+    pub fn new_handle(character: Character) -> *mut stdgen_result {
         Arc::into_raw(Arc::new(stdgen_result::new(character))) as *mut stdgen_result
     }
 
