@@ -323,3 +323,13 @@ fn the_library_exports_exactly_the_header_functions() {
         declared.difference(&exported).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn c_copy_out_in_every_frame_winding_and_format() {
+    let exe = build("copy", "c11", &[]);
+    let run = run_sanitized(&exe, &[]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}
