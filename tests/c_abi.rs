@@ -83,6 +83,11 @@ fn header_compiles_as_c99_and_cpp17() {
 
 /// Compiles `tests/c/<name>.c` with the sanitizers against the cdylib.
 fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
+    build_file(&format!("{ROOT}/tests/c/{name}.c"), name, std, extra)
+}
+
+/// Compiles the C file `src` to `scratch()/<name>` with the sanitizers against the cdylib.
+fn build_file(src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
     let lib = lib_dir();
     assert!(
         lib.join("libstdgen.so").exists(),
@@ -105,7 +110,7 @@ fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
         .arg(format!("{ROOT}/include"))
         .arg("-I")
         .arg(format!("{ROOT}/tests/c"))
-        .arg(format!("{ROOT}/tests/c/{name}.c"))
+        .arg(src)
         .arg("-L")
         .arg(&lib)
         .arg("-lstdgen")
@@ -332,4 +337,18 @@ fn c_copy_out_in_every_frame_winding_and_format() {
         String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
         "the program did not finish its checks"
     );
+}
+
+#[test]
+fn example_hello_c_runs_the_whole_integration() {
+    let exe = build_file(&format!("{ROOT}/examples/hello.c"), "hello", "c99", &[]);
+    let glb = scratch().join("hello.glb");
+    let _ = std::fs::remove_file(&glb);
+    let run = run_sanitized(&exe, &[glb.as_os_str()]);
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        out.contains("layer 'body'") && out.contains("16-bit indices") && out.contains("saved"),
+        "unexpected output:\n{out}"
+    );
+    assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
 }
