@@ -388,8 +388,10 @@ fn devices() -> Result<()> {
     }
     for d in list {
         let l = &d.limits;
+        // The type as the C header names it (stdgen_device_info.device_type).
+        let (code, constant) = stdgen::ffi::device_type_code(d.device_type);
         println!(
-            "{}: {} ({}, Vulkan {}){}",
+            "{}: {} ({}, {constant} = {code}, Vulkan {}){}",
             d.index,
             d.name,
             d.device_type,
