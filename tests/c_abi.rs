@@ -88,6 +88,11 @@ fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
 
 /// Compiles the C file `src` to `scratch()/<name>` with the sanitizers against the cdylib.
 fn build_file(src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
+    build_with(&cc(), src, name, std, extra)
+}
+
+/// Compiles `src` with `compiler` to `scratch()/<name>` with the sanitizers against the cdylib.
+fn build_with(compiler: &str, src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
     let lib = lib_dir();
     assert!(
         lib.join("libstdgen.so").exists(),
@@ -95,7 +100,7 @@ fn build_file(src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
         lib.display()
     );
     let exe = scratch().join(name);
-    let out = Command::new(cc())
+    let out = Command::new(compiler)
         .arg(format!("-std={std}"))
         .args([
             "-Wall",
@@ -351,4 +356,27 @@ fn example_hello_c_runs_the_whole_integration() {
         "unexpected output:\n{out}"
     );
     assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+}
+
+#[test]
+fn cpp_wrapper_with_and_without_exceptions() {
+    let cxx = compiler(&["c++", "g++"], "a C++ compiler");
+    let src = format!("{ROOT}/tests/c/wrapper.cpp");
+    for (name, extra) in [
+        ("wrapper", &["-pedantic"][..]),
+        (
+            "wrapper_noexcept",
+            &["-pedantic", "-fno-exceptions", "-DSTDGEN_HPP_NO_EXCEPTIONS"][..],
+        ),
+    ] {
+        let exe = build_with(&cxx, &src, name, "c++17", extra);
+        let glb = scratch().join(format!("{name}.glb"));
+        let _ = std::fs::remove_file(&glb);
+        let run = run_sanitized(&exe, &[glb.as_os_str()]);
+        assert!(
+            String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+            "{name} did not finish its checks"
+        );
+        assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+    }
 }
