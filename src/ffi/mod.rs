@@ -257,6 +257,12 @@ pub(crate) fn boundary_value<T: Copy>(fallback: T, f: impl FnOnce() -> T) -> T {
 /// A struct of the C ABI: it begins with `uint32_t struct_size`, only ever grows at the end, and has no
 /// tail padding (so a field appended later starts past every older caller's `sizeof`).
 ///
+/// Growing one (a minor version: no ABI bump): append fields at the end, padding explicitly so the struct
+/// still ends on its last field (`abi_struct!` checks), make all-zero mean the new field's default, update
+/// `abi_struct!`'s last field, and leave `STDGEN_*_SIZE_V2` alone. Nothing else changes: readers
+/// ([`read_desc`]) zero what an older caller lacks, writers ([`write_out`]) stop at the caller's size
+/// (the `growth` tests below show both on a stand-in struct).
+///
 /// # Safety
 /// All-zero bytes are a valid value of the type (NULL pointers, absent callbacks) and mean "defaults".
 pub(crate) unsafe trait AbiStruct: Copy {
@@ -794,4 +800,83 @@ pub unsafe extern "C" fn stdgen_generate_reference(
         unsafe { *out = stdgen_result::new_handle(c) };
         Ok(())
     })
+}
+
+/// How a struct grows, on a stand-in: `Grown` is a later minor version of a struct whose ABI 2 layout
+/// ended at `b` (minimum 16 bytes) and which appended `c`.
+#[cfg(test)]
+mod growth {
+    use super::*;
+
+    #[repr(C)]
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct Grown {
+        struct_size: u32,
+        a: u32,
+        b: u64,
+        c: u64,
+    }
+    const GROWN_SIZE_V2: u32 = 16;
+    abi_struct!(Grown, GROWN_SIZE_V2, c: u64);
+
+    #[test]
+    fn an_older_smaller_descriptor_reads_with_defaults_and_a_newer_bigger_one_is_cut() {
+        // An older caller's struct: 16 bytes, `c` missing -> 0 (its default).
+        let old: [u32; 4] = [16, 7, 9, 0];
+        // SAFETY: 16 readable bytes, as its struct_size says.
+        let d = unsafe { read_desc(old.as_ptr() as *const Grown, "desc") }.unwrap();
+        assert_eq!((d.a, d.b, d.c), (7, 9, 0));
+        // A newer caller's 40-byte struct: what lies past our 24 bytes is ignored.
+        let new: [u64; 5] = [40 | (1 << 32), 2, 3, u64::MAX, u64::MAX];
+        // SAFETY: 40 readable bytes.
+        let d = unsafe { read_desc(new.as_ptr() as *const Grown, "desc") }.unwrap();
+        assert_eq!((d.struct_size, d.a, d.b, d.c), (40, 1, 2, 3));
+        // Below the minimum: refused by name.
+        let tiny: [u32; 4] = [15, 0, 0, 0];
+        // SAFETY: 16 readable bytes.
+        let e = unsafe { read_desc(tiny.as_ptr() as *const Grown, "desc") }.unwrap_err();
+        assert_eq!(e.0, STDGEN_STATUS_STRUCT_SIZE);
+        assert!(e.1.contains(
+            "desc.struct_size = 15 is smaller than the minimum size of Grown, 16 (GROWN_SIZE_V2)"
+        ));
+    }
+
+    #[test]
+    fn an_out_struct_is_filled_up_to_the_callers_size_only() {
+        let v = Grown {
+            struct_size: 0,
+            a: 1,
+            b: 2,
+            c: 3,
+        };
+        let mut old = [0xEEu8; 24];
+        old[..4].copy_from_slice(&16u32.to_ne_bytes());
+        let p = old.as_mut_ptr() as *mut Grown;
+        // SAFETY: 24 bytes (8 past the caller's struct, to see they stay untouched).
+        let n = unsafe { out_size(p, "out") }.unwrap();
+        assert_eq!(n, 16);
+        // SAFETY: the caller's struct holds n bytes.
+        unsafe { write_out(p, v, n) };
+        assert_eq!(&old[..4], &16u32.to_ne_bytes());
+        assert_eq!(&old[4..8], &1u32.to_ne_bytes());
+        assert_eq!(&old[8..16], &2u64.to_ne_bytes());
+        assert!(
+            old[16..].iter().all(|&b| b == 0xEE),
+            "wrote past the caller's struct"
+        );
+        let mut new = [0xEEu8; 48];
+        new[..4].copy_from_slice(&48u32.to_ne_bytes());
+        let p = new.as_mut_ptr() as *mut Grown;
+        // SAFETY: 48 bytes.
+        let n = unsafe { out_size(p, "out") }.unwrap();
+        // SAFETY: as above.
+        unsafe { write_out(p, v, n) };
+        assert_eq!(
+            &new[..4],
+            &24u32.to_ne_bytes(),
+            "struct_size says what was filled"
+        );
+        assert_eq!(&new[16..24], &3u64.to_ne_bytes());
+        assert!(new[24..].iter().all(|&b| b == 0xEE));
+    }
 }
