@@ -566,8 +566,8 @@ STDGEN_API stdgen_status stdgen_set_log_callback(stdgen_log_fn callback, void *u
 // Thread-safe. The context may be shared between threads afterwards.
 STDGEN_API stdgen_status stdgen_context_create(const stdgen_context_desc *desc, stdgen_context **out);
 
-// Releases the caller's reference to a context; NULL does nothing. Results, models and jobs made from it
-// keep the device alive until they are destroyed too.
+// Releases the caller's reference to a context; NULL does nothing. Models and jobs made from it keep the
+// device alive until they are destroyed too; results hold no device memory and stay valid.
 //
 // Returns no status. Thread-safe, but the caller's handle is invalid afterwards: no other thread may be
 // using it.

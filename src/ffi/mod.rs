@@ -584,8 +584,8 @@ pub unsafe extern "C" fn stdgen_context_create(
     })
 }
 
-/// Releases the caller's reference to a context; NULL does nothing. Results, models and jobs made from it
-/// keep the device alive until they are destroyed too.
+/// Releases the caller's reference to a context; NULL does nothing. Models and jobs made from it keep the
+/// device alive until they are destroyed too; results hold no device memory and stay valid.
 ///
 /// Returns no status. Thread-safe, but the caller's handle is invalid afterwards: no other thread may be
 /// using it.
