@@ -1,5 +1,5 @@
-/* Jobs from C: two jobs at once on one context and one model, polled from a loop the way a game polls once
- * per frame; a cancelled job; a wait that times out; a job destroyed while it runs (with its context and
+/* Jobs from C: three jobs at once on one context (two of them on one model), polled from a loop the way a
+ * game polls once per frame; a cancelled job; a wait that times out; a job destroyed while it runs (with its context and
  * model released first); every state the header promises checked as it is seen. Results are compared with the same
  * requests made synchronously (generation is deterministic). Built by tests/c_abi.rs with -std=c11 -pthread
  * -fsanitize=address,undefined and run under LeakSanitizer.
@@ -136,51 +136,57 @@ int main(int argc, char **argv) {
     EXPECT_FAIL(stdgen_job_take_result(NULL, &r), STDGEN_STATUS_NULL_POINTER, "job is NULL");
     stdgen_job_destroy(NULL);
 
-    /* Two jobs at once on one context and one model, polled from one loop. Submission returns at once. */
-    stdgen_job *a = NULL, *b = NULL;
+    /* Three jobs at once on one context (two of them on one model), polled from one loop. Submission returns
+     * at once. */
+    stdgen_job *a = NULL, *b = NULL, *c = NULL;
     double t0 = now_s();
     CHECK(stdgen_job_submit_reference(ctx, &rd, &a) == STDGEN_STATUS_OK && a, "submit reference");
     CHECK(stdgen_job_submit_images(ctx, model, views, 6, &mdsc, &b) == STDGEN_STATUS_OK && b, "submit images");
+    CHECK(stdgen_job_submit_images(ctx, model, views, 6, &mdsc, &c) == STDGEN_STATUS_OK && c, "submit images again");
     double submit_s = now_s() - t0;
     /* The caller's pixels may change once the job is submitted: the job converted them already. */
     memset(pixels, 0, sizeof pixels);
-    if (!a || !b) return 1;
+    if (!a || !b || !c) return 1;
     EXPECT_FAIL(stdgen_job_take_result(a, &r), STDGEN_STATUS_NOT_READY, "has not finished");
     EXPECT_FAIL(stdgen_job_poll(a, &(stdgen_job_progress){.struct_size = 4}), STDGEN_STATUS_STRUCT_SIZE,
                 "progress.struct_size = 4");
-    seen sa = {0, 0, 0, 0, 0.0f}, sb = {0, 0, 0, 0, 0.0f};
+    seen sa = {0, 0, 0, 0, 0.0f}, sb = {0, 0, 0, 0, 0.0f}, sc = {0, 0, 0, 0, 0.0f};
     uint32_t both_running = 0;
     double tp = now_s(), longest_poll = 0.0;
     for (;;) {
         double p0 = now_s();
-        uint32_t xa = poll_once(a, &sa, "job a"), xb = poll_once(b, &sb, "job b");
+        uint32_t xa = poll_once(a, &sa, "job a"), xb = poll_once(b, &sb, "job b"), xc = poll_once(c, &sc, "job c");
         double dt = now_s() - p0;
         if (dt > longest_poll) longest_poll = dt;
         if (xa == STDGEN_JOB_RUNNING && xb == STDGEN_JOB_RUNNING) both_running++;
-        if (xa >= STDGEN_JOB_DONE && xb >= STDGEN_JOB_DONE) break;
+        if (xa >= STDGEN_JOB_DONE && xb >= STDGEN_JOB_DONE && xc >= STDGEN_JOB_DONE) break;
         CHECK(now_s() - tp < 600.0, "jobs did not finish in 600 s");
         if (now_s() - tp >= 600.0) return 1;
         sleep_ms(5);
     }
-    CHECK(sa.last_state == STDGEN_JOB_DONE && sb.last_state == STDGEN_JOB_DONE, "states %u %u", sa.last_state,
-          sb.last_state);
-    CHECK(sa.went_back == 0 && sb.went_back == 0, "state or stage went backwards");
+    CHECK(sa.last_state == STDGEN_JOB_DONE && sb.last_state == STDGEN_JOB_DONE && sc.last_state == STDGEN_JOB_DONE,
+          "states %u %u %u", sa.last_state, sb.last_state, sc.last_state);
+    CHECK(sa.went_back == 0 && sb.went_back == 0 && sc.went_back == 0, "state or stage went backwards");
     CHECK(sa.last_stage == STDGEN_STAGE_EXTRACT && sb.last_stage == STDGEN_STAGE_EXTRACT && sa.last_fraction == 1.0f &&
               sb.last_fraction == 1.0f,
           "last stages %u %u at %g %g", sa.last_stage, sb.last_stage, sa.last_fraction, sb.last_fraction);
     CHECK(both_running > 0, "the two jobs never ran at the same time (%u polls)", sa.polls);
     CHECK(stdgen_job_wait(a, 0) == STDGEN_STATUS_OK, "wait on a finished job");
-    stdgen_result *ra = NULL, *rb = NULL;
+    stdgen_result *ra = NULL, *rb = NULL, *rc = NULL;
     CHECK(stdgen_job_take_result(a, &ra) == STDGEN_STATUS_OK && ra, "take a");
     CHECK(stdgen_job_take_result(b, &rb) == STDGEN_STATUS_OK && rb, "take b");
+    CHECK(stdgen_job_take_result(c, &rc) == STDGEN_STATUS_OK && rc, "take c");
     r = NULL;
     EXPECT_FAIL(stdgen_job_take_result(a, &r), STDGEN_STATUS_NOT_READY, "already taken");
     CHECK(r == NULL, "a second take wrote *result");
     /* The result outlives its job. */
     stdgen_job_destroy(a);
     stdgen_job_destroy(b);
+    stdgen_job_destroy(c);
     if (ra) CHECK(check_result(ra, 3, "job a") == want_reference, "job a differs from the synchronous result");
     if (rb) CHECK(check_result(rb, 2, "job b") == want_model, "job b differs from the synchronous result");
+    if (rc) CHECK(check_result(rc, 2, "job c") == want_model, "job c differs from the synchronous result");
+    stdgen_result_destroy(rc);
     stdgen_result_destroy(ra);
     stdgen_result_destroy(rb);
     make_views();
