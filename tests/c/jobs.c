@@ -1,8 +1,8 @@
 /* Jobs from C: three jobs at once on one context (two of them on one model), polled from a loop the way a
  * game polls once per frame; a cancelled job; a wait that times out; a job destroyed while it runs (with
  * its context and model released first); every state the header promises checked as it is seen. Results
- * are compared with the same requests made synchronously (generation is deterministic). Built by tests/c_abi.rs with -std=c11 -pthread
- * -fsanitize=address,undefined and run under LeakSanitizer.
+ * are compared with the same requests made synchronously (generation is deterministic). Built by
+ * tests/c_abi.rs with -std=c11 -pthread -fsanitize=address,undefined and run under LeakSanitizer.
  *
  * Usage: jobs WEIGHTS.safetensors */
 #define _POSIX_C_SOURCE 200809L
