@@ -165,7 +165,8 @@
 #define STDGEN_LOG_DEBUG 4
 
 // `stdgen_copy_desc.frame`: glTF's frame as the layer views give it: +Y up, the character faces +Z, +X is
-// its left, metres, right-handed. Godot uses the same frame.
+// its left, metres, right-handed. Godot 4 uses the same frame (Y up, metres, models face +Z =
+// `Vector3.MODEL_FRONT`); see `STDGEN_WINDING_CW` for its winding.
 #define STDGEN_FRAME_GLTF 0
 
 // Godot: the same as `STDGEN_FRAME_GLTF`.
@@ -179,8 +180,10 @@
 // `stdgen_copy_desc.winding`: keep the layer's order (counter-clockwise front faces in glTF's frame).
 #define STDGEN_WINDING_CCW 0
 
-// Reverse every triangle (a, b, c) -> (a, c, b). Unreal's ProceduralMeshComponent wants this together
-// with `STDGEN_FRAME_UNREAL`: its front faces are clockwise as seen in its left-handed frame.
+// Reverse every triangle (a, b, c) -> (a, c, b). Godot's `ArrayMesh` wants this (its front faces are
+// clockwise, in glTF's frame: `STDGEN_FRAME_GODOT` + `STDGEN_WINDING_CW`), and so does Unreal's
+// ProceduralMeshComponent with `STDGEN_FRAME_UNREAL` (front faces clockwise as seen in its left-handed
+// frame). The winding is never changed by the frame: ask for the one your engine wants.
 #define STDGEN_WINDING_CW 1
 
 // `stdgen_copy_desc.index_format`: 32-bit indices.
@@ -352,7 +355,8 @@ typedef struct {
     // `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
     stdgen_buffer uvs;
     // 4 floats per vertex (xyz, handedness w) once layers have tangents (`stdgen_copy_sizes.has_tangents`);
-    // no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
+    // no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`. (In
+    // `STDGEN_FRAME_UNREAL` xyz will map as normals do and w be negated, since that mapping mirrors.)
     stdgen_buffer tangents;
     // 3 indices per triangle, per `index_format`.
     stdgen_buffer indices;

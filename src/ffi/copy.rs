@@ -10,7 +10,8 @@ use crate::mesh::Mesh;
 use std::ffi::c_void;
 
 /// `stdgen_copy_desc.frame`: glTF's frame as the layer views give it: +Y up, the character faces +Z, +X is
-/// its left, metres, right-handed. Godot uses the same frame.
+/// its left, metres, right-handed. Godot 4 uses the same frame (Y up, metres, models face +Z =
+/// `Vector3.MODEL_FRONT`); see `STDGEN_WINDING_CW` for its winding.
 pub const STDGEN_FRAME_GLTF: u32 = 0;
 /// Godot: the same as `STDGEN_FRAME_GLTF`.
 pub const STDGEN_FRAME_GODOT: u32 = 0;
@@ -21,8 +22,10 @@ pub const STDGEN_FRAME_UNREAL: u32 = 1;
 
 /// `stdgen_copy_desc.winding`: keep the layer's order (counter-clockwise front faces in glTF's frame).
 pub const STDGEN_WINDING_CCW: u32 = 0;
-/// Reverse every triangle (a, b, c) -> (a, c, b). Unreal's ProceduralMeshComponent wants this together
-/// with `STDGEN_FRAME_UNREAL`: its front faces are clockwise as seen in its left-handed frame.
+/// Reverse every triangle (a, b, c) -> (a, c, b). Godot's `ArrayMesh` wants this (its front faces are
+/// clockwise, in glTF's frame: `STDGEN_FRAME_GODOT` + `STDGEN_WINDING_CW`), and so does Unreal's
+/// ProceduralMeshComponent with `STDGEN_FRAME_UNREAL` (front faces clockwise as seen in its left-handed
+/// frame). The winding is never changed by the frame: ask for the one your engine wants.
 pub const STDGEN_WINDING_CW: u32 = 1;
 
 /// `stdgen_copy_desc.index_format`: 32-bit indices.
@@ -85,7 +88,8 @@ pub struct stdgen_copy_desc {
     /// `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
     pub uvs: stdgen_buffer,
     /// 4 floats per vertex (xyz, handedness w) once layers have tangents (`stdgen_copy_sizes.has_tangents`);
-    /// no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
+    /// no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`. (In
+    /// `STDGEN_FRAME_UNREAL` xyz will map as normals do and w be negated, since that mapping mirrors.)
     pub tangents: stdgen_buffer,
     /// 3 indices per triangle, per `index_format`.
     pub indices: stdgen_buffer,
