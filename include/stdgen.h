@@ -658,7 +658,8 @@ STDGEN_API stdgen_status stdgen_job_poll(const stdgen_job *job, stdgen_job_progr
 // (`STDGEN_WAIT_FOREVER`: no limit; 0: just check). Returns OK when it has finished (whatever its
 // outcome: see `stdgen_job_take_result`), `STDGEN_STATUS_TIMEOUT` otherwise.
 //
-// Statuses: OK, TIMEOUT, NULL_POINTER, INTERNAL.
+// Statuses: OK, TIMEOUT, NULL_POINTER, INVALID_ARGUMENT (called with a timeout from the job's own progress
+// callback), INTERNAL.
 // Thread-safe: any threads may poll, wait on and cancel one job at once.
 STDGEN_API stdgen_status stdgen_job_wait(const stdgen_job *job, uint32_t timeout_ms);
 
@@ -681,7 +682,8 @@ STDGEN_API stdgen_status stdgen_job_take_result(const stdgen_job *job, stdgen_re
 // Destroys a job; NULL does nothing. A job still running is cancelled and joined first (this blocks until
 // its next progress point). A result already taken stays valid.
 //
-// Returns no status. No other thread may be using the job.
+// Returns no status. No other thread may be using the job. From the job's own progress callback it
+// cancels without waiting (the job's thread ends by itself).
 STDGEN_API void stdgen_job_destroy(stdgen_job *job);
 
 // Loads a model onto `ctx`'s device (LoRA merged at load). Writes `*out` only on success; every missing,

@@ -203,3 +203,29 @@ fn many_jobs_run_at_once() {
         assert_eq!(j.take(), Ok(i));
     }
 }
+
+#[test]
+fn the_job_knows_its_own_thread() {
+    let (tx, rx) = mpsc::channel::<bool>();
+    let job = Arc::new(std::sync::Mutex::new(None::<Arc<JobCore<u32>>>));
+    let slot = job.clone();
+    let (go_tx, go_rx) = mpsc::channel::<()>();
+    let core = Arc::new(
+        JobCore::spawn(move |_| {
+            go_rx.recv().unwrap();
+            let me = slot.lock().unwrap().clone().unwrap();
+            tx.send(me.on_own_thread()).unwrap();
+            Ok(1)
+        })
+        .unwrap(),
+    );
+    *job.lock().unwrap() = Some(core.clone());
+    assert!(!core.on_own_thread());
+    go_tx.send(()).unwrap();
+    assert!(
+        rx.recv_timeout(LONG).unwrap(),
+        "the work's thread is the job's own"
+    );
+    assert!(core.wait(Some(LONG)));
+    job.lock().unwrap().take();
+}

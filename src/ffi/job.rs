@@ -85,6 +85,7 @@ impl<T> Reporter<'_, T> {
 pub struct JobCore<T: Send + 'static> {
     shared: Arc<Shared<T>>,
     thread: Mutex<Option<JoinHandle<()>>>,
+    thread_id: std::thread::ThreadId,
 }
 
 impl<T: Send + 'static> JobCore<T> {
@@ -155,8 +156,15 @@ impl<T: Send + 'static> JobCore<T> {
             })?;
         Ok(JobCore {
             shared,
+            thread_id: thread.thread().id(),
             thread: Mutex::new(Some(thread)),
         })
+    }
+
+    /// Whether the caller is the job's own thread (e.g. inside its progress callback), where waiting for
+    /// the job could never end.
+    pub fn on_own_thread(&self) -> bool {
+        std::thread::current().id() == self.thread_id
     }
 
     /// The current state; never blocks on the work (only on a lock held for field writes).
@@ -229,7 +237,9 @@ impl<T: Send + 'static> Drop for JobCore<T> {
             .get_mut()
             .unwrap_or_else(|e| e.into_inner())
             .take();
-        if let Some(t) = thread {
+        // On the job's own thread (destroyed from its progress callback) joining would never end: the
+        // thread then finishes by itself, cancelled, holding what it needs.
+        if let Some(t) = thread.filter(|_| !self.on_own_thread()) {
             // The work's panics are caught inside the thread; nothing to report here.
             let _ = t.join();
         }
@@ -399,13 +409,20 @@ pub unsafe extern "C" fn stdgen_job_poll(
 /// (`STDGEN_WAIT_FOREVER`: no limit; 0: just check). Returns OK when it has finished (whatever its
 /// outcome: see `stdgen_job_take_result`), `STDGEN_STATUS_TIMEOUT` otherwise.
 ///
-/// Statuses: OK, TIMEOUT, NULL_POINTER, INTERNAL.
+/// Statuses: OK, TIMEOUT, NULL_POINTER, INVALID_ARGUMENT (called with a timeout from the job's own progress
+/// callback), INTERNAL.
 /// Thread-safe: any threads may poll, wait on and cancel one job at once.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_job_wait(job: *const stdgen_job, timeout_ms: u32) -> stdgen_status {
     boundary(|| {
         // SAFETY: per the header.
         let j = unsafe { handle(job, "job") }?;
+        if j.core.on_own_thread() && timeout_ms != 0 {
+            return Err(Failure(
+                super::STDGEN_STATUS_INVALID_ARGUMENT,
+                "stdgen_job_wait was called on the job's own thread (from its progress callback): it would wait for itself forever".into(),
+            ));
+        }
         let timeout =
             (timeout_ms != STDGEN_WAIT_FOREVER).then(|| Duration::from_millis(timeout_ms as u64));
         if j.core.wait(timeout) {
@@ -464,7 +481,8 @@ pub unsafe extern "C" fn stdgen_job_take_result(
 /// Destroys a job; NULL does nothing. A job still running is cancelled and joined first (this blocks until
 /// its next progress point). A result already taken stays valid.
 ///
-/// Returns no status. No other thread may be using the job.
+/// Returns no status. No other thread may be using the job. From the job's own progress callback it
+/// cancels without waiting (the job's thread ends by itself).
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_job_destroy(job: *mut stdgen_job) {
     let _ = boundary(|| {
