@@ -83,6 +83,16 @@ fn header_compiles_as_c99_and_cpp17() {
 
 /// Compiles `tests/c/<name>.c` with the sanitizers against the cdylib.
 fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
+    build_file(&format!("{ROOT}/tests/c/{name}.c"), name, std, extra)
+}
+
+/// Compiles the C file `src` to `scratch()/<name>` with the sanitizers against the cdylib.
+fn build_file(src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
+    build_with(&cc(), src, name, std, extra)
+}
+
+/// Compiles `src` with `compiler` to `scratch()/<name>` with the sanitizers against the cdylib.
+fn build_with(compiler: &str, src: &str, name: &str, std: &str, extra: &[&str]) -> PathBuf {
     let lib = lib_dir();
     assert!(
         lib.join("libstdgen.so").exists(),
@@ -90,7 +100,7 @@ fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
         lib.display()
     );
     let exe = scratch().join(name);
-    let out = Command::new(cc())
+    let out = Command::new(compiler)
         .arg(format!("-std={std}"))
         .args([
             "-Wall",
@@ -105,7 +115,7 @@ fn build(name: &str, std: &str, extra: &[&str]) -> PathBuf {
         .arg(format!("{ROOT}/include"))
         .arg("-I")
         .arg(format!("{ROOT}/tests/c"))
-        .arg(format!("{ROOT}/tests/c/{name}.c"))
+        .arg(src)
         .arg("-L")
         .arg(&lib)
         .arg("-lstdgen")
@@ -238,4 +248,135 @@ fn c_threads_share_one_context_and_model() {
         String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
         "the program did not finish its checks"
     );
+}
+
+#[test]
+fn c_jobs_run_concurrently_cancel_and_destroy_while_running() {
+    let exe = build("jobs", "c11", &["-pthread"]);
+    let run = run_sanitized(&exe, &[weights().as_os_str()]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}
+
+#[test]
+fn c_structs_at_minimum_smaller_and_bigger_sizes() {
+    let exe = build("structs", "c11", &[]);
+    let run = run_sanitized(&exe, &[weights().as_os_str()]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}
+
+/// The functions include/stdgen.h declares, each checked to carry `STDGEN_API`.
+fn header_functions() -> std::collections::BTreeSet<String> {
+    let header = std::fs::read_to_string(format!("{ROOT}/include/stdgen.h")).unwrap();
+    let mut names = std::collections::BTreeSet::new();
+    // cbindgen puts the prefix on a line of its own before a long declaration.
+    let mut api_line = false;
+    for line in header.lines() {
+        let t = line.trim_start();
+        let after_api = std::mem::replace(&mut api_line, t == "STDGEN_API");
+        if t.starts_with("//") || t.starts_with('#') || t.starts_with('*') || t.starts_with("/*") {
+            continue;
+        }
+        if t.starts_with("typedef") || line.starts_with(' ') {
+            continue; // callback types; parameters and struct fields are indented
+        }
+        let Some(open) = t.find('(') else { continue };
+        let before = &t[..open];
+        let name = before
+            .rsplit(|c: char| !(c.is_alphanumeric() || c == '_'))
+            .next()
+            .unwrap_or("");
+        if !name.starts_with("stdgen_") {
+            continue;
+        }
+        assert!(
+            t.starts_with("STDGEN_API ") || after_api,
+            "include/stdgen.h declares {name} without STDGEN_API: {line}"
+        );
+        names.insert(name.to_string());
+    }
+    names
+}
+
+#[test]
+fn the_library_exports_exactly_the_header_functions() {
+    let declared = header_functions();
+    assert!(
+        declared.len() >= 20 && declared.contains("stdgen_job_destroy"),
+        "header parse found only {declared:?}"
+    );
+    let lib = lib_dir().join("libstdgen.so");
+    let out = Command::new("nm")
+        .args(["-D", "--defined-only"])
+        .arg(&lib)
+        .output()
+        .expect("nm is required (Debian: binutils)");
+    assert!(out.status.success(), "nm failed on {}", lib.display());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let exported: std::collections::BTreeSet<String> = text
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .map(|s| s.split('@').next().unwrap_or(s).to_string())
+        .collect();
+    // Nothing else: no Rust symbols, no allocator or unwinder symbols (the cdylib's version script keeps
+    // only the #[no_mangle] extern "C" functions).
+    assert_eq!(
+        exported,
+        declared,
+        "exported but not declared: {:?}; declared but not exported: {:?}",
+        exported.difference(&declared).collect::<Vec<_>>(),
+        declared.difference(&exported).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn c_copy_out_in_every_frame_winding_and_format() {
+    let exe = build("copy", "c11", &[]);
+    let run = run_sanitized(&exe, &[]);
+    assert!(
+        String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+        "the program did not finish its checks"
+    );
+}
+
+#[test]
+fn example_hello_c_runs_the_whole_integration() {
+    let exe = build_file(&format!("{ROOT}/examples/hello.c"), "hello", "c99", &[]);
+    let glb = scratch().join("hello.glb");
+    let _ = std::fs::remove_file(&glb);
+    let run = run_sanitized(&exe, &[glb.as_os_str()]);
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        out.contains("layer 'body'") && out.contains("16-bit indices") && out.contains("saved"),
+        "unexpected output:\n{out}"
+    );
+    assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+}
+
+#[test]
+fn cpp_wrapper_with_and_without_exceptions() {
+    let cxx = compiler(&["c++", "g++"], "a C++ compiler");
+    let src = format!("{ROOT}/tests/c/wrapper.cpp");
+    for (name, extra) in [
+        ("wrapper", &["-pedantic"][..]),
+        (
+            "wrapper_noexcept",
+            &["-pedantic", "-fno-exceptions", "-DSTDGEN_HPP_NO_EXCEPTIONS"][..],
+        ),
+    ] {
+        let exe = build_with(&cxx, &src, name, "c++17", extra);
+        let glb = scratch().join(format!("{name}.glb"));
+        let _ = std::fs::remove_file(&glb);
+        let run = run_sanitized(&exe, &[glb.as_os_str()]);
+        assert!(
+            String::from_utf8_lossy(&run.stdout).contains("all checks passed"),
+            "{name} did not finish its checks"
+        );
+        assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
+    }
 }
