@@ -19,6 +19,8 @@ pub mod flexicubes;
 pub mod geglu;
 pub mod grid_field;
 pub mod group_norm;
+#[allow(clippy::needless_range_loop)]
+pub mod jump_flood;
 pub mod lattice;
 #[allow(clippy::needless_range_loop)]
 pub mod layer_sdf;
@@ -28,8 +30,12 @@ pub mod patch_embed;
 pub mod pos_resize;
 #[allow(clippy::needless_range_loop)]
 pub mod proposal;
+#[allow(clippy::needless_range_loop)]
+pub mod push_pull;
 pub mod reference_character;
 pub mod scan;
+#[allow(clippy::needless_range_loop)]
+pub mod texture_bake;
 pub mod timestep_embedding;
 pub mod triplane_sample;
 pub mod unary;
