@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
 use stdgen::mesh::atlas::AtlasOptions;
+use stdgen::pipeline::bake::TextureOptions;
 use stdgen::pipeline::{self, GenerateOptions};
 use stdgen::{Error, Result};
 
@@ -48,10 +49,14 @@ enum Command {
         /// with --texture-size.
         #[arg(long)]
         triangles: Option<String>,
-        /// Make a UV atlas per layer for an N x N texture (64..=4096, a multiple of 4) and write TEXCOORD_0;
-        /// the textures themselves come with the bake.
+        /// Bake N x N textures per layer (16..=4096; base colour and normal map, embedded as PNG) in a UV
+        /// atlas per layer, written with TEXCOORD_0 and TANGENT.
         #[arg(long, value_name = "N")]
         texture_size: Option<u32>,
+        /// With --texture-size: make the UV atlas (TEXCOORD_0) but bake no textures (vertex colours only;
+        /// the atlas then needs N to be a multiple of 4 in 64..=4096).
+        #[arg(long)]
+        no_textures: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -181,6 +186,7 @@ struct MeshOptions {
     triangles: Option<String>,
     keep_islands: bool,
     texture_size: Option<u32>,
+    no_textures: bool,
 }
 
 /// The model inputs of `generate`.
@@ -209,10 +215,26 @@ fn generate(
             Some(_) => "game",
             None => "full",
         });
-    let atlas = mesh.texture_size.map(|texture_size| AtlasOptions {
-        texture_size,
-        ..Default::default()
-    });
+    let textures = match mesh.texture_size {
+        Some(size) if !mesh.no_textures => {
+            let t = TextureOptions {
+                size,
+                ..Default::default()
+            };
+            t.validate()
+                .map_err(|e| Error::invalid(format!("--texture-size: {}", e.message())))?;
+            Some(t)
+        }
+        _ => None,
+    };
+    let atlas = match (mesh.texture_size, &textures) {
+        (_, Some(t)) => Some(t.atlas()),
+        (Some(texture_size), None) => Some(AtlasOptions {
+            texture_size,
+            ..Default::default()
+        }),
+        (None, None) => None,
+    };
     if let Some(a) = &atlas {
         a.validate()
             .map_err(|e| Error::invalid(format!("--texture-size: {}", e.message())))?;
@@ -220,6 +242,7 @@ fn generate(
     let opts = GenerateOptions {
         triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
         atlas,
+        textures,
         min_island_voxels: if mesh.keep_islands {
             0.0
         } else {
@@ -285,6 +308,19 @@ fn generate(
             eprintln!(
                 "      atlas {} charts, utilisation {:.3}, L2 stretch {:.3}, {} -> {} vertices, {:.2} s",
                 a.charts, a.utilisation, a.stretch, a.vertices_before, a.vertices_after, a.time_s
+            );
+        }
+        if let Some(t) = &l.textures {
+            let s = &t.stats;
+            eprintln!(
+                "      bake {}x{}: {} covered, {} gutter, {} push-pull texels, {:.1}% projected to |sdf| < 0.01 voxel, {:.2} s",
+                t.base_color.width,
+                t.base_color.height,
+                s.covered,
+                s.gutter,
+                s.filled,
+                100.0 * s.converged as f64 / (s.covered + s.gutter).max(1) as f64,
+                s.time_s
             );
         }
     }
@@ -442,6 +478,7 @@ fn main() -> ExitCode {
             triangles,
             keep_islands,
             texture_size,
+            no_textures,
             model,
             face_model,
             views,
@@ -455,6 +492,7 @@ fn main() -> ExitCode {
                 triangles,
                 keep_islands,
                 texture_size,
+                no_textures,
             },
             Inputs {
                 device,

@@ -1,9 +1,12 @@
 //! GLB (binary glTF 2.0) writer: one node and one mesh per layer, named after the layer, with POSITION,
 //! NORMAL, COLOR_0 (unsigned-byte normalised RGBA), TEXCOORD_0 (f32, where the mesh has a UV atlas) and u32
-//! indices. Meshes are expected in the output frame
+//! indices. A layer with baked textures gets TANGENT and a material of its own (baseColorTexture +
+//! normalTexture, embedded PNGs, one trilinear mipmapped sampler) instead of COLOR_0, which glTF would
+//! multiply into the texture. Meshes are expected in the output frame
 //! (+Y up, facing +Z, counter-clockwise front faces), which is glTF's own.
 
 use crate::io::write_atomic;
+use crate::pipeline::bake::Image;
 use crate::{Error, Result};
 use gltf::json;
 use gltf::json::accessor::{ComponentType, GenericComponentType, Type};
@@ -28,6 +31,42 @@ pub struct GlbMesh<'a> {
     pub uvs: &'a [[f32; 2]],
     /// Triangle indices.
     pub indices: &'a [u32],
+    /// Baked textures (needs `uvs`), `None` for vertex colours only.
+    pub textures: Option<GlbTextures<'a>>,
+}
+
+/// A layer's baked textures and the tangents their normal map is expressed in.
+#[derive(Clone, Copy)]
+pub struct GlbTextures<'a> {
+    /// Base colour, sRGB.
+    pub base_color: &'a Image,
+    /// Tangent-space normal map, linear.
+    pub normal: &'a Image,
+    /// Per vertex: tangent xyz and bitangent sign w (glTF's TANGENT).
+    pub tangents: &'a [[f32; 4]],
+}
+
+/// An image as PNG bytes.
+pub fn encode_png(img: &Image) -> Result<Vec<u8>> {
+    use image::ImageEncoder;
+    if img.rgba.len() != img.width as usize * img.height as usize * 4 {
+        return Err(Error::internal(format!(
+            "image of {}x{} texels has {} bytes",
+            img.width,
+            img.height,
+            img.rgba.len()
+        )));
+    }
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(
+            &img.rgba,
+            img.width,
+            img.height,
+            image::ExtendedColorType::Rgba8,
+        )
+        .map_err(|e| Error::internal(format!("PNG encoding: {e}")))?;
+    Ok(out)
 }
 
 fn pad4(buf: &mut Vec<u8>, byte: u8) {
@@ -43,6 +82,49 @@ struct Builder {
 }
 
 impl Builder {
+    /// An embedded PNG image of `img` and a texture on `sampler` sampling it.
+    fn texture(
+        &mut self,
+        img: &Image,
+        name: String,
+        sampler: Index<json::texture::Sampler>,
+    ) -> Result<Index<json::Texture>> {
+        let png = encode_png(img)?;
+        let view = self.view_untargeted(&png);
+        let image = self.root.push(json::Image {
+            buffer_view: Some(view),
+            mime_type: Some(json::image::MimeType("image/png".to_string())),
+            name: Some(name.clone()),
+            uri: None,
+            extensions: None,
+            extras: Default::default(),
+        });
+        Ok(self.root.push(json::Texture {
+            name: Some(name),
+            sampler: Some(sampler),
+            source: image,
+            extensions: None,
+            extras: Default::default(),
+        }))
+    }
+
+    /// Appends `bytes` as a buffer view without a target (images).
+    fn view_untargeted(&mut self, bytes: &[u8]) -> Index<json::buffer::View> {
+        pad4(&mut self.bin, 0);
+        let offset = self.bin.len();
+        self.bin.extend_from_slice(bytes);
+        self.root.push(json::buffer::View {
+            buffer: Index::new(0),
+            byte_length: USize64::from(bytes.len()),
+            byte_offset: Some(USize64::from(offset)),
+            byte_stride: None,
+            name: None,
+            target: None,
+            extensions: None,
+            extras: Default::default(),
+        })
+    }
+
     /// Appends `bytes` as a buffer view (4-byte aligned) and returns its index.
     fn view(
         &mut self,
@@ -109,6 +191,7 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         bin: Vec::new(),
     };
     let mut nodes = Vec::new();
+    let mut sampler = None;
     for m in meshes {
         let n = m.positions.len();
         if m.normals.len() != n || m.colors.len() != n {
@@ -132,6 +215,16 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 "mesh '{}': non-finite texture coordinate {uv:?}",
                 m.name
             )));
+        }
+        if let Some(t) = &m.textures {
+            if m.uvs.is_empty() || t.tangents.len() != n {
+                return Err(Error::internal(format!(
+                    "mesh '{}': textures need texture coordinates and a tangent per vertex ({n} positions, {} uvs, {} tangents)",
+                    m.name,
+                    m.uvs.len(),
+                    t.tangents.len()
+                )));
+            }
         }
         if m.indices.is_empty() || n == 0 {
             continue;
@@ -183,7 +276,11 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             Target::ArrayBuffer,
             Some(12),
         );
-        let col_view = b.view(bytemuck::cast_slice(&colors), Target::ArrayBuffer, Some(4));
+        // A textured primitive has no COLOR_0: glTF multiplies it into the base colour texture.
+        let col_view = m
+            .textures
+            .is_none()
+            .then(|| b.view(bytemuck::cast_slice(&colors), Target::ArrayBuffer, Some(4)));
         let idx_view = b.view(
             bytemuck::cast_slice(m.indices),
             Target::ElementArrayBuffer,
@@ -207,7 +304,8 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             None,
             None,
         );
-        let col = b.accessor(col_view, n, ComponentType::U8, Type::Vec4, true, None, None);
+        let col =
+            col_view.map(|v| b.accessor(v, n, ComponentType::U8, Type::Vec4, true, None, None));
         let idx = b.accessor(
             idx_view,
             m.indices.len(),
@@ -217,11 +315,10 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             None,
             None,
         );
-        let mut attributes = vec![
-            (Semantic::Positions, pos),
-            (Semantic::Normals, nrm),
-            (Semantic::Colors(0), col),
-        ];
+        let mut attributes = vec![(Semantic::Positions, pos), (Semantic::Normals, nrm)];
+        if let Some(col) = col {
+            attributes.push((Semantic::Colors(0), col));
+        }
         if !m.uvs.is_empty() {
             let uv_view = b.view(bytemuck::cast_slice(m.uvs), Target::ArrayBuffer, Some(8));
             let uv = b.accessor(
@@ -234,6 +331,72 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 None,
             );
             attributes.push((Semantic::TexCoords(0), uv));
+        }
+        let mut material = None;
+        if let Some(t) = &m.textures {
+            let tangents: Vec<[f32; 4]> = t
+                .tangents
+                .iter()
+                .map(|v| {
+                    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                    let w = if v[3] < 0.0 { -1.0 } else { 1.0 };
+                    if l.is_finite() && l > 1e-12 {
+                        [v[0] / l, v[1] / l, v[2] / l, w]
+                    } else {
+                        [1.0, 0.0, 0.0, w]
+                    }
+                })
+                .collect();
+            let tan_view = b.view(
+                bytemuck::cast_slice(&tangents),
+                Target::ArrayBuffer,
+                Some(16),
+            );
+            let tan = b.accessor(
+                tan_view,
+                n,
+                ComponentType::F32,
+                Type::Vec4,
+                false,
+                None,
+                None,
+            );
+            attributes.push((Semantic::Tangents, tan));
+            let smp = *sampler.get_or_insert_with(|| {
+                b.root.push(json::texture::Sampler {
+                    mag_filter: Some(Checked::Valid(json::texture::MagFilter::Linear)),
+                    min_filter: Some(Checked::Valid(json::texture::MinFilter::LinearMipmapLinear)),
+                    name: Some("trilinear".to_string()),
+                    wrap_s: Checked::Valid(json::texture::WrappingMode::ClampToEdge),
+                    wrap_t: Checked::Valid(json::texture::WrappingMode::ClampToEdge),
+                    extensions: None,
+                    extras: Default::default(),
+                })
+            });
+            let base = b.texture(t.base_color, format!("{} base colour", m.name), smp)?;
+            let normal = b.texture(t.normal, format!("{} normal", m.name), smp)?;
+            material = Some(b.root.push(json::Material {
+                name: Some(m.name.to_string()),
+                pbr_metallic_roughness: json::material::PbrMetallicRoughness {
+                    base_color_texture: Some(json::texture::Info {
+                        index: base,
+                        tex_coord: 0,
+                        extensions: None,
+                        extras: Default::default(),
+                    }),
+                    metallic_factor: json::material::StrengthFactor(0.0),
+                    roughness_factor: json::material::StrengthFactor(0.8),
+                    ..Default::default()
+                },
+                normal_texture: Some(json::material::NormalTexture {
+                    index: normal,
+                    scale: 1.0,
+                    tex_coord: 0,
+                    extensions: None,
+                    extras: Default::default(),
+                }),
+                ..Default::default()
+            }));
         }
         let attributes = attributes
             .into_iter()
@@ -248,7 +411,7 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
                 extensions: None,
                 extras: Default::default(),
                 indices: Some(idx),
-                material: None,
+                material,
                 mode: Checked::Valid(Mode::Triangles),
                 targets: None,
             }],
@@ -319,6 +482,7 @@ mod tests {
             colors: &[[1.0, 0.5, 0.0, 1.0]; 3],
             uvs: &[[0.0, 0.0], [1.0, 0.0], [0.25, 1.0]],
             indices: &[0, 1, 2],
+            textures: None,
         };
         let b = encode(&[m]).unwrap();
         assert_eq!(&b[0..4], b"glTF");
@@ -355,6 +519,7 @@ mod tests {
             colors: &[[0.0; 4]],
             uvs: &[],
             indices: &[0, 0, 5],
+            textures: None,
         };
         assert!(encode(&[m]).is_err());
     }

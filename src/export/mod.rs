@@ -1,4 +1,4 @@
-//! Files for engines: GLB with one named node and mesh per layer.
+//! Files for engines: GLB with one named node and mesh per layer (and its material, with baked textures).
 
 pub mod glb;
 
@@ -17,6 +17,11 @@ fn meshes(c: &Character) -> Vec<GlbMesh<'_>> {
             colors: &l.mesh.colors,
             uvs: &l.mesh.uvs,
             indices: &l.mesh.indices,
+            textures: l.textures.as_ref().map(|t| glb::GlbTextures {
+                base_color: &t.base_color,
+                normal: &t.normal,
+                tangents: &t.tangents,
+            }),
         })
         .collect()
 }

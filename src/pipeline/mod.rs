@@ -1,6 +1,7 @@
 //! The pipeline that joins the network and the extraction: a field (the analytic reference character, or
 //! the network's triplanes from six views) in, a layered character out, meshes in the output frame.
 
+pub mod bake;
 pub mod trace;
 
 use crate::extract::{self, ExtractOptions, ExtractStats, Progress};
@@ -39,6 +40,10 @@ pub struct GenerateOptions {
     /// A UV atlas per layer, made after the simplification (`None`, the default: no UVs). Needs a triangle
     /// budget for every layer: unwrapping a full-resolution layer takes minutes.
     pub atlas: Option<AtlasOptions>,
+    /// Baked textures per layer (base colour and normal map, see [`bake`]; `None`, the default: vertex
+    /// colours only). Needs an atlas: without [`GenerateOptions::atlas`] the bake's own
+    /// ([`bake::TextureOptions::atlas`]) is made.
+    pub textures: Option<bake::TextureOptions>,
 }
 
 /// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
@@ -54,6 +59,7 @@ impl Default for GenerateOptions {
             min_island_voxels: DEFAULT_MIN_ISLAND_VOXELS,
             triangles: TriangleBudget::full(),
             atlas: None,
+            textures: None,
         }
     }
 }
@@ -155,7 +161,10 @@ impl GenerateOptions {
                 )));
             }
         }
-        if let Some(a) = &self.atlas {
+        if let Some(t) = &self.textures {
+            t.validate()?;
+        }
+        if let Some(a) = &self.effective_atlas() {
             a.validate()?;
             for l in &self.layers {
                 if self.triangles.of(*l) == 0 {
@@ -167,6 +176,11 @@ impl GenerateOptions {
             }
         }
         Ok(())
+    }
+
+    /// The atlas made: [`GenerateOptions::atlas`], else the bake's when textures are asked for.
+    pub fn effective_atlas(&self) -> Option<AtlasOptions> {
+        self.atlas.or_else(|| self.textures.map(|t| t.atlas()))
     }
 
     fn extract_options(&self) -> ExtractOptions {
@@ -231,6 +245,8 @@ pub struct CharacterLayer {
     pub simplified: SimplifyStats,
     /// What the UV atlas did (`None` without one).
     pub atlas: Option<AtlasStats>,
+    /// Baked textures (`None` without [`GenerateOptions::textures`]).
+    pub textures: Option<bake::LayerTextures>,
 }
 
 /// A generated layered character.
@@ -275,7 +291,12 @@ pub fn generate(
     let voxel = (0..3)
         .map(|a| eo.grid.scale[a] / eo.grid.res[a] as f32)
         .fold(0.0f32, f32::max);
-    let (mut clean_s, mut simplify_s, mut atlas_s) = (0.0, 0.0, 0.0);
+    let (mut clean_s, mut simplify_s, mut atlas_s, mut bake_s) = (0.0, 0.0, 0.0, 0.0);
+    let atlas_opts = opts.effective_atlas();
+    let dev_field = match opts.textures {
+        Some(_) => Some(field.device(gpu)?),
+        None => None,
+    };
     let mut layers = Vec::with_capacity(ex.layers.len());
     for l in ex.layers {
         let t0 = std::time::Instant::now();
@@ -300,7 +321,7 @@ pub fn generate(
         };
         simplify_s += t0.elapsed().as_secs_f64();
         let mesh = to_output_frame(mesh);
-        let (mesh, atlas) = match &opts.atlas {
+        let (mesh, atlas) = match &atlas_opts {
             Some(a) => {
                 let (m, st) = atlas::unwrap(&mesh, a).map_err(|e| match e {
                     Error::InvalidArgument(m) => {
@@ -313,6 +334,15 @@ pub fn generate(
             }
             None => (mesh, None),
         };
+        let textures = match (&opts.textures, &dev_field) {
+            (Some(t), Some(f)) => {
+                let tex = bake::bake_layer(gpu, f.as_ref(), l.layer, &mesh, voxel, t)?;
+                bake_s += tex.stats.time_s;
+                stats.field_evals += tex.stats.field_evals;
+                Some(tex)
+            }
+            _ => None,
+        };
         let bounds = mesh.bounds();
         layers.push(CharacterLayer {
             layer: l.layer,
@@ -322,11 +352,15 @@ pub fn generate(
             clean,
             simplified,
             atlas,
+            textures,
         });
     }
     let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
-    if opts.atlas.is_some() {
+    if atlas_opts.is_some() {
         mesh_stages.push(("atlas", atlas_s));
+    }
+    if opts.textures.is_some() {
+        mesh_stages.push(("bake", bake_s));
     }
     for (name, wall_s) in mesh_stages {
         stats.stages.push(extract::StageTime {
