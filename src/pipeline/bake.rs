@@ -19,7 +19,7 @@
 
 use crate::field::{DeviceField, FieldSample, Layer};
 use crate::gpu::{Buffer, Gpu};
-use crate::kernels::cpu::layer_sdf::equivalent_sdf;
+use crate::kernels::cpu::layer_sdf::{argmax, equivalent_sdf, restore_class};
 use crate::kernels::cpu::texture_bake::{Texel, NONE};
 use crate::kernels::{jump_flood, push_pull, texture_bake};
 use crate::mesh::Mesh;
@@ -399,7 +399,17 @@ pub fn bake_layer(
     };
     let live: Vec<usize> = (0..n_texels).filter(|&k| texels[k].kind != 0).collect();
     let level = layer.level();
-    let lsdf = |s: &FieldSample| equivalent_sdf(level, s.sdf, &s.semantics);
+    // The layer's SDF as the extraction sees it: the semantic-equivalent SDF, with the raw SDF restored
+    // where the layer's own class wins for the levels that restore it (cloth, hair; the extraction also
+    // dilates that mask by one grid vertex, which a point query cannot).
+    let restore = restore_class(level);
+    let lsdf = |s: &FieldSample| {
+        if restore.is_some_and(|c| argmax(&s.semantics) == c) {
+            s.sdf
+        } else {
+            equivalent_sdf(level, s.sdf, &s.semantics)
+        }
+    };
     let mut ev = Evaluator::new(gpu, field)?;
 
     // Projection along the interpolated normal (model frame), secant steps clamped to the bound.
@@ -441,27 +451,52 @@ pub fn bake_layer(
             }
         }
     }
+    // Colour at the projected point, SDF gradient by central differences around it.
+    let h = GRADIENT_VOXELS * voxel;
+    let stencil = |out: &mut Vec<[f32; 3]>, p: [f32; 3]| {
+        out.push(p);
+        for a in 0..3 {
+            let mut e = [0.0; 3];
+            e[a] = h;
+            out.push(add(p, e, 1.0));
+            out.push(add(p, e, -1.0));
+        }
+    };
+    let mut pts = Vec::with_capacity(live.len() * 7);
+    for (i, b) in best.iter().enumerate() {
+        stencil(&mut pts, at(i, b.0));
+    }
+    let mut s = ev.eval(&pts)?;
+    // A projected point where another class wins has left the layer (a point query's layer SDF lacks the
+    // extraction's dilated restore, so near a boundary between layers its nearest zero can be the
+    // neighbour's wall, and the colour there the neighbour's): such texels keep the simplified surface.
+    // Likewise a point whose SDF gradient turns more than 60 degrees from the interpolated normal has
+    // reached another wall (the inside of a thin shell, a neighbouring part).
+    let grad = |s: &[FieldSample]| [0, 1, 2].map(|a| lsdf(&s[1 + 2 * a]) - lsdf(&s[2 + 2 * a]));
+    let left: Vec<usize> = (0..live.len())
+        .filter(|&i| {
+            let c = &s[i * 7..i * 7 + 7];
+            let turned = normalize(grad(c)).is_none_or(|g| dot(g, dir[i]) < 0.5);
+            best[i].0 != 0.0 && (turned || !layer.keeps(argmax(&c[0].semantics)))
+        })
+        .collect();
+    if !left.is_empty() {
+        let mut again = Vec::with_capacity(left.len() * 7);
+        for &i in &left {
+            best[i] = (0.0, d0[i]);
+            stencil(&mut again, origin[i]);
+        }
+        let r = ev.eval(&again)?;
+        for (j, &i) in left.iter().enumerate() {
+            s[i * 7..i * 7 + 7].copy_from_slice(&r[j * 7..j * 7 + 7]);
+        }
+    }
     let converged = best.iter().filter(|b| b.1.abs() < 0.01 * voxel).count();
     let mean_step = if live.is_empty() {
         0.0
     } else {
         best.iter().map(|b| b.0.abs()).sum::<f32>() / live.len() as f32 / voxel
     };
-
-    // Colour at the projected point, SDF gradient by central differences around it.
-    let h = GRADIENT_VOXELS * voxel;
-    let mut pts = Vec::with_capacity(live.len() * 7);
-    for (i, b) in best.iter().enumerate() {
-        let p = at(i, b.0);
-        pts.push(p);
-        for a in 0..3 {
-            let mut e = [0.0; 3];
-            e[a] = h;
-            pts.push(add(p, e, 1.0));
-            pts.push(add(p, e, -1.0));
-        }
-    }
-    let s = ev.eval(&pts)?;
     let mut color = vec![0u32; n_texels];
     let mut normal = vec![0u32; n_texels];
     let mut coverage = vec![0u8; n_texels];
