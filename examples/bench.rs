@@ -4,7 +4,7 @@
 //! cargo run --release --example bench -- extract   # surface extraction of the reference character
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
-//! cargo run --release --example bench -- mesh      # clean-up, simplification and UV atlas of the reference character
+//! cargo run --release --example bench -- mesh      # clean-up, simplification, UV atlas and texture bake of the reference character
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -585,6 +585,46 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
         env_f32("STDGEN_BENCH_CHART_ANGLE", defaults.max_chart_angle),
         env_f32("STDGEN_BENCH_AREA_DISTORTION", defaults.max_area_distortion)
     );
+
+    // The texture bake: the whole pipeline at the game budgets with baked textures (STDGEN_BENCH_BAKE,
+    // default 1024 texels), time per stage and per layer.
+    let bake_size = std::env::var("STDGEN_BENCH_BAKE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(pipeline::bake::DEFAULT_TEXTURE_SIZE);
+    let opts = GenerateOptions {
+        triangles: pipeline::TriangleBudget::game(),
+        textures: Some(pipeline::bake::TextureOptions {
+            size: bake_size,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let t0 = std::time::Instant::now();
+    let baked = pipeline::generate_reference(&gpu, &opts, &mut |_, _| true)?;
+    println!(
+        "bake at {bake_size}x{bake_size}, game budgets: whole pipeline {:.2} s",
+        t0.elapsed().as_secs_f64()
+    );
+    for st in &baked.stats.stages {
+        println!("  stage {:<10} {:>8.3} s", st.name, st.wall_s);
+    }
+    for l in &baked.layers {
+        if let Some(t) = &l.textures {
+            let s = &t.stats;
+            println!(
+                "  {:<6} covered {:>8} gutter {:>8} push-pull {:>8} converged {:>5.1}% mean step {:.2} voxels, {} field evals, {:.2} s",
+                l.layer.name(),
+                s.covered,
+                s.gutter,
+                s.filled,
+                100.0 * s.converged as f64 / (s.covered + s.gutter).max(1) as f64,
+                s.mean_step_voxels,
+                s.field_evals,
+                s.time_s
+            );
+        }
+    }
     Ok(())
 }
 

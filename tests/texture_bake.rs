@@ -467,7 +467,7 @@ fn texture_bake_off_keeps_the_glb_as_before() {
 }
 
 /// Texture sizes 0, 3, 5000 (and a gutter of 2) are errors naming the value, through the options and the
-/// CLI, which then writes nothing.
+/// CLI, which then writes nothing; the CLI's --texture-size bakes and --no-textures does not.
 #[test]
 fn texture_bake_bad_sizes_are_named_errors() {
     for size in [0u32, 3, 15, 4097, 5000] {
@@ -522,6 +522,35 @@ fn texture_bake_bad_sizes_are_named_errors() {
             "--texture-size {size}: {err}"
         );
         assert!(!out.exists());
+    }
+    // --texture-size bakes (images in the file); --no-textures keeps the atlas and the vertex colours.
+    for (extra, images) in [(None, 6usize), (Some("--no-textures"), 0)] {
+        let out = dir.join("ok.glb");
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_stdgen"));
+        cmd.args([
+            "generate",
+            "--grid",
+            "32x32x48",
+            "--triangles",
+            "2000",
+            "--texture-size",
+            "128",
+            "--out",
+        ])
+        .arg(&out);
+        cmd.args(extra);
+        let r = cmd.output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let (doc, buffers, imgs) = gltf::import(&out).unwrap();
+        assert_eq!(imgs.len(), images, "{extra:?}");
+        for mesh in doc.meshes() {
+            let prim = mesh.primitives().next().unwrap();
+            let r = prim.reader(|b| Some(&buffers[b.index()]));
+            assert!(r.read_tex_coords(0).is_some());
+            assert_eq!(r.read_colors(0).is_some(), images == 0, "{extra:?}");
+            assert_eq!(r.read_tangents().is_some(), images > 0, "{extra:?}");
+        }
+        std::fs::remove_file(&out).unwrap();
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -261,13 +261,14 @@ fn cli_texture_size() {
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("atlas.glb");
 
-    // Refused before any work, naming the value (100 is a multiple of 4 in range, so it is accepted).
+    // Refused before any work, naming the value. With --no-textures the atlas's own rules apply (the bake
+    // takes any size in 16..=4096 and makes its atlas at a multiple of 4, at least 64).
     for (size, why) in [
         ("102", "multiple of 4"),
         ("32", "out of range"),
         ("8192", "out of range"),
     ] {
-        let r = run_cli(&out, &["--texture-size", size]);
+        let r = run_cli(&out, &["--texture-size", size, "--no-textures"]);
         let err = String::from_utf8_lossy(&r.stderr);
         assert_eq!(r.status.code(), Some(2), "{size}: {err}");
         assert!(err.contains(size) && err.contains(why), "{err}");
