@@ -120,6 +120,8 @@ pub struct BakeStats {
     pub mean_step_voxels: f32,
     /// Field evaluations.
     pub field_evals: u64,
+    /// Triangle corners whose MikkTSpace tangent differs from the one their vertex keeps (see [`tangents`]).
+    pub tangent_conflicts: usize,
     /// Wall time in seconds.
     pub time_s: f64,
 }
@@ -215,6 +217,11 @@ impl mikktspace::Geometry for Mikk<'_> {
 /// tangents (rare: mirrored UVs meeting at a vertex the atlas did not split) keeps its first corner's, which
 /// the bake then uses too, so the normal map and the engine still agree.
 pub fn tangents(mesh: &Mesh) -> Result<Vec<[f32; 4]>> {
+    tangents_counted(mesh).map(|(t, _)| t)
+}
+
+/// [`tangents`] and the number of corners whose own tangent was not kept.
+fn tangents_counted(mesh: &Mesh) -> Result<(Vec<[f32; 4]>, usize)> {
     let n = mesh.positions.len();
     let mut m = Mikk {
         mesh,
@@ -225,7 +232,9 @@ pub fn tangents(mesh: &Mesh) -> Result<Vec<[f32; 4]>> {
     if !mesh.indices.is_empty() && !mikktspace::generate_tangents(&mut m) {
         return Err(Error::internal("MikkTSpace failed on the layer's mesh"));
     }
-    Ok(m.tangents
+    let conflicts = m.disagree;
+    let t = m
+        .tangents
         .into_iter()
         .map(|t| {
             let l = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
@@ -240,7 +249,8 @@ pub fn tangents(mesh: &Mesh) -> Result<Vec<[f32; 4]>> {
                 [1.0, 0.0, 0.0, 1.0]
             }
         })
-        .collect())
+        .collect();
+    Ok((t, conflicts))
 }
 
 /// Evaluates the field at model-frame points on the GPU, in batches.
@@ -391,7 +401,7 @@ pub fn bake_layer(
     }
     let size = [opts.size, opts.size];
     let n_texels = (opts.size * opts.size) as usize;
-    let tangents = tangents(mesh)?;
+    let (tangents, tangent_conflicts) = tangents_counted(mesh)?;
     let texels = if mesh.indices.is_empty() {
         vec![Texel::default(); n_texels]
     } else {
@@ -542,6 +552,7 @@ pub fn bake_layer(
         converged,
         mean_step_voxels: mean_step,
         field_evals: ev.evals,
+        tangent_conflicts,
         time_s: t0.elapsed().as_secs_f64(),
     };
     Ok(LayerTextures {
