@@ -89,13 +89,29 @@ const AHOGE_B: vec3<f32> = vec3<f32>(0.02, 0.0, 0.87);
 const AHOGE_C: vec3<f32> = vec3<f32>(0.06, 0.0, 0.895);
 const LOCK_A: vec3<f32> = vec3<f32>(0.1, 0.112, 0.72);
 const LOCK_B: vec3<f32> = vec3<f32>(0.1322, 0.1475, 0.5);
-const EYE_C: vec3<f32> = vec3<f32>(0.125, 0.045, 0.62);
-const EYE_R: f32 = 0.024;
+const EYE_C: vec2<f32> = vec2<f32>(0.048, 0.612);
+const EYE_AB: vec2<f32> = vec2<f32>(0.03, 0.023);
+const IRIS_C: vec2<f32> = vec2<f32>(0.0, -0.001);
+const IRIS_AB: vec2<f32> = vec2<f32>(0.0135, 0.02);
+const PUPIL_AB: vec2<f32> = vec2<f32>(0.0055, 0.009);
+const HIGHLIGHT_C: vec2<f32> = vec2<f32>(-0.005, 0.008);
+const HIGHLIGHT_R: f32 = 0.0038;
+const LASH_R0: f32 = 0.72;
+const LASH_R1: f32 = 1.14;
+const LASH_V0: f32 = 0.2;
+const BROW_A: vec2<f32> = vec2<f32>(0.028, 0.656);
+const BROW_B: vec2<f32> = vec2<f32>(0.072, 0.653);
+const BROW_R: f32 = 0.0028;
 const MOUTH_C: vec3<f32> = vec3<f32>(0.1, 0.0, 0.545);
 const MOUTH_R: f32 = 0.012;
 const SKIN_RGB: vec3<f32> = vec3<f32>(0.98, 0.82, 0.72);
 const FACE_RGB: vec3<f32> = vec3<f32>(1.0, 0.88, 0.8);
-const EYE_RGB: vec3<f32> = vec3<f32>(0.2, 0.4, 0.85);
+const SCLERA_RGB: vec3<f32> = vec3<f32>(0.94, 0.96, 1.0);
+const IRIS_RGB: vec3<f32> = vec3<f32>(0.2, 0.4, 0.85);
+const PUPIL_RGB: vec3<f32> = vec3<f32>(0.06, 0.08, 0.28);
+const HIGHLIGHT_RGB: vec3<f32> = vec3<f32>(1.0, 1.0, 1.0);
+const LASH_RGB: vec3<f32> = vec3<f32>(0.12, 0.06, 0.08);
+const BROW_RGB: vec3<f32> = vec3<f32>(0.55, 0.27, 0.38);
 const MOUTH_RGB: vec3<f32> = vec3<f32>(0.8, 0.35, 0.4);
 const HAIR_RGB: vec3<f32> = vec3<f32>(0.95, 0.55, 0.72);
 const TOP_RGB: vec3<f32> = vec3<f32>(0.94, 0.94, 0.97);
@@ -228,18 +244,58 @@ fn hair_sdf(p: vec3<f32>) -> f32 {
     return min(min(min(min(cap, bang_c), bang_s), tail), thin_sdf(p));
 }
 
-fn skin_rgb(p: vec3<f32>) -> vec3<f32> {
-    let q = fold(p);
-    if (p.z > SPLIT_Z) {
-        if (sd_sphere(q, EYE_C, EYE_R) < 0.0) {
-            return EYE_RGB;
-        }
-        if (sd_sphere(p, MOUTH_C, MOUTH_R) < 0.0) {
-            return MOUTH_RGB;
-        }
-        return FACE_RGB;
+// Painted parts (FacePart of the CPU reference): 0 none (body skin), 1 skin, 2 sclera, 3 iris, 4 pupil,
+// 5 highlight, 6 lash, 7 brow, 8 mouth. The eyes and brows are drawn in the front projection (|y|, z).
+fn skin_part(p: vec3<f32>) -> u32 {
+    if (p.z <= SPLIT_Z) {
+        return 0u;
     }
-    return SKIN_RGB;
+    if (p.x > FACE_X) {
+        let q = vec2<f32>(abs(p.y), p.z);
+        let e = q - EYE_C;
+        let r = length(e / EYE_AB);
+        if (e.y >= LASH_V0 * EYE_AB.y && r >= LASH_R0 && r <= LASH_R1) {
+            return 6u;
+        }
+        if (r < 1.0) {
+            let i = e - IRIS_C;
+            if (length(i - HIGHLIGHT_C) < HIGHLIGHT_R) {
+                return 5u;
+            }
+            if (length(i / PUPIL_AB) < 1.0) {
+                return 4u;
+            }
+            if (length(i / IRIS_AB) < 1.0) {
+                return 3u;
+            }
+            return 2u;
+        }
+        if (sd_segment2(q, BROW_A, BROW_B) < BROW_R) {
+            return 7u;
+        }
+    }
+    if (sd_sphere(p, MOUTH_C, MOUTH_R) < 0.0) {
+        return 8u;
+    }
+    return 1u;
+}
+
+fn part_rgb(part: u32) -> vec3<f32> {
+    switch part {
+        case 1u: { return FACE_RGB; }
+        case 2u: { return SCLERA_RGB; }
+        case 3u: { return IRIS_RGB; }
+        case 4u: { return PUPIL_RGB; }
+        case 5u: { return HIGHLIGHT_RGB; }
+        case 6u: { return LASH_RGB; }
+        case 7u: { return BROW_RGB; }
+        case 8u: { return MOUTH_RGB; }
+        default: { return SKIN_RGB; }
+    }
+}
+
+fn skin_rgb(p: vec3<f32>) -> vec3<f32> {
+    return part_rgb(skin_part(p));
 }
 
 fn eval_sample(p: vec3<f32>) -> Sample {

@@ -403,3 +403,73 @@ fn figure_fits_the_box_with_anime_proportions() {
     let ratio = (hi[2] - lo[2]) / head;
     assert!((5.5..6.5).contains(&ratio), "{ratio} heads tall");
 }
+
+/// The painted face: the exact part query agrees with the colour of every sample (each part has its own
+/// colour), the eyes sit on face skin (class 1) and are mirror-symmetric, and every part appears.
+#[test]
+fn reference_character_face_parts_match_colours() {
+    use stdgen::field::reference::FacePart;
+    let c = ReferenceCharacter::new();
+    let p = c.params;
+    let parts = [
+        FacePart::Skin,
+        FacePart::Sclera,
+        FacePart::Iris,
+        FacePart::Pupil,
+        FacePart::Highlight,
+        FacePart::Lash,
+        FacePart::Brow,
+        FacePart::Mouth,
+    ];
+    let mut seen = std::collections::HashSet::new();
+    // Points on the front of the face, on the body surface (projected along x from the front).
+    let n = 160;
+    for iy in 0..n {
+        for iz in 0..n {
+            let y = -0.1 + 0.2 * (iy as f32 + 0.5) / n as f32;
+            let z = 0.5 + 0.2 * (iz as f32 + 0.5) / n as f32;
+            // March from the front onto the head surface along -x.
+            let mut x = 0.3f32;
+            let mut hit = false;
+            for _ in 0..200 {
+                let d = c.eval_sample([x, y, z]).sdf;
+                if d < 1e-5 {
+                    hit = true;
+                    break;
+                }
+                x -= d;
+                if x < -0.3 {
+                    break;
+                }
+            }
+            if !hit {
+                continue;
+            }
+            let q = [x - 1e-4, y, z];
+            let s = c.eval_sample(q);
+            let part = c.face_part(q);
+            if part == FacePart::None {
+                continue;
+            }
+            seen.insert(part);
+            let want = p.part_rgb(part).to_array();
+            assert_eq!(s.rgb, want, "{q:?}: {part:?}");
+            assert!(s.semantics[1] > 0.5, "{q:?}: {part:?} is not face skin");
+            // Mirror symmetry of the painting.
+            assert_eq!(c.face_part([q[0], -q[1], q[2]]), part, "{q:?}");
+        }
+    }
+    for part in parts {
+        assert!(seen.contains(&part), "no {part:?} on the face");
+    }
+    // Distinct colours, so the colour field alone identifies each part.
+    for (i, a) in parts.iter().enumerate() {
+        for b in &parts[i + 1..] {
+            assert_ne!(
+                p.part_rgb(*a),
+                p.part_rgb(*b),
+                "{a:?} and {b:?} share a colour"
+            );
+        }
+    }
+}

@@ -8,7 +8,7 @@ use glam::Vec3;
 
 use super::{DeviceField, Field, FieldSample, GridSpec, Layer, N_CUBE_WEIGHTS};
 use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
-pub use crate::kernels::cpu::reference_character::{PartDistances, ReferenceParams};
+pub use crate::kernels::cpu::reference_character::{FacePart, PartDistances, ReferenceParams};
 use crate::Result;
 
 /// The analytic reference character; see the module docs.
@@ -37,6 +37,13 @@ impl ReferenceCharacter {
     /// The field sample at `p`: holistic SDF, softmax semantics, the winning part's colour.
     pub fn eval_sample(&self, p: [f32; 3]) -> FieldSample {
         self.params.eval_sample(p)
+    }
+
+    /// The exact painted part at `p` (ground truth of the face layers): [`FacePart::None`] off the face
+    /// skin; otherwise skin, eye white, iris, pupil, highlight, lash line, brow or mouth, the part whose
+    /// colour [`Self::eval_sample`] gives `p`.
+    pub fn face_part(&self, p: [f32; 3]) -> FacePart {
+        self.params.face_part(p)
     }
 
     /// SDF of a layer's solid (a 1-Lipschitz bound, exact away from the boolean seams): body, cloth minus

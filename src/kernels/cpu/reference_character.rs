@@ -31,6 +31,15 @@ impl ParamValue for f32 {
     }
 }
 
+impl ParamValue for [f32; 2] {
+    fn wgsl(&self, name: &str) -> String {
+        format!(
+            "const {name}: vec2<f32> = vec2<f32>({:?}, {:?});",
+            self[0], self[1]
+        )
+    }
+}
+
 impl ParamValue for [f32; 3] {
     fn wgsl(&self, name: &str) -> String {
         format!(
@@ -209,10 +218,35 @@ reference_params! {
     /// Left side lock, tip. The lock passes through the centre of a 100-grid lattice cell column,
     /// (0.119, 0.133) at z = 0.59, where it is 0.0099 from every lattice line: that grid breaks it.
     lock_b: [f32; 3] = [0.1322, 0.1475, 0.5];
-    /// Left eye centre (colour only).
-    eye_c: [f32; 3] = [0.125, 0.045, 0.62];
-    /// Eye radius (colour only).
-    eye_r: f32 = 0.024;
+    /// The painted face is drawn in the front projection (the model-frame (y, z) plane, seen along -x) on
+    /// face skin in front of `face_x`; 2-D points below are (|y|, z) for the left eye (mirrored) and 2-D
+    /// offsets are (outward, up) from the eye centre. Eye-opening centre.
+    eye_c: [f32; 2] = [0.048, 0.612];
+    /// Eye-opening semi-axes (horizontal, vertical): sclera and iris show inside this ellipse.
+    eye_ab: [f32; 2] = [0.03, 0.023];
+    /// Iris centre, offset from the eye centre.
+    iris_c: [f32; 2] = [0.0, -0.001];
+    /// Iris semi-axes (its top passes under the lash line, its bottom stays inside the opening).
+    iris_ab: [f32; 2] = [0.0135, 0.02];
+    /// Pupil semi-axes (same centre as the iris).
+    pupil_ab: [f32; 2] = [0.0055, 0.009];
+    /// Highlight centre, offset from the iris centre (towards the nose and up).
+    highlight_c: [f32; 2] = [-0.005, 0.008];
+    /// Highlight radius.
+    highlight_r: f32 = 0.0038;
+    /// The upper lash line: the band `lash_r0 <= r <= lash_r1` of the opening's normalised radius
+    /// `r = |(u / a, v / b)|`, above `lash_v0 * b`.
+    lash_r0: f32 = 0.72;
+    /// Outer normalised radius of the lash band.
+    lash_r1: f32 = 1.14;
+    /// Lowest height of the lash band, in units of the opening's vertical semi-axis.
+    lash_v0: f32 = 0.2;
+    /// Brow, inner end (2-D, (|y|, z)).
+    brow_a: [f32; 2] = [0.028, 0.656];
+    /// Brow, outer end.
+    brow_b: [f32; 2] = [0.072, 0.653];
+    /// Brow half-thickness.
+    brow_r: f32 = 0.0028;
     /// Mouth centre (colour only).
     mouth_c: [f32; 3] = [0.1, 0.0, 0.545];
     /// Mouth radius (colour only).
@@ -221,8 +255,18 @@ reference_params! {
     skin_rgb: [f32; 3] = [0.98, 0.82, 0.72];
     /// Face skin colour.
     face_rgb: [f32; 3] = [1.0, 0.88, 0.8];
-    /// Eye colour.
-    eye_rgb: [f32; 3] = [0.2, 0.4, 0.85];
+    /// Eye-white colour.
+    sclera_rgb: [f32; 3] = [0.94, 0.96, 1.0];
+    /// Iris colour.
+    iris_rgb: [f32; 3] = [0.2, 0.4, 0.85];
+    /// Pupil colour.
+    pupil_rgb: [f32; 3] = [0.06, 0.08, 0.28];
+    /// Highlight colour.
+    highlight_rgb: [f32; 3] = [1.0, 1.0, 1.0];
+    /// Lash-line colour.
+    lash_rgb: [f32; 3] = [0.12, 0.06, 0.08];
+    /// Brow colour.
+    brow_rgb: [f32; 3] = [0.55, 0.27, 0.38];
     /// Mouth colour.
     mouth_rgb: [f32; 3] = [0.8, 0.35, 0.4];
     /// Hair colour.
@@ -231,6 +275,29 @@ reference_params! {
     top_rgb: [f32; 3] = [0.94, 0.94, 0.97];
     /// Skirt colour.
     skirt_rgb: [f32; 3] = [0.15, 0.2, 0.45];
+}
+
+/// What is painted at a point of the skin: the ground truth of the face layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FacePart {
+    /// Not face skin: body skin, or a point where cloth or hair wins.
+    None,
+    /// Bare face skin.
+    Skin,
+    /// Eye white.
+    Sclera,
+    /// Iris (outside the pupil and the highlight).
+    Iris,
+    /// Pupil.
+    Pupil,
+    /// Highlight on the iris.
+    Highlight,
+    /// Upper lash line.
+    Lash,
+    /// Brow.
+    Brow,
+    /// Mouth.
+    Mouth,
 }
 
 /// The three part SDFs at one point (negative inside each part's solid; the solids may overlap).
@@ -423,20 +490,86 @@ impl ReferenceParams {
         }
     }
 
-    /// Colour of the skin at `p`: eyes and mouth painted on the face, face skin above the split.
-    pub fn skin_rgb(&self, p: Vec3) -> Vec3 {
+    /// The painted part of the skin at `p` (assuming `p` is skin): on face skin in front of `face_x`, the
+    /// eye parts in the front projection with priority lash > highlight > pupil > iris > sclera, then the
+    /// brow and the mouth; [`FacePart::Skin`] for the rest of the face and [`FacePart::None`] below the split.
+    pub fn skin_part(&self, p: Vec3) -> FacePart {
         let c = self;
-        let q = fold(p);
-        if p.z > c.split_z {
-            if sd_sphere(q, v3(c.eye_c), c.eye_r) < 0.0 {
-                return v3(c.eye_rgb);
-            }
-            if sd_sphere(p, v3(c.mouth_c), c.mouth_r) < 0.0 {
-                return v3(c.mouth_rgb);
-            }
-            return v3(c.face_rgb);
+        if p.z <= c.split_z {
+            return FacePart::None;
         }
-        v3(c.skin_rgb)
+        if p.x > c.face_x {
+            let q = Vec2::new(p.y.abs(), p.z);
+            let e = q - Vec2::from_array(c.eye_c);
+            let ab = Vec2::from_array(c.eye_ab);
+            let r = (e / ab).length();
+            if e.y >= c.lash_v0 * ab.y && r >= c.lash_r0 && r <= c.lash_r1 {
+                return FacePart::Lash;
+            }
+            if r < 1.0 {
+                // Offsets are (outward, up): the 2-D point is (|y|, z), so outward is +|y|.
+                let i = e - Vec2::from_array(c.iris_c);
+                if (i - Vec2::from_array(c.highlight_c)).length() < c.highlight_r {
+                    return FacePart::Highlight;
+                }
+                if (i / Vec2::from_array(c.pupil_ab)).length() < 1.0 {
+                    return FacePart::Pupil;
+                }
+                if (i / Vec2::from_array(c.iris_ab)).length() < 1.0 {
+                    return FacePart::Iris;
+                }
+                return FacePart::Sclera;
+            }
+            if sd_segment2(q, Vec2::from_array(c.brow_a), Vec2::from_array(c.brow_b)) < c.brow_r {
+                return FacePart::Brow;
+            }
+        }
+        if sd_sphere(p, v3(c.mouth_c), c.mouth_r) < 0.0 {
+            return FacePart::Mouth;
+        }
+        FacePart::Skin
+    }
+
+    /// The colour of a painted part ([`FacePart::None`] is body skin).
+    pub fn part_rgb(&self, part: FacePart) -> Vec3 {
+        let c = self;
+        v3(match part {
+            FacePart::None => c.skin_rgb,
+            FacePart::Skin => c.face_rgb,
+            FacePart::Sclera => c.sclera_rgb,
+            FacePart::Iris => c.iris_rgb,
+            FacePart::Pupil => c.pupil_rgb,
+            FacePart::Highlight => c.highlight_rgb,
+            FacePart::Lash => c.lash_rgb,
+            FacePart::Brow => c.brow_rgb,
+            FacePart::Mouth => c.mouth_rgb,
+        })
+    }
+
+    /// Colour of the skin at `p`: the painted face above the split, body skin below.
+    pub fn skin_rgb(&self, p: Vec3) -> Vec3 {
+        self.part_rgb(self.skin_part(p))
+    }
+
+    /// Whether skin wins the colour at `p` (the same test [`Self::eval_sample`] uses).
+    pub fn skin_wins(&self, p: Vec3) -> bool {
+        let d_body = self.body_sdf(p);
+        let d_cloth = self.cloth_sdf(p, d_body);
+        let d_hair = self.hair_sdf(p);
+        let l_skin = -self.k_sem * d_body;
+        let l_cloth = -self.k_sem * d_cloth.max(-d_body);
+        let l_hair = -self.k_sem * d_hair.max(-d_body).max(-d_cloth);
+        l_skin >= l_cloth && l_skin >= l_hair
+    }
+
+    /// The exact painted part at `p`: [`FacePart::None`] where cloth or hair wins the colour or below the
+    /// face/body split; otherwise [`Self::skin_part`].
+    pub fn face_part(&self, p: [f32; 3]) -> FacePart {
+        let pv = v3(p);
+        if !self.skin_wins(pv) {
+            return FacePart::None;
+        }
+        self.skin_part(pv)
     }
 
     /// The field sample at `p`: holistic SDF, softmax semantics, the winning part's colour.
