@@ -14,9 +14,9 @@
 //! 3. [`gpu`]: the Vulkan runtime: device, memory, pipelines, recorded submissions, the device `Tensor`.
 //! 4. [`kernels`]: the host side of each WGSL kernel and its CPU reference, and the vocabulary the kernels
 //!    share (the field sample layout, semantic classes, activations, kernel families).
-//! 5. [`field`] and [`mesh`]: the field traits, `GridSpec`, the layer kinds and every field source (the
-//!    analytic reference character, the grid replay, the triplane field adapter); triangle meshes and their
-//!    output frame.
+//! 5. [`field`], [`mesh`] and [`face`]: the field traits, `GridSpec`, the layer kinds and every field source
+//!    (the analytic reference character, the grid replay, the triplane field adapter) and the CPU renderer;
+//!    triangle meshes and their output frame; the face's layers and gaze contract from a front image.
 //! 6. [`nn`] and [`extract`], side by side (neither imports the other): the network, and the surface
 //!    extraction.
 //! 7. [`pipeline`]: generation from a field or from views, and `trace`.
@@ -34,6 +34,8 @@ pub mod error;
 pub mod export;
 /// cbindgen:ignore
 pub mod extract;
+/// cbindgen:ignore
+pub mod face;
 pub mod ffi;
 /// cbindgen:ignore
 pub mod field;

@@ -16,7 +16,7 @@ const LAYERS: &[&[&str]] = &[
     &["log", "io"],
     &["gpu"],
     &["kernels"],
-    &["field", "mesh"],
+    &["field", "mesh", "face"],
     &["nn", "extract"],
     &["pipeline"],
     &["export"],

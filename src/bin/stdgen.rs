@@ -110,6 +110,31 @@ enum Command {
     },
     /// List the Vulkan devices and their limits.
     Devices,
+    /// Split a front face image into its layers (base_skin.png, iris.png, brow_lash.png, eye_mask.png) and
+    /// write the gaze contract (gaze.json); fails with "no eyes found: <reason>" and writes nothing when
+    /// the eyes are closed, hidden or absent.
+    Face {
+        /// Front image (PNG/JPEG, RGBA8).
+        #[arg(
+            long,
+            required_unless_present = "reference",
+            conflicts_with = "reference"
+        )]
+        image: Option<PathBuf>,
+        /// Class map of the image (grey PNG: 0 hair, 1 face skin, 2 body skin, 3 cloth, 255 background).
+        #[arg(long, conflicts_with = "reference")]
+        classes: Option<PathBuf>,
+        /// Render the analytic reference character's face from the front (CPU) and decompose that; also
+        /// writes front.png and classes.png.
+        #[arg(long)]
+        reference: bool,
+        /// Side of the reference render, pixels.
+        #[arg(long, default_value_t = 256)]
+        size: u32,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print a diffusers DDIM `scheduler_config.json` as stdgen reads it, the timesteps for --steps, and per
     /// step the alpha products the sampler uses (check a checkpoint's scheduler with it).
     Scheduler {
@@ -428,6 +453,76 @@ fn scheduler(config: PathBuf, steps: usize, eta: f32) -> Result<()> {
     Ok(())
 }
 
+fn face(
+    image: Option<PathBuf>,
+    classes: Option<PathBuf>,
+    reference: bool,
+    size: u32,
+    out: PathBuf,
+) -> Result<()> {
+    use stdgen::face::{self, files};
+    use stdgen::field::render;
+    let t0 = Instant::now();
+    let (w, h, rgba, cls, proj, extra) = if reference {
+        let cam = render::reference_face_camera(size)?;
+        let field = stdgen::field::ReferenceCharacter::new();
+        let r = render::render(&field, &cam, &render::TraceOptions::default())?;
+        let extra = vec![
+            ("front.png", files::png_rgba8(size, size, &r.rgba)?),
+            ("classes.png", files::png_l8(size, size, &r.classes)?),
+        ];
+        let m = cam.pixel_to_model();
+        (
+            size,
+            size,
+            r.rgba,
+            Some(r.classes),
+            Some((m, r.depth)),
+            extra,
+        )
+    } else {
+        let path = image.ok_or_else(|| Error::invalid("face: give --image or --reference"))?;
+        let img = files::read_rgba8(&path)?;
+        let cls = match classes {
+            Some(p) => {
+                let (cw, ch, c) = files::read_classes(&p)?;
+                if (cw, ch) != (img.width, img.height) {
+                    return Err(Error::invalid(format!(
+                        "face: class map {} is {cw}x{ch}, the image {} is {}x{}",
+                        p.display(),
+                        path.display(),
+                        img.width,
+                        img.height
+                    )));
+                }
+                Some(c)
+            }
+            None => None,
+        };
+        (img.width, img.height, img.pixels, cls, None, Vec::new())
+    };
+    let input = face::FaceInput {
+        width: w,
+        height: h,
+        rgba: &rgba,
+        classes: cls.as_deref(),
+        projection: proj.as_ref().map(|(m, d)| (*m, d.as_slice())),
+    };
+    match face::decompose(&input)? {
+        face::FaceOutcome::Layers(layers) => {
+            let written = files::write_layers(&out, &layers, &extra)?;
+            for p in written {
+                println!("wrote {}", p.display());
+            }
+            println!("face layers in {:.2} s", t0.elapsed().as_secs_f64());
+            Ok(())
+        }
+        face::FaceOutcome::Unavailable(reason, msg) => {
+            Err(Error::invalid(format!("no eyes found: {reason:?}: {msg}")))
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
@@ -480,6 +575,13 @@ fn main() -> ExitCode {
             device,
         } => trace(model, face_model, branch, input, out, grid, device),
         Command::Devices => devices(),
+        Command::Face {
+            image,
+            classes,
+            reference,
+            size,
+            out,
+        } => face(image, classes, reference, size, out),
         Command::Scheduler { config, steps, eta } => scheduler(config, steps, eta),
     };
     match r {

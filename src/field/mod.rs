@@ -12,6 +12,7 @@ use crate::Result;
 pub mod grid;
 pub mod layer;
 pub mod reference;
+pub mod render;
 pub mod replay;
 pub mod triplane;
 
