@@ -5,6 +5,7 @@
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
 //! cargo run --release --example bench -- mesh      # clean-up, simplification and UV atlas of the reference character
+//! cargo run --release --example bench -- face      # CPU front render and face decomposition at 512² and 1024²
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -588,6 +589,49 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
     Ok(())
 }
 
+/// The reference character's face rendered on the CPU and decomposed into its layers, at 512² and 1024²
+/// (median of `STDGEN_BENCH_RUNS` decompositions, default 5).
+fn bench_face() -> Result<()> {
+    use stdgen::face::{decompose, FaceInput, FaceOutcome};
+    use stdgen::field::render::{reference_face_camera, render, TraceOptions};
+    let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5)
+        .max(1);
+    let field = stdgen::field::ReferenceCharacter::new();
+    for size in [512u32, 1024] {
+        let cam = reference_face_camera(size)?;
+        let t = Instant::now();
+        let r = render(&field, &cam, &TraceOptions::default())?;
+        let t_render = t.elapsed().as_secs_f64();
+        let mut times = Vec::new();
+        let mut eyes = 0;
+        for _ in 0..runs {
+            let t = Instant::now();
+            let out = decompose(&FaceInput {
+                width: size,
+                height: size,
+                rgba: &r.rgba,
+                classes: Some(&r.classes),
+                projection: Some((cam.pixel_to_model(), &r.depth)),
+            })?;
+            times.push(t.elapsed().as_secs_f64());
+            if let FaceOutcome::Layers(l) = out {
+                eyes = l.gaze.eyes.len();
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        println!(
+            "face {size}x{size}: CPU render {:.3} s, decomposition median {:.3} s (min {:.3}, {runs} runs), {eyes} eyes",
+            t_render,
+            times[runs / 2],
+            times[0]
+        );
+    }
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut what = None;
@@ -614,8 +658,9 @@ fn main() -> std::process::ExitCode {
         Some("nn") => bench_nn(device),
         Some("model") => bench_model(device),
         Some("mesh") => bench_mesh(device),
+        Some("face") => bench_face(),
         other => Err(Error::invalid(format!(
-            "benchmark {other:?}: give one of extract, nn, model, mesh"
+            "benchmark {other:?}: give one of extract, nn, model, mesh, face"
         ))),
     };
     match r {

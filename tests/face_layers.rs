@@ -536,7 +536,7 @@ fn face_layers_cli() {
         .output()
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("nope.png"));
-    write_png(&dir.join("small.png"), 10, 10, &vec![1u8; 100], false);
+    write_png(&dir.join("small.png"), 10, 10, &[1u8; 100], false);
     let o = std::process::Command::new(exe)
         .args(["face", "--image"])
         .arg(dir.join("front.png"))

@@ -342,9 +342,9 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
         put(&mut brow_lash, p, rgb(p));
     }
     for e in &eyes {
-        for p in 0..n {
+        for (p, m) in eye_mask.iter_mut().enumerate() {
             if e.region.bits[p] {
-                eye_mask[p] = 255;
+                *m = 255;
                 put(&mut base_skin, p, e.sclera_rgb);
             }
         }
@@ -464,8 +464,8 @@ fn face_region(
             let key = lab[p].map(|v| (v / 4.0).floor() as i32);
             let e = bins.entry(key).or_insert((0, [0.0; 3]));
             e.0 += 1;
-            for k in 0..3 {
-                e.1[k] += lab[p][k] as f64;
+            for (acc, v) in e.1.iter_mut().zip(lab[p]) {
+                *acc += v as f64;
             }
         }
         let (_, (count, sum)) = bins.into_iter().max_by_key(|(k, v)| (v.0, *k))?;
@@ -695,7 +695,7 @@ pub fn fit_axis_ellipse(points: &[[f32; 2]]) -> Option<Ellipse> {
     let x0 = -d / (2.0 * a);
     let y0 = -e / (2.0 * c);
     let f = 1.0 + a * x0 * x0 + c * y0 * y0;
-    if !(f > 0.0) {
+    if f.is_nan() || f <= 0.0 {
         return None;
     }
     let e = Ellipse {
@@ -718,10 +718,11 @@ fn solve4(mut m: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
         }
         m.swap(col, piv);
         b.swap(col, piv);
+        let pivot_row = m[col];
         for r in col + 1..4 {
-            let f = m[r][col] / m[col][col];
-            for k in col..4 {
-                m[r][k] -= f * m[col][k];
+            let f = m[r][col] / pivot_row[col];
+            for (mk, pk) in m[r][col..].iter_mut().zip(&pivot_row[col..]) {
+                *mk -= f * pk;
             }
             b[r] -= f * b[col];
         }

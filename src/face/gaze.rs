@@ -21,7 +21,7 @@ pub struct RangeMap {
 impl RangeMap {
     /// The output for an angle magnitude (the sign is ignored).
     pub fn map(&self, angle_deg: f32) -> f32 {
-        if !(self.input_max_deg > 0.0) || !angle_deg.is_finite() {
+        if self.input_max_deg.is_nan() || self.input_max_deg <= 0.0 || !angle_deg.is_finite() {
             return 0.0;
         }
         angle_deg.abs().min(self.input_max_deg) / self.input_max_deg * self.output_scale

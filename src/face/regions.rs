@@ -116,7 +116,7 @@ impl Mask {
             }
             out.push(component(w, pixels));
         }
-        out.sort_by(|a, b| b.pixels.len().cmp(&a.pixels.len()));
+        out.sort_by_key(|c| std::cmp::Reverse(c.pixels.len()));
         out
     }
 
@@ -195,7 +195,9 @@ mod tests {
         }
         m.bits[0] = false;
         m.bits[6 * 7 + 6] = true;
-        let c = m.components(true);
+        // The corner pixel touches the ring only diagonally.
+        assert_eq!(m.components(true).len(), 1);
+        let c = m.components(false);
         assert_eq!(c.len(), 2);
         assert_eq!(c[0].pixels.len(), 16);
         assert_eq!((c[0].x0, c[0].x1, c[0].y0, c[0].y1), (1, 5, 1, 5));

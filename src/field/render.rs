@@ -62,7 +62,7 @@ impl OrthoCamera {
                 "render pixel size {pixel_size}: must be finite and > 0"
             )));
         }
-        if !(reach.is_finite() && reach > 0.0) || !azimuth_deg.is_finite() {
+        if !(reach.is_finite() && reach > 0.0 && azimuth_deg.is_finite()) {
             return Err(Error::invalid(format!(
                 "render camera: azimuth {azimuth_deg} and reach {reach} must be finite, reach > 0"
             )));
