@@ -340,6 +340,26 @@ fn face_layers_of_procedural_anime_eyes() {
     println!("procedural: worst IoU {worst_iou:.3}, worst centre error {worst_c:.3} px, min ΔE to iris in the whites {worst_de:.1}");
 }
 
+/// Without a class map the face is the largest region of the commonest opaque colour (a face crop).
+#[test]
+fn face_layers_without_a_class_map() {
+    let e = spec([150, 80, 30], 1.0, 1.0);
+    let d = draw(251, 239, e, true, false);
+    let l = layers(
+        decompose(&FaceInput {
+            width: d.w,
+            height: d.h,
+            rgba: &d.rgba,
+            classes: None,
+            projection: None,
+        })
+        .unwrap(),
+    );
+    check_irises(&l, &d.irises, "no class map");
+    check_clean_whites(&l, e.iris_rgb, "no class map");
+    check_travel(&l, "no class map");
+}
+
 #[test]
 fn face_layers_closed_and_hidden_eyes_are_unavailable() {
     let e = spec([60, 110, 220], 1.0, 1.0);

@@ -134,9 +134,9 @@ impl GazeContract {
     }
 }
 
-/// Largest whole-pixel shifts of `iris` (pixel coordinates) in each direction that keep every shifted
-/// pixel inside `opening` and inside the image with `border` transparent pixels to spare (`inside(x, y)`
-/// says whether a pixel is in the opening; `w`, `h` the image size). Each direction stops at the first
+/// Largest whole-pixel shifts (at most `limit`) of the `iris` pixels in each direction that keep every
+/// shifted pixel inside the eye opening (`inside(x, y)`) and at least one pixel inside the `w x h` image,
+/// so the iris layer keeps a transparent border wider than the travel. Each direction stops at the first
 /// shift that fails.
 pub fn travel(
     iris: &[(i64, i64)],
