@@ -319,6 +319,30 @@ fn face_layers_of_procedural_anime_eyes() {
         worst_c = worst_c.max(c);
         worst_de = worst_de.min(check_clean_whites(&l, rgb, &label));
         check_travel(&l, &label);
+        // The iris layer fills what the lash line hides of the fitted ellipse (all of it) and so of the true
+        // iris (at least 80%: the fit and the truth differ along the rim).
+        let fits: Vec<Ellipse> = l
+            .gaze
+            .eyes
+            .iter()
+            .map(|e| Ellipse {
+                centre: e.iris_centre_px,
+                semi_axes: e.iris_semi_axes_px,
+            })
+            .collect();
+        for (irises, share) in [(&fits[..], 1.0f32), (&d.irises[..], 0.8)] {
+            let hidden: Vec<usize> = (0..d.truth.len())
+                .filter(|&p| {
+                    d.truth[p] == Drawn::Lash && irises.iter().any(|e| e.contains(p % 251, p / 251))
+                })
+                .collect();
+            let filled = hidden.iter().filter(|&&p| l.iris[4 * p + 3] == 255).count();
+            assert!(
+                filled as f32 >= share * hidden.len() as f32 && !hidden.is_empty(),
+                "{label}: the iris layer fills {filled} of {} hidden iris pixels",
+                hidden.len()
+            );
+        }
         // brow_lash holds every lash pixel; the eye mask holds every sclera and iris pixel.
         for p in 0..d.truth.len() {
             match d.truth[p] {
