@@ -10,6 +10,8 @@ use crate::{Error, Result};
 /// Eyes are hidden (rather than absent) when hair covers more than this share of the upper half of the
 /// face-skin box.
 pub const HIDDEN_HAIR_SHARE: f32 = 0.2;
+/// Eyes sit in the upper part of the face region: above this share of its height from the top.
+pub const UPPER_FACE: f32 = 0.6;
 /// Class value of face skin in a class map (the semantic class 1 of the field).
 pub const CLASS_FACE: u8 = 1;
 /// Class value of hair in a class map.
@@ -226,7 +228,10 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
             let mid = 0.5 * (a.centroid[0] + b.centroid[0]);
             let dy = (a.centroid[1] - b.centroid[1]).abs();
             let ratio = a.pixels.len() as f32 / b.pixels.len() as f32;
-            if (mid - cx).abs() < 0.12 * face_w
+            let upper = 0.5 * (a.centroid[1] + b.centroid[1])
+                < face_comp.y0 as f32 + UPPER_FACE * face_comp.h() as f32;
+            if upper
+                && (mid - cx).abs() < 0.12 * face_w
                 && dy < 0.5 * a.h().max(b.h()) as f32 + 1.0
                 && (0.5..=2.0).contains(&ratio)
             {
