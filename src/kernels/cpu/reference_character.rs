@@ -225,11 +225,11 @@ reference_params! {
     /// Eye-opening semi-axes (horizontal, vertical): sclera and iris show inside this ellipse.
     eye_ab: [f32; 2] = [0.03, 0.023];
     /// Iris centre, offset from the eye centre.
-    iris_c: [f32; 2] = [0.0, -0.001];
+    iris_c: [f32; 2] = [0.0, 0.0];
     /// Iris semi-axes (its top passes under the lash line, its bottom stays inside the opening).
-    iris_ab: [f32; 2] = [0.0135, 0.02];
+    iris_ab: [f32; 2] = [0.0135, 0.019];
     /// Pupil semi-axes (same centre as the iris).
-    pupil_ab: [f32; 2] = [0.0055, 0.009];
+    pupil_ab: [f32; 2] = [0.0055, 0.0085];
     /// Highlight centre, offset from the iris centre (towards the nose and up).
     highlight_c: [f32; 2] = [-0.005, 0.008];
     /// Highlight radius.
