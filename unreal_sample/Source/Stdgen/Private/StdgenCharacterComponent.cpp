@@ -1,0 +1,205 @@
+// See StdgenCharacterComponent.h. Not compiled in stdgen's CI (no Unreal Engine there).
+#include "StdgenCharacterComponent.h"
+
+#include "Engine/Texture2D.h"
+#include "GameFramework/Actor.h"
+#include "Materials/MaterialInterface.h"
+#include "ProceduralMeshComponent.h"
+
+#include <string>
+#include <vector>
+
+namespace {
+
+FString ToFString(const std::string &S) { return FString(UTF8_TO_TCHAR(S.c_str())); }
+
+} // namespace
+
+UStdgenCharacterComponent::UStdgenCharacterComponent() {
+    PrimaryComponentTick.bCanEverTick = true;
+    // Ticks only while a job runs (GenerateReference / GenerateFromImages switch it on).
+    PrimaryComponentTick.bStartWithTickEnabled = false;
+}
+
+bool UStdgenCharacterComponent::Fail(const FString &Message) {
+    LastError = Message;
+    UE_LOG(LogTemp, Error, TEXT("stdgen: %s"), *Message);
+    OnFailed.Broadcast(Message);
+    return false;
+}
+
+bool UStdgenCharacterComponent::EnsureContext() {
+    if (Context != nullptr) return true;
+    stdgen_context_desc Desc;
+    FMemory::Memzero(Desc);
+    Desc.struct_size = sizeof Desc;
+    Desc.abi_version = STDGEN_ABI_VERSION;
+    Desc.device_index = -1;
+    const stdgen_status Status = stdgen_context_create(&Desc, &Context);
+    if (Status != STDGEN_STATUS_OK) {
+        Context = nullptr;
+        return Fail(ToFString(stdgen_engine::describe_failure("stdgen_context_create", Status)));
+    }
+    return true;
+}
+
+bool UStdgenCharacterComponent::GenerateReference() {
+    if (!EnsureContext()) return false;
+    std::string Error;
+    if (Job.submit_reference(Context, static_cast<uint32_t>(GridXY), static_cast<uint32_t>(GridXY),
+                             static_cast<uint32_t>(GridZ), &Error) != STDGEN_STATUS_OK)
+        return Fail(ToFString(Error));
+    State = stdgen_engine::JobState{};
+    LastError.Empty();
+    SetComponentTickEnabled(true);
+    return true;
+}
+
+bool UStdgenCharacterComponent::GenerateFromImages(const TArray<UTexture2D *> &Views) {
+    if (Views.Num() != 6) return Fail(FString::Printf(TEXT("GenerateFromImages: %d views given; the model takes exactly 6"), Views.Num()));
+    if (!EnsureContext()) return false;
+    const FString Path = ModelPath.FilePath;
+    if (Model == nullptr || LoadedModelPath != Path) {
+        stdgen_model_destroy(Model);
+        Model = nullptr;
+        const FTCHARToUTF8 Utf8(*Path);
+        stdgen_model_desc Desc;
+        FMemory::Memzero(Desc);
+        Desc.struct_size = sizeof Desc;
+        Desc.path = Utf8.Get();
+        const stdgen_status Status = stdgen_model_load(Context, &Desc, &Model);
+        if (Status != STDGEN_STATUS_OK) {
+            Model = nullptr;
+            return Fail(ToFString(stdgen_engine::describe_failure("stdgen_model_load", Status)));
+        }
+        LoadedModelPath = Path;
+    }
+    // Unreal keeps uncompressed textures as BGRA8: copy each into RGBA8 for stdgen.
+    std::vector<std::vector<uint8_t>> Pixels(6);
+    std::vector<stdgen_image> Images(6);
+    for (int32 I = 0; I < 6; ++I) {
+        UTexture2D *Tex = Views[I];
+        if (Tex == nullptr) return Fail(FString::Printf(TEXT("GenerateFromImages: view %d is null"), I));
+        FTexturePlatformData *Platform = Tex->GetPlatformData();
+        if (Platform == nullptr || Platform->Mips.Num() == 0 || Platform->PixelFormat != PF_B8G8R8A8)
+            return Fail(FString::Printf(TEXT("GenerateFromImages: view %d (%s) is not an uncompressed BGRA8 texture"), I,
+                                        *Tex->GetName()));
+        FTexture2DMipMap &Mip = Platform->Mips[0];
+        const int32 W = Mip.SizeX, H = Mip.SizeY;
+        const uint8 *Src = static_cast<const uint8 *>(Mip.BulkData.LockReadOnly());
+        if (Src == nullptr) {
+            Mip.BulkData.Unlock();
+            return Fail(FString::Printf(TEXT("GenerateFromImages: view %d (%s) has no CPU-side pixels"), I, *Tex->GetName()));
+        }
+        Pixels[I].resize(static_cast<size_t>(W) * H * 4);
+        for (size_t P = 0; P < static_cast<size_t>(W) * H; ++P) {
+            Pixels[I][4 * P + 0] = Src[4 * P + 2];
+            Pixels[I][4 * P + 1] = Src[4 * P + 1];
+            Pixels[I][4 * P + 2] = Src[4 * P + 0];
+            Pixels[I][4 * P + 3] = Src[4 * P + 3];
+        }
+        Mip.BulkData.Unlock();
+        FMemory::Memzero(Images[I]);
+        Images[I].struct_size = sizeof(stdgen_image);
+        Images[I].format = STDGEN_PIXEL_RGBA8;
+        Images[I].pixels = Pixels[I].data();
+        Images[I].width = static_cast<uint32_t>(W);
+        Images[I].height = static_cast<uint32_t>(H);
+        Images[I].row_stride = static_cast<uint32_t>(W) * 4;
+    }
+    std::string Error;
+    if (Job.submit_images(Context, Model, Images.data(), 6, static_cast<uint32_t>(GridXY), static_cast<uint32_t>(GridXY),
+                          static_cast<uint32_t>(GridZ), &Error) != STDGEN_STATUS_OK)
+        return Fail(ToFString(Error));
+    State = stdgen_engine::JobState{};
+    LastError.Empty();
+    SetComponentTickEnabled(true);
+    return true;
+}
+
+void UStdgenCharacterComponent::Cancel() { Job.cancel(); }
+
+void UStdgenCharacterComponent::TickComponent(float DeltaTime, ELevelTick TickType,
+                                              FActorComponentTickFunction *ThisTickFunction) {
+    Super::TickComponent(DeltaTime, TickType, ThisTickFunction);
+    if (!Job.active()) {
+        SetComponentTickEnabled(false);
+        return;
+    }
+    std::string Error;
+    if (Job.poll(State, &Error) != STDGEN_STATUS_OK) {
+        Job.reset();
+        SetComponentTickEnabled(false);
+        Fail(ToFString(Error));
+        return;
+    }
+    if (State.finished()) Finish();
+}
+
+void UStdgenCharacterComponent::Finish() {
+    SetComponentTickEnabled(false);
+    stdgen_result *Result = nullptr;
+    std::string Error;
+    if (Job.take_result(&Result, &Error) != STDGEN_STATUS_OK) {
+        Fail(ToFString(Error));
+        return;
+    }
+    BuildSections(Result);
+    stdgen_result_destroy(Result);
+}
+
+void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
+    std::vector<stdgen_engine::MeshBuffers> Layers;
+    std::string Error;
+    if (stdgen_engine::copy_all_layers(Result, stdgen_engine::Target::Unreal, Layers, &Error) != STDGEN_STATUS_OK) {
+        Fail(ToFString(Error));
+        return;
+    }
+    if (TargetMesh == nullptr) {
+        AActor *Owner = GetOwner();
+        if (Owner == nullptr) {
+            Fail(TEXT("the component has no owner to put a ProceduralMeshComponent on"));
+            return;
+        }
+        TargetMesh = NewObject<UProceduralMeshComponent>(Owner, TEXT("StdgenMesh"));
+        TargetMesh->SetupAttachment(Owner->GetRootComponent());
+        TargetMesh->RegisterComponent();
+    }
+    TargetMesh->ClearAllMeshSections();
+    LayerCount = 0;
+    for (const stdgen_engine::MeshBuffers &Layer : Layers) {
+        if (Layer.vertex_count() == 0) continue; // a layer the field had nothing of
+        const int32 NV = static_cast<int32>(Layer.vertex_count());
+        TArray<FVector> Vertices, Normals;
+        TArray<FLinearColor> Colors;
+        TArray<int32> Triangles;
+        Vertices.SetNumUninitialized(NV);
+        Normals.SetNumUninitialized(NV);
+        Colors.SetNumUninitialized(NV);
+        for (int32 V = 0; V < NV; ++V) {
+            const float *P = &Layer.positions[3 * V];
+            const float *N = &Layer.normals[3 * V];
+            const float *C = &Layer.colors[4 * V];
+            Vertices[V] = FVector(P[0], P[1], P[2]);
+            Normals[V] = FVector(N[0], N[1], N[2]);
+            Colors[V] = FLinearColor(C[0], C[1], C[2], C[3]);
+        }
+        Triangles.Append(Layer.indices.data(), static_cast<int32>(Layer.indices.size()));
+        // No collision; colours stay linear (bSRGBConversion = false): the material's Vertex Color node
+        // reads them as stored.
+        TargetMesh->CreateMeshSection_LinearColor(LayerCount, Vertices, Triangles, Normals, TArray<FVector2D>(), Colors,
+                                                  TArray<FProcMeshTangent>(), false, false);
+        if (Material != nullptr) TargetMesh->SetMaterial(LayerCount, Material);
+        ++LayerCount;
+    }
+    OnGenerated.Broadcast(LayerCount);
+}
+
+void UStdgenCharacterComponent::EndPlay(const EEndPlayReason::Type EndPlayReason) {
+    Job.reset(); // cancels and joins a running job
+    stdgen_model_destroy(Model);
+    Model = nullptr;
+    stdgen_context_destroy(Context);
+    Context = nullptr;
+    Super::EndPlay(EndPlayReason);
+}
