@@ -42,6 +42,8 @@ res="$(dirname "$api_manifest")/versions/$godot_version/res"
 
 mkdir -p "$here/bin" "$target_dir/godot4/gen"
 node "$here/native/gen_api.mjs" "$res/extension_api.json" "$target_dir/godot4/gen/godot_api.h"
+# Where the headers are, for tools/engines/run.sh's load test.
+echo "$res" >"$target_dir/godot4/headers-dir.txt"
 cp -f "$lib" "$here/bin/libstdgen.so"
 # -isystem: warnings are for this extension's code, not Godot's header.
 g++ -std=c++17 -O2 -g -Wall -Wextra -Werror -pedantic -fPIC -shared -fvisibility=hidden \

@@ -9,6 +9,7 @@
 #include "StdgenMeshBuilder.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -160,6 +161,14 @@ void check_frame(const char *engine, const std::vector<MeshBuffers> &layers, int
     CHECK(std::fabs(aside) < 0.01, "%s: soles %.3f m aside along axis %d, want |.| < 0.01", engine, aside, side);
 }
 
+// Validation-layer messages reach stdgen's log callback as warnings ("vulkan validation ..."): each fails.
+std::atomic<int> g_validation_messages{0};
+
+void log_to_stderr(void *, uint32_t level, const char *message) {
+    if (std::strncmp(message, "vulkan validation", 17) == 0) ++g_validation_messages;
+    if (level <= STDGEN_LOG_WARN) std::fprintf(stderr, "stdgen log %u: %s\n", level, message);
+}
+
 bool parse_grid(const char *s, uint32_t g[3]) {
     unsigned a = 0, b = 0, c = 0;
     char tail = 0;
@@ -183,6 +192,9 @@ int main(int argc, char **argv) {
     cd.struct_size = sizeof cd;
     cd.abi_version = STDGEN_ABI_VERSION;
     cd.device_index = -1;
+    // The Khronos validation layer on (as every GPU test here runs); its messages fail the test.
+    cd.flags = STDGEN_CONTEXT_VALIDATION;
+    stdgen_set_log_callback(log_to_stderr, nullptr, STDGEN_LOG_WARN);
     stdgen_context *ctx = nullptr;
     stdgen_status st = stdgen_context_create(&cd, &ctx);
     if (st != STDGEN_STATUS_OK) {
@@ -335,6 +347,8 @@ int main(int argc, char **argv) {
 
     stdgen_result_destroy(result);
     stdgen_context_destroy(ctx);
+    CHECK(g_validation_messages.load() == 0, "%d Vulkan validation messages (above)", g_validation_messages.load());
+    stdgen_set_log_callback(nullptr, nullptr, STDGEN_LOG_WARN);
     if (g_failures != 0) {
         std::printf("STDGEN_ENGINES_MESH_BUILDER_TEST: FAIL (%d checks)\n", g_failures);
         return 1;
