@@ -39,6 +39,13 @@ step() {
 step_done() { awk -v a="$step_started" -v b="$EPOCHREALTIME" -v s="$1" 'BEGIN { printf "== engines: %s took %.1f s\n", s, b - a }'; }
 
 check_unreal() {
+    step "StdgenMeshBuilder.h alone under stricter warnings (-Wshadow -Wconversion -Wsign-conversion -Wold-style-cast)"
+    # Unreal builds plugins with shadowing as an error; keep the shared header clean of that and more.
+    printf '#include "StdgenMeshBuilder.h"\n' >"$out/header_only.cpp"
+    g++ -std=c++17 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wsign-conversion -Wold-style-cast \
+        -fsyntax-only -I include -I unreal_sample/Source/Stdgen/Public "$out/header_only.cpp"
+    step_done "StdgenMeshBuilder.h alone"
+
     step "StdgenMeshBuilder.h test build (g++ -std=c++17 -Wall -Wextra -Werror -pedantic, ASan + UBSan)"
     g++ -std=c++17 -Wall -Wextra -Werror -pedantic -g -O1 -fsanitize=address,undefined -fno-omit-frame-pointer \
         -I include -I unreal_sample/Source/Stdgen/Public tools/engines/mesh_builder_test.cpp \

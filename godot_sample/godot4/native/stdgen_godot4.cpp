@@ -238,6 +238,7 @@ bool add_layer(StdgenCharacter *c, const stdgen_engine::MeshBuffers &m) {
         return false;
     // Vector3 is 3 floats and Color 4 floats in a single-precision (float_64) build: one copy per array.
     static_assert(sizeof(float) == 4, "float");
+    if (nv == 0 || ni == 0) return false; // callers skip empty layers
     std::memcpy(g.vec3_index(verts.ptr(), 0), m.positions.data(), m.positions.size() * sizeof(float));
     std::memcpy(g.vec3_index(normals.ptr(), 0), m.normals.data(), m.normals.size() * sizeof(float));
     std::memcpy(g.color_index(colors.ptr(), 0), m.colors.data(), m.colors.size() * sizeof(float));
@@ -323,7 +324,7 @@ void finish(StdgenCharacter *c) {
     }
     free_meshes(c);
     for (const auto &layer : layers) {
-        if (layer.vertex_count() == 0) continue; // a layer the field had nothing of
+        if (layer.vertex_count() == 0 || layer.indices.empty()) continue; // a layer the field had nothing of
         if (!add_layer(c, layer)) {
             fail(c, "could not build the mesh of layer '" + layer.name + "'");
             return;
@@ -349,6 +350,12 @@ void process(StdgenCharacter *c) {
 }
 
 bool generate_reference(StdgenCharacter *c, int64_t grid) {
+    if (c->job.active()) {
+        // Replacing it would cancel and join it here, blocking the game loop until its next progress point.
+        c->last_error = "generate_reference: a generation is already running; cancel() it and wait for generation_failed";
+        report_error(c->last_error);
+        return false;
+    }
     if (grid < 2 || grid > 1024) {
         c->last_error = "generate_reference: grid " + std::to_string(grid) + " is out of range (2..1024)";
         report_error(c->last_error);

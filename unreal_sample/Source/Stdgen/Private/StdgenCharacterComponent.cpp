@@ -43,8 +43,16 @@ bool UStdgenCharacterComponent::EnsureContext() {
     return true;
 }
 
+bool UStdgenCharacterComponent::RefuseIfRunning() {
+    // Replacing a running job would cancel and join it here, stalling the game thread until its next
+    // progress point.
+    if (!Job.active()) return false;
+    Fail(TEXT("a generation is already running; Cancel() it and wait for OnFailed"));
+    return true;
+}
+
 bool UStdgenCharacterComponent::GenerateReference() {
-    if (!EnsureContext()) return false;
+    if (RefuseIfRunning() || !EnsureContext()) return false;
     std::string Error;
     if (Job.submit_reference(Context, static_cast<uint32_t>(GridXY), static_cast<uint32_t>(GridXY),
                              static_cast<uint32_t>(GridZ), &Error) != STDGEN_STATUS_OK)
@@ -56,6 +64,7 @@ bool UStdgenCharacterComponent::GenerateReference() {
 }
 
 bool UStdgenCharacterComponent::GenerateFromImages(const TArray<UTexture2D *> &Views) {
+    if (RefuseIfRunning()) return false;
     if (Views.Num() != 6) return Fail(FString::Printf(TEXT("GenerateFromImages: %d views given; the model takes exactly 6"), Views.Num()));
     if (!EnsureContext()) return false;
     const FString Path = ModelPath.FilePath;
@@ -168,7 +177,7 @@ void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
     TargetMesh->ClearAllMeshSections();
     LayerCount = 0;
     for (const stdgen_engine::MeshBuffers &Layer : Layers) {
-        if (Layer.vertex_count() == 0) continue; // a layer the field had nothing of
+        if (Layer.vertex_count() == 0 || Layer.indices.empty()) continue; // a layer the field had nothing of
         const int32 NV = static_cast<int32>(Layer.vertex_count());
         TArray<FVector> Vertices, Normals;
         TArray<FLinearColor> Colors;

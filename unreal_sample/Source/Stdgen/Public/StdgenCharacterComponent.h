@@ -90,6 +90,7 @@ class STDGEN_API UStdgenCharacterComponent : public UActorComponent {
 
   private:
     bool EnsureContext();
+    bool RefuseIfRunning();
     bool Fail(const FString &Message);
     void Finish();
     void BuildSections(const stdgen_result *Result);
