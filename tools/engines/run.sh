@@ -85,6 +85,15 @@ check_godot4() {
     g++ -std=c++17 -Wall -Wextra -Werror -pedantic -g -isystem "$headers" tools/engines/godot4_load_test.cpp -ldl \
         -o "$out/godot4_load_test"
     "$out/godot4_load_test" godot_sample/godot4/bin/libstdgen_godot4.so "$headers/gdextension_interface.h"
+    # Control: against a header that lacks one documented function the extension uses, the check must fail.
+    grep -v '^ \* @name classdb_construct_object$' "$headers/gdextension_interface.h" >"$out/gdextension_interface_trimmed.h"
+    if "$out/godot4_load_test" godot_sample/godot4/bin/libstdgen_godot4.so "$out/gdextension_interface_trimmed.h" \
+        >"$out/godot4_load_control.log" 2>&1; then
+        cat "$out/godot4_load_control.log"
+        echo "tools/engines/run.sh: the load test passed against a header without classdb_construct_object" >&2
+        return 1
+    fi
+    grep "classdb_construct_object" "$out/godot4_load_control.log" | sed 's/^/== engines: control failed as expected: /'
     # Exactly the entry symbol is exported.
     local exported
     exported="$(nm -D --defined-only godot_sample/godot4/bin/libstdgen_godot4.so | awk '$2 == "T" { print $3 }' | grep -v '^_' || true)"
