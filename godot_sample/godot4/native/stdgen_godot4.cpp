@@ -36,7 +36,7 @@ struct Api {
     GDExtensionClassLibraryPtr library = nullptr;
     GDExtensionInterfaceClassdbConstructObject construct_object = nullptr;
     GDExtensionInterfaceClassdbGetMethodBind get_method_bind = nullptr;
-    GDExtensionInterfaceClassdbRegisterExtensionClass2 register_class = nullptr;
+    GDExtensionInterfaceClassdbRegisterExtensionClass3 register_class = nullptr;
     GDExtensionInterfaceClassdbRegisterExtensionClassMethod register_method = nullptr;
     GDExtensionInterfaceClassdbRegisterExtensionClassSignal register_signal = nullptr;
     GDExtensionInterfaceClassdbUnregisterExtensionClass unregister_class = nullptr;
@@ -554,7 +554,7 @@ void initialize(void *, GDExtensionInitializationLevel level) {
         !bind(b.emit_signal, "Object", "emit_signal", STDGEN_GD_HASH_Object_emit_signal))
         return; // each failure was reported by name; the class is not registered
     StringName parent("Node3D");
-    GDExtensionClassCreationInfo2 info{};
+    GDExtensionClassCreationInfo3 info{};
     info.is_exposed = 1;
     info.create_instance_func = create_instance;
     info.free_instance_func = free_instance;
@@ -589,7 +589,7 @@ stdgen_godot4_init(GDExtensionInterfaceGetProcAddress get_proc_address, GDExtens
     g.library = library;
     const bool ok = load(g.construct_object, "classdb_construct_object") &&
                     load(g.get_method_bind, "classdb_get_method_bind") &&
-                    load(g.register_class, "classdb_register_extension_class2") &&
+                    load(g.register_class, "classdb_register_extension_class3") &&
                     load(g.register_method, "classdb_register_extension_class_method") &&
                     load(g.register_signal, "classdb_register_extension_class_signal") &&
                     load(g.unregister_class, "classdb_unregister_extension_class") &&
