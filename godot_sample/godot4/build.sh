@@ -47,7 +47,7 @@ echo "$res" >"$target_dir/godot4/headers-dir.txt"
 cp -f "$lib" "$here/bin/libstdgen.so"
 # -isystem: warnings are for this extension's code, not Godot's header.
 g++ -std=c++17 -O2 -g -Wall -Wextra -Werror -pedantic -fPIC -shared -fvisibility=hidden \
-    -isystem "$res" -I "$target_dir/godot4/gen" -I "$repo/include" -I "$repo/unreal_sample/Source/Stdgen/Public" \
+    -isystem "$res" -I "$target_dir/godot4/gen" -I "$repo/include" -I "$repo/unreal_sample/Source/StdgenRuntime/Public" \
     "$@" "$here/native/stdgen_godot4.cpp" \
     -L "$here/bin" -lstdgen -Wl,-rpath,'$ORIGIN' -Wl,--no-undefined \
     -o "$here/bin/libstdgen_godot4.so"

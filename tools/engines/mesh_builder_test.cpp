@@ -1,5 +1,5 @@
 // Tests the engine-independent part of the Unreal plugin and the Godot 4 extension
-// (unreal_sample/Source/Stdgen/Public/StdgenMeshBuilder.h) against the freshly built libstdgen:
+// (unreal_sample/Source/StdgenRuntime/Public/StdgenMeshBuilder.h) against the freshly built libstdgen:
 // generates the reference character on a job polled as a game loop would, copies every layer for Unreal and
 // for Godot, and checks counts, the frame mapping, the character's up / height / facing, and the winding
 // under each engine's rule. tools/engines/run.sh builds it with

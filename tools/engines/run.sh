@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds and tests what of the engine samples can be built and tested without the engines, against the
 # freshly built library (as scripts/test does, after `cargo build --release`):
-#   unreal   unreal_sample/Source/Stdgen/Public/StdgenMeshBuilder.h, the plugin's engine-independent part
+#   unreal   unreal_sample/Source/StdgenRuntime/Public/StdgenMeshBuilder.h, the plugin's engine-independent part
 #            (also used by the Godot 4 extension), compiled into tools/engines/mesh_builder_test.cpp with
 #            g++ -std=c++17 -Wall -Wextra -Werror -pedantic and Address/UndefinedBehaviorSanitizer (LeakSanitizer
 #            on, lavapipe's own leaks suppressed by tests/c/lsan.supp) and run: a reference-character job polled
@@ -43,12 +43,12 @@ check_unreal() {
     # Unreal builds plugins with shadowing as an error; keep the shared header clean of that and more.
     printf '#include "StdgenMeshBuilder.h"\n' >"$out/header_only.cpp"
     g++ -std=c++17 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wsign-conversion -Wold-style-cast \
-        -fsyntax-only -I include -I unreal_sample/Source/Stdgen/Public "$out/header_only.cpp"
+        -fsyntax-only -I include -I unreal_sample/Source/StdgenRuntime/Public "$out/header_only.cpp"
     step_done "StdgenMeshBuilder.h alone"
 
     step "StdgenMeshBuilder.h test build (g++ -std=c++17 -Wall -Wextra -Werror -pedantic, ASan + UBSan)"
     g++ -std=c++17 -Wall -Wextra -Werror -pedantic -g -O1 -fsanitize=address,undefined -fno-omit-frame-pointer \
-        -I include -I unreal_sample/Source/Stdgen/Public tools/engines/mesh_builder_test.cpp \
+        -I include -I unreal_sample/Source/StdgenRuntime/Public tools/engines/mesh_builder_test.cpp \
         -L "$lib_dir" -lstdgen -Wl,-rpath,"$lib_dir" -o "$out/mesh_builder_test"
     step_done "StdgenMeshBuilder.h test build"
 

@@ -22,7 +22,7 @@ DECLARE_DYNAMIC_MULTICAST_DELEGATE_OneParam(FStdgenGeneratedSignature, int32, La
 DECLARE_DYNAMIC_MULTICAST_DELEGATE_OneParam(FStdgenFailedSignature, const FString &, Message);
 
 UCLASS(ClassGroup = (Procedural), meta = (BlueprintSpawnableComponent))
-class STDGEN_API UStdgenCharacterComponent : public UActorComponent {
+class STDGENRUNTIME_API UStdgenCharacterComponent : public UActorComponent {
     GENERATED_BODY()
 
   public:
@@ -44,9 +44,9 @@ class STDGEN_API UStdgenCharacterComponent : public UActorComponent {
     UPROPERTY(EditAnywhere, BlueprintReadWrite, Category = "Stdgen")
     TObjectPtr<UMaterialInterface> Material;
 
-    /** Weights converted by `stdgen convert` (safetensors), for GenerateFromImages. */
+    /** Path of the weights converted by `stdgen convert` (safetensors), for GenerateFromImages. */
     UPROPERTY(EditAnywhere, BlueprintReadWrite, Category = "Stdgen")
-    FFilePath ModelPath;
+    FString ModelPath;
 
     /** Fired on the game thread once the sections are built. */
     UPROPERTY(BlueprintAssignable, Category = "Stdgen")

@@ -1,10 +1,13 @@
-// The Stdgen runtime module: UStdgenCharacterComponent and the engine-independent StdgenMeshBuilder.h.
+// The StdgenRuntime module: UStdgenCharacterComponent and the engine-independent StdgenMeshBuilder.h.
+// Not called "Stdgen": UnrealBuildTool would define STDGEN_API as this module's export macro, the name
+// stdgen.h uses for the C library's import/visibility macro (on Windows the C functions would be declared
+// dllexport here).
 // Not compiled in stdgen's CI (no Unreal Engine there); StdgenMeshBuilder.h is (tools/engines/run.sh).
 using UnrealBuildTool;
 
-public class Stdgen : ModuleRules
+public class StdgenRuntime : ModuleRules
 {
-	public Stdgen(ReadOnlyTargetRules Target) : base(Target)
+	public StdgenRuntime(ReadOnlyTargetRules Target) : base(Target)
 	{
 		PCHUsage = PCHUsageMode.UseExplicitOrSharedPCHs;
 		CppStandard = CppStandardVersion.Cpp17;

@@ -67,7 +67,7 @@ bool UStdgenCharacterComponent::GenerateFromImages(const TArray<UTexture2D *> &V
     if (RefuseIfRunning()) return false;
     if (Views.Num() != 6) return Fail(FString::Printf(TEXT("GenerateFromImages: %d views given; the model takes exactly 6"), Views.Num()));
     if (!EnsureContext()) return false;
-    const FString Path = ModelPath.FilePath;
+    const FString Path = ModelPath;
     if (Model == nullptr || LoadedModelPath != Path) {
         stdgen_model_destroy(Model);
         Model = nullptr;

@@ -1,4 +1,0 @@
-// The Stdgen runtime module (no startup work: libstdgen is linked and staged by the StdgenLibrary module).
-#include "Modules/ModuleManager.h"
-
-IMPLEMENT_MODULE(FDefaultModuleImpl, Stdgen)
