@@ -1,0 +1,607 @@
+"""Python bindings of stdgen's C library (libstdgen.so, ABI 2).
+
+    import stdgen
+    with stdgen.Context() as ctx:
+        job = ctx.submit_reference(grid=(32, 32, 48))
+        while not job.poll().finished:
+            ...                                  # a frame of your loop
+        with job.take_result() as result:
+            body = result.layer(0)
+            body.positions                       # read-only numpy view, (vertex_count, 3) float32
+            result.save_glb("character.glb")
+
+The library is found through the ``STDGEN_LIBRARY`` environment variable (a path to libstdgen.so) or
+next to this package. Declarations come from the shipped header (``stdgen.h`` beside this file) through
+cffi in ABI mode: nothing is compiled at install time and no layout is written twice.
+
+Every failing call raises :class:`StdgenError` carrying the status name and the library's message (which
+names the offending value). Objects own their handles: ``close()`` releases one early, ``with`` closes
+it, and a forgotten one is released when it is garbage collected. Layer arrays are zero-copy views into
+the result's memory: they keep the result alive, so they stay valid after the :class:`Result` is closed or
+deleted, and they are read-only.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import weakref
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import cffi
+import numpy as np
+
+from ._cdef import cdef_source
+
+__all__ = [
+    "StdgenError",
+    "Context",
+    "Model",
+    "Job",
+    "JobProgress",
+    "Result",
+    "Layer",
+    "DeviceInfo",
+    "devices",
+    "set_log_callback",
+    "version",
+    "abi_version",
+    "library_path",
+]
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+ffi = cffi.FFI()
+with open(os.path.join(_HERE, "stdgen.h"), encoding="utf-8") as _f:
+    ffi.cdef(cdef_source(_f.read()))
+
+
+def _find_library() -> str:
+    env = os.environ.get("STDGEN_LIBRARY")
+    if env:
+        if not os.path.isfile(env):
+            raise ImportError(f"stdgen: STDGEN_LIBRARY={env!r} is not a file")
+        return env
+    beside = os.path.join(_HERE, "libstdgen.so")
+    if os.path.isfile(beside):
+        return beside
+    raise ImportError(
+        f"stdgen: libstdgen.so not found: set STDGEN_LIBRARY to its path or put it at {beside!r}"
+    )
+
+
+library_path = _find_library()
+lib = ffi.dlopen(library_path)
+if lib.stdgen_abi_version() != lib.STDGEN_ABI_VERSION:
+    raise ImportError(
+        f"stdgen: {library_path} implements ABI {lib.stdgen_abi_version()}, "
+        f"these bindings were written for ABI {lib.STDGEN_ABI_VERSION}"
+    )
+
+
+class StdgenError(Exception):
+    """A failed stdgen call: ``status`` (the code), ``status_name`` ("STDGEN_STATUS_...") and ``message``."""
+
+    def __init__(self, status: int, message: str, status_name: Optional[str] = None):
+        self.status = int(status)
+        self.status_name = status_name or _status_name(self.status)
+        self.message = message
+        super().__init__(f"{self.status_name}: {message}")
+
+
+def _status_name(status: int) -> str:
+    return ffi.string(lib.stdgen_status_string(status)).decode()
+
+
+def _check(status: int, what: str) -> None:
+    if status != lib.STDGEN_STATUS_OK:
+        message = ffi.string(lib.stdgen_last_error_message()).decode(errors="replace")
+        raise StdgenError(status, message or what)
+
+
+def _invalid(message: str) -> StdgenError:
+    """An argument refused on the Python side, reported as the library reports its own."""
+    return StdgenError(lib.STDGEN_STATUS_INVALID_ARGUMENT, message)
+
+
+def _new(ctype: str):
+    """A zeroed struct with its struct_size set (the size this header declares)."""
+    s = ffi.new(ctype + " *")
+    s.struct_size = ffi.sizeof(ctype)
+    return s
+
+
+def version() -> tuple:
+    """The library's (major, minor, patch)."""
+    v = lib.stdgen_version()
+    return (v >> 22, (v >> 12) & 0x3FF, v & 0xFFF)
+
+
+def abi_version() -> int:
+    """The ABI version the loaded library implements."""
+    return lib.stdgen_abi_version()
+
+
+# The log callback must outlive its installation; one global, as in the C library.
+_log_state = {"callback": None, "handle": None}
+_log_lock = threading.Lock()
+
+
+def set_log_callback(callback: Optional[Callable[[int, str], None]], max_level: int = 2) -> None:
+    """Installs ``callback(level, message)`` for library messages at ``max_level`` (1 error .. 4 debug) or
+    more severe; ``None`` removes it. It may be called from stdgen's job threads."""
+    with _log_lock:
+        if callback is None:
+            _check(lib.stdgen_set_log_callback(ffi.NULL, ffi.NULL, 1), "stdgen_set_log_callback")
+            _log_state.update(callback=None, handle=None)
+            return
+
+        @ffi.callback("stdgen_log_fn")
+        def trampoline(_user, level, message):
+            try:
+                callback(int(level), ffi.string(message).decode(errors="replace"))
+            except Exception:  # noqa: BLE001 - an exception may not unwind into C
+                pass
+
+        _check(lib.stdgen_set_log_callback(trampoline, ffi.NULL, max_level), "stdgen_set_log_callback")
+        _log_state.update(callback=callback, handle=trampoline)
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """One Vulkan device as ``stdgen_device_list`` reports it."""
+
+    index: int
+    name: str
+    device_type: int
+    usable: bool
+    subgroup_size: int
+    device_local_bytes: int
+    max_storage_buffer_range: int
+
+
+def devices() -> list:
+    """The Vulkan devices stdgen sees."""
+    count = ffi.new("uint32_t *")
+    _check(lib.stdgen_device_list(ffi.NULL, 0, count), "stdgen_device_list")
+    n = count[0]
+    if n == 0:
+        return []
+    infos = ffi.new("stdgen_device_info[]", n)
+    infos[0].struct_size = ffi.sizeof("stdgen_device_info")
+    _check(lib.stdgen_device_list(infos, n, count), "stdgen_device_list")
+    return [
+        DeviceInfo(
+            index=i.index,
+            name=ffi.string(i.name).decode(errors="replace"),
+            device_type=i.device_type,
+            usable=bool(i.usable),
+            subgroup_size=i.subgroup_size,
+            device_local_bytes=i.device_local_bytes,
+            max_storage_buffer_range=i.max_storage_buffer_range,
+        )
+        for i in infos[0 : min(n, count[0])]
+    ]
+
+
+class _Handle:
+    """Owns one C handle and releases it exactly once: on ``release()`` or when garbage collected.
+
+    Python objects that need the handle alive (a Result's arrays) hold this object, not the wrapper,
+    so closing the wrapper only drops the wrapper's reference."""
+
+    def __init__(self, ptr, destroy, keep=()):
+        self.ptr = ptr
+        # `keep`: objects the handle needs alive until it is released (e.g. the Context of a Result).
+        self._finalizer = weakref.finalize(self, destroy, ptr, *keep)
+
+    def release(self) -> None:
+        self._finalizer()
+
+
+def _destroy(fn):
+    return lambda ptr, *_keep: fn(ptr)
+
+
+class _Owner:
+    """Common close() / context-manager behaviour."""
+
+    _kind = "object"
+
+    def __init__(self, handle: Optional[_Handle]):
+        self._handle = handle
+
+    @property
+    def _ptr(self):
+        if self._handle is None:
+            raise ValueError(f"stdgen: this {self._kind} is closed")
+        return self._handle.ptr
+
+    @property
+    def closed(self) -> bool:
+        return self._handle is None
+
+    # Jobs are destroyed on close (that cancels a running one); other handles are released once nothing
+    # needs them: a Result's arrays keep its handle, Models, Jobs and Results keep their Context's.
+    _release_on_close = False
+
+    def close(self) -> None:
+        """Releases this object's reference to its handle (idempotent); the handle itself is destroyed at
+        once unless arrays or dependent objects still use it, and then when the last of them goes."""
+        handle, self._handle = self._handle, None
+        if handle is not None and self._release_on_close:
+            handle.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def __del__(self):
+        # A forgotten object: its _Handle's finalizer destroys the C handle once nothing else holds it
+        # (getattr: a constructor that raised left no handle).
+        handle = getattr(self, "_handle", None)
+        if handle is not None and self._release_on_close:
+            handle.release()
+
+
+def _grid(grid) -> tuple:
+    if grid is None:
+        return (0, 0, 0)
+    try:
+        gx, gy, gz = (int(g) for g in grid)
+    except (TypeError, ValueError):
+        raise _invalid(f"grid must be three non-negative integers (x, y, z), got {grid!r}") from None
+    for name, g in (("x", gx), ("y", gy), ("z", gz)):
+        if g < 0 or g > 0xFFFFFFFF:
+            raise _invalid(f"grid {name} = {g} is out of range (0 .. 2^32-1)")
+    return (gx, gy, gz)
+
+
+_LAYER_BITS = {"whole": 1 << 0, "nohair": 1 << 1, "body": 1 << 2, "cloth": 1 << 3, "hair": 1 << 4}
+
+
+def _layers(layers) -> int:
+    if layers is None:
+        return 0
+    if isinstance(layers, int):
+        if layers < 0 or layers > 0xFFFFFFFF:
+            raise _invalid(f"layers = {layers} is out of range")
+        return layers
+    bits = 0
+    for name in layers:
+        if name not in _LAYER_BITS:
+            raise _invalid(f"unknown layer {name!r} (expected one of {', '.join(_LAYER_BITS)})")
+        bits |= _LAYER_BITS[name]
+    return bits
+
+
+def _generate_desc(grid, layers, dense: bool, memory_budget: int):
+    d = _new("stdgen_generate_desc")
+    d.grid_x, d.grid_y, d.grid_z = _grid(grid)
+    d.layers = _layers(layers)
+    d.flags = lib.STDGEN_GENERATE_DENSE if dense else 0
+    if memory_budget < 0:
+        raise _invalid(f"memory_budget = {memory_budget} is negative")
+    d.memory_budget = memory_budget
+    return d
+
+
+class Context(_Owner):
+    """A Vulkan device and everything stdgen creates on it (``stdgen_context``)."""
+
+    _kind = "Context"
+
+    def __init__(self, device_index: int = -1, validation: bool = False):
+        if not isinstance(device_index, int) or device_index < -1 or device_index > 0x7FFFFFFF:
+            raise _invalid(f"device_index = {device_index!r} (expected -1 or a device index)")
+        desc = _new("stdgen_context_desc")
+        desc.abi_version = lib.STDGEN_ABI_VERSION
+        desc.device_index = device_index
+        desc.flags = lib.STDGEN_CONTEXT_VALIDATION if validation else 0
+        out = ffi.new("stdgen_context **")
+        _check(lib.stdgen_context_create(desc, out), "stdgen_context_create")
+        super().__init__(_Handle(out[0], _destroy(lib.stdgen_context_destroy)))
+
+    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0) -> "Result":
+        """Generates the built-in reference character, blocking this thread (the GIL is released)."""
+        desc = _generate_desc(grid, layers, dense, memory_budget)
+        out = ffi.new("stdgen_result **")
+        _check(lib.stdgen_generate_reference(self._ptr, desc, out), "stdgen_generate_reference")
+        return Result._adopt(out[0], self)
+
+    def submit_reference(self, grid=None, layers=None, dense=False, memory_budget=0) -> "Job":
+        """Starts the reference character on a thread of stdgen's and returns its :class:`Job` at once."""
+        desc = _generate_desc(grid, layers, dense, memory_budget)
+        out = ffi.new("stdgen_job **")
+        _check(lib.stdgen_job_submit_reference(self._ptr, desc, out), "stdgen_job_submit_reference")
+        return Job(out[0], self)
+
+    def load_model(self, path, face_path=None) -> "Model":
+        """Loads S-LRM weights (``stdgen convert``'s safetensors) onto this context's device."""
+        return Model(self, path, face_path)
+
+    def generate_from_images(self, model: "Model", views: Sequence, grid=None, layers=None, dense=False,
+                             memory_budget=0) -> "Result":
+        """Generates from six views (numpy uint8 arrays, H x W x 3 or 4), blocking this thread."""
+        images, keep = _images(views)
+        desc = _generate_desc(grid, layers, dense, memory_budget)
+        out = ffi.new("stdgen_result **")
+        _check(
+            lib.stdgen_generate_from_images(self._ptr, model._ptr, images, len(keep), desc, out),
+            "stdgen_generate_from_images",
+        )
+        return Result._adopt(out[0], self)
+
+    def submit_images(self, model: "Model", views: Sequence, grid=None, layers=None, dense=False,
+                      memory_budget=0) -> "Job":
+        """Starts a generation from six views as a :class:`Job` (the pixels are copied before it returns)."""
+        images, keep = _images(views)
+        desc = _generate_desc(grid, layers, dense, memory_budget)
+        out = ffi.new("stdgen_job **")
+        _check(
+            lib.stdgen_job_submit_images(self._ptr, model._ptr, images, len(keep), desc, out),
+            "stdgen_job_submit_images",
+        )
+        return Job(out[0], self)
+
+
+def _images(views: Sequence):
+    views = list(views)
+    images = ffi.new("stdgen_image[]", max(len(views), 1))
+    keep = []
+    for i, v in enumerate(views):
+        a = np.ascontiguousarray(v)
+        if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
+            raise _invalid(
+                f"views[{i}] must be a uint8 array of shape (height, width, 3 or 4), "
+                f"got dtype {a.dtype} shape {a.shape}"
+            )
+        keep.append(a)
+        img = images[i]
+        img.struct_size = ffi.sizeof("stdgen_image")
+        img.format = lib.STDGEN_PIXEL_RGBA8 if a.shape[2] == 4 else lib.STDGEN_PIXEL_RGB8
+        img.pixels = ffi.cast("const uint8_t *", ffi.from_buffer(a))
+        img.height, img.width = a.shape[0], a.shape[1]
+        img.row_stride = a.shape[1] * a.shape[2]
+    # The arrays must live until the call returns: keep them with the cdata.
+    return images, keep
+
+
+class Model(_Owner):
+    """Loaded S-LRM weights on a context's device (``stdgen_model``). Keeps its Context alive."""
+
+    _kind = "Model"
+
+    def __init__(self, context: Context, path, face_path=None):
+        desc = _new("stdgen_model_desc")
+        cpath = ffi.new("char[]", os.fsencode(path))
+        cface = ffi.new("char[]", os.fsencode(face_path)) if face_path is not None else ffi.NULL
+        desc.path = cpath
+        desc.face_path = cface
+        out = ffi.new("stdgen_model **")
+        _check(lib.stdgen_model_load(context._ptr, desc, out), "stdgen_model_load")
+        self.context = context
+        super().__init__(_Handle(out[0], _destroy(lib.stdgen_model_destroy), keep=(context._handle,)))
+
+
+_STATES = {1: "queued", 2: "running", 3: "done", 4: "failed", 5: "cancelled"}
+
+
+@dataclass(frozen=True)
+class JobProgress:
+    """What ``stdgen_job_poll`` reports: ``state`` ("queued", "running", "done", "failed", "cancelled"),
+    ``stage`` (``STDGEN_STAGE_*``, 0 before the first report), ``fraction`` of it and the final
+    ``status`` (0 unless failed or cancelled)."""
+
+    state: str
+    stage: int
+    fraction: float
+    status: int
+
+    @property
+    def finished(self) -> bool:
+        return self.state in ("done", "failed", "cancelled")
+
+
+class Job(_Owner):
+    """A generation running on a thread of stdgen's (``stdgen_job``). Closing a running job cancels it
+    and waits for it to stop."""
+
+    _kind = "Job"
+    _release_on_close = True
+
+    def __init__(self, ptr, context: Context):
+        self.context = context
+        super().__init__(_Handle(ptr, _destroy(lib.stdgen_job_destroy), keep=(context._handle,)))
+
+    def poll(self) -> JobProgress:
+        """The job's state now; never blocks on the work."""
+        p = _new("stdgen_job_progress")
+        _check(lib.stdgen_job_poll(self._ptr, p), "stdgen_job_poll")
+        return JobProgress(_STATES.get(p.state, f"unknown state {p.state}"), p.stage, p.fraction, p.status)
+
+    def wait(self, timeout_ms: Optional[int] = None) -> bool:
+        """Blocks until the job has finished (True) or ``timeout_ms`` passed (False); None = no limit."""
+        if timeout_ms is None:
+            t = lib.STDGEN_WAIT_FOREVER
+        elif isinstance(timeout_ms, int) and 0 <= timeout_ms < lib.STDGEN_WAIT_FOREVER:
+            t = timeout_ms
+        else:
+            raise _invalid(f"timeout_ms = {timeout_ms!r} (expected None or 0 .. 2^32-2 milliseconds)")
+        status = lib.stdgen_job_wait(self._ptr, t)
+        if status == lib.STDGEN_STATUS_TIMEOUT:
+            return False
+        _check(status, "stdgen_job_wait")
+        return True
+
+    def cancel(self) -> None:
+        """Asks the job to stop at its next progress point; returns at once."""
+        _check(lib.stdgen_job_cancel(self._ptr), "stdgen_job_cancel")
+
+    def take_result(self) -> "Result":
+        """The result of a done job (once). Raises StdgenError with the job's status if it failed or was
+        cancelled, and ``STDGEN_STATUS_NOT_READY`` while it runs or once the result was taken."""
+        out = ffi.new("stdgen_result **")
+        _check(lib.stdgen_job_take_result(self._ptr, out), "stdgen_job_take_result")
+        return Result._adopt(out[0], self.context)
+
+
+_FRAMES = {"gltf": 0, "godot": 0, "unreal": 1}
+_WINDINGS = {"ccw": 0, "cw": 1}
+_INDEX_FORMATS = {"u32": 0, "u16": 1, "auto": 2}
+_COLOR_FORMATS = {"f32": 0, "unorm8": 1}
+_UV_FORMATS = {"f32": 0, "f16": 1}
+
+
+def _choice(name: str, value, table: dict) -> int:
+    if value not in table:
+        raise _invalid(f"{name} = {value!r} (expected one of {', '.join(map(repr, table))})")
+    return table[value]
+
+
+class _ArrayOwner:
+    """The base object of a layer's numpy arrays: exposes one buffer read-only and holds the result's
+    handle so the memory outlives every other reference to the Result."""
+
+    def __init__(self, handle: _Handle, address: int, shape: tuple, typestr: str):
+        self._handle = handle
+        self.__array_interface__ = {
+            "data": (address, True),  # read-only
+            "shape": shape,
+            "typestr": typestr,
+            "version": 3,
+        }
+
+
+class Layer:
+    """One layer of a result: ``name``, ``semantic`` (``STDGEN_LAYER_*`` bit), counts, bounds and the
+    zero-copy read-only arrays ``positions`` (n, 3), ``normals`` (n, 3), ``colors`` (n, 4) float32,
+    ``indices`` (triangles, 3) uint32 and ``uvs`` (n, 2) float32 or None."""
+
+    def __init__(self, handle: _Handle, index: int, view):
+        self.index = index
+        self.name = ffi.string(view.name).decode()
+        self.semantic = view.semantic
+        self.vertex_count = view.vertex_count
+        self.index_count = view.index_count
+        self.empty = bool(view.empty)
+        self.bounds_min = tuple(view.bounds_min)
+        self.bounds_max = tuple(view.bounds_max)
+        n = view.vertex_count
+        self.positions = _array(handle, view.positions, (n, 3), "<f4")
+        self.normals = _array(handle, view.normals, (n, 3), "<f4")
+        self.colors = _array(handle, view.colors, (n, 4), "<f4")
+        self.indices = _array(handle, view.indices, (view.index_count // 3, 3), "<u4")
+        self.uvs = _array(handle, view.uvs, (n, 2), "<f4") if view.has_uvs else None
+
+    @property
+    def triangle_count(self) -> int:
+        return self.index_count // 3
+
+    def __repr__(self) -> str:
+        return f"<stdgen.Layer {self.name!r}: {self.vertex_count} vertices, {self.triangle_count} triangles>"
+
+
+def _array(handle: _Handle, ptr, shape: tuple, typestr: str) -> np.ndarray:
+    count = shape[0] * shape[1]
+    if count == 0:
+        a = np.empty(shape, dtype=np.dtype(typestr))
+        a.flags.writeable = False
+        return a
+    if ptr == ffi.NULL:
+        raise StdgenError(lib.STDGEN_STATUS_INTERNAL, f"layer view has a NULL array for {count} elements")
+    address = int(ffi.cast("uintptr_t", ptr))
+    return np.asarray(_ArrayOwner(handle, address, shape, typestr))
+
+
+class Result(_Owner):
+    """A generated layered character (``stdgen_result``). Keeps its Context alive."""
+
+    _kind = "Result"
+
+    def __init__(self):
+        raise TypeError("stdgen.Result objects come from Context.generate_reference or Job.take_result")
+
+    @classmethod
+    def _adopt(cls, ptr, context: Context) -> "Result":
+        self = object.__new__(cls)
+        self.context = context
+        _Owner.__init__(self, _Handle(ptr, _destroy(lib.stdgen_result_destroy), keep=(context._handle,)))
+        return self
+
+    def __len__(self) -> int:
+        count = ffi.new("uint32_t *")
+        _check(lib.stdgen_result_layer_count(self._ptr, count), "stdgen_result_layer_count")
+        return count[0]
+
+    @property
+    def layer_count(self) -> int:
+        return len(self)
+
+    def layer(self, index) -> Layer:
+        """Layer ``index`` (an int, or a layer name such as "body")."""
+        if isinstance(index, str):
+            for layer in self.layers():
+                if layer.name == index:
+                    return layer
+            names = [layer.name for layer in self.layers()]
+            raise _invalid(f"no layer named {index!r} in this result (it has {names})")
+        if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"layer index {index!r} is not a non-negative integer")
+        view = _new("stdgen_layer_view")
+        _check(lib.stdgen_result_layer(self._ptr, index, view), "stdgen_result_layer")
+        return Layer(self._handle, index, view)
+
+    def layers(self) -> list:
+        return [self.layer(i) for i in range(len(self))]
+
+    def save_glb(self, path) -> None:
+        """Writes the result as GLB (one named node/mesh per non-empty layer); atomic."""
+        cpath = ffi.new("char[]", os.fsencode(path))
+        _check(lib.stdgen_result_save_glb(self._ptr, cpath), "stdgen_result_save_glb")
+
+    def copy_layer(self, index: int, frame="gltf", winding="ccw", index_format="u32", color_format="f32",
+                   uv_format="f32", attributes=("positions", "normals", "colors", "uvs", "indices")) -> dict:
+        """Copies layer ``index`` into new (owned, writable) numpy arrays through
+        ``stdgen_result_layer_copy``, in the frame ("gltf", "godot", "unreal"), winding ("ccw", "cw")
+        and formats asked for. Returns a dict of the ``attributes`` copied ("uvs" only when the layer has
+        them); indices are flat, uint16 or uint32 as the index format gives."""
+        if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"layer index {index!r} is not a non-negative integer")
+        known = ("positions", "normals", "colors", "uvs", "indices")
+        for a in attributes:
+            if a not in known:
+                raise _invalid(f"unknown attribute {a!r} (expected some of {', '.join(known)})")
+        desc = _new("stdgen_copy_desc")
+        desc.frame = _choice("frame", frame, _FRAMES)
+        desc.winding = _choice("winding", winding, _WINDINGS)
+        desc.index_format = _choice("index_format", index_format, _INDEX_FORMATS)
+        desc.color_format = _choice("color_format", color_format, _COLOR_FORMATS)
+        desc.uv_format = _choice("uv_format", uv_format, _UV_FORMATS)
+        sizes = _new("stdgen_copy_sizes")
+        _check(lib.stdgen_result_layer_copy_bounds(self._ptr, index, desc, sizes), "stdgen_result_layer_copy_bounds")
+        n = sizes.vertex_count
+        wanted = {
+            "positions": (np.float32, (n, 3)),
+            "normals": (np.float32, (n, 3)),
+            "colors": (np.float32, (n, 4)) if color_format == "f32" else (np.uint8, (n, 4)),
+            "uvs": (np.float32, (n, 2)) if uv_format == "f32" else (np.float16, (n, 2)),
+            "indices": (np.uint16 if sizes.index_size == 2 else np.uint32, (sizes.index_count,)),
+        }
+        out = {}
+        for name in attributes:
+            if name == "uvs" and not sizes.has_uvs:
+                continue
+            dtype, shape = wanted[name]
+            a = np.zeros(shape, dtype=dtype)
+            buf = getattr(desc, name)
+            if a.size:
+                buf.data = ffi.from_buffer(a)
+            buf.size = a.nbytes
+            out[name] = a
+        _check(lib.stdgen_result_layer_copy(self._ptr, index, desc), "stdgen_result_layer_copy")
+        return out

@@ -1,0 +1,1 @@
+../../../../include/stdgen.h

@@ -1,0 +1,263 @@
+"""The Python bindings against the real libstdgen.so (lavapipe in CI, STDGEN_VALIDATION=1)."""
+
+import gc
+import json
+import struct
+import time
+import weakref
+
+import numpy as np
+import pytest
+
+import stdgen
+
+# Odd, unequal axes so a swapped or rounded grid shows; small so lavapipe takes well under a second.
+GRID = (21, 19, 33)
+
+
+def assert_layer_consistent(layer):
+    n = layer.vertex_count
+    assert n > 0 and layer.index_count > 0 and layer.index_count % 3 == 0
+    assert layer.positions.shape == (n, 3) and layer.positions.dtype == np.float32
+    assert layer.normals.shape == (n, 3) and layer.normals.dtype == np.float32
+    assert layer.colors.shape == (n, 4) and layer.colors.dtype == np.float32
+    assert layer.indices.shape == (layer.index_count // 3, 3) and layer.indices.dtype == np.uint32
+    assert int(layer.indices.max()) < n
+    assert np.isfinite(layer.positions).all() and np.isfinite(layer.normals).all()
+    lengths = np.linalg.norm(layer.normals, axis=1)
+    # Unit length (to f32 rounding) or exactly zero for a vertex no triangle uses.
+    assert np.all((np.abs(lengths - 1) < 1e-4) | (lengths == 0)), lengths.min()
+    assert layer.colors.min() >= 0 and layer.colors.max() <= 1
+    # The view's bounds are the positions' bounds (bitwise: both are the same f32 values).
+    np.testing.assert_array_equal(layer.positions.min(axis=0), np.array(layer.bounds_min, np.float32))
+    np.testing.assert_array_equal(layer.positions.max(axis=0), np.array(layer.bounds_max, np.float32))
+
+
+def test_reference_sync_counts_match_the_views_and_the_copy(ctx):
+    with ctx.generate_reference(grid=GRID) as result:
+        assert len(result) == 3
+        assert [layer.name for layer in result.layers()] == ["body", "cloth", "hair"]
+        for i, layer in enumerate(result.layers()):
+            assert_layer_consistent(layer)
+            assert layer.uvs is None  # the C ABI generates no texture coordinates yet
+            copy = result.copy_layer(i)
+            assert set(copy) == {"positions", "normals", "colors", "indices"}
+            # The copy path (stdgen_result_layer_copy) and the zero-copy views hold the same data.
+            np.testing.assert_array_equal(copy["positions"], layer.positions)
+            np.testing.assert_array_equal(copy["normals"], layer.normals)
+            np.testing.assert_array_equal(copy["colors"], layer.colors)
+            np.testing.assert_array_equal(copy["indices"].reshape(-1, 3), layer.indices)
+        assert result.layer("cloth").index == 1
+
+
+def test_copy_layer_applies_frame_winding_and_formats(ctx):
+    with ctx.generate_reference(grid=GRID) as result:
+        body = result.layer("body")
+        c = result.copy_layer(0, frame="unreal", winding="cw", index_format="auto", color_format="unorm8")
+        x, y, z = body.positions.T.astype(np.float64)
+        expected = np.stack([100 * z, -100 * x, 100 * y], axis=1)
+        np.testing.assert_allclose(c["positions"], expected, rtol=1e-6, atol=1e-6)
+        nx, ny, nz = body.normals.T
+        np.testing.assert_array_equal(c["normals"], np.stack([nz, -nx, ny], axis=1))
+        assert c["indices"].dtype == np.uint16  # a few hundred vertices fit 16 bits
+        np.testing.assert_array_equal(c["indices"].reshape(-1, 3), body.indices[:, [0, 2, 1]])
+        assert c["colors"].dtype == np.uint8
+        np.testing.assert_array_equal(c["colors"], np.round(255 * body.colors.astype(np.float64)).astype(np.uint8))
+        only = result.copy_layer(0, attributes=("indices",))
+        assert list(only) == ["indices"] and only["indices"].dtype == np.uint32
+
+
+def test_job_polled_to_done_gives_the_same_character_as_the_sync_call(ctx):
+    with ctx.generate_reference(grid=GRID) as sync:
+        expected = [(layer.name, layer.positions.copy(), layer.indices.copy()) for layer in sync.layers()]
+    with ctx.submit_reference(grid=GRID) as job:
+        order = {"queued": 0, "running": 1, "done": 2}
+        seen = []
+        polls = 0
+        deadline = time.monotonic() + 60
+        while True:
+            p = job.poll()
+            polls += 1
+            assert p.state in order, p
+            assert 0 <= p.fraction <= 1 and 0 <= p.stage <= 4 and p.status == 0
+            if not seen or seen[-1] != p.state:
+                seen.append(p.state)
+            if p.finished:
+                break
+            assert time.monotonic() < deadline, "job did not finish in 60 s"
+            time.sleep(0.002)
+        assert [order[s] for s in seen] == sorted(order[s] for s in seen), seen
+        assert seen[-1] == "done" and p.stage == 4 and p.fraction == 1, p
+        assert job.wait(0) is True
+        with job.take_result() as result:
+            got = [(layer.name, layer.positions, layer.indices) for layer in result.layers()]
+            assert [g[0] for g in got] == [e[0] for e in expected]
+            for (_, pos, idx), (_, epos, eidx) in zip(got, expected):
+                np.testing.assert_array_equal(pos, epos)
+                np.testing.assert_array_equal(idx, eidx)
+        with pytest.raises(stdgen.StdgenError) as e:
+            job.take_result()  # once only
+        assert e.value.status_name == "STDGEN_STATUS_NOT_READY"
+
+
+def test_layer_arrays_are_read_only_and_keep_the_result_alive(ctx):
+    result = ctx.generate_reference(grid=GRID)
+    layer = result.layer(0)
+    arrays = [layer.positions, layer.normals, layer.colors, layer.indices]
+    copies = [a.copy() for a in arrays]
+    for a in arrays:
+        assert not a.flags.writeable and not a.flags.owndata
+        with pytest.raises(ValueError):
+            a[0] = 0
+        with pytest.raises(ValueError):
+            a.flags.writeable = True
+    handle_alive = result._handle._finalizer
+    result_ref = weakref.ref(result)
+    del result, layer
+    gc.collect()
+    assert result_ref() is None, "the Result object itself is not kept"
+    assert handle_alive.alive, "the C result was destroyed while arrays still point into it"
+    for a, c in zip(arrays, copies):
+        np.testing.assert_array_equal(a, c)
+    # A view of a view keeps it too.
+    tail = arrays[0][1:]
+    del arrays, a, c
+    gc.collect()
+    assert handle_alive.alive
+    np.testing.assert_array_equal(tail, copies[0][1:])
+    del tail
+    gc.collect()
+    assert not handle_alive.alive, "the C result outlived every reference to it"
+
+
+def test_close_invalidates_the_object_but_not_its_arrays(ctx):
+    result = ctx.generate_reference(grid=GRID)
+    positions = result.layer(0).positions
+    expected = positions.copy()
+    freed = result._handle._finalizer
+    result.close()
+    result.close()  # idempotent
+    assert result.closed
+    with pytest.raises(ValueError, match="Result is closed"):
+        result.layer(0)
+    assert freed.alive
+    np.testing.assert_array_equal(positions, expected)
+    del positions
+    gc.collect()
+    assert not freed.alive, "the C result outlived its closed Result and its last array"
+    # Without arrays, close() destroys the C result at once.
+    other = ctx.generate_reference(grid=GRID)
+    other_freed = other._handle._finalizer
+    other.close()
+    assert not other_freed.alive
+    with stdgen.Context() as c:
+        pass
+    assert c.closed
+    with pytest.raises(ValueError, match="Context is closed"):
+        c.generate_reference(grid=GRID)
+
+
+def test_result_keeps_its_context_alive():
+    context = stdgen.Context()
+    result = context.generate_reference(grid=GRID)
+    ctx_finalizer = context._handle._finalizer
+    del context
+    gc.collect()
+    assert ctx_finalizer.alive, "the context was destroyed while its result lives"
+    assert result.layer(0).vertex_count > 0
+    result.close()
+    del result
+    gc.collect()
+    assert not ctx_finalizer.alive, "the context outlived its last result"
+
+
+def test_cancelled_job(ctx):
+    # The default grid (256 x 256 x 384) takes seconds on lavapipe: cancel it once it is running.
+    with ctx.submit_reference() as job:
+        deadline = time.monotonic() + 60
+        while job.poll().state == "queued" or job.poll().stage == 0:
+            assert time.monotonic() < deadline
+            time.sleep(0.002)
+        job.cancel()
+        assert job.wait(30_000) is True
+        p = job.poll()
+        assert p.state == "cancelled" and p.status == 500, p
+        with pytest.raises(stdgen.StdgenError) as e:
+            job.take_result()
+        assert e.value.status_name == "STDGEN_STATUS_CANCELLED" and e.value.status == 500
+
+
+def test_closing_a_running_job_cancels_it(ctx):
+    job = ctx.submit_reference()
+    t = time.monotonic()
+    job.close()  # cancels and joins: must not wait for the whole generation
+    assert time.monotonic() - t < 5
+    with pytest.raises(ValueError, match="Job is closed"):
+        job.poll()
+
+
+def bad(call, status_name, *fragments):
+    with pytest.raises(stdgen.StdgenError) as e:
+        call()
+    assert e.value.status_name == status_name, e.value
+    assert str(e.value).startswith(status_name + ": ")
+    for f in fragments:
+        assert f in e.value.message, (f, e.value.message)
+
+
+def test_bad_arguments_raise_stdgen_error_naming_the_value(ctx, tmp_path):
+    inv = "STDGEN_STATUS_INVALID_ARGUMENT"
+    # Refused by the library.
+    bad(lambda: ctx.generate_reference(grid=(0, 0, 7)), inv, "0x0x7")
+    bad(lambda: ctx.generate_reference(grid=(5000, 32, 48)), inv, "5000")
+    bad(lambda: ctx.submit_reference(grid=(1, 32, 48)), inv, "1")
+    bad(lambda: ctx.generate_reference(grid=GRID, memory_budget=1000), "STDGEN_STATUS_OVER_BUDGET", "1000")
+    bad(lambda: stdgen.Context(device_index=99), "STDGEN_STATUS_NO_DEVICE", "99")
+    missing = str(tmp_path / "no-such-weights.safetensors")
+    bad(lambda: ctx.load_model(missing), "STDGEN_STATUS_IO", missing)
+    with ctx.generate_reference(grid=GRID) as result:
+        bad(lambda: result.layer(7), inv, "7")
+        bad(lambda: result.copy_layer(3), inv, "3")
+        out = str(tmp_path / "no-such-dir" / "x.glb")
+        bad(lambda: result.save_glb(out), "STDGEN_STATUS_IO", out)
+        # Refused on the Python side, in the same form.
+        bad(lambda: result.copy_layer(0, frame="blender"), inv, "'blender'")
+        bad(lambda: result.copy_layer(0, winding="left"), inv, "'left'")
+        bad(lambda: result.copy_layer(0, attributes=("tangents",)), inv, "'tangents'")
+        bad(lambda: result.layer("tail"), inv, "'tail'")
+        bad(lambda: result.layer(-1), inv, "-1")
+    bad(lambda: ctx.generate_reference(grid=(-3, 32, 48)), inv, "-3")
+    bad(lambda: ctx.generate_reference(grid=(32, 48)), inv, "(32, 48)")
+    bad(lambda: ctx.generate_reference(grid=GRID, layers=["tail"]), inv, "'tail'")
+    with ctx.submit_reference(grid=GRID) as job:
+        bad(lambda: job.wait(-5), inv, "-5")
+    with pytest.raises(TypeError):
+        stdgen.Result()
+
+
+def test_save_glb_writes_a_valid_glb(ctx, tmp_path):
+    path = tmp_path / "character.glb"
+    with ctx.generate_reference(grid=GRID) as result:
+        result.save_glb(path)
+        counts = {layer.name: layer.vertex_count for layer in result.layers()}
+    data = path.read_bytes()
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF" and version == 2 and length == len(data)
+    json_len, json_type = struct.unpack_from("<II", data, 12)
+    assert json_type == 0x4E4F534A and json_len % 4 == 0
+    doc = json.loads(data[20 : 20 + json_len])
+    bin_len, bin_type = struct.unpack_from("<II", data, 20 + json_len)
+    assert bin_type == 0x004E4942 and 28 + json_len + bin_len == len(data)
+    meshes = {m["name"]: m for m in doc["meshes"]}
+    assert set(meshes) == set(counts)
+    for name, mesh in meshes.items():
+        accessor = doc["accessors"][mesh["primitives"][0]["attributes"]["POSITION"]]
+        assert accessor["count"] == counts[name]
+
+
+def test_devices_and_versions():
+    assert stdgen.abi_version() == 2
+    assert stdgen.version() >= (0, 1, 0)
+    devs = stdgen.devices()
+    assert devs and any(d.usable for d in devs)
+    assert all(d.name for d in devs)
