@@ -1,0 +1,250 @@
+// Console test of the C# bindings against the real libstdgen.so (mono, lavapipe, STDGEN_VALIDATION=1).
+//   Test.exe <layout.txt from tests/layout.c> <scratch dir>
+// Prints one PASS line and exits 0, or prints FAIL lines and exits 1.
+using System;
+using System.Collections.Generic;
+using System.IO;
+using System.Reflection;
+using System.Runtime.InteropServices;
+using System.Threading;
+using Stdgen;
+
+static class Test
+{
+    static int failures = 0;
+    static int checks = 0;
+    static readonly List<string> logged = new List<string>();
+    // Kept in a static field: the library calls it for as long as it is installed.
+    static Native.LogFn logFn = OnLog;
+
+    static void OnLog(IntPtr user, uint level, IntPtr message)
+    {
+        lock (logged) logged.Add(level + ": " + Native.Utf8String(message));
+    }
+
+    static void Check(bool ok, string what)
+    {
+        checks++;
+        if (!ok) { failures++; Console.WriteLine("FAIL: " + what); }
+    }
+
+    static void Throws(Action a, string statusName, string fragment, string what)
+    {
+        try
+        {
+            a();
+            Check(false, what + ": no exception");
+        }
+        catch (StdgenException e)
+        {
+            Check(e.StatusName == statusName, what + ": status " + e.StatusName + ", expected " + statusName);
+            Check(e.NativeMessage.Contains(fragment), what + ": message '" + e.NativeMessage + "' lacks '" + fragment + "'");
+            Check(e.Message.StartsWith(statusName + ": "), what + ": exception text '" + e.Message + "'");
+        }
+    }
+
+    // Struct sizes, field offsets and the V2 minimum sizes against the C compiler's (both directions).
+    static void CheckLayout(string layoutPath)
+    {
+        Dictionary<string, long> c = new Dictionary<string, long>();
+        foreach (string line in File.ReadAllLines(layoutPath))
+        {
+            string[] parts = line.Split(' ');
+            if (parts.Length == 2) c[parts[0]] = long.Parse(parts[1]);
+        }
+        Check(c.Count > 60, "layout file has " + c.Count + " entries");
+        HashSet<string> seen = new HashSet<string>();
+        int structs = 0;
+        foreach (Type t in typeof(Native).GetNestedTypes(BindingFlags.Public))
+        {
+            if (!t.IsValueType || !t.Name.StartsWith("stdgen_")) continue;
+            structs++;
+            long size;
+            Check(c.TryGetValue(t.Name, out size), t.Name + " is not in the C layout");
+            Check(Marshal.SizeOf(t) == size, t.Name + ": C# size " + Marshal.SizeOf(t) + ", C size " + size);
+            seen.Add(t.Name);
+            foreach (FieldInfo f in t.GetFields(BindingFlags.Public | BindingFlags.Instance))
+            {
+                string key = t.Name + "." + f.Name;
+                long off;
+                Check(c.TryGetValue(key, out off), key + " is not in the C layout");
+                long cs = Marshal.OffsetOf(t, f.Name).ToInt64();
+                Check(cs == off, key + ": C# offset " + cs + ", C offset " + off);
+                seen.Add(key);
+                // The field's own size: catches a narrower type hidden by alignment padding, or a wrong array length.
+                long fsize;
+                Check(c.TryGetValue(key + ".size", out fsize), key + ".size is not in the C layout");
+                MarshalAsAttribute m = (MarshalAsAttribute)Attribute.GetCustomAttribute(f, typeof(MarshalAsAttribute));
+                long csize = m != null && m.Value == UnmanagedType.ByValArray
+                    ? m.SizeConst * Marshal.SizeOf(f.FieldType.GetElementType())
+                    : Marshal.SizeOf(f.FieldType);
+                Check(csize == fsize, key + ": C# field size " + csize + ", C field size " + fsize);
+                seen.Add(key + ".size");
+            }
+        }
+        Check(structs == 10, "C# declares " + structs + " structs, expected 10");
+        foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
+        {
+            if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;
+            long v;
+            Check(c.TryGetValue(f.Name, out v), f.Name + " is not in the C layout");
+            Check(Convert.ToInt64(f.GetValue(null)) == v, f.Name + ": C# " + f.GetValue(null) + ", C " + v);
+            seen.Add(f.Name);
+        }
+        foreach (string k in c.Keys) Check(seen.Contains(k), k + " (C) has no C# counterpart");
+    }
+
+    static float[] Floats(IntPtr p, int n)
+    {
+        float[] a = new float[n];
+        if (n > 0) Marshal.Copy(p, a, 0, n);
+        return a;
+    }
+
+    static int[] Ints(IntPtr p, int n)
+    {
+        int[] a = new int[n];
+        if (n > 0) Marshal.Copy(p, a, 0, n);
+        return a;
+    }
+
+    static bool Equal(float[] a, float[] b)
+    {
+        if (a.Length != b.Length) return false;
+        for (int i = 0; i < a.Length; i++) if (a[i] != b[i]) return false;
+        return true;
+    }
+
+    static void Run(string scratch)
+    {
+        Check(Native.stdgen_abi_version() == Native.STDGEN_ABI_VERSION, "ABI " + Native.stdgen_abi_version());
+        Native.Check(Native.stdgen_set_log_callback(logFn, IntPtr.Zero, 2));
+        // Odd, unequal axes: a swapped or rounded grid shows.
+        GenerateOptions small = GenerateOptions.Grid(21, 19, 33);
+        using (Context ctx = new Context())
+        {
+            int polls = 0;
+            JobProgress p;
+            Result result;
+            using (Job job = ctx.SubmitReference(small))
+            {
+                DateTime deadline = DateTime.UtcNow.AddSeconds(60);
+                JobState last = JobState.Queued;
+                while (true)
+                {
+                    p = job.Poll();
+                    polls++;
+                    Check(p.State >= last, "job state went back from " + last + " to " + p.State);
+                    last = p.State;
+                    if (p.Finished) break;
+                    if (DateTime.UtcNow > deadline) { Check(false, "job did not finish in 60 s"); return; }
+                    Thread.Sleep(2);  // a frame
+                }
+                Check(p.State == JobState.Done && p.Stage == 4 && p.Fraction == 1, "job ended " + p.State + " stage " + p.Stage + " " + p.Fraction);
+                result = job.TakeResult();
+                Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_NOT_READY", "", "second TakeResult");
+            }
+            using (result)
+            {
+                Check(result.LayerCount == 3, "layer count " + result.LayerCount);
+                string[] names = { "body", "cloth", "hair" };
+                for (int i = 0; i < result.LayerCount && i < 3; i++)
+                {
+                    LayerInfo info = result.Layer(i);
+                    Native.stdgen_layer_view v = result.View(i);
+                    Check(info.Name == names[i], "layer " + i + " is '" + info.Name + "'");
+                    Check(info.VertexCount > 0 && info.IndexCount > 0 && info.IndexCount % 3 == 0, info.Name + " counts " + info.VertexCount + "/" + info.IndexCount);
+                    MeshData m = result.CopyLayer(i);
+                    Check(m.VertexCount == info.VertexCount, info.Name + " copied " + m.VertexCount + " vertices, view has " + info.VertexCount);
+                    Check(m.Indices32 != null && m.IndexCount == info.IndexCount, info.Name + " copied " + m.IndexCount + " indices");
+                    int n = (int)info.VertexCount;
+                    Check(Equal(m.Positions, Floats(v.positions, 3 * n)), info.Name + ": copied positions differ from the view");
+                    Check(Equal(m.Normals, Floats(v.normals, 3 * n)), info.Name + ": copied normals differ from the view");
+                    Check(Equal(m.Colors, Floats(v.colors, 4 * n)), info.Name + ": copied colours differ from the view");
+                    int[] vi = Ints(v.indices, (int)info.IndexCount);
+                    bool same = true, inRange = true;
+                    for (int k = 0; k < vi.Length; k++) { same &= vi[k] == (int)m.Indices32[k]; inRange &= (uint)vi[k] < info.VertexCount; }
+                    Check(same, info.Name + ": copied indices differ from the view");
+                    Check(inRange, info.Name + ": an index is out of range");
+                    Check(m.Uvs == null && !info.HasUvs, info.Name + ": UVs without a texture");
+
+                    // Unreal frame, clockwise, 16-bit where they fit: (x, y, z) -> (100 z, -100 x, 100 y), (a, b, c) -> (a, c, b).
+                    MeshData u = result.CopyLayer(i, Frame.Unreal, Winding.Cw, IndexFormat.Auto);
+                    Check(u.Indices16 != null && u.Indices32 == null, info.Name + ": Auto did not give 16-bit indices for " + n + " vertices");
+                    bool frameOk = true;
+                    for (int k = 0; k < n; k++)
+                    {
+                        frameOk &= Math.Abs(u.Positions[3 * k] - 100 * m.Positions[3 * k + 2]) < 1e-4f;
+                        frameOk &= Math.Abs(u.Positions[3 * k + 1] + 100 * m.Positions[3 * k]) < 1e-4f;
+                        frameOk &= Math.Abs(u.Positions[3 * k + 2] - 100 * m.Positions[3 * k + 1]) < 1e-4f;
+                    }
+                    Check(frameOk, info.Name + ": Unreal positions are not (100 z, -100 x, 100 y) within 1e-4");
+                    bool windOk = u.Indices16 != null;
+                    for (int t = 0; windOk && t < vi.Length / 3; t++)
+                        windOk = u.Indices16[3 * t] == vi[3 * t] && u.Indices16[3 * t + 1] == vi[3 * t + 2] && u.Indices16[3 * t + 2] == vi[3 * t + 1];
+                    Check(windOk, info.Name + ": clockwise indices are not (a, c, b)");
+                }
+
+                Throws(delegate { result.Layer(7); }, "STDGEN_STATUS_INVALID_ARGUMENT", "7", "Layer(7)");
+                Throws(delegate { result.Layer(-2); }, "STDGEN_STATUS_INVALID_ARGUMENT", "-2", "Layer(-2)");
+                string missingDir = Path.Combine(scratch, "no-such-dir", "x.glb");
+                Throws(delegate { result.SaveGlb(missingDir); }, "STDGEN_STATUS_IO", missingDir, "SaveGlb into a missing folder");
+
+                string glb = Path.Combine(scratch, "csharp.glb");
+                result.SaveGlb(glb);
+                byte[] bytes = File.ReadAllBytes(glb);
+                Check(bytes.Length > 20 && bytes[0] == 'g' && bytes[1] == 'l' && bytes[2] == 'T' && bytes[3] == 'F', "GLB magic");
+                Check(BitConverter.ToUInt32(bytes, 4) == 2, "GLB version " + BitConverter.ToUInt32(bytes, 4));
+                Check(BitConverter.ToUInt32(bytes, 8) == bytes.Length, "GLB length field " + BitConverter.ToUInt32(bytes, 8) + " vs file " + bytes.Length);
+            }
+
+            Throws(delegate { ctx.GenerateReference(GenerateOptions.Grid(0, 0, 7)); }, "STDGEN_STATUS_INVALID_ARGUMENT", "0x0x7", "grid 0x0x7");
+            Throws(delegate { ctx.LoadModel(Path.Combine(scratch, "missing.safetensors")); }, "STDGEN_STATUS_IO", "missing.safetensors", "missing model");
+            Throws(delegate { new Context(99); }, "STDGEN_STATUS_NO_DEVICE", "99", "device 99");
+
+            // Cancel a default-grid job (seconds on lavapipe) once it is running.
+            using (Job job = ctx.SubmitReference(new GenerateOptions()))
+            {
+                DateTime deadline = DateTime.UtcNow.AddSeconds(60);
+                while (job.Poll().Stage == 0 && DateTime.UtcNow < deadline) Thread.Sleep(2);
+                job.Cancel();
+                Check(job.Wait(30000), "cancelled job did not stop in 30 s");
+                JobProgress c = job.Poll();
+                Check(c.State == JobState.Cancelled && c.Status == Native.STDGEN_STATUS_CANCELLED, "after cancel: " + c.State + " status " + c.Status);
+                Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_CANCELLED", "", "TakeResult of a cancelled job");
+            }
+            Console.WriteLine("job finished after " + polls + " polls");
+        }
+        Native.Check(Native.stdgen_set_log_callback(null, IntPtr.Zero, 1));
+        lock (logged)
+        {
+            foreach (string l in logged) Console.WriteLine("logged " + l);
+            Check(logged.Count == 0, logged.Count + " error/warning messages logged (validation messages fail the test)");
+        }
+    }
+
+    static int Main(string[] args)
+    {
+        if (args.Length != 2)
+        {
+            Console.WriteLine("FAIL: usage: Test.exe <layout.txt> <scratch dir>");
+            return 2;
+        }
+        try
+        {
+            CheckLayout(args[0]);
+            Run(args[1]);
+        }
+        catch (Exception e)
+        {
+            Check(false, "unexpected exception: " + e);
+        }
+        if (failures != 0)
+        {
+            Console.WriteLine("FAIL: " + failures + " of " + checks + " checks failed");
+            return 1;
+        }
+        Console.WriteLine("PASS: C# bindings: " + checks + " checks (struct layouts, job, copy-out, errors, GLB)");
+        return 0;
+    }
+}
