@@ -1,0 +1,601 @@
+// C# bindings of stdgen's C library (libstdgen.so, ABI 2): P/Invoke declarations of include/stdgen.h,
+// SafeHandles for its four handles, and a small managed layer on top (Context, Model, Job, Result).
+//
+// The one source of these bindings: bindings/unity/com.stdgen.sdk/Runtime/Stdgen.cs is a copy that
+// bindings/sync-unity.sh writes and bindings/run.sh checks. Kept to the C# subset Mono's mcs compiles
+// (no unsafe code, so Unity needs no "allow unsafe"). The native structs keep the C field names so
+// bindings/csharp/tests/Test.cs can compare every field offset and struct size with what a C compiler
+// gives (tests/layout.c).
+using System;
+using System.Runtime.InteropServices;
+using System.Text;
+
+namespace Stdgen
+{
+    /// <summary>Raw declarations of stdgen.h. Prefer the managed classes below.</summary>
+    public static class Native
+    {
+        /// <summary>libstdgen.so (Linux), stdgen.dll (Windows): found by the runtime's usual search
+        /// (LD_LIBRARY_PATH, or Unity's Plugins/x86_64).</summary>
+        public const string Library = "stdgen";
+
+        public const uint STDGEN_ABI_VERSION = 2;
+        public const uint STDGEN_CONTEXT_DESC_SIZE_V2 = 16;
+        public const uint STDGEN_DEVICE_INFO_SIZE_V2 = 296;
+        public const uint STDGEN_GENERATE_DESC_SIZE_V2 = 48;
+        public const uint STDGEN_MODEL_DESC_SIZE_V2 = 24;
+        public const uint STDGEN_IMAGE_SIZE_V2 = 32;
+        public const uint STDGEN_LAYER_VIEW_SIZE_V2 = 96;
+        public const uint STDGEN_JOB_PROGRESS_SIZE_V2 = 24;
+        public const uint STDGEN_COPY_DESC_SIZE_V2 = 168;
+        public const uint STDGEN_COPY_SIZES_SIZE_V2 = 72;
+
+        public const uint STDGEN_CONTEXT_VALIDATION = 1;
+        public const uint STDGEN_GENERATE_DENSE = 1;
+        public const uint STDGEN_WAIT_FOREVER = 0xFFFFFFFF;
+        public const uint STDGEN_PIXEL_RGBA8 = 1;
+        public const uint STDGEN_PIXEL_RGB8 = 2;
+
+        public const uint STDGEN_STATUS_OK = 0;
+        public const uint STDGEN_STATUS_INVALID_ARGUMENT = 100;
+        public const uint STDGEN_STATUS_CANCELLED = 500;
+        public const uint STDGEN_STATUS_TIMEOUT = 501;
+        public const uint STDGEN_STATUS_NOT_READY = 502;
+
+        [UnmanagedFunctionPointer(CallingConvention.Cdecl)]
+        public delegate void LogFn(IntPtr userData, uint level, IntPtr message);
+
+        [UnmanagedFunctionPointer(CallingConvention.Cdecl)]
+        public delegate int ProgressFn(IntPtr userData, uint stage, float fraction);
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_context_desc
+        {
+            public uint struct_size;
+            public uint abi_version;
+            public int device_index;
+            public uint flags;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_device_info
+        {
+            public uint struct_size;
+            public uint index;
+            public uint device_type;
+            public uint usable;
+            public uint subgroup_size;
+            public uint reserved;
+            public ulong device_local_bytes;
+            public ulong max_storage_buffer_range;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 256)]
+            public byte[] name;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_generate_desc
+        {
+            public uint struct_size;
+            public uint grid_x;
+            public uint grid_y;
+            public uint grid_z;
+            public uint layers;
+            public uint flags;
+            public ulong memory_budget;
+            /// <summary>A ProgressFn from Marshal.GetFunctionPointerForDelegate (keep the delegate alive).</summary>
+            public IntPtr progress;
+            public IntPtr progress_user_data;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_buffer
+        {
+            public IntPtr data;
+            public ulong size;
+            public uint stride;
+            public uint reserved;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_copy_desc
+        {
+            public uint struct_size;
+            public uint frame;
+            public uint winding;
+            public uint index_format;
+            public uint color_format;
+            public uint uv_format;
+            public stdgen_buffer positions;
+            public stdgen_buffer normals;
+            public stdgen_buffer colors;
+            public stdgen_buffer uvs;
+            public stdgen_buffer tangents;
+            public stdgen_buffer indices;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_copy_sizes
+        {
+            public uint struct_size;
+            public uint vertex_count;
+            public uint index_count;
+            public uint index_size;
+            public uint has_uvs;
+            public uint has_tangents;
+            public ulong positions_bytes;
+            public ulong normals_bytes;
+            public ulong colors_bytes;
+            public ulong uvs_bytes;
+            public ulong tangents_bytes;
+            public ulong indices_bytes;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_image
+        {
+            public uint struct_size;
+            public uint format;
+            public IntPtr pixels;
+            public uint width;
+            public uint height;
+            public uint row_stride;
+            public uint reserved;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_job_progress
+        {
+            public uint struct_size;
+            public uint state;
+            public uint stage;
+            public float fraction;
+            public uint status;
+            public uint reserved;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_model_desc
+        {
+            public uint struct_size;
+            /// <summary>UTF-8, NUL-terminated (see Utf8.Alloc).</summary>
+            public IntPtr path;
+            public IntPtr face_path;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_layer_view
+        {
+            public uint struct_size;
+            public uint semantic;
+            public IntPtr name;
+            public uint vertex_count;
+            public uint index_count;
+            public IntPtr positions;
+            public IntPtr normals;
+            public IntPtr colors;
+            public IntPtr indices;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 3)]
+            public float[] bounds_min;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 3)]
+            public float[] bounds_max;
+            public uint empty;
+            public uint has_uvs;
+            public IntPtr uvs;
+        }
+
+        [DllImport(Library)] public static extern uint stdgen_version();
+        [DllImport(Library)] public static extern uint stdgen_abi_version();
+        [DllImport(Library)] public static extern IntPtr stdgen_status_string(uint status);
+        [DllImport(Library)] public static extern IntPtr stdgen_last_error_message();
+        [DllImport(Library)] public static extern uint stdgen_set_log_callback(LogFn callback, IntPtr userData, uint maxLevel);
+
+        [DllImport(Library)] public static extern uint stdgen_context_create(ref stdgen_context_desc desc, out ContextHandle ctx);
+        [DllImport(Library)] public static extern void stdgen_context_destroy(IntPtr ctx);
+        [DllImport(Library)] public static extern uint stdgen_device_list([In, Out] stdgen_device_info[] infos, uint capacity, out uint count);
+
+        [DllImport(Library)] public static extern uint stdgen_generate_reference(ContextHandle ctx, ref stdgen_generate_desc desc, out ResultHandle result);
+        [DllImport(Library)] public static extern uint stdgen_generate_from_images(ContextHandle ctx, ModelHandle model, [In] stdgen_image[] views, uint viewCount, ref stdgen_generate_desc desc, out ResultHandle result);
+
+        [DllImport(Library)] public static extern uint stdgen_model_load(ContextHandle ctx, ref stdgen_model_desc desc, out ModelHandle model);
+        [DllImport(Library)] public static extern void stdgen_model_destroy(IntPtr model);
+
+        [DllImport(Library)] public static extern uint stdgen_job_submit_reference(ContextHandle ctx, ref stdgen_generate_desc desc, out JobHandle job);
+        [DllImport(Library)] public static extern uint stdgen_job_submit_images(ContextHandle ctx, ModelHandle model, [In] stdgen_image[] views, uint viewCount, ref stdgen_generate_desc desc, out JobHandle job);
+        [DllImport(Library)] public static extern uint stdgen_job_poll(JobHandle job, ref stdgen_job_progress progress);
+        [DllImport(Library)] public static extern uint stdgen_job_wait(JobHandle job, uint timeoutMs);
+        [DllImport(Library)] public static extern uint stdgen_job_cancel(JobHandle job);
+        [DllImport(Library)] public static extern uint stdgen_job_take_result(JobHandle job, out ResultHandle result);
+        [DllImport(Library)] public static extern void stdgen_job_destroy(IntPtr job);
+
+        [DllImport(Library)] public static extern uint stdgen_result_layer_count(ResultHandle result, out uint count);
+        [DllImport(Library)] public static extern uint stdgen_result_layer(ResultHandle result, uint index, ref stdgen_layer_view view);
+        [DllImport(Library)] public static extern uint stdgen_result_layer_copy_bounds(ResultHandle result, uint layer, ref stdgen_copy_desc desc, ref stdgen_copy_sizes sizes);
+        [DllImport(Library)] public static extern uint stdgen_result_layer_copy(ResultHandle result, uint layer, ref stdgen_copy_desc desc);
+        [DllImport(Library)] public static extern uint stdgen_result_save_glb(ResultHandle result, IntPtr utf8Path);
+        [DllImport(Library)] public static extern void stdgen_result_destroy(IntPtr result);
+
+        /// <summary>A NUL-terminated C string as a .NET string (UTF-8).</summary>
+        public static string Utf8String(IntPtr p)
+        {
+            if (p == IntPtr.Zero) return "";
+            int n = 0;
+            while (Marshal.ReadByte(p, n) != 0) n++;
+            byte[] bytes = new byte[n];
+            Marshal.Copy(p, bytes, 0, n);
+            return Encoding.UTF8.GetString(bytes);
+        }
+
+        /// <summary>A NUL-terminated UTF-8 copy of `s` in unmanaged memory; free with Marshal.FreeHGlobal.</summary>
+        public static IntPtr Utf8Alloc(string s)
+        {
+            byte[] bytes = Encoding.UTF8.GetBytes(s);
+            IntPtr p = Marshal.AllocHGlobal(bytes.Length + 1);
+            Marshal.Copy(bytes, 0, p, bytes.Length);
+            Marshal.WriteByte(p, bytes.Length, 0);
+            return p;
+        }
+
+        /// <summary>Throws StdgenException (with the thread's last message) unless `status` is OK.</summary>
+        public static void Check(uint status)
+        {
+            if (status != STDGEN_STATUS_OK) throw StdgenException.FromLast(status);
+        }
+    }
+
+    /// <summary>A failed stdgen call: the status code, its name ("STDGEN_STATUS_...") and the library's
+    /// message, which names the offending value.</summary>
+    public sealed class StdgenException : Exception
+    {
+        public readonly uint Status;
+        public readonly string StatusName;
+        public readonly string NativeMessage;
+
+        public StdgenException(uint status, string message)
+            : base(Native.Utf8String(Native.stdgen_status_string(status)) + ": " + message)
+        {
+            Status = status;
+            StatusName = Native.Utf8String(Native.stdgen_status_string(status));
+            NativeMessage = message;
+        }
+
+        internal static StdgenException FromLast(uint status)
+        {
+            return new StdgenException(status, Native.Utf8String(Native.stdgen_last_error_message()));
+        }
+
+        internal static StdgenException Invalid(string message)
+        {
+            return new StdgenException(Native.STDGEN_STATUS_INVALID_ARGUMENT, message);
+        }
+    }
+
+    /// <summary>Base of the four handles: null is invalid, release calls the matching _destroy.</summary>
+    public abstract class StdgenHandle : SafeHandle
+    {
+        protected StdgenHandle() : base(IntPtr.Zero, true) { }
+        public override bool IsInvalid { get { return handle == IntPtr.Zero; } }
+    }
+
+    public sealed class ContextHandle : StdgenHandle
+    {
+        protected override bool ReleaseHandle() { Native.stdgen_context_destroy(handle); return true; }
+    }
+
+    public sealed class ModelHandle : StdgenHandle
+    {
+        protected override bool ReleaseHandle() { Native.stdgen_model_destroy(handle); return true; }
+    }
+
+    public sealed class ResultHandle : StdgenHandle
+    {
+        protected override bool ReleaseHandle() { Native.stdgen_result_destroy(handle); return true; }
+    }
+
+    /// <summary>Releasing a running job cancels it and waits for its next progress point.</summary>
+    public sealed class JobHandle : StdgenHandle
+    {
+        protected override bool ReleaseHandle() { Native.stdgen_job_destroy(handle); return true; }
+    }
+
+    /// <summary>What to generate; zeros mean the library's defaults (grid 256 x 256 x 384, body + cloth + hair).</summary>
+    public struct GenerateOptions
+    {
+        public uint GridX, GridY, GridZ;
+        public uint Layers;
+        public bool Dense;
+        public ulong MemoryBudget;
+
+        public static GenerateOptions Grid(uint x, uint y, uint z)
+        {
+            GenerateOptions o = new GenerateOptions();
+            o.GridX = x; o.GridY = y; o.GridZ = z;
+            return o;
+        }
+
+        internal Native.stdgen_generate_desc ToNative()
+        {
+            Native.stdgen_generate_desc d = new Native.stdgen_generate_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_generate_desc));
+            d.grid_x = GridX; d.grid_y = GridY; d.grid_z = GridZ;
+            d.layers = Layers;
+            d.flags = Dense ? Native.STDGEN_GENERATE_DENSE : 0;
+            d.memory_budget = MemoryBudget;
+            return d;
+        }
+    }
+
+    public sealed class Context : IDisposable
+    {
+        public readonly ContextHandle Handle;
+
+        /// <param name="deviceIndex">-1: the default device (or STDGEN_DEVICE).</param>
+        public Context(int deviceIndex = -1, bool validation = false)
+        {
+            if (deviceIndex < -1) throw StdgenException.Invalid("deviceIndex = " + deviceIndex + " (expected -1 or a device index)");
+            Native.stdgen_context_desc d = new Native.stdgen_context_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_context_desc));
+            d.abi_version = Native.STDGEN_ABI_VERSION;
+            d.device_index = deviceIndex;
+            d.flags = validation ? Native.STDGEN_CONTEXT_VALIDATION : 0;
+            ContextHandle h;
+            Native.Check(Native.stdgen_context_create(ref d, out h));
+            Handle = h;
+        }
+
+        /// <summary>Generates the built-in reference character, blocking this thread.</summary>
+        public Result GenerateReference(GenerateOptions options)
+        {
+            Native.stdgen_generate_desc d = options.ToNative();
+            ResultHandle r;
+            Native.Check(Native.stdgen_generate_reference(Handle, ref d, out r));
+            return new Result(r, this);
+        }
+
+        /// <summary>Starts the reference character on a thread of stdgen's; returns at once.</summary>
+        public Job SubmitReference(GenerateOptions options)
+        {
+            Native.stdgen_generate_desc d = options.ToNative();
+            JobHandle j;
+            Native.Check(Native.stdgen_job_submit_reference(Handle, ref d, out j));
+            return new Job(j, this);
+        }
+
+        public Model LoadModel(string path, string facePath = null)
+        {
+            return new Model(this, path, facePath);
+        }
+
+        public void Dispose() { Handle.Dispose(); }
+    }
+
+    public sealed class Model : IDisposable
+    {
+        public readonly ModelHandle Handle;
+        public readonly Context Context;
+
+        public Model(Context context, string path, string facePath = null)
+        {
+            if (path == null) throw StdgenException.Invalid("model path is null");
+            Context = context;
+            Native.stdgen_model_desc d = new Native.stdgen_model_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_model_desc));
+            d.path = Native.Utf8Alloc(path);
+            d.face_path = facePath == null ? IntPtr.Zero : Native.Utf8Alloc(facePath);
+            try
+            {
+                ModelHandle m;
+                Native.Check(Native.stdgen_model_load(context.Handle, ref d, out m));
+                Handle = m;
+            }
+            finally
+            {
+                Marshal.FreeHGlobal(d.path);
+                if (d.face_path != IntPtr.Zero) Marshal.FreeHGlobal(d.face_path);
+            }
+        }
+
+        public void Dispose() { Handle.Dispose(); }
+    }
+
+    public enum JobState : uint { Queued = 1, Running = 2, Done = 3, Failed = 4, Cancelled = 5 }
+
+    public struct JobProgress
+    {
+        public JobState State;
+        /// <summary>STDGEN_STAGE_* (1 network, 2 proposal, 3 field, 4 extraction; 0 before the first report).</summary>
+        public uint Stage;
+        public float Fraction;
+        /// <summary>The final status when failed or cancelled, else 0.</summary>
+        public uint Status;
+        public bool Finished { get { return State == JobState.Done || State == JobState.Failed || State == JobState.Cancelled; } }
+    }
+
+    /// <summary>A generation on a thread of stdgen's. Poll it once per frame; Dispose cancels it if it still runs.</summary>
+    public sealed class Job : IDisposable
+    {
+        public readonly JobHandle Handle;
+        public readonly Context Context;
+
+        internal Job(JobHandle handle, Context context) { Handle = handle; Context = context; }
+
+        /// <summary>The state now; never blocks on the work.</summary>
+        public JobProgress Poll()
+        {
+            Native.stdgen_job_progress p = new Native.stdgen_job_progress();
+            p.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_job_progress));
+            Native.Check(Native.stdgen_job_poll(Handle, ref p));
+            JobProgress r = new JobProgress();
+            r.State = (JobState)p.state; r.Stage = p.stage; r.Fraction = p.fraction; r.Status = p.status;
+            return r;
+        }
+
+        /// <summary>True once finished, false when `timeoutMs` passed first.</summary>
+        public bool Wait(uint timeoutMs = Native.STDGEN_WAIT_FOREVER)
+        {
+            uint s = Native.stdgen_job_wait(Handle, timeoutMs);
+            if (s == Native.STDGEN_STATUS_TIMEOUT) return false;
+            Native.Check(s);
+            return true;
+        }
+
+        public void Cancel() { Native.Check(Native.stdgen_job_cancel(Handle)); }
+
+        /// <summary>The result of a done job (once); throws with the job's status if it failed or was cancelled.</summary>
+        public Result TakeResult()
+        {
+            ResultHandle r;
+            Native.Check(Native.stdgen_job_take_result(Handle, out r));
+            return new Result(r, Context);
+        }
+
+        public void Dispose() { Handle.Dispose(); }
+    }
+
+    /// <summary>stdgen_copy_desc's choices (STDGEN_FRAME_*, STDGEN_WINDING_*, ...).</summary>
+    public enum Frame : uint { Gltf = 0, Godot = 0, Unreal = 1 }
+    public enum Winding : uint { Ccw = 0, Cw = 1 }
+    public enum IndexFormat : uint { U32 = 0, U16 = 1, Auto = 2 }
+
+    /// <summary>One layer copied out of a result into managed arrays, in the frame and winding asked for.</summary>
+    public sealed class MeshData
+    {
+        public string Name;
+        public uint Semantic;
+        public int VertexCount;
+        /// <summary>3 floats per vertex.</summary>
+        public float[] Positions;
+        /// <summary>3 floats per vertex.</summary>
+        public float[] Normals;
+        /// <summary>RGBA floats in [0, 1], 4 per vertex.</summary>
+        public float[] Colors;
+        /// <summary>2 floats per vertex, or null when the layer has none.</summary>
+        public float[] Uvs;
+        /// <summary>3 per triangle; exactly one of Indices32 / Indices16 is set (Auto picks 16 bits where they fit).</summary>
+        public uint[] Indices32;
+        public ushort[] Indices16;
+        public int IndexCount { get { return Indices32 != null ? Indices32.Length : Indices16.Length; } }
+    }
+
+    /// <summary>A layer's metadata from stdgen_result_layer (borrowed pointers stay inside Result).</summary>
+    public struct LayerInfo
+    {
+        public string Name;
+        public uint Semantic;
+        public uint VertexCount;
+        public uint IndexCount;
+        public bool Empty;
+        public bool HasUvs;
+        public float[] BoundsMin;
+        public float[] BoundsMax;
+    }
+
+    /// <summary>A generated layered character. Immutable; may be read from several threads.</summary>
+    public sealed class Result : IDisposable
+    {
+        public readonly ResultHandle Handle;
+        /// <summary>Kept so the context lives as long as its results.</summary>
+        public readonly Context Context;
+
+        internal Result(ResultHandle handle, Context context) { Handle = handle; Context = context; }
+
+        public int LayerCount
+        {
+            get
+            {
+                uint n;
+                Native.Check(Native.stdgen_result_layer_count(Handle, out n));
+                return (int)n;
+            }
+        }
+
+        /// <summary>The raw view (its pointers are valid while this Result is not disposed).</summary>
+        public Native.stdgen_layer_view View(int index)
+        {
+            if (index < 0) throw StdgenException.Invalid("layer index " + index + " is negative");
+            Native.stdgen_layer_view v = new Native.stdgen_layer_view();
+            v.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_layer_view));
+            v.bounds_min = new float[3];
+            v.bounds_max = new float[3];
+            Native.Check(Native.stdgen_result_layer(Handle, (uint)index, ref v));
+            return v;
+        }
+
+        public LayerInfo Layer(int index)
+        {
+            Native.stdgen_layer_view v = View(index);
+            LayerInfo l = new LayerInfo();
+            l.Name = Native.Utf8String(v.name);
+            l.Semantic = v.semantic;
+            l.VertexCount = v.vertex_count;
+            l.IndexCount = v.index_count;
+            l.Empty = v.empty != 0;
+            l.HasUvs = v.has_uvs != 0;
+            l.BoundsMin = v.bounds_min;
+            l.BoundsMax = v.bounds_max;
+            return l;
+        }
+
+        /// <summary>Copies layer `index` through stdgen_result_layer_copy (f32 colours and UVs).</summary>
+        public MeshData CopyLayer(int index, Frame frame = Frame.Gltf, Winding winding = Winding.Ccw, IndexFormat indexFormat = IndexFormat.U32)
+        {
+            LayerInfo info = Layer(index);
+            Native.stdgen_copy_desc d = new Native.stdgen_copy_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_copy_desc));
+            d.frame = (uint)frame;
+            d.winding = (uint)winding;
+            d.index_format = (uint)indexFormat;
+            Native.stdgen_copy_sizes s = new Native.stdgen_copy_sizes();
+            s.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_copy_sizes));
+            Native.Check(Native.stdgen_result_layer_copy_bounds(Handle, (uint)index, ref d, ref s));
+
+            MeshData m = new MeshData();
+            m.Name = info.Name;
+            m.Semantic = info.Semantic;
+            m.VertexCount = (int)s.vertex_count;
+            m.Positions = new float[3 * s.vertex_count];
+            m.Normals = new float[3 * s.vertex_count];
+            m.Colors = new float[4 * s.vertex_count];
+            m.Uvs = s.has_uvs != 0 ? new float[2 * s.vertex_count] : null;
+            Array indices;
+            if (s.index_size == 2) { m.Indices16 = new ushort[s.index_count]; indices = m.Indices16; }
+            else { m.Indices32 = new uint[s.index_count]; indices = m.Indices32; }
+
+            GCHandle[] pins = new GCHandle[5];
+            try
+            {
+                d.positions = Pin(m.Positions, 4, ref pins[0]);
+                d.normals = Pin(m.Normals, 4, ref pins[1]);
+                d.colors = Pin(m.Colors, 4, ref pins[2]);
+                if (m.Uvs != null) d.uvs = Pin(m.Uvs, 4, ref pins[3]);
+                d.indices = Pin(indices, (int)s.index_size, ref pins[4]);
+                Native.Check(Native.stdgen_result_layer_copy(Handle, (uint)index, ref d));
+            }
+            finally
+            {
+                for (int i = 0; i < pins.Length; i++) if (pins[i].IsAllocated) pins[i].Free();
+            }
+            return m;
+        }
+
+        static Native.stdgen_buffer Pin(Array a, int elementSize, ref GCHandle pin)
+        {
+            Native.stdgen_buffer b = new Native.stdgen_buffer();
+            if (a.Length == 0) return b;  // an empty layer: nothing to copy
+            pin = GCHandle.Alloc(a, GCHandleType.Pinned);
+            b.data = pin.AddrOfPinnedObject();
+            b.size = (ulong)a.Length * (ulong)elementSize;
+            return b;
+        }
+
+        /// <summary>Writes the result as GLB (one named mesh per non-empty layer); atomic.</summary>
+        public void SaveGlb(string path)
+        {
+            if (path == null) throw StdgenException.Invalid("GLB path is null");
+            IntPtr p = Native.Utf8Alloc(path);
+            try { Native.Check(Native.stdgen_result_save_glb(Handle, p)); }
+            finally { Marshal.FreeHGlobal(p); }
+        }
+
+        public void Dispose() { Handle.Dispose(); }
+    }
+}
