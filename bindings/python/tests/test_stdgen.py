@@ -261,3 +261,41 @@ def test_devices_and_versions():
     devs = stdgen.devices()
     assert devs and any(d.usable for d in devs)
     assert all(d.name for d in devs)
+
+
+def test_model_from_the_tiny_checkpoint_on_a_job_from_six_views(ctx, tmp_path):
+    # The repository's tiny S-LRM (tests/data/golden/slrm_tiny), converted by the CLI built next to the library.
+    import os
+    import subprocess
+
+    repo = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
+    golden = os.path.join(repo, "tests", "data", "golden", "slrm_tiny")
+    cli = os.path.join(os.path.dirname(stdgen.library_path), "stdgen")
+    weights = str(tmp_path / "tiny.safetensors")
+    run = subprocess.run(
+        [cli, "convert", "--config", os.path.join(golden, "config.json"), os.path.join(golden, "weights.pth"), weights],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    rng = np.random.default_rng(7)
+    # Odd sizes, RGB and RGBA mixed: the library composites and resizes each view.
+    views = [rng.integers(0, 256, (37, 29, 3 + (i % 2)), dtype=np.uint8) for i in range(6)]
+    with ctx.load_model(weights) as model:
+        bad(lambda: ctx.submit_images(model, views[:5], grid=(16, 16, 24)), "STDGEN_STATUS_INVALID_ARGUMENT", "5")
+        bad(lambda: ctx.submit_images(model, views[:5] + [views[5].astype(np.float32)]), "STDGEN_STATUS_INVALID_ARGUMENT",
+            "views[5]", "float32")
+        with ctx.submit_images(model, views, grid=(16, 16, 24)) as job:
+            del views  # the job copied the pixels at submission
+            gc.collect()
+            assert job.wait(120_000), "the job did not finish in 120 s"
+            with job.take_result() as result:
+                layers = result.layers()
+    assert [layer.name for layer in layers] == ["body", "cloth", "hair"]
+    assert any(not layer.empty for layer in layers)
+    for layer in layers:
+        assert layer.empty == (layer.vertex_count == 0), layer
+        if layer.empty:
+            assert layer.positions.shape == (0, 3) and layer.indices.shape == (0, 3)
+        else:
+            assert_layer_consistent(layer)
