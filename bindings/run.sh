@@ -5,7 +5,8 @@
 #   csharp  mcs compiles bindings/csharp/Stdgen.cs and tests/Test.cs, gcc builds tests/layout.c (the C
 #           struct layouts), and mono runs the console test (layouts, a polled job, copy-out, errors, GLB)
 #   unity   the Unity package's copy of Stdgen.cs is the same as bindings/csharp's, its .meta files pass
-#           tools/check-unity-meta.py, and broken copies of the package are refused (self-test)
+#           tools/check-unity-meta.py, broken copies of the package are refused (self-test), and the
+#           sample type-checks with mcs against a stand-in for the UnityEngine members it uses
 # Usage: bindings/run.sh [python|csharp|unity|all]   (default all; after `cargo build --release`)
 # Needs what scripts/setup installs (python3-venv, mono-mcs, mono-runtime, gcc).
 set -euo pipefail
@@ -88,6 +89,12 @@ check_unity() {
     done
     rm -rf "$t"
     echo "== bindings: unity: 5 broken copies refused"
+    # The sample, type-checked against the package's bindings and a stand-in for the UnityEngine members it
+    # uses (bindings/unity/tests/UnityEngineStub.cs): Unity itself does not run here.
+    mkdir -p "$out/unity"
+    mcs -nologo -warnaserror -target:library -out:"$out/unity/StdgenSample.dll" "$pkg/Runtime/Stdgen.cs" \
+        bindings/unity/tests/UnityEngineStub.cs "$pkg/Samples~/CharacterDemo/StdgenCharacter.cs"
+    echo "== bindings: unity: the sample type-checks (mcs, against a UnityEngine stand-in)"
     step_done "unity"
 }
 
