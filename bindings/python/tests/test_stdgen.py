@@ -299,3 +299,42 @@ def test_model_from_the_tiny_checkpoint_on_a_job_from_six_views(ctx, tmp_path):
             assert layer.positions.shape == (0, 3) and layer.indices.shape == (0, 3)
         else:
             assert_layer_consistent(layer)
+
+
+def test_progress_callback_reports_stages_in_order_and_can_cancel(ctx):
+    import threading
+
+    calls = []
+    with ctx.generate_reference(grid=GRID, progress=lambda s, f: calls.append((s, f))) as result:
+        assert len(result) == 3
+    assert calls and calls[-1] == (4, 1.0), calls[-3:]
+    stages = [s for s, _ in calls]
+    assert stages == sorted(stages) and set(stages) <= {2, 3, 4}, stages  # no network for the reference
+    assert all(0 <= f <= 1 for _, f in calls)
+
+    # On a job the callback runs on the job's thread; a true return cancels.
+    threads = set()
+
+    def stop_at_the_field(stage, fraction):
+        threads.add(threading.get_ident())
+        return stage >= 3
+
+    with ctx.submit_reference(grid=GRID, progress=stop_at_the_field) as job:
+        assert job.wait(60_000)
+        assert job.poll().state == "cancelled"
+        with pytest.raises(stdgen.StdgenError) as e:
+            job.take_result()
+        assert e.value.status_name == "STDGEN_STATUS_CANCELLED"
+    assert threads and threading.get_ident() not in threads
+
+    # An exception in the callback cancels and is raised by the call.
+    def broken(stage, fraction):
+        raise KeyError("from the progress callback")
+
+    with pytest.raises(KeyError, match="from the progress callback"):
+        ctx.generate_reference(grid=GRID, progress=broken)
+    with ctx.submit_reference(grid=GRID, progress=broken) as job:
+        job.wait()
+        with pytest.raises(KeyError, match="from the progress callback"):
+            job.take_result()
+    bad(lambda: ctx.generate_reference(grid=GRID, progress=5), "STDGEN_STATUS_INVALID_ARGUMENT", "5")

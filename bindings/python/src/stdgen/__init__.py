@@ -279,7 +279,31 @@ def _layers(layers) -> int:
     return bits
 
 
-def _generate_desc(grid, layers, dense: bool, memory_budget: int):
+class _Progress:
+    """A Python progress callback as a C ``stdgen_progress_fn``: ``fn(stage, fraction)`` returning a true
+    value cancels. An exception in it cancels too, and is raised by the call (or ``take_result``) in place of
+    the CANCELLED error. Called on the job's thread for jobs (cffi takes the GIL for it)."""
+
+    def __init__(self, fn):
+        if not callable(fn):
+            raise _invalid(f"progress = {fn!r} is not callable")
+        self.fn = fn
+        self.error = None
+        self.c = ffi.callback("stdgen_progress_fn", self._call, error=1)
+
+    def _call(self, _user, stage, fraction):
+        try:
+            return 1 if self.fn(int(stage), float(fraction)) else 0
+        except BaseException as e:  # noqa: BLE001 - must not unwind into C; re-raised by the caller
+            self.error = e
+            return 1
+
+    def raise_error(self):
+        if self.error is not None:
+            raise self.error
+
+
+def _generate_desc(grid, layers, dense: bool, memory_budget: int, progress=None):
     d = _new("stdgen_generate_desc")
     d.grid_x, d.grid_y, d.grid_z = _grid(grid)
     d.layers = _layers(layers)
@@ -287,7 +311,11 @@ def _generate_desc(grid, layers, dense: bool, memory_budget: int):
     if memory_budget < 0:
         raise _invalid(f"memory_budget = {memory_budget} is negative")
     d.memory_budget = memory_budget
-    return d
+    prog = None
+    if progress is not None:
+        prog = _Progress(progress)
+        d.progress = prog.c
+    return d, prog
 
 
 class Context(_Owner):
@@ -306,47 +334,52 @@ class Context(_Owner):
         _check(lib.stdgen_context_create(desc, out), "stdgen_context_create")
         super().__init__(_Handle(out[0], _destroy(lib.stdgen_context_destroy)))
 
-    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0) -> "Result":
-        """Generates the built-in reference character, blocking this thread (the GIL is released)."""
-        desc = _generate_desc(grid, layers, dense, memory_budget)
+    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None) -> "Result":
+        """Generates the built-in reference character, blocking this thread (the GIL is released).
+        ``progress(stage, fraction)``, if given, is called between GPU submissions; a true return cancels."""
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
         out = ffi.new("stdgen_result **")
-        _check(lib.stdgen_generate_reference(self._ptr, desc, out), "stdgen_generate_reference")
+        status = lib.stdgen_generate_reference(self._ptr, desc, out)
+        if prog is not None:
+            prog.raise_error()
+        _check(status, "stdgen_generate_reference")
         return Result._adopt(out[0], self)
 
-    def submit_reference(self, grid=None, layers=None, dense=False, memory_budget=0) -> "Job":
-        """Starts the reference character on a thread of stdgen's and returns its :class:`Job` at once."""
-        desc = _generate_desc(grid, layers, dense, memory_budget)
+    def submit_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None) -> "Job":
+        """Starts the reference character on a thread of stdgen's and returns its :class:`Job` at once
+        (``progress`` as for :meth:`generate_reference`, called on the job's thread)."""
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
         out = ffi.new("stdgen_job **")
         _check(lib.stdgen_job_submit_reference(self._ptr, desc, out), "stdgen_job_submit_reference")
-        return Job(out[0], self)
+        return Job(out[0], self, prog)
 
     def load_model(self, path, face_path=None) -> "Model":
         """Loads S-LRM weights (``stdgen convert``'s safetensors) onto this context's device."""
         return Model(self, path, face_path)
 
     def generate_from_images(self, model: "Model", views: Sequence, grid=None, layers=None, dense=False,
-                             memory_budget=0) -> "Result":
+                             memory_budget=0, progress=None) -> "Result":
         """Generates from six views (numpy uint8 arrays, H x W x 3 or 4), blocking this thread."""
         images, keep = _images(views)
-        desc = _generate_desc(grid, layers, dense, memory_budget)
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
         out = ffi.new("stdgen_result **")
-        _check(
-            lib.stdgen_generate_from_images(self._ptr, model._ptr, images, len(keep), desc, out),
-            "stdgen_generate_from_images",
-        )
+        status = lib.stdgen_generate_from_images(self._ptr, model._ptr, images, len(keep), desc, out)
+        if prog is not None:
+            prog.raise_error()
+        _check(status, "stdgen_generate_from_images")
         return Result._adopt(out[0], self)
 
     def submit_images(self, model: "Model", views: Sequence, grid=None, layers=None, dense=False,
-                      memory_budget=0) -> "Job":
+                      memory_budget=0, progress=None) -> "Job":
         """Starts a generation from six views as a :class:`Job` (the pixels are copied before it returns)."""
         images, keep = _images(views)
-        desc = _generate_desc(grid, layers, dense, memory_budget)
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
         out = ffi.new("stdgen_job **")
         _check(
             lib.stdgen_job_submit_images(self._ptr, model._ptr, images, len(keep), desc, out),
             "stdgen_job_submit_images",
         )
-        return Job(out[0], self)
+        return Job(out[0], self, prog)
 
 
 def _images(views: Sequence):
@@ -414,9 +447,11 @@ class Job(_Owner):
     _kind = "Job"
     _release_on_close = True
 
-    def __init__(self, ptr, context: Context):
+    def __init__(self, ptr, context: Context, progress: Optional[_Progress] = None):
         self.context = context
-        super().__init__(_Handle(ptr, _destroy(lib.stdgen_job_destroy), keep=(context._handle,)))
+        self._progress = progress
+        # The C callback must outlive the job's thread: the handle keeps it until stdgen_job_destroy.
+        super().__init__(_Handle(ptr, _destroy(lib.stdgen_job_destroy), keep=(context._handle, progress)))
 
     def poll(self) -> JobProgress:
         """The job's state now; never blocks on the work."""
@@ -446,7 +481,10 @@ class Job(_Owner):
         """The result of a done job (once). Raises StdgenError with the job's status if it failed or was
         cancelled, and ``STDGEN_STATUS_NOT_READY`` while it runs or once the result was taken."""
         out = ffi.new("stdgen_result **")
-        _check(lib.stdgen_job_take_result(self._ptr, out), "stdgen_job_take_result")
+        status = lib.stdgen_job_take_result(self._ptr, out)
+        if self._progress is not None and status != lib.STDGEN_STATUS_OK:
+            self._progress.raise_error()
+        _check(status, "stdgen_job_take_result")
         return Result._adopt(out[0], self.context)
 
 
