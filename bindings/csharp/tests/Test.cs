@@ -213,6 +213,28 @@ static class Test
                 Check(c.State == JobState.Cancelled && c.Status == Native.STDGEN_STATUS_CANCELLED, "after cancel: " + c.State + " status " + c.Status);
                 Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_CANCELLED", "", "TakeResult of a cancelled job");
             }
+            // Progress callbacks: stages in order ending at (4, 1); on a job, on another thread, and a true return cancels.
+            List<uint> stages = new List<uint>();
+            float lastFraction = -1;
+            GenerateOptions withProgress = small;
+            withProgress.Progress = delegate(uint stage, float fraction) { stages.Add(stage); lastFraction = fraction; return false; };
+            using (Result r = ctx.GenerateReference(withProgress)) Check(r.LayerCount == 3, "progress run: " + r.LayerCount + " layers");
+            bool ordered = stages.Count > 0;
+            for (int i = 1; i < stages.Count; i++) ordered &= stages[i - 1] <= stages[i];
+            Check(ordered && stages[stages.Count - 1] == 4 && lastFraction == 1, "progress stages " + string.Join(",", stages.ConvertAll(x => x.ToString()).ToArray()) + " last fraction " + lastFraction);
+            int mainThread = Thread.CurrentThread.ManagedThreadId, callbackThread = mainThread;
+            GenerateOptions cancelling = small;
+            cancelling.Progress = delegate(uint stage, float fraction) { callbackThread = Thread.CurrentThread.ManagedThreadId; return stage >= 3; };
+            using (Job job = ctx.SubmitReference(cancelling))
+            {
+                Check(job.Wait(60000), "job cancelled by its callback did not stop");
+                Check(job.Poll().State == JobState.Cancelled, "job cancelled by its callback ended " + job.Poll().State);
+                Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_CANCELLED", "", "TakeResult of a job its callback cancelled");
+            }
+            Check(callbackThread != mainThread, "the job's progress callback ran on the main thread");
+            GenerateOptions throwing = small;
+            throwing.Progress = delegate(uint stage, float fraction) { throw new InvalidOperationException("from the callback"); };
+            Throws(delegate { ctx.GenerateReference(throwing); }, "STDGEN_STATUS_CANCELLED", "from the callback", "a throwing progress callback");
             Console.WriteLine("job finished after " + polls + " polls");
         }
         Native.Check(Native.stdgen_set_log_callback(null, IntPtr.Zero, 1));

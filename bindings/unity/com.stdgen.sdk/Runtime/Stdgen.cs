@@ -294,7 +294,46 @@ namespace Stdgen
     /// <summary>Releasing a running job cancels it and waits for its next progress point.</summary>
     public sealed class JobHandle : StdgenHandle
     {
-        protected override bool ReleaseHandle() { Native.stdgen_job_destroy(handle); return true; }
+        // The job's progress callback, kept alive (even through finalization) until the job is destroyed.
+        internal GCHandle progress;
+
+        protected override bool ReleaseHandle()
+        {
+            Native.stdgen_job_destroy(handle);
+            if (progress.IsAllocated) progress.Free();
+            return true;
+        }
+    }
+
+    /// <summary>Progress callback: the stage (STDGEN_STAGE_*) and the fraction of it done; return true to
+    /// cancel. Called between GPU submissions, on the job's thread for jobs. Under Mono and .NET; Unity's
+    /// IL2CPP cannot call an instance delegate from native code, so there poll the job instead.</summary>
+    public delegate bool ProgressCallback(uint stage, float fraction);
+
+    /// <summary>Wraps a ProgressCallback as the C function pointer; an exception in it cancels and is kept
+    /// to be thrown by the call (or TakeResult).</summary>
+    internal sealed class ProgressThunk
+    {
+        readonly ProgressCallback callback;
+        internal readonly Native.ProgressFn Fn;
+        internal Exception Error;
+
+        internal ProgressThunk(ProgressCallback callback)
+        {
+            this.callback = callback;
+            Fn = Call;
+        }
+
+        int Call(IntPtr user, uint stage, float fraction)
+        {
+            try { return callback(stage, fraction) ? 1 : 0; }
+            catch (Exception e) { Error = e; return 1; }
+        }
+
+        internal void ThrowIfFailed()
+        {
+            if (Error != null) throw new StdgenException(Native.STDGEN_STATUS_CANCELLED, "the progress callback threw: " + Error);
+        }
     }
 
     /// <summary>What to generate; zeros mean the library's defaults (grid 256 x 256 x 384, body + cloth + hair).</summary>
@@ -304,6 +343,8 @@ namespace Stdgen
         public uint Layers;
         public bool Dense;
         public ulong MemoryBudget;
+        /// <summary>Optional; see ProgressCallback.</summary>
+        public ProgressCallback Progress;
 
         public static GenerateOptions Grid(uint x, uint y, uint z)
         {
@@ -312,7 +353,7 @@ namespace Stdgen
             return o;
         }
 
-        internal Native.stdgen_generate_desc ToNative()
+        internal Native.stdgen_generate_desc ToNative(out ProgressThunk thunk)
         {
             Native.stdgen_generate_desc d = new Native.stdgen_generate_desc();
             d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_generate_desc));
@@ -320,6 +361,12 @@ namespace Stdgen
             d.layers = Layers;
             d.flags = Dense ? Native.STDGEN_GENERATE_DENSE : 0;
             d.memory_budget = MemoryBudget;
+            thunk = null;
+            if (Progress != null)
+            {
+                thunk = new ProgressThunk(Progress);
+                d.progress = Marshal.GetFunctionPointerForDelegate(thunk.Fn);
+            }
             return d;
         }
     }
@@ -345,19 +392,25 @@ namespace Stdgen
         /// <summary>Generates the built-in reference character, blocking this thread.</summary>
         public Result GenerateReference(GenerateOptions options)
         {
-            Native.stdgen_generate_desc d = options.ToNative();
+            ProgressThunk thunk;
+            Native.stdgen_generate_desc d = options.ToNative(out thunk);
             ResultHandle r;
-            Native.Check(Native.stdgen_generate_reference(Handle, ref d, out r));
+            uint status = Native.stdgen_generate_reference(Handle, ref d, out r);
+            GC.KeepAlive(thunk);
+            if (thunk != null) thunk.ThrowIfFailed();
+            Native.Check(status);
             return new Result(r, this);
         }
 
         /// <summary>Starts the reference character on a thread of stdgen's; returns at once.</summary>
         public Job SubmitReference(GenerateOptions options)
         {
-            Native.stdgen_generate_desc d = options.ToNative();
+            ProgressThunk thunk;
+            Native.stdgen_generate_desc d = options.ToNative(out thunk);
             JobHandle j;
             Native.Check(Native.stdgen_job_submit_reference(Handle, ref d, out j));
-            return new Job(j, this);
+            if (thunk != null) j.progress = GCHandle.Alloc(thunk);
+            return new Job(j, this, thunk);
         }
 
         public Model LoadModel(string path, string facePath = null)
@@ -416,7 +469,14 @@ namespace Stdgen
         public readonly JobHandle Handle;
         public readonly Context Context;
 
-        internal Job(JobHandle handle, Context context) { Handle = handle; Context = context; }
+        readonly ProgressThunk progress;
+
+        internal Job(JobHandle handle, Context context, ProgressThunk progress)
+        {
+            Handle = handle;
+            Context = context;
+            this.progress = progress;
+        }
 
         /// <summary>The state now; never blocks on the work.</summary>
         public JobProgress Poll()
@@ -444,7 +504,9 @@ namespace Stdgen
         public Result TakeResult()
         {
             ResultHandle r;
-            Native.Check(Native.stdgen_job_take_result(Handle, out r));
+            uint status = Native.stdgen_job_take_result(Handle, out r);
+            if (status != Native.STDGEN_STATUS_OK && progress != null) progress.ThrowIfFailed();
+            Native.Check(status);
             return new Result(r, Context);
         }
 
