@@ -13,13 +13,19 @@ static class Test
 {
     static int failures = 0;
     static int checks = 0;
-    static readonly List<string> logged = new List<string>();
+    static readonly List<string> logged = new List<string>();  // errors and warnings
+    static readonly List<string> info = new List<string>();
     // Kept in a static field: the library calls it for as long as it is installed.
     static Native.LogFn logFn = OnLog;
 
     static void OnLog(IntPtr user, uint level, IntPtr message)
     {
-        lock (logged) logged.Add(level + ": " + Native.Utf8String(message));
+        string m = Native.Utf8String(message);
+        lock (logged)
+        {
+            if (level <= 2) logged.Add(level + ": " + m);
+            else info.Add(m);
+        }
     }
 
     static void Check(bool ok, string what)
@@ -118,7 +124,7 @@ static class Test
     static void Run(string scratch)
     {
         Check(Native.stdgen_abi_version() == Native.STDGEN_ABI_VERSION, "ABI " + Native.stdgen_abi_version());
-        Native.Check(Native.stdgen_set_log_callback(logFn, IntPtr.Zero, 2));
+        Native.Check(Native.stdgen_set_log_callback(logFn, IntPtr.Zero, 3));
         // Odd, unequal axes: a swapped or rounded grid shows.
         GenerateOptions small = GenerateOptions.Grid(21, 19, 33);
         using (Context ctx = new Context())
@@ -241,6 +247,11 @@ static class Test
         lock (logged)
         {
             foreach (string l in logged) Console.WriteLine("logged " + l);
+            // The log path works, and STDGEN_VALIDATION=1 (as bindings/run.sh runs) really turns the layer on.
+            string usingDevice = info.Find(m => m.StartsWith("using device"));
+            Check(usingDevice != null, "no 'using device' info message (" + info.Count + " info messages)");
+            if (Environment.GetEnvironmentVariable("STDGEN_VALIDATION") == "1")
+                Check(usingDevice != null && usingDevice.Contains("with validation"), "validation is off: " + usingDevice);
             Check(logged.Count == 0, logged.Count + " error/warning messages logged (validation messages fail the test)");
         }
     }

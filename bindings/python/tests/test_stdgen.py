@@ -338,3 +338,24 @@ def test_progress_callback_reports_stages_in_order_and_can_cancel(ctx):
         with pytest.raises(KeyError, match="from the progress callback"):
             job.take_result()
     bad(lambda: ctx.generate_reference(grid=GRID, progress=5), "STDGEN_STATUS_INVALID_ARGUMENT", "5")
+
+
+def test_log_callback_receives_library_messages():
+    # The warning check of conftest.py relies on this path: show that messages do arrive through it, and
+    # that with STDGEN_VALIDATION=1 (as bindings/run.sh runs) the validation layer is really on.
+    import os
+
+    from conftest import _log
+
+    seen = []
+    stdgen.set_log_callback(lambda level, message: seen.append((level, message)), max_level=4)
+    try:
+        stdgen.Context().close()
+    finally:
+        stdgen.set_log_callback(_log, max_level=2)
+    assert all(1 <= level <= 4 and isinstance(m, str) for level, m in seen)
+    using = [m for level, m in seen if level == 3 and m.startswith("using device")]
+    assert using, f"no 'using device' message at the info level: {seen}"
+    if os.environ.get("STDGEN_VALIDATION") == "1":
+        assert "with validation" in using[0], using[0]
+    bad(lambda: stdgen.set_log_callback(print, max_level=9), "STDGEN_STATUS_INVALID_ARGUMENT", "9")
