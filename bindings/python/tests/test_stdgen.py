@@ -359,3 +359,15 @@ def test_log_callback_receives_library_messages():
     if os.environ.get("STDGEN_VALIDATION") == "1":
         assert "with validation" in using[0], using[0]
     bad(lambda: stdgen.set_log_callback(print, max_level=9), "STDGEN_STATUS_INVALID_ARGUMENT", "9")
+
+
+def test_a_missing_library_is_named_at_import(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    missing = str(tmp_path / "libstdgen-missing.so")
+    env = dict(os.environ, STDGEN_LIBRARY=missing)
+    run = subprocess.run([sys.executable, "-c", "import stdgen"], env=env, capture_output=True, text=True)
+    assert run.returncode != 0
+    assert "ImportError" in run.stderr and f"STDGEN_LIBRARY={missing!r} is not a file" in run.stderr, run.stderr
