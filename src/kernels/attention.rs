@@ -15,8 +15,15 @@ pub const QUERY_TILE: u64 = 64;
 /// Queries per workgroup of the broadcast kernel (`attention_broadcast`: [`ATTENTION_BROADCAST`], 64 threads
 /// with 4 queries each).
 pub const BROADCAST_QUERY_TILE: u64 = ATTENTION_BROADCAST.queries() as u64;
-/// Largest head_dim the kernel holds in registers.
-pub const MAX_HEAD_DIM: usize = 64;
+/// Largest head_dim: the tiled kernel cuts the head into [`DIM_CHUNK`]-column chunks (one workgroup per
+/// chunk of output columns, scores summed over all chunks); 512 covers the full-size VAE's single-head mid
+/// block and every UNet head (64..160).
+pub const MAX_HEAD_DIM: usize = 512;
+/// Columns of one head-dim chunk of the tiled kernel (`D` in `shaders/attention.wgsl`).
+pub const DIM_CHUNK: usize = 64;
+/// Largest head_dim of the broadcast kernel, which holds a whole head in named registers; wider heads run on
+/// the tiled kernel.
+pub const BROADCAST_MAX_HEAD_DIM: usize = 64;
 
 /// Push constants of `attention.main`.
 #[repr(C)]
@@ -72,6 +79,7 @@ const _: () = {
     assert!(
         tiled::main::WORKGROUP_SIZE[0] as u64 == QUERY_TILE
             && tiled::consts::BQ as u64 == QUERY_TILE
+            && tiled::consts::D as usize == DIM_CHUNK
     );
     assert!(broadcast::main::WORKGROUP_SIZE[0] == ATTENTION_BROADCAST.threads);
     assert!(broadcast::consts::BQ as u64 == BROADCAST_QUERY_TILE);
@@ -124,19 +132,21 @@ pub fn record_attention_strided<'a>(
     record_attention_kernel(rec, family, q, k, v, out, s, o)
 }
 
-/// Whether the broadcast kernel (vec4 loads of q, k, v) can address this call: head_dim, the input strides
-/// and offsets multiples of 4 (the output is stored per element, so its layout is free).
+/// Whether the broadcast kernel (vec4 loads of q, k, v) can address this call: head_dim at most
+/// [`BROADCAST_MAX_HEAD_DIM`], head_dim, the input strides and offsets multiples of 4 (the output is stored
+/// per element, so its layout is free).
 pub fn broadcast_fits(s: &AttnShape, o: &AttnOffsets) -> bool {
-    [
-        s.head_dim,
-        s.q_stride,
-        s.kv_stride,
-        o.q_off,
-        o.k_off,
-        o.v_off,
-    ]
-    .iter()
-    .all(|v| v % 4 == 0)
+    s.head_dim <= BROADCAST_MAX_HEAD_DIM
+        && [
+            s.head_dim,
+            s.q_stride,
+            s.kv_stride,
+            o.q_off,
+            o.k_off,
+            o.v_off,
+        ]
+        .iter()
+        .all(|v| v % 4 == 0)
 }
 
 /// [`record_attention_strided`] with an explicit kernel family (tests and benchmarks compare them).
@@ -204,7 +214,15 @@ pub fn record_attention_kernel<'a>(
         KernelFamily::Tiled => QUERY_TILE,
         KernelFamily::Broadcast => BROADCAST_QUERY_TILE,
     };
-    let groups = [(s.lq as u64).div_ceil(tile), s.heads as u64, s.batch as u64];
+    let chunks = match family {
+        KernelFamily::Tiled => s.head_dim.div_ceil(DIM_CHUNK) as u64,
+        KernelFamily::Broadcast => 1,
+    };
+    let groups = [
+        (s.lq as u64).div_ceil(tile),
+        s.heads as u64 * chunks,
+        s.batch as u64,
+    ];
     if groups.iter().zip(max).any(|(&g, m)| g > m as u64) {
         return Err(Error::OverBudget(format!(
             "attention {s:?} needs {groups:?} workgroups; the device allows {max:?}"
@@ -215,7 +233,7 @@ pub fn record_attention_kernel<'a>(
         KernelFamily::Broadcast => {
             if !family.available(rec.gpu()) || !broadcast_fits(s, o) {
                 return Err(bad(
-                    "the broadcast kernel needs subgroups of 8+ lanes and head_dim, input strides and offsets multiples of 4",
+                    "the broadcast kernel needs subgroups of 8+ lanes, head_dim <= 64 and head_dim, input strides and offsets multiples of 4",
                 ));
             }
             kernel_def!(attention_broadcast::main)
