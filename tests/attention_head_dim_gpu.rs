@@ -198,3 +198,34 @@ fn attention_refuses_head_dim_past_the_limit() {
         );
     });
 }
+
+/// The full-size VAE (`stdgen_diffusion_full/layout.json`, multiview_vae): its mid block is one head of 512
+/// channels. Loading a folder with that config and no weights must get past the head-size check to the
+/// weights file (the check refused it by name while the kernel stopped at 64).
+#[test]
+fn vae_full_size_config_gets_past_the_attention_head_dim_check() {
+    const FULL: &str = r#"{"_class_name": "AutoencoderKL", "in_channels": 3, "out_channels": 3,
+        "down_block_types": ["DownEncoderBlock2D", "DownEncoderBlock2D", "DownEncoderBlock2D", "DownEncoderBlock2D"],
+        "up_block_types": ["UpDecoderBlock2D", "UpDecoderBlock2D", "UpDecoderBlock2D", "UpDecoderBlock2D"],
+        "block_out_channels": [128, 256, 512, 512], "layers_per_block": 2, "act_fn": "silu",
+        "latent_channels": 4, "norm_num_groups": 32, "sample_size": 768, "scaling_factor": 0.18215,
+        "force_upcast": true}"#;
+    let cfg = stdgen::nn::diffusion::VaeConfig::from_json(FULL, "full").unwrap();
+    assert_eq!(cfg.block_out_channels.last(), Some(&512));
+    assert!(cfg.mid_attention);
+    with_gpu(|gpu| {
+        let dir = std::env::temp_dir().join(format!("stdgen-vae-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.json"), FULL).unwrap();
+        let m = match stdgen::nn::diffusion::Vae::load(gpu, &dir) {
+            Ok(_) => panic!("loaded a VAE without weights"),
+            Err(e) => e.to_string(),
+        };
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(
+            m.contains("diffusion_pytorch_model.safetensors") && !m.contains("head_dim"),
+            "{m}"
+        );
+    });
+}

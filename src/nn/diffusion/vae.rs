@@ -615,7 +615,8 @@ impl Vae {
     /// parsed, every key and shape of the weights checked (missing, unexpected and mis-shaped tensors are
     /// named), then the weights are uploaded.
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<Vae> {
-        // The head size is known from the config alone: refuse before any weight is read.
+        // The mid block's single head (block_out_channels.last(), 512 at full size) fits the attention
+        // kernel's head_dim limit; check it from the config alone, before any weight is read.
         let cfg = VaeConfig::from_dir(dir).map_err(|e| match dir.is_dir() {
             true => e,
             false => Error::invalid(format!(
