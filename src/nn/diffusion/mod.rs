@@ -2,14 +2,18 @@
 //! checkpoint's `scheduler/scheduler_config.json` ([`ddim`]) and the seeded Gaussian noise source used where
 //! the caller supplies no noise ([`noise`]); the latent autoencoder of both pipelines ([`vae`], and on the CPU
 //! references [`vae_reference`])
-//! and its image and latents files ([`latents`]).
+//! and its image and latents files ([`latents`]); the CLIP vision tower with projection ([`clip`]) and its
+//! image preprocessing ([`preprocess`]).
 
+pub mod clip;
 pub mod ddim;
 pub mod latents;
 pub mod noise;
+pub mod preprocess;
 pub mod vae;
 pub mod vae_reference;
 
+pub use clip::{ClipConfig, ClipOutput, ClipVision};
 pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
 pub use noise::GaussianNoise;
 pub use vae::{Vae, VaeConfig};

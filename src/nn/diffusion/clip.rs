@@ -1,0 +1,555 @@
+//! The CLIP vision tower with projection (transformers 4.42 `CLIPVisionModelWithProjection`) on the GPU:
+//! the image encoder of both diffusion pipelines, whose `image_embeds` condition the UNets.
+//!
+//! As transformers computes it: a patch convolution without bias (kernel = stride = `patch_size`) gives the
+//! grid tokens, row-major; the class embedding goes in front and the position embedding is added;
+//! `pre_layrnorm`; then per encoder layer `x += out_proj(attn(layer_norm1 x))` (q/k/v/out with biases,
+//! softmax scale `head_dim^-0.5`) and `x += fc2(act(fc1(layer_norm2 x)))` with the config's `hidden_act`
+//! (`gelu` = exact erf GELU as the ViT-H config has, or `quick_gelu`); `last_hidden_state` is the encoder
+//! output (not normed); `pooled = post_layernorm(x[:, 0])`; `image_embeds = visual_projection(pooled)`
+//! (no bias). Every LayerNorm uses `layer_norm_eps`.
+//!
+//! Weights come from the component folder (`config.json` + `model.safetensors`, the original keys); every key
+//! and shape is checked against the layout the config implies before anything is uploaded.
+
+use crate::error::{Error, Result};
+use crate::gpu::{Budget, Gpu, Tensor};
+use crate::kernels::add::add;
+use crate::kernels::attention::{record_attention, MAX_HEAD_DIM};
+use crate::kernels::conv2d::{conv2d, Conv2dShape};
+use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::Act;
+pub use crate::nn::device::ForwardStats;
+use crate::nn::device::{DevLinear, DevNorm, Run};
+use crate::nn::load::{Linear, Norm};
+use crate::nn::trace::Trace;
+use crate::nn::weights::{check_layout_lists, TensorFile};
+use serde_json::Value;
+use std::path::Path;
+use std::sync::Arc;
+
+/// GPU time of the image encoder is reported under this stage name.
+pub const STAGE: &str = "clip";
+/// The weights file inside a transformers component folder.
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+
+/// The `CLIPVisionConfig` fields that shape the network (`image_encoder/config.json`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipConfig {
+    /// Token width.
+    pub hidden_size: usize,
+    /// MLP hidden width.
+    pub intermediate_size: usize,
+    /// Encoder layers.
+    pub num_hidden_layers: usize,
+    /// Attention heads per layer.
+    pub num_attention_heads: usize,
+    /// Input image side.
+    pub image_size: usize,
+    /// Patch side (kernel and stride of the patch convolution).
+    pub patch_size: usize,
+    /// Image channels.
+    pub num_channels: usize,
+    /// Width of `image_embeds`.
+    pub projection_dim: usize,
+    /// Epsilon of every LayerNorm.
+    pub layer_norm_eps: f32,
+    /// The MLP activation (`hidden_act`).
+    pub act: Act,
+}
+
+impl ClipConfig {
+    /// Parses a transformers `CLIPVisionConfig` (or a `CLIPConfig` whose `vision_config` holds it is NOT
+    /// accepted: the image encoder folder stores the vision config itself); `shown` names the file in errors.
+    pub fn from_json(text: &str, shown: &str) -> Result<ClipConfig> {
+        let v: Value = serde_json::from_str(text)
+            .map_err(|e| Error::format(format!("{shown}: not valid JSON: {e}")))?;
+        let bad = |key: &str, what: &str| {
+            Error::format(format!(
+                "{shown}: {key} = {}: {what}",
+                v.get(key).unwrap_or(&Value::Null)
+            ))
+        };
+        if let Some(m) = v.get("model_type") {
+            if m.as_str() != Some("clip_vision_model") {
+                return Err(bad("model_type", "expected clip_vision_model"));
+            }
+        }
+        // transformers' CLIPVisionConfig defaults (ViT-B/32) where a key is absent.
+        let uint = |key: &str, default: usize| -> Result<usize> {
+            match v.get(key) {
+                None | Some(Value::Null) => Ok(default),
+                Some(x) => match x.as_u64() {
+                    Some(n) if n > 0 && n <= 1 << 16 => Ok(n as usize),
+                    _ => Err(bad(key, "expected a positive integer up to 65536")),
+                },
+            }
+        };
+        let act = match v.get("hidden_act").map(|a| a.as_str()) {
+            None | Some(Some("quick_gelu")) => Act::QuickGelu,
+            Some(Some("gelu")) => Act::Gelu,
+            Some(_) => return Err(bad("hidden_act", "only gelu and quick_gelu are supported")),
+        };
+        let layer_norm_eps = match v.get("layer_norm_eps") {
+            None | Some(Value::Null) => 1e-5,
+            Some(x) => match x.as_f64() {
+                Some(f) if f.is_finite() && f > 0.0 && f < 1.0 => f as f32,
+                _ => return Err(bad("layer_norm_eps", "expected a number in (0, 1)")),
+            },
+        };
+        let c = ClipConfig {
+            hidden_size: uint("hidden_size", 768)?,
+            intermediate_size: uint("intermediate_size", 3072)?,
+            num_hidden_layers: uint("num_hidden_layers", 12)?,
+            num_attention_heads: uint("num_attention_heads", 12)?,
+            image_size: uint("image_size", 224)?,
+            patch_size: uint("patch_size", 32)?,
+            num_channels: uint("num_channels", 3)?,
+            projection_dim: uint("projection_dim", 512)?,
+            layer_norm_eps,
+            act,
+        };
+        if c.hidden_size % c.num_attention_heads != 0 {
+            return Err(bad(
+                "num_attention_heads",
+                &format!("does not divide hidden_size {}", c.hidden_size),
+            ));
+        }
+        if c.head_dim() > MAX_HEAD_DIM {
+            return Err(bad(
+                "num_attention_heads",
+                &format!(
+                    "gives head_dim {} past the attention kernel's {MAX_HEAD_DIM}",
+                    c.head_dim()
+                ),
+            ));
+        }
+        if c.patch_size > c.image_size {
+            return Err(bad(
+                "patch_size",
+                &format!("larger than image_size {}", c.image_size),
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Reads `<dir>/config.json`.
+    pub fn from_dir(dir: &Path) -> Result<ClipConfig> {
+        let path = dir.join("config.json");
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&shown, e))?;
+        ClipConfig::from_json(&text, &shown)
+    }
+
+    /// Channels per head.
+    pub fn head_dim(&self) -> usize {
+        self.hidden_size / self.num_attention_heads
+    }
+
+    /// Patches per side.
+    pub fn grid(&self) -> usize {
+        self.image_size / self.patch_size
+    }
+
+    /// Tokens per image (class token + patches).
+    pub fn tokens(&self) -> usize {
+        1 + self.grid() * self.grid()
+    }
+
+    /// Every tensor of the transformers state dict of this config, with its shape.
+    pub fn expected_layout(&self) -> Vec<(String, Vec<usize>)> {
+        let (d, m, p) = (self.hidden_size, self.intermediate_size, self.patch_size);
+        let e = "vision_model.embeddings";
+        let mut l = vec![
+            (format!("{e}.class_embedding"), vec![d]),
+            (
+                format!("{e}.patch_embedding.weight"),
+                vec![d, self.num_channels, p, p],
+            ),
+            (
+                format!("{e}.position_embedding.weight"),
+                vec![self.tokens(), d],
+            ),
+            (
+                "visual_projection.weight".into(),
+                vec![self.projection_dim, d],
+            ),
+        ];
+        for n in ["pre_layrnorm", "post_layernorm"] {
+            for s in ["weight", "bias"] {
+                l.push((format!("vision_model.{n}.{s}"), vec![d]));
+            }
+        }
+        for i in 0..self.num_hidden_layers {
+            let k = format!("vision_model.encoder.layers.{i}");
+            for n in ["layer_norm1", "layer_norm2"] {
+                for s in ["weight", "bias"] {
+                    l.push((format!("{k}.{n}.{s}"), vec![d]));
+                }
+            }
+            for n in ["q_proj", "k_proj", "v_proj", "out_proj"] {
+                l.push((format!("{k}.self_attn.{n}.weight"), vec![d, d]));
+                l.push((format!("{k}.self_attn.{n}.bias"), vec![d]));
+            }
+            l.push((format!("{k}.mlp.fc1.weight"), vec![m, d]));
+            l.push((format!("{k}.mlp.fc1.bias"), vec![m]));
+            l.push((format!("{k}.mlp.fc2.weight"), vec![d, m]));
+            l.push((format!("{k}.mlp.fc2.bias"), vec![d]));
+        }
+        l
+    }
+}
+
+/// The outputs of one forward pass, `n` images.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipOutput {
+    /// `image_embeds` `[n, projection_dim]`.
+    pub image_embeds: Vec<f32>,
+    /// `post_layernorm(last_hidden_state[:, 0])` `[n, hidden_size]`.
+    pub pooled: Vec<f32>,
+}
+
+struct ClipLayer {
+    ln1: DevNorm,
+    qkv: DevLinear,
+    out: DevLinear,
+    ln2: DevNorm,
+    fc1: DevLinear,
+    fc2: DevLinear,
+}
+
+/// The CLIP vision tower with projection, weights on the device.
+pub struct ClipVision {
+    gpu: Gpu,
+    cfg: ClipConfig,
+    patch_w: Tensor,
+    cls: Tensor,
+    pos: Tensor,
+    pre: DevNorm,
+    layers: Vec<ClipLayer>,
+    post: DevNorm,
+    proj: DevLinear,
+}
+
+/// Reads tensors by key from the checked file, refusing non-finite values by name.
+struct Reader<'f> {
+    file: &'f TensorFile,
+}
+
+impl Reader<'_> {
+    fn vec(&self, key: &str) -> Result<Vec<f32>> {
+        let data = self.file.f32(key)?;
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::WeightMismatch(format!(
+                "{}: tensor {key} holds {} at index {i}",
+                self.file.path(),
+                data[i]
+            )));
+        }
+        Ok(data.into_owned())
+    }
+
+    fn linear(&self, key: &str, out: usize, inp: usize, bias: bool) -> Result<Linear> {
+        Ok(Linear {
+            w: self.vec(&format!("{key}.weight"))?,
+            b: if bias {
+                Some(self.vec(&format!("{key}.bias"))?)
+            } else {
+                None
+            },
+            inp,
+            out,
+        })
+    }
+
+    fn norm(&self, key: &str, eps: f32) -> Result<Norm> {
+        Ok(Norm {
+            gamma: self.vec(&format!("{key}.weight"))?,
+            beta: self.vec(&format!("{key}.bias"))?,
+            eps,
+        })
+    }
+}
+
+impl ClipVision {
+    /// Loads an `image_encoder/` folder (`config.json`, `model.safetensors`): the config is parsed, every key
+    /// and shape checked (missing, unexpected and mis-shaped tensors are named), then the weights uploaded
+    /// (q, k and v packed into one `[3D, D]` projection).
+    pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipVision> {
+        if !dir.is_dir() {
+            return Err(Error::invalid(format!(
+                "image encoder folder {} does not exist or is not a folder",
+                dir.display()
+            )));
+        }
+        let cfg = ClipConfig::from_dir(dir)?;
+        let path = dir.join(WEIGHTS_FILE);
+        if !path.is_file() {
+            return Err(Error::invalid(format!(
+                "image encoder folder {}: no {WEIGHTS_FILE}",
+                dir.display()
+            )));
+        }
+        let file = TensorFile::open(&path)?;
+        let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
+        check_layout_lists(&cfg.expected_layout(), &have)
+            .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+        let r = Reader { file: &file };
+        let b = Budget::new(u64::MAX);
+        let (d, m, p, eps) = (
+            cfg.hidden_size,
+            cfg.intermediate_size,
+            cfg.patch_size,
+            cfg.layer_norm_eps,
+        );
+        let up = |name: &str, shape: &[usize], data: &[f32]| {
+            Tensor::from_slice(gpu, &b, name, shape, data)
+        };
+        let e = "vision_model.embeddings";
+        let patch_w = up(
+            "clip patch w",
+            &[d, cfg.num_channels, p, p],
+            &r.vec(&format!("{e}.patch_embedding.weight"))?,
+        )?;
+        let cls = up("clip class", &[d], &r.vec(&format!("{e}.class_embedding"))?)?;
+        let pos = up(
+            "clip pos",
+            &[cfg.tokens(), d],
+            &r.vec(&format!("{e}.position_embedding.weight"))?,
+        )?;
+        let pre = DevNorm::upload(
+            gpu,
+            &b,
+            "clip pre_layrnorm",
+            &r.norm("vision_model.pre_layrnorm", eps)?,
+        )?;
+        let post = DevNorm::upload(
+            gpu,
+            &b,
+            "clip post_layernorm",
+            &r.norm("vision_model.post_layernorm", eps)?,
+        )?;
+        let proj = DevLinear::upload(
+            gpu,
+            &b,
+            "clip visual_projection",
+            &r.linear("visual_projection", cfg.projection_dim, d, false)?,
+        )?;
+        let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
+        for i in 0..cfg.num_hidden_layers {
+            let k = format!("vision_model.encoder.layers.{i}");
+            let n = |s: &str| format!("clip layer {i} {s}");
+            let (mut w, mut bias) = (Vec::with_capacity(3 * d * d), Vec::with_capacity(3 * d));
+            for pr in ["q_proj", "k_proj", "v_proj"] {
+                w.extend(r.vec(&format!("{k}.self_attn.{pr}.weight"))?);
+                bias.extend(r.vec(&format!("{k}.self_attn.{pr}.bias"))?);
+            }
+            let qkv = Linear {
+                w,
+                b: Some(bias),
+                inp: d,
+                out: 3 * d,
+            };
+            layers.push(ClipLayer {
+                ln1: DevNorm::upload(
+                    gpu,
+                    &b,
+                    &n("layer_norm1"),
+                    &r.norm(&format!("{k}.layer_norm1"), eps)?,
+                )?,
+                qkv: DevLinear::upload(gpu, &b, &n("qkv"), &qkv)?,
+                out: DevLinear::upload(
+                    gpu,
+                    &b,
+                    &n("out_proj"),
+                    &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
+                )?,
+                ln2: DevNorm::upload(
+                    gpu,
+                    &b,
+                    &n("layer_norm2"),
+                    &r.norm(&format!("{k}.layer_norm2"), eps)?,
+                )?,
+                fc1: DevLinear::upload(
+                    gpu,
+                    &b,
+                    &n("fc1"),
+                    &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
+                )?,
+                fc2: DevLinear::upload(
+                    gpu,
+                    &b,
+                    &n("fc2"),
+                    &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
+                )?,
+            });
+        }
+        Ok(ClipVision {
+            gpu: gpu.clone(),
+            cfg,
+            patch_w,
+            cls,
+            pos,
+            pre,
+            layers,
+            post,
+            proj,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ClipConfig {
+        &self.cfg
+    }
+
+    /// Encodes `n` preprocessed images (`pixels` `[n, C, S, S]`, S = `image_size`, CLIP-normalised).
+    /// With `trace`, records under the golden names (`clip_patch_embeds` as channels-last tokens
+    /// `[n, g*g, D]`, `clip_embeddings`, `clip_pre_layrnorm`, `clip_layer{i}_out`, `clip_last_hidden_state`,
+    /// `clip_pooled_post_layernorm`, `clip_image_embeds`).
+    pub fn forward(
+        &self,
+        pixels: &[f32],
+        n: usize,
+        trace: Option<&mut Trace>,
+    ) -> Result<ClipOutput> {
+        self.forward_timed(pixels, n, trace, &mut ForwardStats::default())
+    }
+
+    /// [`ClipVision::forward`], adding the GPU time per kernel to `stats` (stage [`STAGE`]).
+    pub fn forward_timed(
+        &self,
+        pixels: &[f32],
+        n: usize,
+        trace: Option<&mut Trace>,
+        stats: &mut ForwardStats,
+    ) -> Result<ClipOutput> {
+        let c = &self.cfg;
+        let (s, ch, d) = (c.image_size, c.num_channels, c.hidden_size);
+        if n == 0 || pixels.len() != n * ch * s * s {
+            return Err(Error::invalid(format!(
+                "CLIP input: {} values for {n} image(s); expected n >= 1 and n*{ch}*{s}*{s}",
+                pixels.len()
+            )));
+        }
+        if let Some(i) = pixels.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(format!(
+                "CLIP input: pixel value {} at index {i} is not finite",
+                pixels[i]
+            )));
+        }
+        let mut progress = |_: f32| true;
+        let mut run = Run {
+            trace,
+            progress: &mut progress,
+            stats,
+            done: 0.0,
+            steps: 1.0,
+        };
+        let gpu = &self.gpu;
+        let b: Arc<Budget> = Budget::new(u64::MAX);
+        let ten = |name: &str, shape: &[usize]| Tensor::new(gpu, &b, name, shape);
+        let (g, t) = (c.grid(), c.tokens());
+        let rows = n * t;
+        let pix = Tensor::from_slice(gpu, &b, "clip pixels", &[n, ch, s, s], pixels)?;
+        let patches = ten("clip patch tokens", &[n, g * g, d])?;
+        let h = ten("clip embeddings", &[rows, d])?;
+        let posn = ten("clip pos per image", &[rows, d])?;
+        let x = ten("clip hidden", &[rows, d])?;
+        {
+            let mut rec = gpu.record("clip embed");
+            let shape = Conv2dShape {
+                n,
+                cin: ch,
+                h: s,
+                w: s,
+                cout: d,
+                kh: c.patch_size,
+                kw: c.patch_size,
+                stride: c.patch_size,
+                pad: [0; 4],
+                in_nhwc: false,
+                out_nhwc: true,
+            };
+            conv2d(&mut rec, &pix, &self.patch_w, None, None, &shape, &patches)?;
+            let row = (d * 4) as u64;
+            for i in 0..n as u64 {
+                let at = i * t as u64 * row;
+                rec.copy(&self.cls.buf, 0, &h.buf, at, row)?;
+                rec.copy(
+                    &patches.buf,
+                    i * (g * g) as u64 * row,
+                    &h.buf,
+                    at + row,
+                    (g * g) as u64 * row,
+                )?;
+                rec.copy(&self.pos.buf, 0, &posn.buf, at, t as u64 * row)?;
+            }
+            add(&mut rec, &h, &posn, &h)?;
+            self.pre.record(&mut rec, &h, None, &x)?;
+            run.submit(STAGE, rec)?;
+        }
+        run.trace("clip_patch_embeds", &[n, g * g, d], &patches)?;
+        run.trace("clip_embeddings", &[n, t, d], &h)?;
+        run.trace("clip_pre_layrnorm", &[n, t, d], &x)?;
+        drop((pix, patches, posn, h));
+
+        // x is the residual stream from here on.
+        let heads = c.num_attention_heads;
+        let ln = ten("clip ln", &[rows, d])?;
+        let qkv = ten("clip qkv", &[rows, 3 * d])?;
+        let att = ten("clip attention", &[rows, d])?;
+        let ao = ten("clip attention out", &[rows, d])?;
+        let mh = ten("clip mlp hidden", &[rows, c.intermediate_size])?;
+        for (i, l) in self.layers.iter().enumerate() {
+            let mut rec = gpu.record("clip layer");
+            l.ln1.record(&mut rec, &x, None, &ln)?;
+            l.qkv.record(&mut rec, &ln, Act::None, &qkv)?;
+            let shape = AttnShape {
+                batch: n,
+                heads,
+                lq: t,
+                lk: t,
+                head_dim: c.head_dim(),
+                q_stride: 3 * d,
+                kv_stride: 3 * d,
+            };
+            record_attention(&mut rec, &qkv, &qkv, &qkv, &shape, 0, d, 2 * d, &att)?;
+            l.out.record(&mut rec, &att, Act::None, &ao)?;
+            add(&mut rec, &x, &ao, &x)?;
+            l.ln2.record(&mut rec, &x, None, &ln)?;
+            l.fc1.record(&mut rec, &ln, c.act, &mh)?;
+            l.fc2.record(&mut rec, &mh, Act::None, &ao)?;
+            add(&mut rec, &x, &ao, &x)?;
+            run.submit(STAGE, rec)?;
+            run.trace(&format!("clip_layer{i}_out"), &[n, t, d], &x)?;
+        }
+        run.trace("clip_last_hidden_state", &[n, t, d], &x)?;
+        drop((ln, qkv, att, ao, mh));
+        let cls = ten("clip class tokens", &[n, d])?;
+        let pooled = ten("clip pooled", &[n, d])?;
+        let embeds = ten("clip image embeds", &[n, c.projection_dim])?;
+        {
+            let mut rec = gpu.record("clip head");
+            let row = (d * 4) as u64;
+            for i in 0..n as u64 {
+                rec.copy(&x.buf, i * t as u64 * row, &cls.buf, i * row, row)?;
+            }
+            self.post.record(&mut rec, &cls, None, &pooled)?;
+            self.proj.record(&mut rec, &pooled, Act::None, &embeds)?;
+            run.submit(STAGE, rec)?;
+        }
+        let out = ClipOutput {
+            image_embeds: embeds.to_vec()?,
+            pooled: pooled.to_vec()?,
+        };
+        if let Some(tr) = run.trace.as_deref_mut() {
+            tr.record("clip_pooled_post_layernorm", &[n, d], &out.pooled);
+            tr.record(
+                "clip_image_embeds",
+                &[n, c.projection_dim],
+                &out.image_embeds,
+            );
+        }
+        Ok(out)
+    }
+}
