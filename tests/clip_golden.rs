@@ -288,4 +288,8 @@ fn clip_config_refuses_unknown_activation_and_bad_heads() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("num_attention_heads") && e.contains("3"), "{e}");
+    let e = stdgen::nn::diffusion::ClipConfig::from_json(r#"{"hidden_size": 32}"#, "cfg")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("model_type"), "{e}");
 }

@@ -143,6 +143,27 @@ enum Command {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Encode a picture with a CLIP vision tower with projection (a diffusers pipeline's `image_encoder/`
+    /// folder): prints the `image_embeds` shape and L2 norm, and writes them (safetensors tensor
+    /// `image_embeds`) with --out.
+    Clip {
+        /// The transformers image encoder folder (`config.json`, `model.safetensors`).
+        #[arg(long)]
+        model: PathBuf,
+        /// PNG/JPEG picture (alpha composited on white).
+        #[arg(long)]
+        image: PathBuf,
+        /// Output embeddings file (safetensors).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Which pipeline's preprocessing: multiview (kornia align-corners bicubic) or canonicalize
+        /// (torchvision antialiased bicubic).
+        #[arg(long, default_value = "multiview")]
+        preprocess: String,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
+    },
 }
 
 fn init_log() {
@@ -500,6 +521,56 @@ fn vae(
     Ok(())
 }
 
+fn clip(
+    model: PathBuf,
+    image: PathBuf,
+    out: Option<PathBuf>,
+    preprocess: String,
+    device: Option<String>,
+) -> Result<()> {
+    use stdgen::nn::diffusion::clip::{write_embeds, Preprocess};
+    let pre = match preprocess.as_str() {
+        "multiview" => Preprocess::Multiview,
+        "canonicalize" => Preprocess::Canonicalize,
+        other => {
+            return Err(Error::invalid(format!(
+                "clip: --preprocess {other}: expected multiview or canonicalize"
+            )))
+        }
+    };
+    // The picture first: a bad file is refused before the device and the weights are touched.
+    let (pixels, shape) = stdgen::nn::diffusion::latents::read_image(&image, 1)?;
+    let gpu = open_gpu(&device)?;
+    let t0 = Instant::now();
+    let enc = stdgen::nn::diffusion::ClipVision::load(&gpu, &model)?;
+    eprintln!(
+        "loaded {} in {:.2} s",
+        model.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    let t1 = Instant::now();
+    let o = enc.encode_image(&pixels, shape, pre, None)?;
+    let p = enc.config().projection_dim;
+    let norm = o
+        .image_embeds
+        .iter()
+        .map(|&v| f64::from(v) * f64::from(v))
+        .sum::<f64>()
+        .sqrt();
+    println!("image_embeds [1, {p}] norm {norm:.6}");
+    if let Some(out) = &out {
+        write_embeds(out, &o.image_embeds, 1, p)?;
+    }
+    eprintln!(
+        "encoded {} {shape:?} in {:.2} s{}",
+        image.display(),
+        t1.elapsed().as_secs_f64(),
+        out.map(|o| format!(" -> {}", o.display()))
+            .unwrap_or_default()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
@@ -560,6 +631,13 @@ fn main() -> ExitCode {
             out,
             device,
         } => vae(model, encode, decode, out, device),
+        Command::Clip {
+            model,
+            image,
+            out,
+            preprocess,
+            device,
+        } => clip(model, image, out, preprocess, device),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

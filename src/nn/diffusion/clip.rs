@@ -59,8 +59,8 @@ pub struct ClipConfig {
 }
 
 impl ClipConfig {
-    /// Parses a transformers `CLIPVisionConfig` (or a `CLIPConfig` whose `vision_config` holds it is NOT
-    /// accepted: the image encoder folder stores the vision config itself); `shown` names the file in errors.
+    /// Parses a transformers `CLIPVisionConfig` as an `image_encoder/` folder stores it (`model_type`
+    /// `clip_vision_model`; absent sizes take transformers' defaults); `shown` names the file in errors.
     pub fn from_json(text: &str, shown: &str) -> Result<ClipConfig> {
         let v: Value = serde_json::from_str(text)
             .map_err(|e| Error::format(format!("{shown}: not valid JSON: {e}")))?;
@@ -70,10 +70,12 @@ impl ClipConfig {
                 v.get(key).unwrap_or(&Value::Null)
             ))
         };
-        if let Some(m) = v.get("model_type") {
-            if m.as_str() != Some("clip_vision_model") {
-                return Err(bad("model_type", "expected clip_vision_model"));
-            }
+        // transformers writes model_type into every saved config; without it this is some other folder.
+        if v.get("model_type").and_then(Value::as_str) != Some("clip_vision_model") {
+            return Err(bad(
+                "model_type",
+                "expected clip_vision_model (a transformers CLIPVisionConfig)",
+            ));
         }
         // transformers' CLIPVisionConfig defaults (ViT-B/32) where a key is absent.
         let uint = |key: &str, default: usize| -> Result<usize> {
@@ -551,5 +553,57 @@ impl ClipVision {
             );
         }
         Ok(out)
+    }
+}
+
+/// Name of the tensor in an embeddings file written by [`write_embeds`].
+pub const EMBEDS_KEY: &str = "image_embeds";
+
+/// Writes `image_embeds [n, p]` as a safetensors file (one float32 tensor [`EMBEDS_KEY`]), atomically.
+pub fn write_embeds(path: &Path, embeds: &[f32], n: usize, p: usize) -> Result<()> {
+    use safetensors::tensor::{Dtype, TensorView};
+    if embeds.len() != n * p {
+        return Err(Error::internal(format!(
+            "image_embeds [{n}, {p}] with {} values",
+            embeds.len()
+        )));
+    }
+    let view = TensorView::new(Dtype::F32, vec![n, p], bytemuck::cast_slice(embeds))
+        .map_err(|e| Error::internal(format!("image_embeds [{n}, {p}]: {e}")))?;
+    let bytes = safetensors::serialize([(EMBEDS_KEY, view)], None)
+        .map_err(|e| Error::internal(format!("image_embeds [{n}, {p}]: {e}")))?;
+    crate::io::write_atomic(path, &bytes)
+}
+
+/// Which pipeline's CLIP preprocessing to apply to a picture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preprocess {
+    /// The multi-view pipeline's (`CLIP_preprocess`: kornia align-corners bicubic).
+    Multiview,
+    /// The canonicalisation pipeline's (torchvision antialiased bicubic).
+    Canonicalize,
+}
+
+impl ClipVision {
+    /// Preprocesses `img [n, 3, h, w]` in [-1, 1] (as [`read_image`](super::latents::read_image) gives it;
+    /// the canonicalisation path maps it back to [0, 1] with `(x + 1) / 2`, within an ulp of `v / 255`) and
+    /// encodes it.
+    pub fn encode_image(
+        &self,
+        img: &[f32],
+        shape: [usize; 4],
+        pre: Preprocess,
+        trace: Option<&mut Trace>,
+    ) -> Result<ClipOutput> {
+        use super::preprocess::{clip_preprocess_canonicalize, clip_preprocess_multiview};
+        let s = self.cfg.image_size;
+        let pixels = match pre {
+            Preprocess::Multiview => clip_preprocess_multiview(img, shape, s)?,
+            Preprocess::Canonicalize => {
+                let x: Vec<f32> = img.iter().map(|v| (v + 1.0) / 2.0).collect();
+                clip_preprocess_canonicalize(&x, shape, s)?
+            }
+        };
+        self.forward(&pixels, shape[0], trace)
     }
 }
