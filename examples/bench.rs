@@ -6,6 +6,7 @@
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
 //! cargo run --release --example bench -- mesh      # clean-up, simplification and UV atlas of the reference character
 //! cargo run --release --example bench -- vae       # the diffusion VAE: tiny encode/decode, conv2d at full-size layers
+//! cargo run --release --example bench -- clip      # the CLIP image encoder: tiny, and ViT-H/14 layers (random weights)
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -700,9 +701,9 @@ fn bench_vae(device: Option<String>) -> Result<()> {
             }
         }
     }
-    // The full-size VAE (stdgen_diffusion_full layout.json): its mid-block attention is one head of 512
-    // channels, which the attention kernel (head_dim <= 64) does not run, so it is not run end to end here;
-    // the conv2d kernel's rate at its latent-level layer gives the extrapolation.
+    // The full-size VAE (stdgen_diffusion_full layout.json) is not run end to end here (its top-level
+    // feature maps exceed lavapipe's 128 MiB storage binding); the conv2d kernel's rate at its latent-level
+    // layer gives the extrapolation.
     let full = VaeConfig::from_json(
         r#"{"_class_name": "AutoencoderKL", "block_out_channels": [128, 256, 512, 512], "layers_per_block": 2,
             "norm_num_groups": 32, "latent_channels": 4, "in_channels": 3, "out_channels": 3,
@@ -819,6 +820,138 @@ fn bench_vae(device: Option<String>) -> Result<()> {
     Ok(())
 }
 
+/// Writes an `image_encoder/` folder with the ViT-H/14 shapes of the released encoder (hidden 1280, 16 heads
+/// of 80, MLP 5120, patch 14 at 224, projection 1024) but `layers` layers, random float16 weights.
+fn vit_h_folder(layers: usize) -> Result<std::path::PathBuf> {
+    use safetensors::tensor::{Dtype, TensorView};
+    use stdgen::nn::diffusion::ClipConfig;
+    let dir =
+        std::env::temp_dir().join(format!("stdgen-bench-clip-{}-{layers}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(dir.display(), e))?;
+    let config = format!(
+        r#"{{"model_type": "clip_vision_model", "hidden_act": "gelu", "hidden_size": 1280,
+            "intermediate_size": 5120, "num_attention_heads": 16, "num_hidden_layers": {layers},
+            "patch_size": 14, "image_size": 224, "projection_dim": 1024, "layer_norm_eps": 1e-5}}"#
+    );
+    let cfg = ClipConfig::from_json(&config, "ViT-H/14 bench config")?;
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut data: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (k, shape) in cfg.expected_layout() {
+        let n: usize = shape.iter().product();
+        let norm_weight = k.ends_with("norm1.weight")
+            || k.ends_with("norm2.weight")
+            || k.ends_with("layrnorm.weight")
+            || k.ends_with("layernorm.weight");
+        let mut bytes = Vec::with_capacity(2 * n);
+        for _ in 0..n {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+            let v = if norm_weight { 1.0 + 0.1 * u } else { 0.04 * u };
+            bytes.extend_from_slice(&half::f16::from_f32(v).to_le_bytes());
+        }
+        data.push((k, shape, bytes));
+    }
+    let views: Vec<(String, TensorView)> = data
+        .iter()
+        .map(|(k, s, b)| {
+            TensorView::new(Dtype::F16, s.clone(), b)
+                .map(|v| (k.clone(), v))
+                .map_err(|e| Error::internal(format!("{k}: {e}")))
+        })
+        .collect::<Result<_>>()?;
+    let bytes = safetensors::serialize(views, None)
+        .map_err(|e| Error::internal(format!("bench weights: {e}")))?;
+    let w = dir.join("model.safetensors");
+    std::fs::write(&w, bytes).map_err(|e| Error::io(w.display(), e))?;
+    let c = dir.join("config.json");
+    std::fs::write(&c, config).map_err(|e| Error::io(c.display(), e))?;
+    Ok(dir)
+}
+
+fn bench_clip(device: Option<String>) -> Result<()> {
+    use stdgen::nn::diffusion::clip::{ForwardStats, STAGE};
+    use stdgen::nn::diffusion::ClipVision;
+    let gpu = open_gpu(&device)?;
+    let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
+    let gpu_ms = |s: &ForwardStats| {
+        s.stages
+            .iter()
+            .filter(|x| x.0 == STAGE)
+            .map(|x| x.1.total_ns as f64 * 1e-6)
+            .sum::<f64>()
+    };
+    let pixels: Vec<f32> = (0..3 * 224 * 224)
+        .map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0)
+        .collect();
+    let tiny = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/golden/mv_tiny/image_encoder");
+    let t0 = Instant::now();
+    let clip = ClipVision::load(&gpu, &tiny)?;
+    println!(
+        "tiny CLIP (hidden {}, {} layers, patch {}): load {:.1} ms",
+        clip.config().hidden_size,
+        clip.config().num_hidden_layers,
+        clip.config().patch_size,
+        t0.elapsed().as_secs_f64() * 1e3
+    );
+    for r in 0..runs {
+        let mut st = ForwardStats::default();
+        let t = Instant::now();
+        clip.forward_timed(&pixels, 1, None, &mut st)?;
+        println!(
+            "tiny run {r}: {:.1} ms wall ({:.1} ms GPU)",
+            t.elapsed().as_secs_f64() * 1e3,
+            gpu_ms(&st)
+        );
+    }
+    // ViT-H/14 (the released encoder: 32 layers, 632 M parameters) does not fit lavapipe's memory as f32
+    // with random weights in a short run; one- and two-layer towers of its exact shapes give the embedding +
+    // head time and the per-layer time, extrapolated to 32 layers.
+    let mut best = [f64::INFINITY; 2];
+    for (i, layers) in [1usize, 2].into_iter().enumerate() {
+        let dir = vit_h_folder(layers)?;
+        let clip = ClipVision::load(&gpu, &dir);
+        let _ = std::fs::remove_dir_all(&dir);
+        let clip = clip?;
+        for r in 0..runs {
+            let mut st = ForwardStats::default();
+            let t = Instant::now();
+            let out = clip.forward_timed(&pixels, 1, None, &mut st)?;
+            let wall = t.elapsed().as_secs_f64() * 1e3;
+            if out.image_embeds.iter().any(|v| !v.is_finite()) {
+                return Err(Error::internal("ViT-H bench: non-finite embeddings"));
+            }
+            let g = gpu_ms(&st);
+            best[i] = best[i].min(if g > 0.0 { g } else { wall });
+            println!(
+                "ViT-H/14 shapes, {layers} layer(s), run {r}: {wall:.1} ms wall ({g:.1} ms GPU)"
+            );
+            if r + 1 == runs && layers == 2 {
+                for (stage, t) in &st.stages {
+                    for (k, d, ns) in &t.kernels {
+                        println!(
+                            "   {stage}: {k:14} {d:4} dispatches {:8.2} ms",
+                            *ns as f64 * 1e-6
+                        );
+                    }
+                }
+            }
+        }
+    }
+    let layer = best[1] - best[0];
+    println!(
+        "ViT-H/14 full tower (EXTRAPOLATED: embed+head {:.0} ms + 32 x {layer:.0} ms per layer): {:.2} s per image",
+        best[0] - layer,
+        (best[0] - layer + 32.0 * layer) * 1e-3
+    );
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut what = None;
@@ -846,8 +979,9 @@ fn main() -> std::process::ExitCode {
         Some("model") => bench_model(device),
         Some("mesh") => bench_mesh(device),
         Some("vae") => bench_vae(device),
+        Some("clip") => bench_clip(device),
         other => Err(Error::invalid(format!(
-            "benchmark {other:?}: give one of extract, nn, model, mesh, vae"
+            "benchmark {other:?}: give one of extract, nn, model, mesh, vae, clip"
         ))),
     };
     match r {
