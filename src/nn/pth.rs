@@ -103,6 +103,21 @@ pub struct PthCheckpoint {
     cache: RefCell<Option<(String, Rc<Vec<u8>>)>>,
 }
 
+/// Reads a whole zip record to its end, which is where the zip reader compares the record's CRC-32 with
+/// the directory's (a reader cut short with `take` never gets there, so a damaged record would pass); the
+/// record's size was bounded by the caller from the directory. A mismatch is a named error.
+fn read_checked(mut f: impl Read, name: &str, out: &mut Vec<u8>) -> Result<()> {
+    f.read_to_end(out).map(|_| ()).map_err(|e| {
+        if e.to_string().to_lowercase().contains("checksum") {
+            Error::format(format!(
+                "record {name}: CRC-32 mismatch: the checkpoint is damaged ({e})"
+            ))
+        } else {
+            Error::format(format!("record {name}: {e}"))
+        }
+    })
+}
+
 impl PthCheckpoint {
     /// Opens `path` and parses its pickle (no tensor data is read yet).
     pub fn open(path: &Path) -> Result<Self> {
@@ -207,9 +222,7 @@ impl PthCheckpoint {
             )));
         }
         let mut out = Vec::new();
-        f.take(MAX_PICKLE_BYTES as u64)
-            .read_to_end(&mut out)
-            .map_err(|e| Error::format(format!("record {name}: {e}")))?;
+        read_checked(f, name, &mut out)?;
         Ok(out)
     }
 
@@ -232,9 +245,7 @@ impl PthCheckpoint {
         let mut out = Vec::new();
         out.try_reserve_exact(size)
             .map_err(|_| Error::OutOfMemory(format!("record {name}: {size} bytes")))?;
-        f.take(size as u64)
-            .read_to_end(&mut out)
-            .map_err(|e| Error::format(format!("record {name}: {e}")))?;
+        read_checked(f, &name, &mut out)?;
         if out.len() < needed {
             return Err(Error::format(format!(
                 "record {name} holds {} bytes, fewer than the {needed} its tensors need",
