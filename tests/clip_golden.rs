@@ -293,3 +293,29 @@ fn clip_config_refuses_unknown_activation_and_bad_heads() {
         .to_string();
     assert!(e.contains("model_type"), "{e}");
 }
+
+#[test]
+fn clip_batch_rows_match_single_images() {
+    with_gpu(|gpu| {
+        // The multi-view pipeline encodes its 12-row image batch at once (`pipe_clip_image_embeds`): a batch
+        // of different images must give each row what that image gives alone (class-token and position
+        // copies per image, attention per sequence).
+        let clip = ClipVision::load(gpu, &encoder_dir("mv_tiny")).unwrap();
+        let a = Golden::open("mv_tiny/case.safetensors").f32("clip_pixel_values");
+        let b = Golden::open("canon_tiny/case.safetensors").f32("clip_pixel_values");
+        let batch: Vec<f32> = [&a, &b, &a].into_iter().flatten().copied().collect();
+        let all = clip.forward(&batch, 3, None).unwrap();
+        let p = clip.config().projection_dim;
+        for (i, x) in [&a, &b, &a].into_iter().enumerate() {
+            let one = clip.forward(x, 1, None).unwrap();
+            let r = rel_l2(
+                &all.image_embeds[i * p..(i + 1) * p],
+                &one.image_embeds,
+                &format!("batch row {i}"),
+            );
+            assert!(r <= 1e-6, "batch row {i}: rel L2 {r:e} to the single image");
+        }
+        let e = clip.forward(&batch[1..], 3, None).unwrap_err().to_string();
+        assert!(e.contains("values for 3 image(s)"), "{e}");
+    });
+}
