@@ -89,6 +89,8 @@ fn clip_cli_encodes_both_golden_pictures() {
             write_png(&png, &g.f32(key), h, w, lo, span);
             let out = tmp(&format!("{case}-embeds.safetensors"));
             let _ = std::fs::remove_file(&out);
+            let trace = tmp(&format!("{case}-trace.safetensors"));
+            let _ = std::fs::remove_file(&trace);
             let model = golden_path(&format!("{case}/image_encoder"));
             let r = stdgen()
                 .args(["clip", "--model", &model, "--image"])
@@ -96,6 +98,8 @@ fn clip_cli_encodes_both_golden_pictures() {
                 .arg("--out")
                 .arg(&out)
                 .args(["--preprocess", flag])
+                .arg("--trace")
+                .arg(&trace)
                 .output()
                 .unwrap();
             let stdout = String::from_utf8_lossy(&r.stdout);
@@ -124,7 +128,47 @@ fn clip_cli_encodes_both_golden_pictures() {
             let r = rel_l2(&got, &want);
             eprintln!("{case}: CLI embeds vs golden (8-bit PNG) rel L2 {r:e}");
             assert!(r < 2e-2, "{case}: rel L2 {r:e} to the golden embeds");
+            // The trace holds every clip_* tensor of the case under its name and shape, and the same
+            // embeddings.
+            let bytes = std::fs::read(&trace).unwrap();
+            let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
+            names.sort();
+            let mut want_names = vec![
+                "clip_embeddings",
+                "clip_image_embeds",
+                "clip_layer0_out",
+                "clip_layer1_out",
+                "clip_last_hidden_state",
+                "clip_patch_embeds",
+                "clip_pixel_values",
+                "clip_pooled_post_layernorm",
+                "clip_pre_layrnorm",
+            ];
+            want_names.sort();
+            assert_eq!(names, want_names, "{case}: trace names");
+            for n in &names {
+                // canon_tiny stores neither clip_patch_embeds nor clip_last_hidden_state.
+                if case == "mv_tiny"
+                    || !["clip_patch_embeds", "clip_last_hidden_state"].contains(&n.as_str())
+                {
+                    assert_eq!(
+                        st.tensor(n).unwrap().shape(),
+                        g.shape(n),
+                        "{case} {n}: shape"
+                    );
+                }
+            }
+            let te: Vec<f32> = st
+                .tensor("clip_image_embeds")
+                .unwrap()
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            assert_eq!(te, got, "{case}: traced embeds differ from --out");
             let _ = std::fs::remove_file(&out);
+            let _ = std::fs::remove_file(&trace);
         }
     });
 }

@@ -43,19 +43,6 @@ fn encoder_dir(case: &str) -> PathBuf {
     PathBuf::from(golden_path(&format!("{case}/image_encoder")))
 }
 
-/// `[n, C, g, g]` (the golden patch conv output) as channels-last tokens `[n, g*g, C]`.
-fn nchw_to_tokens(x: &[f32], n: usize, c: usize, hw: usize) -> Vec<f32> {
-    let mut out = vec![0f32; x.len()];
-    for b in 0..n {
-        for ch in 0..c {
-            for p in 0..hw {
-                out[(b * hw + p) * c + ch] = x[(b * c + ch) * hw + p];
-            }
-        }
-    }
-    out
-}
-
 /// Runs the tower on the case's `clip_pixel_values` and checks every `clip_*` tensor the case holds;
 /// returns the worst relative error, per name.
 fn check_case(gpu: &stdgen::gpu::Gpu, case: &str, dir: &Path) -> Vec<(String, f64)> {
@@ -86,12 +73,11 @@ fn check_case(gpu: &stdgen::gpu::Gpu, case: &str, dir: &Path) -> Vec<(String, f6
             .get(name)
             .unwrap_or_else(|| panic!("{case}: {name} not traced"))
             .data;
-        let want = if name == "clip_patch_embeds" {
-            let gg = cfg.grid() * cfg.grid();
-            nchw_to_tokens(&want, 1, cfg.hidden_size, gg)
-        } else {
-            want
-        };
+        assert_eq!(
+            tr.get(name).unwrap().shape,
+            g.shape(name),
+            "{case} {name}: traced shape"
+        );
         res.push((
             name.to_string(),
             rel_l2(got, &want, &format!("{case} {name}")),

@@ -160,6 +160,10 @@ enum Command {
         /// (torchvision antialiased bicubic).
         #[arg(long, default_value = "multiview")]
         preprocess: String,
+        /// Also write every intermediate (`clip_pixel_values` ... `clip_image_embeds`, the golden cases'
+        /// names and shapes) to this safetensors file.
+        #[arg(long)]
+        trace: Option<PathBuf>,
         /// Device index or name substring.
         #[arg(long)]
         device: Option<String>,
@@ -526,9 +530,10 @@ fn clip(
     image: PathBuf,
     out: Option<PathBuf>,
     preprocess: String,
+    trace: Option<PathBuf>,
     device: Option<String>,
 ) -> Result<()> {
-    use stdgen::nn::diffusion::clip::{write_embeds, Preprocess};
+    use stdgen::nn::diffusion::clip::{write_embeds, write_trace, Preprocess};
     let pre = match preprocess.as_str() {
         "multiview" => Preprocess::Multiview,
         "canonicalize" => Preprocess::Canonicalize,
@@ -549,7 +554,8 @@ fn clip(
         t0.elapsed().as_secs_f64()
     );
     let t1 = Instant::now();
-    let o = enc.encode_image(&pixels, shape, pre, None)?;
+    let mut tr = stdgen::nn::trace::Trace::default();
+    let o = enc.encode_image(&pixels, shape, pre, trace.as_ref().map(|_| &mut tr))?;
     let p = enc.config().projection_dim;
     let norm = o
         .image_embeds
@@ -560,6 +566,10 @@ fn clip(
     println!("image_embeds [1, {p}] norm {norm:.6}");
     if let Some(out) = &out {
         write_embeds(out, &o.image_embeds, 1, p)?;
+    }
+    if let Some(t) = &trace {
+        write_trace(t, &tr)?;
+        eprintln!("trace: {} tensors -> {}", tr.len(), t.display());
     }
     eprintln!(
         "encoded {} {shape:?} in {:.2} s{}",
@@ -636,8 +646,9 @@ fn main() -> ExitCode {
             image,
             out,
             preprocess,
+            trace,
             device,
-        } => clip(model, image, out, preprocess, device),
+        } => clip(model, image, out, preprocess, trace, device),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -405,8 +405,8 @@ impl ClipVision {
     }
 
     /// Encodes `n` preprocessed images (`pixels` `[n, C, S, S]`, S = `image_size`, CLIP-normalised).
-    /// With `trace`, records under the golden names (`clip_patch_embeds` as channels-last tokens
-    /// `[n, g*g, D]`, `clip_embeddings`, `clip_pre_layrnorm`, `clip_layer{i}_out`, `clip_last_hidden_state`,
+    /// With `trace`, records under the golden names and shapes (`clip_patch_embeds` `[n, D, g, g]`,
+    /// `clip_embeddings`, `clip_pre_layrnorm`, `clip_layer{i}_out`, `clip_last_hidden_state`,
     /// `clip_pooled_post_layernorm`, `clip_image_embeds`).
     pub fn forward(
         &self,
@@ -490,7 +490,16 @@ impl ClipVision {
             self.pre.record(&mut rec, &h, None, &x)?;
             run.submit(STAGE, rec)?;
         }
-        run.trace("clip_patch_embeds", &[n, g * g, d], &patches)?;
+        if let Some(tr) = run.trace.as_deref_mut() {
+            // As the golden file and the patch conv store it: NCHW `[n, D, g, g]` (an exact transpose).
+            let tok = patches.to_vec()?;
+            let mut nchw = vec![0f32; tok.len()];
+            for (i, v) in tok.iter().enumerate() {
+                let (b, p, ch) = (i / (g * g * d), (i / d) % (g * g), i % d);
+                nchw[(b * d + ch) * g * g + p] = *v;
+            }
+            tr.record("clip_patch_embeds", &[n, d, g, g], &nchw);
+        }
         run.trace("clip_embeddings", &[n, t, d], &h)?;
         run.trace("clip_pre_layrnorm", &[n, t, d], &x)?;
         drop((pix, patches, posn, h));
@@ -575,6 +584,24 @@ pub fn write_embeds(path: &Path, embeds: &[f32], n: usize, p: usize) -> Result<(
     crate::io::write_atomic(path, &bytes)
 }
 
+/// Writes every tensor of `trace` (float32, its recorded shape) to a safetensors file, atomically, so a run
+/// can be diffed against a reference case by name.
+pub fn write_trace(path: &Path, trace: &Trace) -> Result<()> {
+    use safetensors::tensor::{Dtype, TensorView};
+    let mut views = Vec::with_capacity(trace.len());
+    for name in trace.names() {
+        let t = trace
+            .get(name)
+            .ok_or_else(|| Error::internal(format!("trace tensor {name} vanished")))?;
+        let v = TensorView::new(Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
+            .map_err(|e| Error::internal(format!("trace tensor {name} {:?}: {e}", t.shape)))?;
+        views.push((name.to_string(), v));
+    }
+    let bytes =
+        safetensors::serialize(views, None).map_err(|e| Error::internal(format!("trace: {e}")))?;
+    crate::io::write_atomic(path, &bytes)
+}
+
 /// Which pipeline's CLIP preprocessing to apply to a picture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preprocess {
@@ -587,7 +614,7 @@ pub enum Preprocess {
 impl ClipVision {
     /// Preprocesses `img [n, 3, h, w]` in [-1, 1] (as [`read_image`](super::latents::read_image) gives it;
     /// the canonicalisation path maps it back to [0, 1] with `(x + 1) / 2`, within an ulp of `v / 255`) and
-    /// encodes it.
+    /// encodes it; the trace also gets `clip_pixel_values`.
     pub fn encode_image(
         &self,
         img: &[f32],
@@ -604,6 +631,11 @@ impl ClipVision {
                 clip_preprocess_canonicalize(&x, shape, s)?
             }
         };
-        self.forward(&pixels, shape[0], trace)
+        if let Some(tr) = trace {
+            tr.record("clip_pixel_values", &[shape[0], 3, s, s], &pixels);
+            self.forward(&pixels, shape[0], Some(tr))
+        } else {
+            self.forward(&pixels, shape[0], None)
+        }
     }
 }
