@@ -92,6 +92,21 @@
 // `stdgen_generate_desc.flags`: evaluate every grid vertex instead of the coarse-to-fine proposal.
 #define STDGEN_GENERATE_DENSE (1 << 0)
 
+// `stdgen_generate_desc.flags`: keep every connected component (no clean-up of sub-voxel bubbles and
+// specks); `min_island_voxels` must then be 0.
+#define STDGEN_GENERATE_KEEP_ISLANDS (1 << 1)
+
+// `stdgen_generate_desc.flags`: with `texture_size`, make the UV atlas (texture coordinates and `weld`)
+// but bake no textures (vertex colours only).
+#define STDGEN_GENERATE_NO_TEXTURES (1 << 2)
+
+// An entry of `stdgen_generate_desc.triangles`: that layer's game budget (about 80k triangles for whole
+// and nohair, 40k for body and cloth, 25k for hair).
+#define STDGEN_TRIANGLES_GAME UINT32_MAX
+
+// `stdgen_generate_desc.min_island_voxels`: the default clean-up threshold (2 fine voxels across).
+#define STDGEN_MIN_ISLAND_VOXELS_DEFAULT 0.0
+
 // `stdgen_context_desc.flags`: enable the Khronos validation layer (development builds).
 #define STDGEN_CONTEXT_VALIDATION (1 << 0)
 
@@ -151,6 +166,9 @@
 
 // See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 #define STDGEN_COPY_SIZES_SIZE_V2 72
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_texture_view`, added after the first ABI 2 layouts).
+#define STDGEN_TEXTURE_VIEW_SIZE_V2 40
 
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
@@ -230,6 +248,28 @@
 
 // `stdgen_image.format`: 3 bytes per pixel, R, G, B.
 #define STDGEN_PIXEL_RGB8 2
+
+// `stdgen_layer_view.base_color_texture` / `normal_texture` of a layer without that texture.
+#define STDGEN_NO_TEXTURE UINT32_MAX
+
+// `stdgen_texture_view.format`: 4 bytes per texel, R, G, B, A (straight alpha).
+#define STDGEN_TEXTURE_FORMAT_RGBA8 1
+
+// `stdgen_texture_view.format`: 1 byte per texel (masks; no texture of this version has it).
+#define STDGEN_TEXTURE_FORMAT_R8 2
+
+// `stdgen_texture_view.color_space`: sRGB-encoded colour (upload as an `*_SRGB` format).
+#define STDGEN_COLOR_SPACE_SRGB 1
+
+// `stdgen_texture_view.color_space`: linear data (normal maps, masks: upload as `*_UNORM`).
+#define STDGEN_COLOR_SPACE_LINEAR 2
+
+// `stdgen_texture_view.kind`: a layer's base colour (RGBA8, sRGB, alpha 255), addressed by the layer's UVs.
+#define STDGEN_TEXTURE_BASE_COLOR 1
+
+// `stdgen_texture_view.kind`: a layer's tangent-space normal map (RGBA8, linear; x, y, z as
+// `0.5 * v + 0.5` in R, G, B, +Y = the bitangent direction as glTF defines it; alpha 255).
+#define STDGEN_TEXTURE_NORMAL 2
 
 // A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
@@ -314,6 +354,20 @@ typedef struct {
     stdgen_progress_fn progress;
     // Passed to `progress`.
     void *progress_user_data;
+    // Triangles per layer after the clean-up, indexed by layer level (0 whole, 1 nohair, 2 body, 3 cloth,
+    // 4 hair: the bit numbers of `STDGEN_LAYER_*`): 0 = the full mesh (with `texture_size`: the game
+    // budget, since a UV atlas needs a budget), `STDGEN_TRIANGLES_GAME` = the layer's game budget, else at
+    // least 4. Entries of layers not generated are ignored.
+    uint32_t triangles[5];
+    // Clean-up: connected components under this many fine voxels across are removed (>= 0, finite);
+    // `STDGEN_MIN_ISLAND_VOXELS_DEFAULT` (0) = the default, 2 voxels. `STDGEN_GENERATE_KEEP_ISLANDS`
+    // keeps every component.
+    float min_island_voxels;
+    // Edge of the square baked textures (base colour and normal map per layer), 16..=4096 texels; 0 = no
+    // UV atlas and no textures (vertex colours only).
+    uint32_t texture_size;
+    // Texels around each chart that repeat the chart's surface, 4..=64; 0 = 8. Only with `texture_size`.
+    uint32_t texture_gutter;
 } stdgen_generate_desc;
 
 // One caller buffer of `stdgen_copy_desc`. `data = NULL`: this attribute is not copied.
@@ -354,9 +408,11 @@ typedef struct {
     // Per `uv_format`; only for a layer with texture coordinates (`stdgen_copy_sizes.has_uvs`), else
     // `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
     stdgen_buffer uvs;
-    // 4 floats per vertex (xyz, handedness w) once layers have tangents (`stdgen_copy_sizes.has_tangents`);
-    // no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`. (In
-    // `STDGEN_FRAME_UNREAL` xyz will map as normals do and w be negated, since that mapping mirrors.)
+    // 4 floats per vertex (xyz, handedness w), only for a layer with baked textures
+    // (`stdgen_copy_sizes.has_tangents`), else `STDGEN_STATUS_FORMAT_UNSUPPORTED`. In `STDGEN_FRAME_UNREAL`
+    // xyz maps as normals do and w is negated: that mapping mirrors (determinant -1), and for a mirror M
+    // cross(M n, M t) = -M cross(n, t), so keeping bitangent = cross(normal, tangent) * w pointing where
+    // the texture's +V does needs -w.
     stdgen_buffer tangents;
     // 3 indices per triangle, per `index_format`.
     stdgen_buffer indices;
@@ -374,7 +430,7 @@ typedef struct {
     uint32_t index_size;
     // 1 when the layer has texture coordinates.
     uint32_t has_uvs;
-    // 1 when the layer has tangents (never in this version).
+    // 1 when the layer has tangents (layers with baked textures).
     uint32_t has_tangents;
     // Bytes the positions buffer needs at the descriptor's stride.
     uint64_t positions_bytes;
@@ -471,7 +527,48 @@ typedef struct {
     uint32_t has_uvs;
     // `vertex_count * 2` floats (glTF convention: (0, 0) is the image's top-left), or NULL (`has_uvs` = 0).
     const float *uvs;
+    // `vertex_count * 4` floats: the MikkTSpace tangent (xyz, unit length) and the bitangent sign (w, +1
+    // or -1; bitangent = cross(normal, tangent.xyz) * w), glTF's `TANGENT`; NULL when the layer has no
+    // baked textures (`has_textures` = 0).
+    const float *tangents;
+    // `vertex_count` indices: for every vertex, the vertex it was split from at a UV seam (vertices with
+    // one value are one welded vertex); NULL when the layer has no UV atlas (`has_uvs` = 0).
+    const uint32_t *weld;
+    // 1 when the layer has baked textures (`base_color_texture`, `normal_texture`, `tangents`), else 0.
+    uint32_t has_textures;
+    // Index for `stdgen_result_texture` of the layer's base colour texture, or `STDGEN_NO_TEXTURE`
+    // (`UINT32_MAX`) when it has none.
+    uint32_t base_color_texture;
+    // Index for `stdgen_result_texture` of the layer's tangent-space normal map, or `STDGEN_NO_TEXTURE`.
+    uint32_t normal_texture;
+    // Zero.
+    uint32_t reserved;
 } stdgen_layer_view;
+
+// A borrowed view of one texture of a result, valid until the result is destroyed. Rows run top to
+// bottom (UV (0, 0) is the first texel of the first row).
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_texture_view)` (at least `STDGEN_TEXTURE_VIEW_SIZE_V2`) before
+    // the call; stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // Width in texels.
+    uint32_t width;
+    // Height in texels (rows).
+    uint32_t height;
+    // Bytes from the start of one row to the next (at least `width` times the texel size).
+    uint32_t row_stride;
+    // `STDGEN_TEXTURE_FORMAT_*`.
+    uint32_t format;
+    // `STDGEN_COLOR_SPACE_*`.
+    uint32_t color_space;
+    // `STDGEN_TEXTURE_*`: what the texture holds. Later versions add kinds (e.g. face layers): treat an
+    // unknown kind as "not for me", not as an error.
+    uint32_t kind;
+    // Index of the layer the texture belongs to (for `stdgen_result_layer`).
+    uint32_t layer;
+    // `height * row_stride` bytes.
+    const uint8_t *pixels;
+} stdgen_texture_view;
 
 // Success.
 #define STDGEN_STATUS_OK 0
@@ -734,6 +831,24 @@ STDGEN_API
 stdgen_status stdgen_result_layer(const stdgen_result *result,
                                   uint32_t index,
                                   stdgen_layer_view *view);
+
+// Number of textures in `result` (written to `*count`): 2 per layer with textures (base colour and normal
+// map), 0 for a result generated without `texture_size`.
+//
+// Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
+STDGEN_API stdgen_status stdgen_result_texture_count(const stdgen_result *result, uint32_t *count);
+
+// Fills `*view` (whose `struct_size` the caller set) with texture `index` of `result` (0 up to
+// `stdgen_result_texture_count`; a layer view's `base_color_texture` and `normal_texture` give its own):
+// its size, row stride, format, colour space, kind, layer and a borrowed pointer to its texels, valid
+// until `stdgen_result_destroy(result)`. Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range, the message names it and
+// the count), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_texture(const stdgen_result *result,
+                                    uint32_t index,
+                                    stdgen_texture_view *view);
 
 // Writes `result` as GLB (one named node/mesh per non-empty layer) to the UTF-8 `path`. Nothing is
 // written on failure (the file is created atomically).

@@ -50,6 +50,7 @@ fn result_of(meshes: Vec<(Layer, Mesh)>) -> *mut stdgen_result {
             clean: Default::default(),
             simplified: Default::default(),
             atlas: None,
+            textures: None,
         })
         .collect();
     stdgen_result::new_handle(Character {

@@ -1,6 +1,7 @@
 //! Copy-out: a layer written into the caller's own (e.g. mapped GPU) buffers, in the caller's formats,
 //! strides, frame and winding.
 
+use super::result::layer_tangents;
 use super::{
     abi_struct, boundary, handle, out_size, read_desc, stdgen_result, stdgen_status, write_out,
     Failure, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2, STDGEN_STATUS_BUFFER_TOO_SMALL,
@@ -87,9 +88,11 @@ pub struct stdgen_copy_desc {
     /// Per `uv_format`; only for a layer with texture coordinates (`stdgen_copy_sizes.has_uvs`), else
     /// `STDGEN_STATUS_FORMAT_UNSUPPORTED`.
     pub uvs: stdgen_buffer,
-    /// 4 floats per vertex (xyz, handedness w) once layers have tangents (`stdgen_copy_sizes.has_tangents`);
-    /// no layer has them in this version: asking gives `STDGEN_STATUS_FORMAT_UNSUPPORTED`. (In
-    /// `STDGEN_FRAME_UNREAL` xyz will map as normals do and w be negated, since that mapping mirrors.)
+    /// 4 floats per vertex (xyz, handedness w), only for a layer with baked textures
+    /// (`stdgen_copy_sizes.has_tangents`), else `STDGEN_STATUS_FORMAT_UNSUPPORTED`. In `STDGEN_FRAME_UNREAL`
+    /// xyz maps as normals do and w is negated: that mapping mirrors (determinant -1), and for a mirror M
+    /// cross(M n, M t) = -M cross(n, t), so keeping bitangent = cross(normal, tangent) * w pointing where
+    /// the texture's +V does needs -w.
     pub tangents: stdgen_buffer,
     /// 3 indices per triangle, per `index_format`.
     pub indices: stdgen_buffer,
@@ -110,7 +113,7 @@ pub struct stdgen_copy_sizes {
     pub index_size: u32,
     /// 1 when the layer has texture coordinates.
     pub has_uvs: u32,
-    /// 1 when the layer has tangents (never in this version).
+    /// 1 when the layer has tangents (layers with baked textures).
     pub has_tangents: u32,
     /// Bytes the positions buffer needs at the descriptor's stride.
     pub positions_bytes: u64,
@@ -172,6 +175,7 @@ impl Slot {
 struct Plan {
     index_size: usize,
     has_uvs: bool,
+    has_tangents: bool,
     positions: Slot,
     normals: Slot,
     colors: Slot,
@@ -180,7 +184,12 @@ struct Plan {
     indices: Slot,
 }
 
-fn plan(name: &str, m: &Mesh, d: &stdgen_copy_desc) -> Result<Plan, Failure> {
+fn plan(
+    name: &str,
+    m: &Mesh,
+    tangents: Option<&[[f32; 4]]>,
+    d: &stdgen_copy_desc,
+) -> Result<Plan, Failure> {
     if d.frame > STDGEN_FRAME_UNREAL {
         return Err(invalid(format!(
             "copy.frame = {} is not STDGEN_FRAME_GLTF (0) or STDGEN_FRAME_UNREAL (1)",
@@ -238,14 +247,21 @@ fn plan(name: &str, m: &Mesh, d: &stdgen_copy_desc) -> Result<Plan, Failure> {
         }
     };
     let has_uvs = !m.uvs.is_empty() && m.uvs.len() == nv;
+    let has_tangents = tangents.is_some();
     Ok(Plan {
         index_size,
         has_uvs,
+        has_tangents,
         positions: Slot::new("positions", &d.positions, 12, nv)?,
         normals: Slot::new("normals", &d.normals, 12, nv)?,
         colors: Slot::new("colors", &d.colors, color, nv)?,
         uvs: Slot::new("uvs", &d.uvs, uv, if has_uvs { nv } else { 0 })?,
-        tangents: Slot::new("tangents", &d.tangents, 16, 0)?,
+        tangents: Slot::new(
+            "tangents",
+            &d.tangents,
+            16,
+            if has_tangents { nv } else { 0 },
+        )?,
         indices: Slot::new("indices", &d.indices, index_size, m.indices.len())?,
     })
 }
@@ -302,14 +318,14 @@ pub unsafe extern "C" fn stdgen_result_layer_copy_bounds(
         // SAFETY: per the header.
         let n = unsafe { out_size(sizes, "sizes") }?;
         let l = r.layer(layer)?;
-        let p = plan(l.layer.name(), &l.mesh, &d)?;
+        let p = plan(l.layer.name(), &l.mesh, layer_tangents(l), &d)?;
         let s = stdgen_copy_sizes {
             struct_size: 0,
             vertex_count: l.mesh.positions.len() as u32,
             index_count: l.mesh.indices.len() as u32,
             index_size: p.index_size as u32,
             has_uvs: p.has_uvs as u32,
-            has_tangents: 0,
+            has_tangents: p.has_tangents as u32,
             positions_bytes: p.positions.needed(),
             normals_bytes: p.normals.needed(),
             colors_bytes: p.colors.needed(),
@@ -345,7 +361,8 @@ pub unsafe extern "C" fn stdgen_result_layer_copy(
         let l = r.layer(layer)?;
         let name = l.layer.name();
         let m = &l.mesh;
-        let p = plan(name, m, &d)?;
+        let tangents = layer_tangents(l);
+        let p = plan(name, m, tangents, &d)?;
         let buffers = [
             ("positions", &d.positions, p.positions),
             ("normals", &d.normals, p.normals),
@@ -364,7 +381,7 @@ pub unsafe extern "C" fn stdgen_result_layer_copy(
                     format!("copy.uvs: layer '{name}' has no texture coordinates"),
                 ));
             }
-            if what == "tangents" {
+            if what == "tangents" && !p.has_tangents {
                 return Err(Failure(
                     STDGEN_STATUS_FORMAT_UNSUPPORTED,
                     format!("copy.tangents: layer '{name}' has no tangents"),
@@ -434,6 +451,17 @@ pub unsafe extern "C" fn stdgen_result_layer_copy(
                     } else {
                         put_f32s(o, &uv);
                     }
+                })
+            };
+        }
+        if let (false, Some(t)) = (d.tangents.data.is_null(), tangents) {
+            // SAFETY: see above.
+            unsafe {
+                fill(&d.tangents, p.tangents, |i, o| {
+                    let [x, y, z, w] = t[i];
+                    let v = frame_vec(frame, [x, y, z], 1.0);
+                    let w = if frame == STDGEN_FRAME_UNREAL { -w } else { w };
+                    put_f32s(o, &[v[0], v[1], v[2], w]);
                 })
             };
         }

@@ -20,7 +20,7 @@ pub use result::*;
 
 use crate::field::Layer;
 use crate::gpu::{DeviceChoice, Gpu, GpuOptions};
-use crate::pipeline::{self, GenerateOptions};
+use crate::pipeline::{self, bake, GenerateOptions};
 use crate::Error;
 use std::cell::RefCell;
 use std::ffi::{c_char, c_void, CStr, CString};
@@ -95,6 +95,17 @@ pub const STDGEN_LAYERS_DEFAULT: u32 = STDGEN_LAYER_BODY | STDGEN_LAYER_CLOTH | 
 
 /// `stdgen_generate_desc.flags`: evaluate every grid vertex instead of the coarse-to-fine proposal.
 pub const STDGEN_GENERATE_DENSE: u32 = 1 << 0;
+/// `stdgen_generate_desc.flags`: keep every connected component (no clean-up of sub-voxel bubbles and
+/// specks); `min_island_voxels` must then be 0.
+pub const STDGEN_GENERATE_KEEP_ISLANDS: u32 = 1 << 1;
+/// `stdgen_generate_desc.flags`: with `texture_size`, make the UV atlas (texture coordinates and `weld`)
+/// but bake no textures (vertex colours only).
+pub const STDGEN_GENERATE_NO_TEXTURES: u32 = 1 << 2;
+/// An entry of `stdgen_generate_desc.triangles`: that layer's game budget (about 80k triangles for whole
+/// and nohair, 40k for body and cloth, 25k for hair).
+pub const STDGEN_TRIANGLES_GAME: u32 = u32::MAX;
+/// `stdgen_generate_desc.min_island_voxels`: the default clean-up threshold (2 fine voxels across).
+pub const STDGEN_MIN_ISLAND_VOXELS_DEFAULT: f32 = 0.0;
 /// `stdgen_context_desc.flags`: enable the Khronos validation layer (development builds).
 pub const STDGEN_CONTEXT_VALIDATION: u32 = 1 << 0;
 
@@ -165,6 +176,8 @@ pub const STDGEN_JOB_PROGRESS_SIZE_V2: u32 = 24;
 pub const STDGEN_COPY_DESC_SIZE_V2: u32 = 168;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 pub const STDGEN_COPY_SIZES_SIZE_V2: u32 = 72;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_texture_view`, added after the first ABI 2 layouts).
+pub const STDGEN_TEXTURE_VIEW_SIZE_V2: u32 = 40;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;
@@ -714,8 +727,23 @@ pub struct stdgen_generate_desc {
     pub progress: stdgen_progress_fn,
     /// Passed to `progress`.
     pub progress_user_data: *mut c_void,
+    // ---- Appended after the first ABI 2 layout (a caller with STDGEN_GENERATE_DESC_SIZE_V2 bytes gets the defaults) ----
+    /// Triangles per layer after the clean-up, indexed by layer level (0 whole, 1 nohair, 2 body, 3 cloth,
+    /// 4 hair: the bit numbers of `STDGEN_LAYER_*`): 0 = the full mesh (with `texture_size`: the game
+    /// budget, since a UV atlas needs a budget), `STDGEN_TRIANGLES_GAME` = the layer's game budget, else at
+    /// least 4. Entries of layers not generated are ignored.
+    pub triangles: [u32; 5],
+    /// Clean-up: connected components under this many fine voxels across are removed (>= 0, finite);
+    /// `STDGEN_MIN_ISLAND_VOXELS_DEFAULT` (0) = the default, 2 voxels. `STDGEN_GENERATE_KEEP_ISLANDS`
+    /// keeps every component.
+    pub min_island_voxels: f32,
+    /// Edge of the square baked textures (base colour and normal map per layer), 16..=4096 texels; 0 = no
+    /// UV atlas and no textures (vertex colours only).
+    pub texture_size: u32,
+    /// Texels around each chart that repeat the chart's surface, 4..=64; 0 = 8. Only with `texture_size`.
+    pub texture_gutter: u32,
 }
-abi_struct!(stdgen_generate_desc, STDGEN_GENERATE_DESC_SIZE_V2, progress_user_data: *mut c_void);
+abi_struct!(stdgen_generate_desc, STDGEN_GENERATE_DESC_SIZE_V2, texture_gutter: u32);
 
 pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptions, Failure> {
     let mut o = GenerateOptions::default();
@@ -744,15 +772,98 @@ pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptio
         .copied()
         .filter(|l| bits & (1 << l.level()) != 0)
         .collect();
-    if d.flags & !STDGEN_GENERATE_DENSE != 0 {
-        return Err(Error::invalid(format!("flags = {:#x} has unknown bits", d.flags)).into());
+    let flags = STDGEN_GENERATE_DENSE | STDGEN_GENERATE_KEEP_ISLANDS | STDGEN_GENERATE_NO_TEXTURES;
+    if d.flags & !flags != 0 {
+        return Err(Error::invalid(format!(
+            "flags = {:#x} has unknown bits {:#x}",
+            d.flags,
+            d.flags & !flags
+        ))
+        .into());
     }
     o.coarse_to_fine = d.flags & STDGEN_GENERATE_DENSE == 0;
     if d.memory_budget != 0 {
         o.memory_budget = d.memory_budget;
     }
+    mesh_options(d, &mut o)?;
     o.validate()?;
     Ok(o)
+}
+
+/// The clean-up, triangle budget and texture fields of `d` (all zero: today's defaults, as for a caller
+/// whose descriptor ends before them).
+fn mesh_options(d: &stdgen_generate_desc, o: &mut GenerateOptions) -> Result<(), Failure> {
+    let t = d.min_island_voxels;
+    if !(t.is_finite() && t >= 0.0) {
+        return Err(Error::invalid(format!(
+            "desc.min_island_voxels = {t} must be a finite number >= 0 ({} = the default, {} voxels)",
+            STDGEN_MIN_ISLAND_VOXELS_DEFAULT,
+            pipeline::DEFAULT_MIN_ISLAND_VOXELS
+        ))
+        .into());
+    }
+    o.min_island_voxels = if d.flags & STDGEN_GENERATE_KEEP_ISLANDS != 0 {
+        if t != 0.0 {
+            return Err(Error::invalid(format!(
+                "desc.min_island_voxels = {t} with STDGEN_GENERATE_KEEP_ISLANDS: give one or the other"
+            ))
+            .into());
+        }
+        0.0
+    } else if t == STDGEN_MIN_ISLAND_VOXELS_DEFAULT {
+        pipeline::DEFAULT_MIN_ISLAND_VOXELS
+    } else {
+        t
+    };
+    let textured = d.texture_size != 0;
+    let game = pipeline::TriangleBudget::game();
+    for (level, &n) in d.triangles.iter().enumerate() {
+        o.triangles.per_level[level] = match n {
+            STDGEN_TRIANGLES_GAME => game.per_level[level],
+            0 if textured => game.per_level[level],
+            1..=3 => {
+                return Err(Error::invalid(format!(
+                    "desc.triangles[{level}] ({}) = {n} is too small (0 = the full mesh, STDGEN_TRIANGLES_GAME, or at least 4)",
+                    Layer::ALL[level].name()
+                ))
+                .into())
+            }
+            n => n as usize,
+        };
+    }
+    if !textured {
+        if d.texture_gutter != 0 {
+            return Err(Error::invalid(format!(
+                "desc.texture_gutter = {} without a texture_size (0 = no textures)",
+                d.texture_gutter
+            ))
+            .into());
+        }
+        if d.flags & STDGEN_GENERATE_NO_TEXTURES != 0 {
+            return Err(Error::invalid(
+                "desc.flags has STDGEN_GENERATE_NO_TEXTURES without a texture_size (the atlas's size)",
+            )
+            .into());
+        }
+        return Ok(());
+    }
+    let tex = bake::TextureOptions {
+        size: d.texture_size,
+        gutter: if d.texture_gutter == 0 {
+            bake::DEFAULT_GUTTER
+        } else {
+            d.texture_gutter
+        },
+    };
+    tex.validate().map_err(|e| {
+        Error::invalid(format!("desc.texture_size/texture_gutter: {}", e.message()))
+    })?;
+    if d.flags & STDGEN_GENERATE_NO_TEXTURES != 0 {
+        o.atlas = Some(tex.atlas());
+    } else {
+        o.textures = Some(tex);
+    }
+    Ok(())
 }
 
 /// The caller's progress callback, if any, as the pipeline's progress function.

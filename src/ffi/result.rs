@@ -2,7 +2,7 @@
 
 use super::{
     abi_struct, boundary, handle, null, out_size, release, stdgen_status, write_out, Failure,
-    STDGEN_LAYER_VIEW_SIZE_V2, STDGEN_STATUS_INVALID_ARGUMENT,
+    STDGEN_LAYER_VIEW_SIZE_V2, STDGEN_STATUS_INVALID_ARGUMENT, STDGEN_TEXTURE_VIEW_SIZE_V2,
 };
 use crate::pipeline::Character;
 use crate::Error;
@@ -14,6 +14,8 @@ use std::sync::Arc;
 pub struct stdgen_result {
     pub(crate) character: Character,
     names: Vec<CString>,
+    /// The result's textures in `stdgen_result_texture` order: (layer index, `STDGEN_TEXTURE_*` kind).
+    textures: Vec<(u32, u32)>,
 }
 
 impl stdgen_result {
@@ -23,7 +25,32 @@ impl stdgen_result {
             .iter()
             .map(|l| CString::new(l.layer.name()).unwrap_or_default())
             .collect();
-        stdgen_result { character, names }
+        // Layer by layer, base colour then normal map.
+        let textures = character
+            .layers
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.textures.is_some())
+            .flat_map(|(i, _)| {
+                [
+                    (i as u32, STDGEN_TEXTURE_BASE_COLOR),
+                    (i as u32, STDGEN_TEXTURE_NORMAL),
+                ]
+            })
+            .collect();
+        stdgen_result {
+            character,
+            names,
+            textures,
+        }
+    }
+
+    /// The index in `stdgen_result_texture` order of layer `layer`'s texture of `kind`, or `u32::MAX`.
+    fn texture_index(&self, layer: u32, kind: u32) -> u32 {
+        self.textures
+            .iter()
+            .position(|&t| t == (layer, kind))
+            .map_or(u32::MAX, |i| i as u32)
     }
 
     /// A new handle owning `character` (also for tests that make a character by hand; release it with
@@ -81,8 +108,72 @@ pub struct stdgen_layer_view {
     pub has_uvs: u32,
     /// `vertex_count * 2` floats (glTF convention: (0, 0) is the image's top-left), or NULL (`has_uvs` = 0).
     pub uvs: *const f32,
+    // ---- Appended after the first ABI 2 layout: a caller whose struct_size is STDGEN_LAYER_VIEW_SIZE_V2 gets the fields above ----
+    /// `vertex_count * 4` floats: the MikkTSpace tangent (xyz, unit length) and the bitangent sign (w, +1
+    /// or -1; bitangent = cross(normal, tangent.xyz) * w), glTF's `TANGENT`; NULL when the layer has no
+    /// baked textures (`has_textures` = 0).
+    pub tangents: *const f32,
+    /// `vertex_count` indices: for every vertex, the vertex it was split from at a UV seam (vertices with
+    /// one value are one welded vertex); NULL when the layer has no UV atlas (`has_uvs` = 0).
+    pub weld: *const u32,
+    /// 1 when the layer has baked textures (`base_color_texture`, `normal_texture`, `tangents`), else 0.
+    pub has_textures: u32,
+    /// Index for `stdgen_result_texture` of the layer's base colour texture, or `STDGEN_NO_TEXTURE`
+    /// (`UINT32_MAX`) when it has none.
+    pub base_color_texture: u32,
+    /// Index for `stdgen_result_texture` of the layer's tangent-space normal map, or `STDGEN_NO_TEXTURE`.
+    pub normal_texture: u32,
+    /// Zero.
+    pub reserved: u32,
 }
-abi_struct!(stdgen_layer_view, STDGEN_LAYER_VIEW_SIZE_V2, uvs: *const f32);
+abi_struct!(stdgen_layer_view, STDGEN_LAYER_VIEW_SIZE_V2, reserved: u32);
+
+/// `stdgen_layer_view.base_color_texture` / `normal_texture` of a layer without that texture.
+pub const STDGEN_NO_TEXTURE: u32 = u32::MAX;
+
+/// `stdgen_texture_view.format`: 4 bytes per texel, R, G, B, A (straight alpha).
+pub const STDGEN_TEXTURE_FORMAT_RGBA8: u32 = 1;
+/// `stdgen_texture_view.format`: 1 byte per texel (masks; no texture of this version has it).
+pub const STDGEN_TEXTURE_FORMAT_R8: u32 = 2;
+
+/// `stdgen_texture_view.color_space`: sRGB-encoded colour (upload as an `*_SRGB` format).
+pub const STDGEN_COLOR_SPACE_SRGB: u32 = 1;
+/// `stdgen_texture_view.color_space`: linear data (normal maps, masks: upload as `*_UNORM`).
+pub const STDGEN_COLOR_SPACE_LINEAR: u32 = 2;
+
+/// `stdgen_texture_view.kind`: a layer's base colour (RGBA8, sRGB, alpha 255), addressed by the layer's UVs.
+pub const STDGEN_TEXTURE_BASE_COLOR: u32 = 1;
+/// `stdgen_texture_view.kind`: a layer's tangent-space normal map (RGBA8, linear; x, y, z as
+/// `0.5 * v + 0.5` in R, G, B, +Y = the bitangent direction as glTF defines it; alpha 255).
+pub const STDGEN_TEXTURE_NORMAL: u32 = 2;
+
+/// A borrowed view of one texture of a result, valid until the result is destroyed. Rows run top to
+/// bottom (UV (0, 0) is the first texel of the first row).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct stdgen_texture_view {
+    /// Set by the caller to `sizeof(stdgen_texture_view)` (at least `STDGEN_TEXTURE_VIEW_SIZE_V2`) before
+    /// the call; stdgen sets it to the number of bytes it filled.
+    pub struct_size: u32,
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels (rows).
+    pub height: u32,
+    /// Bytes from the start of one row to the next (at least `width` times the texel size).
+    pub row_stride: u32,
+    /// `STDGEN_TEXTURE_FORMAT_*`.
+    pub format: u32,
+    /// `STDGEN_COLOR_SPACE_*`.
+    pub color_space: u32,
+    /// `STDGEN_TEXTURE_*`: what the texture holds. Later versions add kinds (e.g. face layers): treat an
+    /// unknown kind as "not for me", not as an error.
+    pub kind: u32,
+    /// Index of the layer the texture belongs to (for `stdgen_result_layer`).
+    pub layer: u32,
+    /// `height * row_stride` bytes.
+    pub pixels: *const u8,
+}
+abi_struct!(stdgen_texture_view, STDGEN_TEXTURE_VIEW_SIZE_V2, pixels: *const u8);
 
 /// Number of layers in `result` (written to `*count`).
 ///
@@ -141,6 +232,105 @@ pub unsafe extern "C" fn stdgen_result_layer(
             } else {
                 std::ptr::null()
             },
+            tangents: match layer_tangents(l) {
+                Some(t) => t.as_ptr() as *const f32,
+                None => std::ptr::null(),
+            },
+            weld: if has_uvs && m.weld.len() == m.positions.len() {
+                m.weld.as_ptr()
+            } else {
+                std::ptr::null()
+            },
+            has_textures: l.textures.is_some() as u32,
+            base_color_texture: r.texture_index(index, STDGEN_TEXTURE_BASE_COLOR),
+            normal_texture: r.texture_index(index, STDGEN_TEXTURE_NORMAL),
+            reserved: 0,
+        };
+        // SAFETY: view holds n bytes (checked by out_size).
+        unsafe { write_out(view, v, n) };
+        Ok(())
+    })
+}
+
+/// The tangents of a layer, when it has textures and one tangent per vertex.
+pub(crate) fn layer_tangents(l: &crate::pipeline::CharacterLayer) -> Option<&[[f32; 4]]> {
+    l.textures
+        .as_ref()
+        .map(|t| t.tangents.as_slice())
+        .filter(|t| t.len() == l.mesh.positions.len())
+}
+
+/// Number of textures in `result` (written to `*count`): 2 per layer with textures (base colour and normal
+/// map), 0 for a result generated without `texture_size`.
+///
+/// Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
+#[no_mangle]
+pub unsafe extern "C" fn stdgen_result_texture_count(
+    result: *const stdgen_result,
+    count: *mut u32,
+) -> stdgen_status {
+    boundary(|| {
+        // SAFETY: per the header.
+        let r = unsafe { handle(result, "result") }?;
+        if count.is_null() {
+            return Err(null("count"));
+        }
+        // SAFETY: count is writable.
+        unsafe { *count = r.textures.len() as u32 };
+        Ok(())
+    })
+}
+
+/// Fills `*view` (whose `struct_size` the caller set) with texture `index` of `result` (0 up to
+/// `stdgen_result_texture_count`; a layer view's `base_color_texture` and `normal_texture` give its own):
+/// its size, row stride, format, colour space, kind, layer and a borrowed pointer to its texels, valid
+/// until `stdgen_result_destroy(result)`. Nothing is written on failure.
+///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range, the message names it and
+/// the count), INTERNAL. Thread-safe.
+#[no_mangle]
+pub unsafe extern "C" fn stdgen_result_texture(
+    result: *const stdgen_result,
+    index: u32,
+    view: *mut stdgen_texture_view,
+) -> stdgen_status {
+    boundary(|| {
+        // SAFETY: per the header.
+        let r = unsafe { handle(result, "result") }?;
+        // SAFETY: per the header the caller set struct_size in *view.
+        let n = unsafe { out_size(view, "view") }?;
+        let &(layer, kind) = r.textures.get(index as usize).ok_or_else(|| {
+            Failure(
+                STDGEN_STATUS_INVALID_ARGUMENT,
+                format!(
+                    "texture index {index} out of range (the result has {} textures)",
+                    r.textures.len()
+                ),
+            )
+        })?;
+        let t = r.character.layers[layer as usize]
+            .textures
+            .as_ref()
+            .ok_or_else(|| {
+                Failure(
+                    super::STDGEN_STATUS_INTERNAL,
+                    "texture of a layer without textures".into(),
+                )
+            })?;
+        let (img, color_space) = match kind {
+            STDGEN_TEXTURE_BASE_COLOR => (&t.base_color, STDGEN_COLOR_SPACE_SRGB),
+            _ => (&t.normal, STDGEN_COLOR_SPACE_LINEAR),
+        };
+        let v = stdgen_texture_view {
+            struct_size: 0,
+            width: img.width,
+            height: img.height,
+            row_stride: img.width * 4,
+            format: STDGEN_TEXTURE_FORMAT_RGBA8,
+            color_space,
+            kind,
+            layer,
+            pixels: img.rgba.as_ptr(),
         };
         // SAFETY: view holds n bytes (checked by out_size).
         unsafe { write_out(view, v, n) };
