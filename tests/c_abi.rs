@@ -380,3 +380,44 @@ fn cpp_wrapper_with_and_without_exceptions() {
         assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
     }
 }
+
+/// tests/c/textures.c (generation options, the grown layer view, texture views, UV and tangent copy-out
+/// from C), then the first texture's texels as C read them against the PNG the GLB embeds for it (the
+/// body's base colour), decoded by the gltf crate.
+#[test]
+fn c_textures_options_views_and_copies() {
+    let exe = build("textures", "c11", &[]);
+    let raw = scratch().join("texture0.rgba");
+    let glb = scratch().join("textures.glb");
+    let _ = std::fs::remove_file(&raw);
+    let _ = std::fs::remove_file(&glb);
+    let t0 = std::time::Instant::now();
+    run_sanitized(&exe, &[raw.as_os_str(), glb.as_os_str()]);
+    println!("textures.c ran in {:.1} s", t0.elapsed().as_secs_f64());
+    let texels = std::fs::read(&raw).unwrap();
+    let (doc, _, images) = gltf::import(&glb).unwrap();
+    let body = doc
+        .meshes()
+        .find(|m| m.name() == Some("body"))
+        .expect("a body mesh");
+    let prim = body.primitives().next().unwrap();
+    let info = prim
+        .material()
+        .pbr_metallic_roughness()
+        .base_color_texture()
+        .expect("the body has a base colour texture");
+    let img = &images[info.texture().source().index()];
+    assert_eq!((img.width, img.height), (256, 256));
+    assert_eq!(img.format, gltf::image::Format::R8G8B8A8);
+    assert_eq!(img.pixels.len(), texels.len());
+    let differ = img
+        .pixels
+        .iter()
+        .zip(&texels)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(
+        differ, 0,
+        "{differ} bytes of the C texture view differ from the GLB's PNG"
+    );
+}
