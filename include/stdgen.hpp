@@ -215,10 +215,54 @@ class layer_view {
     }
     /// 3 per triangle, counter-clockwise front faces.
     span<const uint32_t> indices() const noexcept { return {v_.indices, v_.index_count}; }
+    /// Whether the layer has baked textures (and tangents). False from a library older than this header.
+    bool has_textures() const noexcept { return grown() && v_.has_textures != 0; }
+    /// x, y, z, w (bitangent sign) per vertex; empty without textures.
+    span<const float> tangents() const noexcept {
+        return grown() && v_.tangents ? span<const float>{v_.tangents, 4 * std::size_t(v_.vertex_count)}
+                                      : span<const float>{};
+    }
+    /// Per vertex, the welded vertex it was split from at a UV seam; empty without a UV atlas.
+    span<const uint32_t> weld() const noexcept {
+        return grown() && v_.weld ? span<const uint32_t>{v_.weld, v_.vertex_count} : span<const uint32_t>{};
+    }
+    /// Index for result::texture, or STDGEN_NO_TEXTURE.
+    uint32_t base_color_texture() const noexcept { return grown() ? v_.base_color_texture : STDGEN_NO_TEXTURE; }
+    /// Index for result::texture, or STDGEN_NO_TEXTURE.
+    uint32_t normal_texture() const noexcept { return grown() ? v_.normal_texture : STDGEN_NO_TEXTURE; }
     const stdgen_layer_view &raw() const noexcept { return v_; }
 
   private:
+    /// Whether the library filled the fields appended after the first ABI 2 layout.
+    bool grown() const noexcept { return v_.struct_size >= offsetof(stdgen_layer_view, reserved); }
     stdgen_layer_view v_{};
+};
+
+/// One texture, borrowed from its result (valid while the result lives).
+class texture_view {
+  public:
+    texture_view() = default;
+    explicit texture_view(const stdgen_texture_view &v) : v_(v) {}
+    uint32_t width() const noexcept { return v_.width; }
+    uint32_t height() const noexcept { return v_.height; }
+    /// Bytes from one row to the next.
+    uint32_t row_stride() const noexcept { return v_.row_stride; }
+    /// STDGEN_TEXTURE_FORMAT_*.
+    uint32_t format() const noexcept { return v_.format; }
+    /// STDGEN_COLOR_SPACE_*.
+    uint32_t color_space() const noexcept { return v_.color_space; }
+    /// STDGEN_TEXTURE_* (later versions add kinds).
+    uint32_t kind() const noexcept { return v_.kind; }
+    /// The layer it belongs to.
+    uint32_t layer() const noexcept { return v_.layer; }
+    /// height() * row_stride() bytes, rows top to bottom.
+    span<const uint8_t> pixels() const noexcept {
+        return {v_.pixels, std::size_t(v_.height) * std::size_t(v_.row_stride)};
+    }
+    const stdgen_texture_view &raw() const noexcept { return v_; }
+
+  private:
+    stdgen_texture_view v_{};
 };
 
 /// A generated character.
@@ -248,6 +292,19 @@ class result : public detail::handle<stdgen_result, stdgen_result_destroy> {
         return status(stdgen_result_layer_copy(get(), index, &desc));
     }
     status save_glb(const char *path) const { return status(stdgen_result_save_glb(get(), path)); }
+    /// Textures in the result (2 per textured layer).
+    uint32_t texture_count() const {
+        uint32_t n = 0;
+        check(status(stdgen_result_texture_count(get(), &n)));
+        return n;
+    }
+    /// Texture `index` (a layer_view's base_color_texture() / normal_texture()).
+    expected<texture_view> texture(uint32_t index) const {
+        stdgen_texture_view v = detail::zeroed<stdgen_texture_view>();
+        status s(stdgen_result_texture(get(), index, &v));
+        if (!s) return s;
+        return texture_view(v);
+    }
 };
 
 /// A generation on a thread of stdgen's. Destroying it cancels and joins it.

@@ -112,6 +112,60 @@ int main(int argc, char **argv) {
     CHECK(r.save_glb(glb).ok(), "save %s", glb);
     CHECK(r.save_glb("").code() == STDGEN_STATUS_INVALID_ARGUMENT, "empty path");
 
+    // A textured character: tangent / weld spans and texture views through the wrapper.
+    {
+        stdgen_generate_desc d = small();
+        d.layers = STDGEN_LAYER_BODY;
+        d.texture_size = 256;
+        auto made = stdgen::job::submit_reference(ctx, d);
+        CHECK(made.ok() && made.value().wait(), "textured job");
+        if (made) {
+            auto t = made.value().take_result();
+            CHECK(t.ok(), "textured result: %s", t.get_status().message().c_str());
+            if (t) {
+                const stdgen::result &tr = t.value();
+                CHECK(tr.texture_count() == 2, "%u textures", tr.texture_count());
+                const stdgen::layer_view v = tr.layer(0).value();
+                CHECK(v.has_textures() && v.tangents().size() == 4 * std::size_t(v.vertex_count()) &&
+                          v.weld().size() == v.vertex_count() && v.uvs().size() == 2 * std::size_t(v.vertex_count()),
+                      "textured spans");
+                double tsum = 0;
+                for (float x : v.tangents()) tsum += x * x;
+                CHECK(std::fabs(tsum - 2.0 * v.vertex_count()) < 1e-2 * v.vertex_count(), "tangents: |xyz|^2 + w^2 sum %g",
+                      tsum);
+                uint32_t worst = 0;
+                for (uint32_t w : v.weld()) worst = w > worst ? w : worst;
+                CHECK(worst < v.vertex_count(), "weld %u", worst);
+                const uint32_t ids[2] = {v.base_color_texture(), v.normal_texture()};
+                for (uint32_t id : ids) {
+                    auto tv = tr.texture(id);
+                    CHECK(tv.ok(), "texture %u", id);
+                    if (!tv) continue;
+                    const stdgen::texture_view &x = tv.value();
+                    uint64_t sum = 0;
+                    for (uint8_t b : x.pixels()) sum += b;
+                    CHECK(x.width() == 256 && x.height() == 256 && x.pixels().size() == 256u * 1024u && x.layer() == 0 &&
+                              x.format() == STDGEN_TEXTURE_FORMAT_RGBA8 && sum > 0,
+                          "texture %u: %ux%u, %zu bytes", id, x.width(), x.height(), x.pixels().size());
+                }
+                CHECK(tr.texture(ids[0]).value().kind() == STDGEN_TEXTURE_BASE_COLOR &&
+                          tr.texture(ids[1]).value().color_space() == STDGEN_COLOR_SPACE_LINEAR,
+                      "kinds");
+                auto none = tr.texture(2);
+                CHECK(!none.ok() && none.get_status().code() == STDGEN_STATUS_INVALID_ARGUMENT &&
+                          none.get_status().message().find("texture index 2 out of range") != std::string::npos,
+                      "texture 2: %s", none.get_status().message().c_str());
+            }
+        }
+    }
+    // The untextured reference: no tangents, no weld, no texture indices.
+    {
+        const stdgen::layer_view v = r.layer(0).value();
+        CHECK(!v.has_textures() && v.tangents().empty() && v.weld().empty() &&
+                  v.base_color_texture() == STDGEN_NO_TEXTURE && r.texture_count() == 0,
+              "untextured layer");
+    }
+
     // Move-assignment releases the result it replaces (LeakSanitizer would report it otherwise).
     {
         auto again = stdgen::job::submit_reference(ctx, small());
