@@ -41,6 +41,9 @@ int main(int argc, char **argv) {
     CHECK(sizeof(stdgen_image) >= STDGEN_IMAGE_SIZE_V2, "image");
     CHECK(sizeof(stdgen_layer_view) >= STDGEN_LAYER_VIEW_SIZE_V2, "layer view");
     CHECK(sizeof(stdgen_job_progress) >= STDGEN_JOB_PROGRESS_SIZE_V2, "job progress");
+    CHECK(sizeof(stdgen_texture_view) >= STDGEN_TEXTURE_VIEW_SIZE_V2, "texture view");
+    CHECK(sizeof(stdgen_generate_desc) > STDGEN_GENERATE_DESC_SIZE_V2 && sizeof(stdgen_layer_view) > STDGEN_LAYER_VIEW_SIZE_V2,
+          "the grown structs are bigger than their first layouts");
     char msg[256];
 
     /* Context descriptor: minimum, too small, bigger. */
@@ -150,7 +153,9 @@ int main(int argc, char **argv) {
         CHECK(untouched(v, sizeof *v, sizeof *v + EXTRA), "view (big) written past the library's size");
         stdgen_layer_view *m = (stdgen_layer_view *)sized(&(stdgen_layer_view){0}, 0, STDGEN_LAYER_VIEW_SIZE_V2);
         CHECK(stdgen_result_layer(r, 0, m) == STDGEN_STATUS_OK, "view (minimum)");
-        CHECK(memcmp(m, v, STDGEN_LAYER_VIEW_SIZE_V2) == 0, "minimum and big views differ");
+        /* A minimum-size view is filled to its size and says so; what it holds equals the big view's. */
+        CHECK(m->struct_size == STDGEN_LAYER_VIEW_SIZE_V2, "view (minimum): struct_size %u", m->struct_size);
+        CHECK(memcmp((char *)m + 4, (char *)v + 4, STDGEN_LAYER_VIEW_SIZE_V2 - 4) == 0, "minimum and big views differ");
         check_view(m, "minimum view");
         free(m);
         free(v);
