@@ -10,6 +10,8 @@
  *   do stdgen_job_poll(job, &p); while (p.state <= STDGEN_JOB_RUNNING);   // e.g. once per frame
  *   stdgen_result *r; stdgen_job_take_result(job, &r); stdgen_job_destroy(job);
  *   stdgen_layer_view v = {0}; v.struct_size = sizeof v; stdgen_result_layer(r, 0, &v);
+ *   // With gd.texture_size = 1024: v.uvs, v.tangents, and the layer's textures (borrowed too):
+ *   //   stdgen_texture_view t = {0}; t.struct_size = sizeof t; stdgen_result_texture(r, v.base_color_texture, &t);
  *   stdgen_result_save_glb(r, "character.glb");
  *   stdgen_result_destroy(r); stdgen_context_destroy(ctx);
  *
