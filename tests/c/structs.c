@@ -210,6 +210,20 @@ int main(int argc, char **argv) {
                     STDGEN_STATUS_INVALID_ARGUMENT, msg);
         other = (uint32_t)stride;
         memcpy(arr + 2 * stride, &other, 4);
+        /* The appended generation options are read on the image path too: an absurd one is named, nothing runs. */
+        {
+            stdgen_generate_desc bad = gd;
+            bad.texture_size = 5000;
+            r = NULL;
+            job = NULL;
+            EXPECT_FAIL(stdgen_generate_from_images(ctx, model, (const stdgen_image *)arr, 6, &bad, &r),
+                        STDGEN_STATUS_INVALID_ARGUMENT, "texture size 5000 is out of range");
+            bad.texture_size = 0;
+            bad.min_island_voxels = -2.0f;
+            EXPECT_FAIL(stdgen_job_submit_images(ctx, model, (const stdgen_image *)arr, 6, &bad, &job),
+                        STDGEN_STATUS_INVALID_ARGUMENT, "desc.min_island_voxels = -2");
+            CHECK(r == NULL && job == NULL, "refused options wrote an output");
+        }
         r = NULL;
         CHECK(stdgen_generate_from_images(ctx, model, (const stdgen_image *)arr, 6, &gd, &r) == STDGEN_STATUS_OK && r,
               "generate from an array of bigger images");
