@@ -2,6 +2,8 @@
  * views and the UV / tangent copy-out, on the generated reference character.
  *  - A descriptor of the first ABI 2 size (STDGEN_GENERATE_DESC_SIZE_V2 bytes, in an exactly-sized heap
  *    block) gives the same meshes as a zeroed full-size one: today's defaults, no UVs, no textures.
+ *  - triangles[body] = 500 gives 250..500 body triangles; hair's STDGEN_TRIANGLES_GAME with
+ *    STDGEN_GENERATE_KEEP_ISLANDS keeps at least the cleaned-up full hair.
  *  - Absurd values (texture size 3 and 5000, a negative island threshold, a triangle budget of 2) are
  *    refused by name and nothing is generated.
  *  - With texture_size = 256: every layer has UVs, tangents (unit xyz, w = +-1), a weld array (welded
@@ -65,6 +67,23 @@ static void old_size_descriptor(stdgen_context *ctx) {
               "layer %u: texture indices %u %u", i, va.base_color_texture, va.normal_texture);
     }
     check_result(a, 2, "old-size desc");
+    /* Budgets: body to 500 triangles, hair's game budget (above its full count at this grid: kept whole);
+     * keeping every island gives at least the cleaned-up vertex count. */
+    stdgen_generate_desc bd = base_desc();
+    bd.triangles[2] = 500;
+    bd.triangles[4] = STDGEN_TRIANGLES_GAME;
+    bd.flags = STDGEN_GENERATE_KEEP_ISLANDS;
+    stdgen_result *c = NULL;
+    CHECK(stdgen_generate_reference(ctx, &bd, &c) == STDGEN_STATUS_OK && c, "budgeted desc");
+    if (c) {
+        stdgen_layer_view body = view_of(c, 0), hair = view_of(c, 1), body0 = view_of(a, 0), hair0 = view_of(a, 1);
+        CHECK(body.index_count / 3 <= 500 && body.index_count / 3 >= 250 && body0.index_count / 3 > 500,
+              "body: %u triangles for a budget of 500 (full: %u)", body.index_count / 3, body0.index_count / 3);
+        CHECK(hair.index_count >= hair0.index_count && hair.vertex_count >= hair0.vertex_count,
+              "hair with its game budget and every island: %u triangles, cleaned full mesh %u", hair.index_count / 3,
+              hair0.index_count / 3);
+        stdgen_result_destroy(c);
+    }
     stdgen_result_destroy(a);
     stdgen_result_destroy(b);
 }
