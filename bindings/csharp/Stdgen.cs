@@ -32,6 +32,20 @@ namespace Stdgen
 
         public const uint STDGEN_CONTEXT_VALIDATION = 1;
         public const uint STDGEN_GENERATE_DENSE = 1;
+        public const uint STDGEN_GENERATE_KEEP_ISLANDS = 2;
+        public const uint STDGEN_GENERATE_NO_TEXTURES = 4;
+        public const uint STDGEN_TRIANGLES_GAME = 0xFFFFFFFF;
+        public const uint STDGEN_LAYER_BODY = 1 << 2;
+        public const uint STDGEN_LAYER_CLOTH = 1 << 3;
+        public const uint STDGEN_LAYER_HAIR = 1 << 4;
+        public const uint STDGEN_TEXTURE_VIEW_SIZE_V2 = 40;
+        public const uint STDGEN_NO_TEXTURE = 0xFFFFFFFF;
+        public const uint STDGEN_TEXTURE_FORMAT_RGBA8 = 1;
+        public const uint STDGEN_TEXTURE_FORMAT_R8 = 2;
+        public const uint STDGEN_COLOR_SPACE_SRGB = 1;
+        public const uint STDGEN_COLOR_SPACE_LINEAR = 2;
+        public const uint STDGEN_TEXTURE_BASE_COLOR = 1;
+        public const uint STDGEN_TEXTURE_NORMAL = 2;
         public const uint STDGEN_WAIT_FOREVER = 0xFFFFFFFF;
         public const uint STDGEN_PIXEL_RGBA8 = 1;
         public const uint STDGEN_PIXEL_RGB8 = 2;
@@ -85,6 +99,12 @@ namespace Stdgen
             /// <summary>A ProgressFn from Marshal.GetFunctionPointerForDelegate (keep the delegate alive).</summary>
             public IntPtr progress;
             public IntPtr progress_user_data;
+            // Appended in ABI 2.1 (an older library reads only the first STDGEN_GENERATE_DESC_SIZE_V2 bytes).
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 5)]
+            public uint[] triangles;
+            public float min_island_voxels;
+            public uint texture_size;
+            public uint texture_gutter;
         }
 
         [StructLayout(LayoutKind.Sequential)]
@@ -181,6 +201,27 @@ namespace Stdgen
             public uint empty;
             public uint has_uvs;
             public IntPtr uvs;
+            // Appended in ABI 2.1: an older library fills only the first 96 bytes (see struct_size on return).
+            public IntPtr tangents;
+            public IntPtr weld;
+            public uint has_textures;
+            public uint base_color_texture;
+            public uint normal_texture;
+            public uint reserved;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_texture_view
+        {
+            public uint struct_size;
+            public uint width;
+            public uint height;
+            public uint row_stride;
+            public uint format;
+            public uint color_space;
+            public uint kind;
+            public uint layer;
+            public IntPtr pixels;
         }
 
         [DllImport(Library)] public static extern uint stdgen_version();
@@ -208,6 +249,8 @@ namespace Stdgen
         [DllImport(Library)] public static extern void stdgen_job_destroy(IntPtr job);
 
         [DllImport(Library)] public static extern uint stdgen_result_layer_count(ResultHandle result, out uint count);
+        [DllImport(Library)] public static extern uint stdgen_result_texture_count(ResultHandle result, out uint count);
+        [DllImport(Library)] public static extern uint stdgen_result_texture(ResultHandle result, uint index, ref stdgen_texture_view view);
         [DllImport(Library)] public static extern uint stdgen_result_layer(ResultHandle result, uint index, ref stdgen_layer_view view);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy_bounds(ResultHandle result, uint layer, ref stdgen_copy_desc desc, ref stdgen_copy_sizes sizes);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy(ResultHandle result, uint layer, ref stdgen_copy_desc desc);
@@ -343,6 +386,10 @@ namespace Stdgen
         public uint Layers;
         public bool Dense;
         public ulong MemoryBudget;
+        /// <summary>Texture size per layer (0: no UV atlas, no textures; else 16..4096 texels).</summary>
+        public uint TextureSize;
+        /// <summary>Triangles per layer level (0 whole .. 4 hair); null or 0 = the library's default.</summary>
+        public uint[] Triangles;
         /// <summary>Optional; see ProgressCallback.</summary>
         public ProgressCallback Progress;
 
@@ -361,6 +408,13 @@ namespace Stdgen
             d.layers = Layers;
             d.flags = Dense ? Native.STDGEN_GENERATE_DENSE : 0;
             d.memory_budget = MemoryBudget;
+            d.triangles = new uint[5];
+            if (Triangles != null)
+            {
+                if (Triangles.Length != 5) throw new ArgumentException("Triangles must have 5 entries (whole, nohair, body, cloth, hair), not " + Triangles.Length);
+                Array.Copy(Triangles, d.triangles, 5);
+            }
+            d.texture_size = TextureSize;
             thunk = null;
             if (Progress != null)
             {
@@ -568,6 +622,27 @@ namespace Stdgen
                 Native.Check(Native.stdgen_result_layer_count(Handle, out n));
                 return (int)n;
             }
+        }
+
+        /// <summary>Number of textures (per textured layer: base colour, then normal map).</summary>
+        public int TextureCount
+        {
+            get
+            {
+                uint n;
+                Native.Check(Native.stdgen_result_texture_count(Handle, out n));
+                return (int)n;
+            }
+        }
+
+        /// <summary>The raw texture view (its pixels are valid while this Result is not disposed).</summary>
+        public Native.stdgen_texture_view Texture(int index)
+        {
+            if (index < 0) throw StdgenException.Invalid("texture index " + index + " is negative");
+            Native.stdgen_texture_view v = new Native.stdgen_texture_view();
+            v.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_texture_view));
+            Native.Check(Native.stdgen_result_texture(Handle, (uint)index, ref v));
+            return v;
         }
 
         /// <summary>The raw view (its pointers are valid while this Result is not disposed).</summary>

@@ -88,7 +88,7 @@ static class Test
                 seen.Add(key + ".size");
             }
         }
-        Check(structs == 10, "C# declares " + structs + " structs, expected 10");
+        Check(structs == 11, "C# declares " + structs + " structs, expected 11");
         foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
         {
             if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;
@@ -256,6 +256,33 @@ static class Test
         }
     }
 
+    // A textured character (ABI 2.1 fields): every layer's texture indices point at RGBA8 views of the asked size.
+    static void Textures()
+    {
+        GenerateOptions o = GenerateOptions.Grid(32, 32, 48);
+        o.Layers = Native.STDGEN_LAYER_BODY | Native.STDGEN_LAYER_HAIR;
+        o.TextureSize = 256;
+        using (Context ctx = new Context())
+        using (Result r = ctx.GenerateReference(o))
+        {
+            Check(r.TextureCount == 2 * r.LayerCount, "textures " + r.TextureCount + " for " + r.LayerCount + " layers");
+            for (int i = 0; i < r.LayerCount; i++)
+            {
+                Native.stdgen_layer_view v = r.View(i);
+                Check(v.has_textures == 1 && v.tangents != IntPtr.Zero && v.weld != IntPtr.Zero, "layer " + i + " has textures, tangents and a weld array");
+                Native.stdgen_texture_view b = r.Texture((int)v.base_color_texture);
+                Native.stdgen_texture_view n = r.Texture((int)v.normal_texture);
+                Check(b.width == 256 && b.height == 256 && b.row_stride == 1024 && b.layer == i, "base colour view of layer " + i);
+                Check(b.kind == Native.STDGEN_TEXTURE_BASE_COLOR && b.color_space == Native.STDGEN_COLOR_SPACE_SRGB, "base colour kind/colour space");
+                Check(n.kind == Native.STDGEN_TEXTURE_NORMAL && n.color_space == Native.STDGEN_COLOR_SPACE_LINEAR, "normal map kind/colour space");
+                byte[] px = new byte[4];
+                Marshal.Copy(b.pixels, px, 0, 4);
+                Check(px[3] == 255, "base colour texel 0 is opaque");
+            }
+            Throws(delegate { r.Texture(r.TextureCount); }, "STDGEN_STATUS_INVALID_ARGUMENT", "out of range", "texture index past the end");
+        }
+    }
+
     static int Main(string[] args)
     {
         if (args.Length != 2)
@@ -267,6 +294,7 @@ static class Test
         {
             CheckLayout(args[0]);
             Run(args[1]);
+            Textures();
         }
         catch (Exception e)
         {

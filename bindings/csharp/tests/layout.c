@@ -26,7 +26,9 @@ int main(void) {
     F(stdgen_generate_desc, struct_size); F(stdgen_generate_desc, grid_x); F(stdgen_generate_desc, grid_y);
     F(stdgen_generate_desc, grid_z); F(stdgen_generate_desc, layers); F(stdgen_generate_desc, flags);
     F(stdgen_generate_desc, memory_budget); F(stdgen_generate_desc, progress);
-    F(stdgen_generate_desc, progress_user_data);
+    F(stdgen_generate_desc, progress_user_data); F(stdgen_generate_desc, triangles);
+    F(stdgen_generate_desc, min_island_voxels); F(stdgen_generate_desc, texture_size);
+    F(stdgen_generate_desc, texture_gutter);
 
     S(stdgen_buffer);
     F(stdgen_buffer, data); F(stdgen_buffer, size); F(stdgen_buffer, stride); F(stdgen_buffer, reserved);
@@ -60,15 +62,23 @@ int main(void) {
     F(stdgen_layer_view, vertex_count); F(stdgen_layer_view, index_count); F(stdgen_layer_view, positions);
     F(stdgen_layer_view, normals); F(stdgen_layer_view, colors); F(stdgen_layer_view, indices);
     F(stdgen_layer_view, bounds_min); F(stdgen_layer_view, bounds_max); F(stdgen_layer_view, empty);
-    F(stdgen_layer_view, has_uvs); F(stdgen_layer_view, uvs);
+    F(stdgen_layer_view, has_uvs); F(stdgen_layer_view, uvs); F(stdgen_layer_view, tangents);
+    F(stdgen_layer_view, weld); F(stdgen_layer_view, has_textures); F(stdgen_layer_view, base_color_texture);
+    F(stdgen_layer_view, normal_texture); F(stdgen_layer_view, reserved);
+
+    S(stdgen_texture_view);
+    F(stdgen_texture_view, struct_size); F(stdgen_texture_view, width); F(stdgen_texture_view, height);
+    F(stdgen_texture_view, row_stride); F(stdgen_texture_view, format); F(stdgen_texture_view, color_space);
+    F(stdgen_texture_view, kind); F(stdgen_texture_view, layer); F(stdgen_texture_view, pixels);
 
     /* The minimum sizes the C# side declares as constants. */
     printf("STDGEN_CONTEXT_DESC_SIZE_V2 %d\nSTDGEN_DEVICE_INFO_SIZE_V2 %d\nSTDGEN_GENERATE_DESC_SIZE_V2 %d\n"
            "STDGEN_MODEL_DESC_SIZE_V2 %d\nSTDGEN_IMAGE_SIZE_V2 %d\nSTDGEN_LAYER_VIEW_SIZE_V2 %d\n"
            "STDGEN_JOB_PROGRESS_SIZE_V2 %d\nSTDGEN_COPY_DESC_SIZE_V2 %d\nSTDGEN_COPY_SIZES_SIZE_V2 %d\n"
-           "STDGEN_ABI_VERSION %d\n",
+           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
            STDGEN_CONTEXT_DESC_SIZE_V2, STDGEN_DEVICE_INFO_SIZE_V2, STDGEN_GENERATE_DESC_SIZE_V2,
            STDGEN_MODEL_DESC_SIZE_V2, STDGEN_IMAGE_SIZE_V2, STDGEN_LAYER_VIEW_SIZE_V2,
-           STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2, STDGEN_ABI_VERSION);
+           STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2,
+           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_ABI_VERSION);
     return 0;
 }
