@@ -49,7 +49,15 @@ def cdef_source(header: str) -> str:
     return "\n".join(out) + "\n"
 
 
+# Floating-point constants (cffi's cdef takes integer constants only): kept here, by name, as Python floats.
+FLOAT_CONSTANTS: dict = {}
+_FLOAT_LITERAL = re.compile(r"^[-+]?(\d+\.\d*|\.\d+)([eE][-+]?\d+)?[fF]?$")
+
+
 def _constant(name: str, value: str) -> str:
+    if _FLOAT_LITERAL.match(value):
+        FLOAT_CONSTANTS[name] = float(value.rstrip("fF"))
+        return ""
     if _INT_LITERAL.match(value):
         return f"#define {name} {value.rstrip('uUlL')}"
     for std, literal in _STDINT_CONSTANTS.items():
