@@ -10,9 +10,10 @@
 mod support;
 
 use std::process::Command;
+use stdgen::field::{linear_to_srgb8, srgb8_to_linear};
 use stdgen::field::{Layer, ReferenceCharacter};
 use stdgen::mesh::model_to_output;
-use stdgen::pipeline::bake::{linear_to_srgb8, output_to_model, srgb8_to_linear, TextureOptions};
+use stdgen::pipeline::bake::{output_to_model, TextureOptions};
 use stdgen::pipeline::{self, CharacterLayer, GenerateOptions, TriangleBudget};
 use support::gpu::{with_gpu, Rng};
 

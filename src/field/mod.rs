@@ -25,10 +25,89 @@ pub use reference::{ReferenceCharacter, ReferenceParams};
 pub use replay::GridField;
 pub use triplane::{TriplaneDecoder, TriplaneField};
 
+/// How a field's colour channels are encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ColourSpace {
+    /// Linear RGB (the analytic reference character).
+    #[default]
+    Linear,
+    /// sRGB-encoded values in [0, 1] (the S-LRM network's rgb head is trained on sRGB images; the
+    /// golden-grid replay field holds its outputs).
+    Srgb,
+}
+
+impl ColourSpace {
+    /// A colour channel of this space as linear RGB.
+    pub fn to_linear(self, v: f32) -> f32 {
+        match self {
+            ColourSpace::Linear => v,
+            ColourSpace::Srgb => srgb_to_linear(v),
+        }
+    }
+
+    /// A colour channel of this space as an sRGB-encoded byte (for images).
+    pub fn to_srgb8(self, v: f32) -> u8 {
+        match self {
+            ColourSpace::Linear => linear_to_srgb8(v),
+            ColourSpace::Srgb => unit_to_u8(v),
+        }
+    }
+}
+
+/// [0, 1] to a byte, rounded; NaN is 0.
+fn unit_to_u8(v: f32) -> u8 {
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (v * 255.0 + 0.5) as u8
+}
+
+/// sRGB encoding of a linear value in [0, 1] to 8 bits (IEC 61966-2-1); out-of-range values clamp, NaN
+/// is 0.
+pub fn linear_to_srgb8(v: f32) -> u8 {
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let s = if v <= 0.003_130_8 {
+        12.92 * v
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    };
+    unit_to_u8(s)
+}
+
+/// An sRGB-encoded value in [0, 1] to linear (IEC 61966-2-1); out-of-range values clamp, NaN is 0.
+pub fn srgb_to_linear(s: f32) -> f32 {
+    let s = if s.is_finite() {
+        s.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    if s <= 0.040_45 {
+        s / 12.92
+    } else {
+        ((s + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// An sRGB byte to linear [0, 1].
+pub fn srgb8_to_linear(b: u8) -> f32 {
+    srgb_to_linear(f32::from(b) / 255.0)
+}
+
 /// A source of field values, evaluated on the CPU (reference) or recorded on the GPU.
 pub trait Field: Send + Sync {
     /// Short name for logs and debug labels.
     fn name(&self) -> &str;
+
+    /// How [`FieldSample::rgb`] is encoded (the default: linear RGB).
+    fn colour_space(&self) -> ColourSpace {
+        ColourSpace::Linear
+    }
 
     /// Evaluates the field at `points` (model frame, z up) on the CPU.
     fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]);

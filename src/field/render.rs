@@ -1,7 +1,7 @@
 //! A CPU orthographic renderer for any [`Field`]: sphere tracing of the holistic SDF with
 //! [`Field::eval_points_cpu`] in batches, one ray per pixel through the pixel centre.
 //!
-//! Output per pixel: RGBA8 colour (sRGB-encoded from the field's linear RGB, alpha 255 on the character
+//! Output per pixel: RGBA8 colour (sRGB-encoded, from the field's colour in its [`super::ColourSpace`], alpha 255 on the character
 //! and 0 on the background), the semantic class (argmax of the probabilities, [`BACKGROUND`] where the ray
 //! misses), the depth (distance along the view direction from the camera plane) and the camera, whose
 //! [`OrthoCamera::model_point`] is the pixel -> model-frame transform. It is written as the CPU reference of
@@ -198,16 +198,7 @@ impl Render {
     }
 }
 
-/// sRGB encoding of a linear value in [0, 1] to 8 bits (IEC 61966-2-1).
-pub fn linear_to_srgb8(v: f32) -> u8 {
-    let v = v.clamp(0.0, 1.0);
-    let s = if v <= 0.003_130_8 {
-        12.92 * v
-    } else {
-        1.055 * v.powf(1.0 / 2.4) - 0.055
-    };
-    (s * 255.0 + 0.5) as u8
-}
+pub use super::{linear_to_srgb8, srgb8_to_linear};
 
 /// The class of a sample: the most probable one (the lowest index on ties).
 pub fn sample_class(s: &FieldSample) -> u8 {
@@ -229,6 +220,7 @@ pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> R
             opts.hit_epsilon, opts.batch
         )));
     }
+    let space = field.colour_space();
     let w = camera.width as usize;
     let n = w * camera.height as usize;
     let mut t = vec![0.0f32; n];
@@ -283,7 +275,7 @@ pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> R
         field.eval_points_cpu(&points, &mut samples[..chunk.len()]);
         for (&r, s) in chunk.iter().zip(&samples) {
             for k in 0..3 {
-                rgba[4 * r + k] = linear_to_srgb8(s.rgb[k]);
+                rgba[4 * r + k] = space.to_srgb8(s.rgb[k]);
             }
             rgba[4 * r + 3] = 255;
             classes[r] = sample_class(s);

@@ -1,6 +1,6 @@
 //! A field that replays precomputed lattice samples (golden data, cached decoder output).
 
-use super::{DeviceField, Field, FieldSample, GridSpec, N_CUBE_WEIGHTS};
+use super::{ColourSpace, DeviceField, Field, FieldSample, GridSpec, N_CUBE_WEIGHTS};
 use crate::gpu::{Buffer, BufferSlice, Gpu, Recorder};
 use crate::kernels::cpu::grid_field as cpu;
 use crate::kernels::grid_field::{self as kernel, GridFieldParams};
@@ -73,6 +73,11 @@ impl GridField {
 impl Field for GridField {
     fn name(&self) -> &str {
         "grid"
+    }
+
+    /// The network's rgb head outputs sRGB values.
+    fn colour_space(&self) -> ColourSpace {
+        ColourSpace::Srgb
     }
 
     /// Answers each point with its nearest lattice vertex's sample; extra entries of the longer slice are

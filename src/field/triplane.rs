@@ -4,7 +4,7 @@
 //! CPU); this adapter only holds the planes and asks the decoder through [`TriplaneDecoder`], so the
 //! extraction and the network never import each other.
 
-use super::{DeviceField, Field, FieldSample, GridSpec, N_CUBE_WEIGHTS};
+use super::{ColourSpace, DeviceField, Field, FieldSample, GridSpec, N_CUBE_WEIGHTS};
 use crate::gpu::{Budget, Gpu, Tensor};
 use crate::{Error, Result};
 use std::sync::Arc;
@@ -111,6 +111,11 @@ impl TriplaneField {
 impl Field for TriplaneField {
     fn name(&self) -> &str {
         "triplane"
+    }
+
+    /// The network's rgb head outputs sRGB values.
+    fn colour_space(&self) -> ColourSpace {
+        ColourSpace::Srgb
     }
 
     fn eval_points_cpu(&self, points: &[[f32; 3]], out: &mut [FieldSample]) {

@@ -12,7 +12,7 @@ pub struct Mesh {
     pub positions: Vec<[f32; 3]>,
     /// Area-weighted unit vertex normals.
     pub normals: Vec<[f32; 3]>,
-    /// Vertex colours, RGBA in [0, 1] (alpha 1).
+    /// Vertex colours, linear RGBA in [0, 1] (alpha 1; the pipeline linearises an sRGB field's colours).
     pub colors: Vec<[f32; 4]>,
     /// Triangle vertex indices, three per triangle.
     pub indices: Vec<u32>,

@@ -14,10 +14,10 @@
 //!    `mikktspace` crate, the frame glTF and engines reconstruct from NORMAL + TANGENT).
 //! 4. `push_pull` fills the texels no chart reaches from the mip pyramid of the filled ones.
 //!
-//! The field's colour is linear RGB (the reference character documents it, and vertex colours go to
-//! glTF's linear `COLOR_0` unchanged); the base colour texture stores it sRGB-encoded.
+//! The base colour texture stores the field's colour sRGB-encoded: a linear field's colour (the reference
+//! character) is encoded, an sRGB field's (the network's, [`ColourSpace::Srgb`]) is stored as it is.
 
-use crate::field::{DeviceField, FieldSample, Layer};
+use crate::field::{ColourSpace, DeviceField, FieldSample, Layer};
 use crate::gpu::{Buffer, Gpu};
 use crate::kernels::cpu::layer_sdf::{argmax, equivalent_sdf, restore_class};
 use crate::kernels::cpu::texture_bake::{Texel, NONE};
@@ -140,31 +140,6 @@ pub struct LayerTextures {
     pub coverage: Vec<u8>,
     /// What the bake measured.
     pub stats: BakeStats,
-}
-
-/// Linear [0, 1] to the sRGB transfer curve, as a byte.
-pub fn linear_to_srgb8(x: f32) -> u8 {
-    let x = if x.is_finite() {
-        x.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let s = if x <= 0.003_130_8 {
-        12.92 * x
-    } else {
-        1.055 * x.powf(1.0 / 2.4) - 0.055
-    };
-    (s * 255.0 + 0.5) as u8
-}
-
-/// An sRGB byte to linear [0, 1].
-pub fn srgb8_to_linear(b: u8) -> f32 {
-    let s = f32::from(b) / 255.0;
-    if s <= 0.040_45 {
-        s / 12.92
-    } else {
-        ((s + 0.055) / 1.055).powf(2.4)
-    }
 }
 
 /// Output frame (glTF) back to the model frame the field is queried in: the inverse of
@@ -296,6 +271,21 @@ impl<'f> Evaluator<'f> {
     }
 }
 
+/// The field's class (argmax of the semantic probabilities, lowest index on ties) at every vertex of
+/// `mesh` (output frame), evaluated on the GPU in batches.
+pub fn vertex_classes(gpu: &Gpu, field: &dyn DeviceField, mesh: &Mesh) -> Result<Vec<u8>> {
+    if mesh.positions.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut ev = Evaluator::new(gpu, field)?;
+    let pts: Vec<[f32; 3]> = mesh.positions.iter().map(|&p| output_to_model(p)).collect();
+    Ok(ev
+        .eval(&pts)?
+        .iter()
+        .map(|s| argmax(&s.semantics) as u8)
+        .collect())
+}
+
 fn add(a: [f32; 3], b: [f32; 3], s: f32) -> [f32; 3] {
     [a[0] + b[0] * s, a[1] + b[1] * s, a[2] + b[2] * s]
 }
@@ -378,11 +368,12 @@ pub fn fill(gpu: &Gpu, image: &[u32], size: [u32; 2]) -> Result<Vec<u8>> {
         .collect())
 }
 
-/// Bakes `layer`'s textures for `mesh` (output frame, with UVs from the atlas) from `field`; `voxel` is
-/// the fine grid's voxel edge (model units).
+/// Bakes `layer`'s textures for `mesh` (output frame, with UVs from the atlas) from `field`, whose colour
+/// is in `colour`; `voxel` is the fine grid's voxel edge (model units).
 pub fn bake_layer(
     gpu: &Gpu,
     field: &dyn DeviceField,
+    colour: ColourSpace,
     layer: Layer,
     mesh: &Mesh,
     voxel: f32,
@@ -515,7 +506,7 @@ pub fn bake_layer(
         let tx = &texels[k];
         coverage[k] = tx.kind as u8;
         let c = &s[i * 7];
-        color[k] = pack(c.rgb.map(linear_to_srgb8));
+        color[k] = pack(c.rgb.map(|v| colour.to_srgb8(v)));
         let g_model = [0, 1, 2]
             .map(|a| (lsdf(&s[i * 7 + 1 + 2 * a]) - lsdf(&s[i * 7 + 2 + 2 * a])) / (2.0 * h));
         let n = tx.normal;

@@ -6,8 +6,8 @@ pub mod trace;
 
 use crate::extract::{self, ExtractOptions, ExtractStats, Progress};
 use crate::field::grid::{GridSpec, MAX_RES};
-use crate::field::Field;
 use crate::field::Layer;
+use crate::field::{ColourSpace, Field};
 use crate::gpu::Gpu;
 use crate::mesh::atlas::{self, AtlasOptions, AtlasStats};
 use crate::mesh::clean::{remove_islands, CleanStats};
@@ -297,8 +297,17 @@ pub fn generate(
         Some(_) => Some(field.device(gpu)?),
         None => None,
     };
+    let colour = field.colour_space();
     let mut layers = Vec::with_capacity(ex.layers.len());
-    for l in ex.layers {
+    for mut l in ex.layers {
+        // Vertex colours are handed out linear (glTF's COLOR_0 is linear).
+        if colour != ColourSpace::Linear {
+            for c in &mut l.mesh.colors {
+                for v in &mut c[..3] {
+                    *v = colour.to_linear(*v);
+                }
+            }
+        }
         let t0 = std::time::Instant::now();
         let (mesh, clean) = if opts.min_island_voxels > 0.0 {
             remove_islands(&l.mesh, opts.min_island_voxels * voxel)
@@ -336,7 +345,7 @@ pub fn generate(
         };
         let textures = match (&opts.textures, &dev_field) {
             (Some(t), Some(f)) => {
-                let tex = bake::bake_layer(gpu, f.as_ref(), l.layer, &mesh, voxel, t)?;
+                let tex = bake::bake_layer(gpu, f.as_ref(), colour, l.layer, &mesh, voxel, t)?;
                 bake_s += tex.stats.time_s;
                 stats.field_evals += tex.stats.field_evals;
                 Some(tex)
