@@ -288,6 +288,7 @@ fn generate(
         triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
         atlas,
         textures,
+        face: true,
         min_island_voxels: if mesh.keep_islands {
             0.0
         } else {

@@ -236,6 +236,294 @@ pub fn unwrap(mesh: &Mesh, opts: &AtlasOptions) -> Result<(Mesh, AtlasStats)> {
     Ok((out, stats))
 }
 
+/// Smallest `normal . front` (front: the output frame's +z) of a face-chart triangle: cos 60 degrees.
+pub const FACE_CHART_MIN_FACING: f32 = 0.5;
+/// Texel density of the face chart relative to the rest of the atlas.
+pub const FACE_CHART_DENSITY: f32 = 2.0;
+
+/// The face chart of a layer's atlas (see [`unwrap_with_face_chart`]): the front camera's orthographic
+/// projection of the face, `uv = (scale * x + offset[0], offset[1] - scale * y)` for an output-frame point
+/// `(x, y, z)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaceChart {
+    /// The chart's triangles (indices into the mesh's triangles, ascending).
+    pub triangles: Vec<u32>,
+    /// UV units per output-frame unit.
+    pub scale: f32,
+    /// The UV of the output-frame point `(0, 0, z)`.
+    pub offset: [f32; 2],
+    /// The chart's square region of the texture: `[u0, v0, u1, v1]`.
+    pub rect: [f32; 4],
+}
+
+impl FaceChart {
+    /// The chart's UV of output-frame point `p`.
+    pub fn uv(&self, p: [f32; 3]) -> [f32; 2] {
+        [
+            self.scale * p[0] + self.offset[0],
+            self.offset[1] - self.scale * p[1],
+        ]
+    }
+
+    /// The output-frame `(x, y)` that the chart maps to `uv`.
+    pub fn xy(&self, uv: [f32; 2]) -> [f32; 2] {
+        [
+            (uv[0] - self.offset[0]) / self.scale,
+            (self.offset[1] - uv[1]) / self.scale,
+        ]
+    }
+}
+
+/// The face chart's triangles of `mesh`: those whose three vertices have class `face_class` in `classes`
+/// and whose normal faces the front (`normal . +z > FACE_CHART_MIN_FACING`), the largest such region
+/// connected through shared edges (by area). Ascending; empty when there is none.
+pub fn face_chart_triangles(mesh: &Mesh, classes: &[u8], face_class: u8) -> Vec<u32> {
+    let nt = mesh.n_triangles();
+    let area_z = |t: usize| {
+        let p = [0, 1, 2].map(|k| mesh.positions[mesh.indices[3 * t + k] as usize]);
+        let e1 = [0, 1, 2].map(|a| p[1][a] - p[0][a]);
+        let e2 = [0, 1, 2].map(|a| p[2][a] - p[0][a]);
+        let c = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
+        let l = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        (l / 2.0, if l > 0.0 { c[2] / l } else { 0.0 })
+    };
+    let keep: Vec<bool> = (0..nt)
+        .map(|t| {
+            (0..3).all(|k| classes.get(mesh.indices[3 * t + k] as usize) == Some(&face_class))
+                && area_z(t).1 > FACE_CHART_MIN_FACING
+        })
+        .collect();
+    // Components through shared (undirected) edges.
+    let mut edges: std::collections::HashMap<(u32, u32), Vec<u32>> = Default::default();
+    for t in (0..nt).filter(|&t| keep[t]) {
+        for k in 0..3 {
+            let (a, b) = (mesh.indices[3 * t + k], mesh.indices[3 * t + (k + 1) % 3]);
+            edges
+                .entry((a.min(b), a.max(b)))
+                .or_default()
+                .push(t as u32);
+        }
+    }
+    let mut comp = vec![u32::MAX; nt];
+    let mut best: (f32, u32) = (0.0, u32::MAX);
+    let mut n_comp = 0u32;
+    for seed in (0..nt).filter(|&t| keep[t]) {
+        if comp[seed] != u32::MAX {
+            continue;
+        }
+        let id = n_comp;
+        n_comp += 1;
+        comp[seed] = id;
+        let mut stack = vec![seed];
+        let mut area = 0.0;
+        while let Some(t) = stack.pop() {
+            area += area_z(t).0;
+            for k in 0..3 {
+                let (a, b) = (mesh.indices[3 * t + k], mesh.indices[3 * t + (k + 1) % 3]);
+                for &u in &edges[&(a.min(b), a.max(b))] {
+                    if comp[u as usize] == u32::MAX {
+                        comp[u as usize] = id;
+                        stack.push(u as usize);
+                    }
+                }
+            }
+        }
+        if area > best.0 {
+            best = (area, id);
+        }
+    }
+    (0..nt as u32)
+        .filter(|&t| comp[t as usize] == best.1 && best.1 != u32::MAX)
+        .collect()
+}
+
+/// [`unwrap`] with the face as one chart of its own: the triangles of [`face_chart_triangles`] are mapped
+/// by the front camera's orthographic projection into a square region, at [`FACE_CHART_DENSITY`] times
+/// the texel density of the rest, which uvunwrap packs around it (the region is packed as a flat square
+/// stand-in of that size, removed afterwards). Vertices on the chart's border are split like any seam
+/// vertex. Without face triangles this is [`unwrap`] and no chart.
+pub fn unwrap_with_face_chart(
+    mesh: &Mesh,
+    classes: &[u8],
+    face_class: u8,
+    opts: &AtlasOptions,
+) -> Result<(Mesh, AtlasStats, Option<FaceChart>)> {
+    opts.validate()?;
+    if classes.len() != mesh.positions.len() {
+        return Err(Error::internal(format!(
+            "face chart: {} classes for {} vertices",
+            classes.len(),
+            mesh.positions.len()
+        )));
+    }
+    let face = face_chart_triangles(mesh, classes, face_class);
+    if face.is_empty() {
+        let (m, st) = unwrap(mesh, opts)?;
+        return Ok((m, st, None));
+    }
+    let t0 = std::time::Instant::now();
+    let nt = mesh.n_triangles();
+    let mut in_face = vec![false; nt];
+    for &t in &face {
+        in_face[t as usize] = true;
+    }
+    // The chart's front projection: (x, -y) of its vertices; its bounding square.
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for &t in &face {
+        for k in 0..3 {
+            let p = mesh.positions[mesh.indices[3 * t as usize + k] as usize];
+            let q = [p[0], -p[1]];
+            for a in 0..2 {
+                lo[a] = lo[a].min(q[a]);
+                hi[a] = hi[a].max(q[a]);
+            }
+        }
+    }
+    let side = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-6);
+    // The rest, plus the stand-in square (two triangles, far from the mesh, side * density).
+    let mut rest_of = vec![u32::MAX; mesh.positions.len()];
+    let mut positions = Vec::new();
+    let mut rest_index = Vec::new();
+    let mut rest_tris = Vec::new();
+    for t in (0..nt).filter(|&t| !in_face[t]) {
+        for k in 0..3 {
+            let v = mesh.indices[3 * t + k] as usize;
+            if rest_of[v] == u32::MAX {
+                rest_of[v] = positions.len() as u32;
+                positions.push(mesh.positions[v]);
+                rest_index.push(v as u32);
+            }
+            rest_tris.push(rest_of[v]);
+        }
+    }
+    let n_rest_tris = rest_tris.len() / 3;
+    let (blo, bhi) = mesh.bounds();
+    let far = [bhi[0] + 10.0 * (1.0 + bhi[0] - blo[0]), blo[1], blo[2]];
+    let l = side * FACE_CHART_DENSITY;
+    let q0 = positions.len() as u32;
+    for (dx, dy) in [(0.0, 0.0), (l, 0.0), (l, l), (0.0, l)] {
+        positions.push([far[0] + dx, far[1] + dy, far[2]]);
+    }
+    rest_tris.extend([q0, q0 + 1, q0 + 2, q0, q0 + 2, q0 + 3]);
+    let input = uvunwrap::MeshInput::new(&positions, &rest_tris);
+    let atlas = uvunwrap::generate(&[input], &opts.uvunwrap()).map_err(|e| match e {
+        uvunwrap::Error::InvalidOption { .. } => Error::invalid(format!("atlas: {e}")),
+        _ => Error::internal(format!("atlas: {e}")),
+    })?;
+    let size = opts.texture_size;
+    if atlas.page_count > 1 || atlas.width > size || atlas.height > size {
+        return Err(Error::invalid(format!(
+            "texture size {size}: the {} charts (the face's included) with {} texels of padding need {} \
+             pages of {}x{} texels; give a larger texture size",
+            atlas.chart_count, opts.padding_texels, atlas.page_count, atlas.width, atlas.height
+        )));
+    }
+    let out_mesh = atlas
+        .meshes
+        .into_iter()
+        .next()
+        .ok_or_else(|| Error::internal("atlas: no output mesh"))?;
+    let (sx, sy) = (
+        atlas.width as f32 / size as f32,
+        atlas.height as f32 / size as f32,
+    );
+    let to_uv = |uv: [f32; 2]| [(uv[0] * sx).clamp(0.0, 1.0), (uv[1] * sy).clamp(0.0, 1.0)];
+    // The stand-in's square, then the rest's render vertices.
+    let (mut rlo, mut rhi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for v in out_mesh.vertices.iter().filter(|v| v.xref >= q0) {
+        let uv = to_uv(v.uv);
+        for a in 0..2 {
+            rlo[a] = rlo[a].min(uv[a]);
+            rhi[a] = rhi[a].max(uv[a]);
+        }
+    }
+    if !(rlo[0] <= rhi[0] && rlo[1] <= rhi[1]) {
+        return Err(Error::internal(
+            "atlas: the face chart's square was not packed",
+        ));
+    }
+    let scale = ((rhi[0] - rlo[0]).min(rhi[1] - rlo[1])) / side;
+    let chart = FaceChart {
+        triangles: face.clone(),
+        scale,
+        offset: [rlo[0] - scale * lo[0], rlo[1] - scale * lo[1]],
+        rect: [rlo[0], rlo[1], rlo[0] + side * scale, rlo[1] + side * scale],
+    };
+    let mut out = Mesh::default();
+    let mut render_of = vec![u32::MAX; out_mesh.vertices.len()];
+    for (i, v) in out_mesh.vertices.iter().enumerate() {
+        if v.xref >= q0 {
+            continue;
+        }
+        let w = rest_index[v.xref as usize] as usize;
+        render_of[i] = out.positions.len() as u32;
+        out.positions.push(mesh.positions[w]);
+        out.normals.push(mesh.normals[w]);
+        out.colors.push(mesh.colors[w]);
+        out.uvs.push(to_uv(v.uv));
+        out.weld.push(w as u32);
+    }
+    // The face chart's own render vertices.
+    let mut face_of = vec![u32::MAX; mesh.positions.len()];
+    for &t in &face {
+        for k in 0..3 {
+            let w = mesh.indices[3 * t as usize + k] as usize;
+            if face_of[w] == u32::MAX {
+                face_of[w] = out.positions.len() as u32;
+                out.positions.push(mesh.positions[w]);
+                out.normals.push(mesh.normals[w]);
+                out.colors.push(mesh.colors[w]);
+                out.uvs.push(chart.uv(mesh.positions[w]));
+                out.weld.push(w as u32);
+            }
+        }
+    }
+    // Triangles in the input's order.
+    let mut rest_t = 0usize;
+    for t in 0..nt {
+        if in_face[t] {
+            for k in 0..3 {
+                out.indices.push(face_of[mesh.indices[3 * t + k] as usize]);
+            }
+        } else {
+            for k in 0..3 {
+                let r = render_of[out_mesh.indices[3 * rest_t + k] as usize];
+                if r == u32::MAX {
+                    return Err(Error::internal("atlas: a triangle lost its vertex"));
+                }
+                out.indices.push(r);
+            }
+            rest_t += 1;
+        }
+    }
+    debug_assert_eq!(rest_t, n_rest_tris);
+    let covered: f32 = out
+        .indices
+        .chunks_exact(3)
+        .map(|t| {
+            let q = [0, 1, 2].map(|k| out.uvs[t[k] as usize]);
+            ((q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]))
+                .abs()
+                / 2.0
+        })
+        .sum();
+    let stats = AtlasStats {
+        charts: atlas.chart_count as usize,
+        utilisation: covered,
+        pages: atlas.page_count,
+        stretch: l2_stretch(&out),
+        texels_per_unit: atlas.texels_per_unit,
+        vertices_before: mesh.positions.len(),
+        vertices_after: out.positions.len(),
+        time_s: t0.elapsed().as_secs_f64(),
+    };
+    Ok((out, stats, Some(chart)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -44,6 +44,9 @@ pub struct GenerateOptions {
     /// colours only). Needs an atlas: without [`GenerateOptions::atlas`] the bake's own
     /// ([`bake::TextureOptions::atlas`]) is made.
     pub textures: Option<bake::TextureOptions>,
+    /// The face as one chart of the body layer's atlas, the front camera's projection (see
+    /// [`atlas::unwrap_with_face_chart`]; default true; only with an atlas).
+    pub face: bool,
 }
 
 /// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
@@ -60,6 +63,7 @@ impl Default for GenerateOptions {
             triangles: TriangleBudget::full(),
             atlas: None,
             textures: None,
+            face: true,
         }
     }
 }
@@ -247,6 +251,12 @@ pub struct CharacterLayer {
     pub atlas: Option<AtlasStats>,
     /// Baked textures (`None` without [`GenerateOptions::textures`]).
     pub textures: Option<bake::LayerTextures>,
+    /// Per render vertex of `mesh`: the field's class there (argmax of the semantic probabilities at the
+    /// simplified vertex; 0 hair, 1 face skin, 2 body skin, 3 cloth).
+    pub classes: Vec<u8>,
+    /// The body layer's face chart (`None` for other layers, without an atlas or [`GenerateOptions::face`],
+    /// or where no front-facing face skin was found).
+    pub face_chart: Option<atlas::FaceChart>,
 }
 
 /// A generated layered character.
@@ -293,10 +303,7 @@ pub fn generate(
         .fold(0.0f32, f32::max);
     let (mut clean_s, mut simplify_s, mut atlas_s, mut bake_s) = (0.0, 0.0, 0.0, 0.0);
     let atlas_opts = opts.effective_atlas();
-    let dev_field = match opts.textures {
-        Some(_) => Some(field.device(gpu)?),
-        None => None,
-    };
+    let dev_field = field.device(gpu)?;
     let colour = field.colour_space();
     let mut layers = Vec::with_capacity(ex.layers.len());
     for mut l in ex.layers {
@@ -330,22 +337,41 @@ pub fn generate(
         };
         simplify_s += t0.elapsed().as_secs_f64();
         let mesh = to_output_frame(mesh);
-        let (mesh, atlas) = match &atlas_opts {
-            Some(a) => {
-                let (m, st) = atlas::unwrap(&mesh, a).map_err(|e| match e {
-                    Error::InvalidArgument(m) => {
-                        Error::InvalidArgument(format!("layer '{}': {m}", l.layer.name()))
-                    }
-                    e => e,
-                })?;
-                atlas_s += st.time_s;
-                (m, Some(st))
+        let classes = bake::vertex_classes(gpu, dev_field.as_ref(), &mesh)?;
+        let named = |e| match e {
+            Error::InvalidArgument(m) => {
+                Error::InvalidArgument(format!("layer '{}': {m}", l.layer.name()))
             }
-            None => (mesh, None),
+            e => e,
         };
-        let textures = match (&opts.textures, &dev_field) {
-            (Some(t), Some(f)) => {
-                let tex = bake::bake_layer(gpu, f.as_ref(), colour, l.layer, &mesh, voxel, t)?;
+        let (mesh, atlas, face_chart) = match &atlas_opts {
+            Some(a) if opts.face && l.layer == Layer::Body => {
+                let (m, st, chart) = atlas::unwrap_with_face_chart(
+                    &mesh,
+                    &classes,
+                    crate::field::CLASS_FACE as u8,
+                    a,
+                )
+                .map_err(named)?;
+                atlas_s += st.time_s;
+                (m, Some(st), chart)
+            }
+            Some(a) => {
+                let (m, st) = atlas::unwrap(&mesh, a).map_err(named)?;
+                atlas_s += st.time_s;
+                (m, Some(st), None)
+            }
+            None => (mesh, None, None),
+        };
+        let classes = if mesh.weld.is_empty() {
+            classes
+        } else {
+            mesh.weld.iter().map(|&w| classes[w as usize]).collect()
+        };
+        let textures = match &opts.textures {
+            Some(t) => {
+                let tex =
+                    bake::bake_layer(gpu, dev_field.as_ref(), colour, l.layer, &mesh, voxel, t)?;
                 bake_s += tex.stats.time_s;
                 stats.field_evals += tex.stats.field_evals;
                 Some(tex)
@@ -362,6 +388,8 @@ pub fn generate(
             simplified,
             atlas,
             textures,
+            classes,
+            face_chart,
         });
     }
     let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
