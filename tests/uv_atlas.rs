@@ -6,6 +6,7 @@
 mod support;
 
 use std::process::Command;
+use stdgen::field::Layer;
 use stdgen::mesh::atlas::{self, AtlasOptions};
 use stdgen::mesh::clean::components;
 use stdgen::mesh::Mesh;
@@ -135,8 +136,20 @@ fn atlas_of_the_reference_character() {
             println!("{name}: {st:?}");
             assert!(p.atlas.is_none() && input.uvs.is_empty() && input.weld.is_empty());
 
-            // The pipeline's atlas is the atlas of the mesh it had (same triangles, deterministic).
-            let (direct, _) = atlas::unwrap(input, &a_opts).unwrap();
+            // The pipeline's atlas is the atlas of the mesh it had (same triangles, deterministic); the
+            // body's has the face chart (tests/face_chart.rs).
+            let direct = if l.face_chart.is_some() {
+                let (d, _, chart) =
+                    atlas::unwrap_with_face_chart(input, &p.classes, 1, &a_opts).unwrap();
+                assert!(
+                    chart == l.face_chart,
+                    "{name}: pipeline and direct face chart differ"
+                );
+                d
+            } else {
+                atlas::unwrap(input, &a_opts).unwrap().0
+            };
+            assert_eq!(l.face_chart.is_some(), l.layer == Layer::Body, "{name}");
             assert!(direct == *m, "{name}: pipeline and direct unwrap differ");
 
             // Render vertices are their welded vertices; triangles are the input's, in order.

@@ -138,6 +138,8 @@ pub struct LayerTextures {
     pub tangents: Vec<[f32; 4]>,
     /// Per texel: 0 filled by push-pull, 1 covered, 2 gutter.
     pub coverage: Vec<u8>,
+    /// Per texel: the field's class at the texel's sample (argmax; 255 where push-pull filled it).
+    pub classes: Vec<u8>,
     /// What the bake measured.
     pub stats: BakeStats,
 }
@@ -501,11 +503,13 @@ pub fn bake_layer(
     let mut color = vec![0u32; n_texels];
     let mut normal = vec![0u32; n_texels];
     let mut coverage = vec![0u8; n_texels];
+    let mut classes = vec![255u8; n_texels];
     let pack = |c: [u8; 3]| u32::from_le_bytes([c[0], c[1], c[2], 255]);
     for (i, &k) in live.iter().enumerate() {
         let tx = &texels[k];
         coverage[k] = tx.kind as u8;
         let c = &s[i * 7];
+        classes[k] = argmax(&c.semantics) as u8;
         color[k] = pack(c.rgb.map(|v| colour.to_srgb8(v)));
         let g_model = [0, 1, 2]
             .map(|a| (lsdf(&s[i * 7 + 1 + 2 * a]) - lsdf(&s[i * 7 + 2 + 2 * a])) / (2.0 * h));
@@ -559,6 +563,7 @@ pub fn bake_layer(
         },
         tangents,
         coverage,
+        classes,
         stats,
     })
 }

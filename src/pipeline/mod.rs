@@ -2,6 +2,7 @@
 //! the network's triplanes from six views) in, a layered character out, meshes in the output frame.
 
 pub mod bake;
+pub mod face;
 pub mod trace;
 
 use crate::extract::{self, ExtractOptions, ExtractStats, Progress};
@@ -266,6 +267,9 @@ pub struct Character {
     pub layers: Vec<CharacterLayer>,
     /// What the extraction did and how long it took.
     pub stats: ExtractStats,
+    /// The face layers from the body layer's face chart (`None` without a baked body layer with a face
+    /// chart, see [`GenerateOptions::face`]; otherwise the layers or why there are none).
+    pub face: Option<face::FaceResult>,
 }
 
 impl Character {
@@ -406,7 +410,23 @@ pub fn generate(
             gpu_s: 0.0,
         });
     }
-    Ok(Character { layers, stats })
+    let mut face_result = None;
+    if let Some(l) = layers.iter().find(|l| l.layer == Layer::Body) {
+        if let (Some(chart), Some(tex)) = (&l.face_chart, &l.textures) {
+            let t0 = std::time::Instant::now();
+            face_result = Some(face::face_layers(&l.mesh, chart, tex)?);
+            stats.stages.push(extract::StageTime {
+                name: "face",
+                wall_s: t0.elapsed().as_secs_f64(),
+                gpu_s: 0.0,
+            });
+        }
+    }
+    Ok(Character {
+        layers,
+        stats,
+        face: face_result,
+    })
 }
 
 /// Loads S-LRM weights (safetensors written by `stdgen convert`) and, optionally, the StdGEN++ face adapter

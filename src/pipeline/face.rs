@@ -1,0 +1,209 @@
+//! The face layers of a generated character: the body layer's face chart (see
+//! [`crate::mesh::atlas::unwrap_with_face_chart`]) is the front camera's orthographic projection, so its
+//! square of the baked base colour texture is a front view of the face. [`face_layers`] crops it (with
+//! the bake's per-texel classes, and the depth and model-frame transform of every texel from the chart's
+//! triangles) and runs [`crate::face::decompose`] on the crop; the result's layers are at the crop's
+//! size, and its gaze contract's UV numbers are in the body layer's UV space.
+
+use super::bake::LayerTextures;
+use crate::face::{self, FaceInput, FaceOutcome};
+use crate::mesh::atlas::FaceChart;
+use crate::mesh::{model_to_output, Mesh};
+use crate::{Error, Result};
+
+/// The face of a generated character.
+#[derive(Debug, Clone)]
+pub struct FaceResult {
+    /// The decomposition: layers at the crop's size (iris, brow/lash, eye mask, base skin) and the gaze
+    /// contract (UV numbers in the body layer's UV space, 3D eye centres in the model frame), or why there
+    /// are none.
+    pub outcome: FaceOutcome,
+    /// The crop: `[x0, y0, width, height]` in texels of the body layer's textures.
+    pub crop: [u32; 4],
+    /// Edge of the body layer's square textures, in texels.
+    pub texture_size: u32,
+    /// The eye centres in the output frame (glTF), one per eye found.
+    pub eye_centres: Vec<[f32; 3]>,
+    /// Per crop pixel: whether a face-chart triangle covers its centre.
+    pub covered: Vec<bool>,
+}
+
+impl FaceResult {
+    /// The body layer's UV of crop pixel coordinates `px` (pixel centres at `i + 0.5`).
+    pub fn crop_to_uv(&self, px: [f32; 2]) -> [f32; 2] {
+        let s = self.texture_size as f32;
+        [
+            (self.crop[0] as f32 + px[0]) / s,
+            (self.crop[1] as f32 + px[1]) / s,
+        ]
+    }
+
+    /// The layers, if the eyes were found.
+    pub fn layers(&self) -> Option<&face::FaceLayers> {
+        match &self.outcome {
+            FaceOutcome::Layers(l) => Some(l),
+            FaceOutcome::Unavailable(..) => None,
+        }
+    }
+
+    /// One line for people: the eyes and their gaze travel, or the reason there are none.
+    pub fn describe(&self) -> String {
+        match &self.outcome {
+            FaceOutcome::Layers(l) => {
+                let eyes: Vec<String> = l
+                    .gaze
+                    .eyes
+                    .iter()
+                    .map(|e| {
+                        let t = e.travel_px;
+                        format!(
+                            "{} eye at uv ({:.3}, {:.3}), iris travel left {} right {} up {} down {} texels",
+                            if e.image_right { "image-right" } else { "image-left" },
+                            e.eye_centre_uv[0],
+                            e.eye_centre_uv[1],
+                            t.left,
+                            t.right,
+                            t.up,
+                            t.down
+                        )
+                    })
+                    .collect();
+                format!(
+                    "face: {} eyes found in the {}x{} face chart; {}",
+                    eyes.len(),
+                    self.crop[2],
+                    self.crop[3],
+                    eyes.join("; ")
+                )
+            }
+            FaceOutcome::Unavailable(r, m) => format!("face: no face layers ({r:?}: {m})"),
+        }
+    }
+}
+
+/// Decomposes the face chart's square of `tex` (the body layer's textures for `mesh`, whose atlas has
+/// `chart`).
+pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Result<FaceResult> {
+    let size = tex.base_color.width;
+    let sf = size as f32;
+    if tex.base_color.height != size || tex.classes.len() != (size * size) as usize {
+        return Err(Error::internal(format!(
+            "face layers: a {}x{} base colour texture with {} texel classes",
+            tex.base_color.width,
+            tex.base_color.height,
+            tex.classes.len()
+        )));
+    }
+    let r = chart.rect;
+    let x0 = ((r[0] * sf).floor().max(0.0) as u32).min(size - 1);
+    let y0 = ((r[1] * sf).floor().max(0.0) as u32).min(size - 1);
+    let x1 = ((r[2] * sf).ceil() as u32).clamp(x0 + 1, size);
+    let y1 = ((r[3] * sf).ceil() as u32).clamp(y0 + 1, size);
+    let (w, h) = ((x1 - x0) as usize, (y1 - y0) as usize);
+    // Depth (output-frame z) at every crop texel centre that a chart triangle covers.
+    let mut depth = vec![f32::NAN; w * h];
+    for &t in &chart.triangles {
+        let v = [0, 1, 2].map(|k| mesh.indices[3 * t as usize + k] as usize);
+        let q = v.map(|i| {
+            [
+                mesh.uvs[i][0] * sf - x0 as f32,
+                mesh.uvs[i][1] * sf - y0 as f32,
+            ]
+        });
+        let z = v.map(|i| mesh.positions[i][2]);
+        let area =
+            (q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let lo = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min));
+        let hi = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max));
+        for y in (lo[1].floor().max(0.0) as usize)..(hi[1].ceil().max(0.0) as usize).min(h) {
+            for x in (lo[0].floor().max(0.0) as usize)..(hi[0].ceil().max(0.0) as usize).min(w) {
+                let c = [x as f32 + 0.5, y as f32 + 0.5];
+                let e = |a: [f32; 2], b: [f32; 2]| {
+                    ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])) / area
+                };
+                let b = [e(q[1], q[2]), e(q[2], q[0]), e(q[0], q[1])];
+                if b.iter().all(|&x| x >= -1e-5) {
+                    depth[y * w + x] = b[0] * z[0] + b[1] * z[1] + b[2] * z[2];
+                }
+            }
+        }
+    }
+    let covered: Vec<bool> = depth.iter().map(|d| d.is_finite()).collect();
+    let mut rgba = vec![0u8; 4 * w * h];
+    let mut classes = vec![255u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            if !covered[p] {
+                continue;
+            }
+            let k = (y0 as usize + y) * size as usize + x0 as usize + x;
+            rgba[4 * p..4 * p + 3].copy_from_slice(&tex.base_color.rgba[4 * k..4 * k + 3]);
+            rgba[4 * p + 3] = 255;
+            classes[p] = tex.classes[k];
+        }
+    }
+    // Crop pixel (x, y) and depth z (output frame) to the model frame (x, y, z) = (z_out, x_out, y_out),
+    // with x_out = ((x0 + x) / S - offset_u) / scale and y_out = (offset_v - (y0 + y) / S) / scale.
+    let k = 1.0 / (sf * chart.scale);
+    let m = [
+        [0.0, 0.0, 1.0, 0.0],
+        [
+            k,
+            0.0,
+            0.0,
+            (x0 as f32 / sf - chart.offset[0]) / chart.scale,
+        ],
+        [
+            0.0,
+            -k,
+            0.0,
+            (chart.offset[1] - y0 as f32 / sf) / chart.scale,
+        ],
+    ];
+    let input = FaceInput {
+        width: w as u32,
+        height: h as u32,
+        rgba: &rgba,
+        classes: Some(&classes),
+        projection: Some((m, &depth)),
+    };
+    let mut outcome = face::decompose(&input)?;
+    let mut eye_centres = Vec::new();
+    if let FaceOutcome::Layers(l) = &mut outcome {
+        // UV numbers of the crop to the body layer's UV space.
+        let (fw, fh) = (w as f32, h as f32);
+        for e in &mut l.gaze.eyes {
+            e.eye_centre_uv = [
+                (x0 as f32 + e.eye_centre_px[0]) / sf,
+                (y0 as f32 + e.eye_centre_px[1]) / sf,
+            ];
+            e.iris_centre_uv = [
+                (x0 as f32 + e.iris_centre_px[0]) / sf,
+                (y0 as f32 + e.iris_centre_px[1]) / sf,
+            ];
+            e.iris_semi_axes_uv = [e.iris_semi_axes_px[0] / sf, e.iris_semi_axes_px[1] / sf];
+            for (map, f) in [
+                (&mut e.horizontal_outer, fw),
+                (&mut e.horizontal_inner, fw),
+                (&mut e.vertical_up, fh),
+                (&mut e.vertical_down, fh),
+            ] {
+                map.output_scale *= f / sf;
+            }
+            if let Some(p) = e.eye_centre_model {
+                eye_centres.push(model_to_output(p));
+            }
+        }
+    }
+    Ok(FaceResult {
+        outcome,
+        crop: [x0, y0, w as u32, h as u32],
+        texture_size: size,
+        eye_centres,
+        covered,
+    })
+}
