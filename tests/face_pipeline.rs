@@ -3,7 +3,9 @@
 //! (iris layer inside the eye mask) against the truth rendered in the chart's UV space (`face_part` at
 //! every texel's surface point); the iris centres against the painted ones; base_skin has no iris colour
 //! where the iris is; the largest gaze offsets keep every visible iris texel inside the eye mask; the 3D
-//! eye centres sit on the painted eyes; without painted eyes the result says why.
+//! eye centres sit on the painted eyes; without painted eyes the result says why; the GLB's body mesh
+//! has the iris primitive (alpha mask, clamp-to-edge, `KHR_texture_transform` offset 0, declared) and the
+//! brow/lash overlay (blended), lifted off the body, read back with the gltf crate and validated.
 
 // Test loops index several arrays by pixel.
 #![allow(clippy::needless_range_loop)]
@@ -160,6 +162,49 @@ fn face_pipeline_layers_of_the_reference_character() {
             under.len() > 20 && near == 0,
             "{near} base_skin texels keep the iris colour"
         );
+        // The primitives: chart triangles lifted along the normals, on the body's UVs.
+        for (prim, lift) in [
+            (
+                f.iris.as_ref().expect("iris primitive"),
+                pipeline::face::IRIS_LIFT,
+            ),
+            (
+                f.brow_lash.as_ref().expect("brow/lash primitive"),
+                pipeline::face::BROW_LASH_LIFT,
+            ),
+        ] {
+            let pm = &prim.mesh;
+            assert!(pm.n_triangles() > 4);
+            for (i, &wv) in pm.weld.iter().enumerate() {
+                let (p, n) = (
+                    body.mesh.positions[wv as usize],
+                    body.mesh.normals[wv as usize],
+                );
+                for a in 0..3 {
+                    assert!((pm.positions[i][a] - (p[a] + lift * n[a])).abs() < 1e-6);
+                }
+                assert_eq!(pm.uvs[i], body.mesh.uvs[wv as usize]);
+            }
+            assert_eq!((prim.image.width, prim.image.height), (SIZE, SIZE));
+        }
+        // The body's base colour texture has base_skin: no iris colour left under the iris.
+        let bc = &body.textures.as_ref().unwrap().base_color.rgba;
+        let mut left = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let q = (y * w + x) as usize;
+                if iris_only[q] {
+                    let k = 4 * ((y0 + y) * SIZE + x0 + x) as usize;
+                    let d: i32 = (0..3)
+                        .map(|c| (i32::from(bc[k + c]) - median[c]).abs())
+                        .sum();
+                    left += (d < 60) as u32;
+                }
+            }
+        }
+        assert_eq!(left, 0, "{left} body texels keep the iris colour");
+        check_glb(&c);
+
         // Without painted eyes (the crop's texels all skin-coloured) the result says why, with nothing
         // made up.
         let mut flat = body.textures.clone().unwrap();
@@ -219,4 +264,62 @@ fn face_pipeline_layers_of_the_reference_character() {
             }
         }
     });
+}
+
+/// The GLB: the body mesh's primitives (body, iris, brow/lash) and their materials, read back; the Khronos
+/// validator (where installed) reports no error and no warning.
+fn check_glb(c: &stdgen::pipeline::Character) {
+    let bytes = stdgen::export::to_glb(c).unwrap();
+    let (doc, _, images) = gltf::import_slice(&bytes).unwrap();
+    assert!(doc.extensions_used().any(|e| e == "KHR_texture_transform"));
+    let body = doc.meshes().find(|m| m.name() == Some("body")).unwrap();
+    let prims: Vec<_> = body.primitives().collect();
+    assert_eq!(prims.len(), 3, "body, iris, brow/lash");
+    let iris = prims[1].material();
+    assert_eq!(iris.name(), Some("iris"));
+    assert_eq!(iris.alpha_mode(), gltf::material::AlphaMode::Mask);
+    let info = iris.pbr_metallic_roughness().base_color_texture().unwrap();
+    let tt = info
+        .texture_transform()
+        .expect("KHR_texture_transform on the iris");
+    assert_eq!(tt.offset(), [0.0, 0.0]);
+    let smp = info.texture().sampler();
+    assert_eq!(smp.wrap_s(), gltf::texture::WrappingMode::ClampToEdge);
+    assert_eq!(smp.wrap_t(), gltf::texture::WrappingMode::ClampToEdge);
+    let f = c.face.as_ref().unwrap();
+    let img = &images[info.texture().source().index()];
+    assert_eq!(img.pixels, f.iris.as_ref().unwrap().image.rgba, "iris PNG");
+    let bl = prims[2].material();
+    assert_eq!(bl.name(), Some("brow_lash"));
+    assert_eq!(bl.alpha_mode(), gltf::material::AlphaMode::Blend);
+    assert!(bl
+        .pbr_metallic_roughness()
+        .base_color_texture()
+        .unwrap()
+        .texture_transform()
+        .is_none());
+    let dir = std::env::temp_dir().join(format!("stdgen-face-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("face.glb");
+    std::fs::write(&out, &bytes).unwrap();
+    let validator = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/gltf-validate");
+    if std::path::Path::new(validator)
+        .join("node_modules/gltf-validator")
+        .exists()
+    {
+        let v = std::process::Command::new("node")
+            .arg(format!("{validator}/validate.mjs"))
+            .arg(&out)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&v.stdout);
+        eprintln!("{text}");
+        assert!(
+            v.status.success() && text.contains("0 errors, 0 warnings"),
+            "{text}"
+        );
+    } else {
+        eprintln!("glTF validator not installed: skipped");
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

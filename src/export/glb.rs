@@ -33,6 +33,40 @@ pub struct GlbMesh<'a> {
     pub indices: &'a [u32],
     /// Baked textures (needs `uvs`), `None` for vertex colours only.
     pub textures: Option<GlbTextures<'a>>,
+    /// Further primitives of this mesh, each with its own alpha-tested or blended material.
+    pub overlays: &'a [GlbOverlay<'a>],
+}
+
+/// How an overlay's texture alpha is used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum OverlayAlpha {
+    /// Alpha test at this cutoff (glTF `MASK`).
+    Mask(f32),
+    /// Alpha blending (glTF `BLEND`).
+    Blend,
+}
+
+/// An extra primitive of a mesh (the face's iris and brow/lash layers): positions, normals, UVs and
+/// triangles, and a texture in its own material (clamp-to-edge sampler).
+#[derive(Clone, Copy)]
+pub struct GlbOverlay<'a> {
+    /// Material and texture name.
+    pub name: &'a str,
+    /// Positions.
+    pub positions: &'a [[f32; 3]],
+    /// Unit normals.
+    pub normals: &'a [[f32; 3]],
+    /// Texture coordinates, one per position.
+    pub uvs: &'a [[f32; 2]],
+    /// Triangle indices.
+    pub indices: &'a [u32],
+    /// The texture (sRGB, straight alpha).
+    pub image: &'a Image,
+    /// Alpha mode.
+    pub alpha: OverlayAlpha,
+    /// Whether the texture carries `KHR_texture_transform` (offset 0), so an engine can move the
+    /// texture by changing the offset (the iris' gaze).
+    pub texture_transform: bool,
 }
 
 /// A layer's baked textures and the tangents their normal map is expressed in.
@@ -174,6 +208,160 @@ impl Builder {
             sparse: None,
         })
     }
+}
+
+/// The primitive of overlay `o`, with its material.
+fn overlay(b: &mut Builder, o: &GlbOverlay<'_>) -> Result<json::mesh::Primitive> {
+    let n = o.positions.len();
+    if o.normals.len() != n || o.uvs.len() != n || n == 0 || o.indices.is_empty() {
+        return Err(Error::internal(format!(
+            "overlay '{}': {n} positions, {} normals, {} uvs, {} indices",
+            o.name,
+            o.normals.len(),
+            o.uvs.len(),
+            o.indices.len()
+        )));
+    }
+    if let Some(&bad) = o.indices.iter().find(|&&i| i as usize >= n) {
+        return Err(Error::internal(format!(
+            "overlay '{}': index {bad} >= {n} vertices",
+            o.name
+        )));
+    }
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in o.positions {
+        for a in 0..3 {
+            if !p[a].is_finite() {
+                return Err(Error::internal(format!(
+                    "overlay '{}': non-finite position {p:?}",
+                    o.name
+                )));
+            }
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if let Some(uv) = o.uvs.iter().find(|uv| !uv.iter().all(|x| x.is_finite())) {
+        return Err(Error::internal(format!(
+            "overlay '{}': non-finite texture coordinate {uv:?}",
+            o.name
+        )));
+    }
+    let normals: Vec<[f32; 3]> = o
+        .normals
+        .iter()
+        .map(|v| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if l.is_finite() && l > 1e-12 {
+                [v[0] / l, v[1] / l, v[2] / l]
+            } else {
+                [0.0, 1.0, 0.0]
+            }
+        })
+        .collect();
+    let pv = b.view(
+        bytemuck::cast_slice(o.positions),
+        Target::ArrayBuffer,
+        Some(12),
+    );
+    let nv = b.view(
+        bytemuck::cast_slice(&normals),
+        Target::ArrayBuffer,
+        Some(12),
+    );
+    let uv = b.view(bytemuck::cast_slice(o.uvs), Target::ArrayBuffer, Some(8));
+    let iv = b.view(
+        bytemuck::cast_slice(o.indices),
+        Target::ElementArrayBuffer,
+        None,
+    );
+    let pos = b.accessor(
+        pv,
+        n,
+        ComponentType::F32,
+        Type::Vec3,
+        false,
+        Some(json::Value::from(lo.to_vec())),
+        Some(json::Value::from(hi.to_vec())),
+    );
+    let nrm = b.accessor(nv, n, ComponentType::F32, Type::Vec3, false, None, None);
+    let tex = b.accessor(uv, n, ComponentType::F32, Type::Vec2, false, None, None);
+    let idx = b.accessor(
+        iv,
+        o.indices.len(),
+        ComponentType::U32,
+        Type::Scalar,
+        false,
+        None,
+        None,
+    );
+    // Linear, no mipmaps: a layer this sparse would smear its alpha edge into the transparent texels.
+    let sampler = b.root.push(json::texture::Sampler {
+        mag_filter: Some(Checked::Valid(json::texture::MagFilter::Linear)),
+        min_filter: Some(Checked::Valid(json::texture::MinFilter::Linear)),
+        name: Some(format!("{} clamp", o.name)),
+        wrap_s: Checked::Valid(json::texture::WrappingMode::ClampToEdge),
+        wrap_t: Checked::Valid(json::texture::WrappingMode::ClampToEdge),
+        extensions: None,
+        extras: Default::default(),
+    });
+    let texture = b.texture(o.image, o.name.to_string(), sampler)?;
+    let extensions = o.texture_transform.then(|| {
+        let ext = "KHR_texture_transform".to_string();
+        if !b.root.extensions_used.contains(&ext) {
+            b.root.extensions_used.push(ext);
+        }
+        json::extensions::texture::Info {
+            // gltf-json writes a missing texCoord as null, which the validator refuses: name set 0.
+            texture_transform: Some(json::extensions::texture::TextureTransform {
+                tex_coord: Some(0),
+                ..Default::default()
+            }),
+            others: Default::default(),
+        }
+    });
+    let (alpha_mode, alpha_cutoff) = match o.alpha {
+        OverlayAlpha::Mask(c) => (
+            json::material::AlphaMode::Mask,
+            Some(json::material::AlphaCutoff(c)),
+        ),
+        OverlayAlpha::Blend => (json::material::AlphaMode::Blend, None),
+    };
+    let material = b.root.push(json::Material {
+        name: Some(o.name.to_string()),
+        alpha_mode: Checked::Valid(alpha_mode),
+        alpha_cutoff,
+        pbr_metallic_roughness: json::material::PbrMetallicRoughness {
+            base_color_texture: Some(json::texture::Info {
+                index: texture,
+                tex_coord: 0,
+                extensions,
+                extras: Default::default(),
+            }),
+            metallic_factor: json::material::StrengthFactor(0.0),
+            roughness_factor: json::material::StrengthFactor(0.6),
+            ..Default::default()
+        },
+        ..Default::default()
+    });
+    let attributes = [
+        (Semantic::Positions, pos),
+        (Semantic::Normals, nrm),
+        (Semantic::TexCoords(0), tex),
+    ]
+    .into_iter()
+    .map(|(s, a)| (Checked::Valid(s), a))
+    .collect();
+    Ok(json::mesh::Primitive {
+        attributes,
+        extensions: None,
+        extras: Default::default(),
+        indices: Some(idx),
+        material: Some(material),
+        mode: Checked::Valid(Mode::Triangles),
+        targets: None,
+    })
 }
 
 /// Encodes `meshes` as a GLB byte vector. Meshes without triangles are left out (glTF has no empty
@@ -402,19 +590,23 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             .into_iter()
             .map(|(s, a)| (Checked::Valid(s), a))
             .collect();
+        let mut primitives = vec![json::mesh::Primitive {
+            attributes,
+            extensions: None,
+            extras: Default::default(),
+            indices: Some(idx),
+            material,
+            mode: Checked::Valid(Mode::Triangles),
+            targets: None,
+        }];
+        for o in m.overlays {
+            primitives.push(overlay(&mut b, o)?);
+        }
         let mesh = b.root.push(json::Mesh {
             extensions: None,
             extras: Default::default(),
             name: Some(m.name.to_string()),
-            primitives: vec![json::mesh::Primitive {
-                attributes,
-                extensions: None,
-                extras: Default::default(),
-                indices: Some(idx),
-                material,
-                mode: Checked::Valid(Mode::Triangles),
-                targets: None,
-            }],
+            primitives,
             weights: None,
         });
         nodes.push(b.root.push(json::Node {
@@ -483,6 +675,7 @@ mod tests {
             uvs: &[[0.0, 0.0], [1.0, 0.0], [0.25, 1.0]],
             indices: &[0, 1, 2],
             textures: None,
+            overlays: &[],
         };
         let b = encode(&[m]).unwrap();
         assert_eq!(&b[0..4], b"glTF");
@@ -520,6 +713,7 @@ mod tests {
             uvs: &[],
             indices: &[0, 0, 5],
             textures: None,
+            overlays: &[],
         };
         assert!(encode(&[m]).is_err());
     }

@@ -1,13 +1,40 @@
-//! Files for engines: GLB with one named node and mesh per layer (and its material, with baked textures).
+//! Files for engines: GLB with one named node and mesh per layer (and its material, with baked textures;
+//! the body's mesh also has the face's iris and brow/lash primitives).
 
 pub mod glb;
 
+use crate::field::Layer;
 use crate::pipeline::Character;
 use crate::Result;
-use glb::GlbMesh;
+use glb::{GlbMesh, GlbOverlay, OverlayAlpha};
 use std::path::Path;
 
-fn meshes(c: &Character) -> Vec<GlbMesh<'_>> {
+/// The face's primitives on the body layer: the iris (alpha-tested, `KHR_texture_transform` for the
+/// gaze) and the brow/lash overlay (blended).
+fn overlays(c: &Character) -> Vec<GlbOverlay<'_>> {
+    let Some(f) = &c.face else { return Vec::new() };
+    let mut out = Vec::new();
+    for (p, name, alpha, transform) in [
+        (&f.iris, "iris", OverlayAlpha::Mask(0.5), true),
+        (&f.brow_lash, "brow_lash", OverlayAlpha::Blend, false),
+    ] {
+        if let Some(p) = p {
+            out.push(GlbOverlay {
+                name,
+                positions: &p.mesh.positions,
+                normals: &p.mesh.normals,
+                uvs: &p.mesh.uvs,
+                indices: &p.mesh.indices,
+                image: &p.image,
+                alpha,
+                texture_transform: transform,
+            });
+        }
+    }
+    out
+}
+
+fn meshes<'c>(c: &'c Character, overlays: &'c [GlbOverlay<'c>]) -> Vec<GlbMesh<'c>> {
     c.layers
         .iter()
         .map(|l| GlbMesh {
@@ -22,16 +49,23 @@ fn meshes(c: &Character) -> Vec<GlbMesh<'_>> {
                 normal: &t.normal,
                 tangents: &t.tangents,
             }),
+            overlays: if l.layer == Layer::Body {
+                overlays
+            } else {
+                &[]
+            },
         })
         .collect()
 }
 
 /// Encodes `c` as GLB (one node/mesh per non-empty layer).
 pub fn to_glb(c: &Character) -> Result<Vec<u8>> {
-    glb::encode(&meshes(c))
+    let o = overlays(c);
+    glb::encode(&meshes(c, &o))
 }
 
 /// Writes `c` as GLB to `path` (atomically: no partial file on failure).
 pub fn save_glb(c: &Character, path: &Path) -> Result<()> {
-    glb::write(path, &meshes(c))
+    let o = overlays(c);
+    glb::write(path, &meshes(c, &o))
 }

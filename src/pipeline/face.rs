@@ -5,7 +5,7 @@
 //! triangles) and runs [`crate::face::decompose`] on the crop; the result's layers are at the crop's
 //! size, and its gaze contract's UV numbers are in the body layer's UV space.
 
-use super::bake::LayerTextures;
+use super::bake::{Image, LayerTextures};
 use crate::face::{self, FaceInput, FaceOutcome};
 use crate::mesh::atlas::FaceChart;
 use crate::mesh::{model_to_output, Mesh};
@@ -26,6 +26,28 @@ pub struct FaceResult {
     pub eye_centres: Vec<[f32; 3]>,
     /// Per crop pixel: whether a face-chart triangle covers its centre.
     pub covered: Vec<bool>,
+    /// The iris primitive (the face-chart triangles under the eye mask, lifted [`IRIS_LIFT`]), with the
+    /// eyes found.
+    pub iris: Option<FacePrimitive>,
+    /// The brow/lash overlay primitive (the face-chart triangles under the brow/lash layer, lifted
+    /// [`BROW_LASH_LIFT`]), with the eyes found.
+    pub brow_lash: Option<FacePrimitive>,
+}
+
+/// Lift of the iris patch along the vertex normals, model units (0.5 mm on a 1.9 m figure's scale).
+pub const IRIS_LIFT: f32 = 0.0005;
+/// Lift of the brow/lash overlay along the vertex normals, model units.
+pub const BROW_LASH_LIFT: f32 = 0.00025;
+
+/// An overlay primitive of the body: face-chart triangles lifted along their vertex normals, on the body's
+/// UVs, with a texture of the body's size holding one face layer at the crop (transparent elsewhere), so
+/// the gaze contract's UV offsets apply to it as they are.
+#[derive(Debug, Clone)]
+pub struct FacePrimitive {
+    /// The patch (output frame); `weld` holds the body render vertex each vertex was copied from.
+    pub mesh: Mesh,
+    /// The layer's texture (RGBA8 sRGB, straight alpha).
+    pub image: Image,
 }
 
 impl FaceResult {
@@ -81,6 +103,38 @@ impl FaceResult {
     }
 }
 
+/// Calls `f(pixel, barycentrics)` for every pixel of the crop `[x0, y0, w, h]` (texels of a `sf`-texel
+/// texture) whose centre triangle `t` of `mesh` covers in UV space (edges included).
+fn crop_texels(mesh: &Mesh, t: u32, crop: [u32; 4], sf: f32, mut f: impl FnMut(usize, [f32; 3])) {
+    let [x0, y0, w, h] = crop.map(|v| v as usize);
+    let v = [0, 1, 2].map(|k| mesh.indices[3 * t as usize + k] as usize);
+    let q = v.map(|i| {
+        [
+            mesh.uvs[i][0] * sf - x0 as f32,
+            mesh.uvs[i][1] * sf - y0 as f32,
+        ]
+    });
+    let area =
+        (q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]);
+    if area.abs() < 1e-12 {
+        return;
+    }
+    let lo = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min));
+    let hi = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max));
+    for y in (lo[1].floor().max(0.0) as usize)..(hi[1].ceil().max(0.0) as usize).min(h) {
+        for x in (lo[0].floor().max(0.0) as usize)..(hi[0].ceil().max(0.0) as usize).min(w) {
+            let c = [x as f32 + 0.5, y as f32 + 0.5];
+            let e = |a: [f32; 2], b: [f32; 2]| {
+                ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])) / area
+            };
+            let b = [e(q[1], q[2]), e(q[2], q[0]), e(q[0], q[1])];
+            if b.iter().all(|&x| x >= -1e-5) {
+                f(y * w + x, b);
+            }
+        }
+    }
+}
+
 /// Decomposes the face chart's square of `tex` (the body layer's textures for `mesh`, whose atlas has
 /// `chart`).
 pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Result<FaceResult> {
@@ -103,33 +157,10 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
     // Depth (output-frame z) at every crop texel centre that a chart triangle covers.
     let mut depth = vec![f32::NAN; w * h];
     for &t in &chart.triangles {
-        let v = [0, 1, 2].map(|k| mesh.indices[3 * t as usize + k] as usize);
-        let q = v.map(|i| {
-            [
-                mesh.uvs[i][0] * sf - x0 as f32,
-                mesh.uvs[i][1] * sf - y0 as f32,
-            ]
+        let z = [0, 1, 2].map(|k| mesh.positions[mesh.indices[3 * t as usize + k] as usize][2]);
+        crop_texels(mesh, t, [x0, y0, w as u32, h as u32], sf, |p, b| {
+            depth[p] = b[0] * z[0] + b[1] * z[1] + b[2] * z[2];
         });
-        let z = v.map(|i| mesh.positions[i][2]);
-        let area =
-            (q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]);
-        if area.abs() < 1e-12 {
-            continue;
-        }
-        let lo = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::INFINITY, f32::min));
-        let hi = [0, 1].map(|a| q.iter().map(|p| p[a]).fold(f32::NEG_INFINITY, f32::max));
-        for y in (lo[1].floor().max(0.0) as usize)..(hi[1].ceil().max(0.0) as usize).min(h) {
-            for x in (lo[0].floor().max(0.0) as usize)..(hi[0].ceil().max(0.0) as usize).min(w) {
-                let c = [x as f32 + 0.5, y as f32 + 0.5];
-                let e = |a: [f32; 2], b: [f32; 2]| {
-                    ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])) / area
-                };
-                let b = [e(q[1], q[2]), e(q[2], q[0]), e(q[0], q[1])];
-                if b.iter().all(|&x| x >= -1e-5) {
-                    depth[y * w + x] = b[0] * z[0] + b[1] * z[1] + b[2] * z[2];
-                }
-            }
-        }
     }
     let covered: Vec<bool> = depth.iter().map(|d| d.is_finite()).collect();
     let mut rgba = vec![0u8; 4 * w * h];
@@ -199,11 +230,109 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
             }
         }
     }
+    let crop = [x0, y0, w as u32, h as u32];
+    let (iris, brow_lash) = match &outcome {
+        FaceOutcome::Layers(l) => (
+            primitive(
+                mesh,
+                chart,
+                crop,
+                size,
+                &|p| l.eye_mask[p] != 0,
+                &l.iris,
+                IRIS_LIFT,
+            ),
+            primitive(
+                mesh,
+                chart,
+                crop,
+                size,
+                &|p| l.brow_lash[4 * p + 3] != 0,
+                &l.brow_lash,
+                BROW_LASH_LIFT,
+            ),
+        ),
+        FaceOutcome::Unavailable(..) => (None, None),
+    };
     Ok(FaceResult {
         outcome,
-        crop: [x0, y0, w as u32, h as u32],
+        crop,
         texture_size: size,
         eye_centres,
         covered,
+        iris,
+        brow_lash,
     })
+}
+
+/// The face-chart triangles covering a crop pixel where `under` holds, lifted `lift` along the vertex
+/// normals, with `layer` (crop-sized RGBA) placed at the crop of a body-sized image; `None` if no
+/// triangle qualifies.
+fn primitive(
+    mesh: &Mesh,
+    chart: &FaceChart,
+    crop: [u32; 4],
+    size: u32,
+    under: &dyn Fn(usize) -> bool,
+    layer: &[u8],
+    lift: f32,
+) -> Option<FacePrimitive> {
+    let sf = size as f32;
+    let mut out = Mesh::default();
+    let mut copy = std::collections::HashMap::new();
+    for &t in &chart.triangles {
+        let mut hit = false;
+        crop_texels(mesh, t, crop, sf, |p, _| hit |= under(p));
+        if !hit {
+            continue;
+        }
+        for k in 0..3 {
+            let v = mesh.indices[3 * t as usize + k];
+            let i = *copy.entry(v).or_insert_with(|| {
+                let vi = v as usize;
+                let (p, n) = (mesh.positions[vi], mesh.normals[vi]);
+                out.positions.push([0, 1, 2].map(|a| p[a] + lift * n[a]));
+                out.normals.push(n);
+                out.colors.push(mesh.colors[vi]);
+                out.uvs.push(mesh.uvs[vi]);
+                out.weld.push(v);
+                out.positions.len() as u32 - 1
+            });
+            out.indices.push(i);
+        }
+    }
+    if out.indices.is_empty() {
+        return None;
+    }
+    let [x0, y0, w, h] = crop.map(|v| v as usize);
+    let mut rgba = vec![0u8; 4 * (size * size) as usize];
+    for y in 0..h {
+        let k = 4 * ((y0 + y) * size as usize + x0);
+        rgba[k..k + 4 * w].copy_from_slice(&layer[4 * y * w..4 * (y + 1) * w]);
+    }
+    Some(FacePrimitive {
+        mesh: out,
+        image: Image {
+            width: size,
+            height: size,
+            rgba,
+        },
+    })
+}
+
+/// Writes the face layers' `base_skin` (clean eye whites, no iris, brows or lash lines) into the body's
+/// base colour texture where a face-chart triangle covers the texel.
+pub fn merge_base_skin(face: &FaceResult, tex: &mut LayerTextures) {
+    let Some(l) = face.layers() else { return };
+    let [x0, y0, w, h] = face.crop.map(|v| v as usize);
+    let size = face.texture_size as usize;
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            if face.covered[p] && l.base_skin[4 * p + 3] != 0 {
+                let k = 4 * ((y0 + y) * size + x0 + x);
+                tex.base_color.rgba[k..k + 3].copy_from_slice(&l.base_skin[4 * p..4 * p + 3]);
+            }
+        }
+    }
 }

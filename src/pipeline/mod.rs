@@ -411,10 +411,14 @@ pub fn generate(
         });
     }
     let mut face_result = None;
-    if let Some(l) = layers.iter().find(|l| l.layer == Layer::Body) {
-        if let (Some(chart), Some(tex)) = (&l.face_chart, &l.textures) {
+    if let Some(l) = layers.iter_mut().find(|l| l.layer == Layer::Body) {
+        if let (Some(chart), Some(tex)) = (&l.face_chart, &mut l.textures) {
             let t0 = std::time::Instant::now();
-            face_result = Some(face::face_layers(&l.mesh, chart, tex)?);
+            let f = face::face_layers(&l.mesh, chart, tex)?;
+            // The body shows the face without its eyes' iris, brows and lash lines: those are the
+            // iris and brow/lash primitives now.
+            face::merge_base_skin(&f, tex);
+            face_result = Some(f);
             stats.stages.push(extract::StageTime {
                 name: "face",
                 wall_s: t0.elapsed().as_secs_f64(),
