@@ -370,6 +370,11 @@ fn generate(
             );
         }
     }
+    if let Some(f) = &c.face {
+        eprintln!("{}", f.describe());
+    } else if opts.textures.is_some() && opts.layers.contains(&stdgen::field::Layer::Body) {
+        eprintln!("face: no face layers (no front-facing face skin on the body layer)");
+    }
     print_stats(&c.stats, wall);
     eprintln!("wrote {}", out.display());
     Ok(())
