@@ -323,3 +323,52 @@ fn check_glb(c: &stdgen::pipeline::Character) {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `stdgen generate --texture-size 512` writes the face primitives and prints the face outcome: the eyes
+/// with their gaze travel; without the body layer there is no face and no face line.
+#[test]
+fn face_pipeline_cli_prints_the_face_outcome() {
+    let dir = std::env::temp_dir().join(format!("stdgen-face-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("face.glb");
+    let run = |layers: &str| {
+        let r = std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
+            .args([
+                "generate",
+                "--grid",
+                "64x64x96",
+                "--triangles",
+                "8000",
+                "--texture-size",
+                "512",
+                "--layers",
+                layers,
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr).to_string();
+        assert!(r.status.success(), "{err}");
+        err
+    };
+    let err = run("body");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("face: "))
+        .unwrap_or_else(|| panic!("no face line:\n{err}"));
+    assert!(
+        line.contains("2 eyes found") && line.contains("iris travel"),
+        "{line}"
+    );
+    let (doc, _, _) = gltf::import(&out).unwrap();
+    let body = doc.meshes().find(|m| m.name() == Some("body")).unwrap();
+    let names: Vec<_> = body
+        .primitives()
+        .map(|p| p.material().name().unwrap_or("").to_string())
+        .collect();
+    assert_eq!(names, ["body", "iris", "brow_lash"]);
+    let err = run("cloth");
+    assert!(!err.contains("face: "), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

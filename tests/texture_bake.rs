@@ -366,7 +366,11 @@ fn seams(l: &CharacterLayer) {
 fn glb(c: &pipeline::Character) {
     let bytes = stdgen::export::to_glb(c).unwrap();
     let (doc, buffers, images) = gltf::import_slice(&bytes).expect("the gltf importer accepts it");
-    assert_eq!(images.len(), 2 * c.layers.len());
+    // Two per layer, and the face's iris and brow/lash layers (tests/face_pipeline.rs).
+    let face = c.face.as_ref().map_or(0, |f| {
+        f.iris.is_some() as usize + f.brow_lash.is_some() as usize
+    });
+    assert_eq!(images.len(), 2 * c.layers.len() + face);
     for img in &images {
         assert_eq!((img.width, img.height), (SIZE, SIZE));
     }
@@ -543,7 +547,11 @@ fn texture_bake_bad_sizes_are_named_errors() {
         let r = cmd.output().unwrap();
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let (doc, buffers, imgs) = gltf::import(&out).unwrap();
-        assert_eq!(imgs.len(), images, "{extra:?}");
+        let face = doc
+            .materials()
+            .filter(|m| matches!(m.name(), Some("iris" | "brow_lash")))
+            .count();
+        assert_eq!(imgs.len(), images + face, "{extra:?}");
         for mesh in doc.meshes() {
             let prim = mesh.primitives().next().unwrap();
             let r = prim.reader(|b| Some(&buffers[b.index()]));

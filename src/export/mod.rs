@@ -13,6 +13,11 @@ use std::path::Path;
 /// gaze) and the brow/lash overlay (blended).
 fn overlays(c: &Character) -> Vec<GlbOverlay<'_>> {
     let Some(f) = &c.face else { return Vec::new() };
+    // The body's base colour has the face's base skin (no iris, brows or lashes): without it the
+    // primitives would have nothing to sit on.
+    if c.layer(Layer::Body).is_none_or(|l| l.textures.is_none()) {
+        return Vec::new();
+    }
     let mut out = Vec::new();
     for (p, name, alpha, transform) in [
         (&f.iris, "iris", OverlayAlpha::Mask(0.5), true),
