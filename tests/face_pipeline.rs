@@ -203,6 +203,41 @@ fn face_pipeline_layers_of_the_reference_character() {
             }
         }
         assert_eq!(left, 0, "{left} body texels keep the iris colour");
+        // At rest the iris patch (whole triangles) shows no iris texel outside the eye opening; measured
+        // only: iris texels over brow/lash texels (the iris is lifted above the overlay).
+        let (mut outside, mut over_lash, mut shown) = (0, 0, 0);
+        let ip = &f.iris.as_ref().unwrap().mesh;
+        let mut in_patch = vec![false; (w * h) as usize];
+        for t in ip.indices.chunks_exact(3) {
+            let q = [0, 1, 2].map(|k| ip.uvs[t[k] as usize].map(|v| v * s));
+            let a = (q[1][0] - q[0][0]) * (q[2][1] - q[0][1])
+                - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]);
+            for y in 0..h {
+                for x in 0..w {
+                    let c = [(x0 + x) as f32 + 0.5, (y0 + y) as f32 + 0.5];
+                    let e = |p: [f32; 2], r: [f32; 2]| {
+                        ((r[0] - p[0]) * (c[1] - p[1]) - (r[1] - p[1]) * (c[0] - p[0])) / a
+                    };
+                    if e(q[0], q[1]) >= 0.0 && e(q[1], q[2]) >= 0.0 && e(q[2], q[0]) >= 0.0 {
+                        in_patch[(y * w + x) as usize] = true;
+                    }
+                }
+            }
+        }
+        for q in 0..(w * h) as usize {
+            if in_patch[q] && l.iris[4 * q + 3] >= 128 {
+                shown += 1;
+                outside += (l.eye_mask[q] == 0) as u32;
+                over_lash += (l.brow_lash[4 * q + 3] != 0) as u32;
+            }
+        }
+        eprintln!(
+            "iris patch: {shown} iris texels shown, {outside} outside the eye mask, {over_lash} over brow/lash texels"
+        );
+        assert_eq!(
+            outside, 0,
+            "{outside} iris texels shown outside the eye opening"
+        );
         check_glb(&c);
 
         // Without painted eyes (the crop's texels all skin-coloured) the result says why, with nothing
