@@ -360,13 +360,15 @@ fn check_glb(c: &stdgen::pipeline::Character) {
 }
 
 /// `stdgen generate --texture-size 512` writes the face primitives and prints the face outcome: the eyes
-/// with their gaze travel; without the body layer there is no face and no face line.
+/// with their gaze travel; without the body layer, or with --no-face, there is no face and no face line.
 #[test]
 fn face_pipeline_cli_prints_the_face_outcome() {
     let dir = std::env::temp_dir().join(format!("stdgen-face-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("face.glb");
     let run = |layers: &str| {
+        let mut words = layers.split(' ');
+        let layers = words.next().unwrap();
         let r = std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
             .args([
                 "generate",
@@ -381,6 +383,7 @@ fn face_pipeline_cli_prints_the_face_outcome() {
                 "--out",
             ])
             .arg(&out)
+            .args(words)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&r.stderr).to_string();
@@ -405,5 +408,11 @@ fn face_pipeline_cli_prints_the_face_outcome() {
     assert_eq!(names, ["body", "iris", "brow_lash"]);
     let err = run("cloth");
     assert!(!err.contains("face: "), "{err}");
+    // --no-face: the body alone, no face line.
+    let err = run("body --no-face");
+    assert!(!err.contains("face: "), "{err}");
+    let (doc, _, _) = gltf::import(&out).unwrap();
+    let body = doc.meshes().find(|m| m.name() == Some("body")).unwrap();
+    assert_eq!(body.primitives().count(), 1);
     std::fs::remove_dir_all(&dir).ok();
 }

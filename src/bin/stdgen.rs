@@ -57,6 +57,9 @@ enum Command {
         /// the atlas then needs N to be a multiple of 4 in 64..=4096).
         #[arg(long)]
         no_textures: bool,
+        /// With --texture-size: no face chart and no face layers (no iris or brow/lash primitives).
+        #[arg(long)]
+        no_face: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -232,6 +235,7 @@ struct MeshOptions {
     keep_islands: bool,
     texture_size: Option<u32>,
     no_textures: bool,
+    no_face: bool,
 }
 
 /// The model inputs of `generate`.
@@ -288,7 +292,7 @@ fn generate(
         triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
         atlas,
         textures,
-        face: true,
+        face: !mesh.no_face,
         min_island_voxels: if mesh.keep_islands {
             0.0
         } else {
@@ -372,7 +376,10 @@ fn generate(
     }
     if let Some(f) = &c.face {
         eprintln!("{}", f.describe());
-    } else if opts.textures.is_some() && opts.layers.contains(&stdgen::field::Layer::Body) {
+    } else if opts.face
+        && opts.textures.is_some()
+        && opts.layers.contains(&stdgen::field::Layer::Body)
+    {
         eprintln!("face: no face layers (no front-facing face skin on the body layer)");
     }
     print_stats(&c.stats, wall);
@@ -654,6 +661,7 @@ fn main() -> ExitCode {
             keep_islands,
             texture_size,
             no_textures,
+            no_face,
             model,
             face_model,
             views,
@@ -668,6 +676,7 @@ fn main() -> ExitCode {
                 keep_islands,
                 texture_size,
                 no_textures,
+                no_face,
             },
             Inputs {
                 device,
