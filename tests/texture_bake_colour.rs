@@ -1,7 +1,11 @@
 //! Colour spaces: a field says how its colour is encoded (`Field::colour_space`), and every consumer
 //! honours it. The check wraps the analytic reference character (linear) in a field that hands out the
-//! very same numbers but calls them sRGB: the CPU render, the baked base colour texture and the vertex
-//! colours (linear, glTF's COLOR_0) must then differ from the reference's by exactly the sRGB curve.
+//! very same numbers but calls them sRGB: the CPU render, the baked base colour texture and the GLB's
+//! `COLOR_0` (linear in glTF) must then differ from the reference's by exactly the sRGB curve, while the
+//! mesh keeps the field's numbers and the character names their colour space.
+
+// Test loops index several arrays by vertex.
+#![allow(clippy::needless_range_loop)]
 
 mod support;
 
@@ -112,15 +116,42 @@ fn colour_space_bake_and_vertex_colours_honour_the_field() {
         let (a, b) = (&lin.layers[0], &srgb.layers[0]);
         assert_eq!(a.mesh.positions, b.mesh.positions, "same field, same mesh");
         assert!(a.mesh.n_triangles() > 1000);
-        // Vertex colours are linear: the sRGB field's numbers linearised.
-        let mut worst = 0f32;
-        for (ca, cb) in a.mesh.colors.iter().zip(&b.mesh.colors) {
-            for k in 0..3 {
-                worst = worst.max((srgb_to_linear(ca[k]) - cb[k]).abs());
+        // Vertex colours keep the field's numbers, and the character says how they are encoded.
+        assert_eq!(a.mesh.colors, b.mesh.colors);
+        assert_eq!(lin.colour_space, ColourSpace::Linear);
+        assert_eq!(srgb.colour_space, ColourSpace::Srgb);
+        // The GLB's COLOR_0 (written without textures) is linear: the sRGB field's numbers linearised.
+        let colour_0 = |c: &stdgen::pipeline::Character| {
+            let mut c = c.clone();
+            for l in &mut c.layers {
+                l.textures = None;
             }
-            assert_eq!(cb[3], 1.0);
+            let bytes = stdgen::export::to_glb(&c).unwrap();
+            let (doc, buffers, _) = gltf::import_slice(&bytes).unwrap();
+            let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+            let r = prim.reader(|b| Some(&buffers[b.index()]));
+            r.read_colors(0)
+                .unwrap()
+                .into_rgba_f32()
+                .collect::<Vec<_>>()
+        };
+        let (ga, gb) = (colour_0(&lin), colour_0(&srgb));
+        assert_eq!(ga.len(), a.mesh.colors.len());
+        let mut worst = 0f32;
+        for i in 0..ga.len() {
+            for k in 0..3 {
+                // COLOR_0 is 8-bit normalised: half a level of rounding.
+                assert!(
+                    (ga[i][k] - a.mesh.colors[i][k].clamp(0.0, 1.0)).abs() <= 0.5 / 255.0 + 1e-6
+                );
+                let want = srgb_to_linear(b.mesh.colors[i][k]);
+                worst = worst.max((gb[i][k] - want).abs());
+            }
         }
-        assert!(worst < 1e-6, "vertex colour off by {worst}");
+        assert!(
+            worst <= 0.5 / 255.0 + 1e-6,
+            "COLOR_0 off the linearised colour by {worst}"
+        );
         // The base colour texture: encoded from linear, stored as it is from sRGB.
         let (ta, tb) = (
             &a.textures.as_ref().unwrap().base_color.rgba,

@@ -3,10 +3,11 @@
 
 pub mod glb;
 
-use crate::field::Layer;
+use crate::field::{ColourSpace, Layer};
 use crate::pipeline::Character;
 use crate::Result;
 use glb::{GlbMesh, GlbOverlay, OverlayAlpha};
+use std::borrow::Cow;
 use std::path::Path;
 
 /// The face's primitives on the body layer: the iris (alpha-tested, `KHR_texture_transform` for the
@@ -39,14 +40,44 @@ fn overlays(c: &Character) -> Vec<GlbOverlay<'_>> {
     out
 }
 
-fn meshes<'c>(c: &'c Character, overlays: &'c [GlbOverlay<'c>]) -> Vec<GlbMesh<'c>> {
+/// Each layer's vertex colours as linear RGBA (glTF's `COLOR_0` is linear).
+fn linear_colours(c: &Character) -> Vec<Cow<'_, [[f32; 4]]>> {
+    let space = c.colour_space;
     c.layers
         .iter()
-        .map(|l| GlbMesh {
+        .map(|l| match space {
+            ColourSpace::Linear => Cow::Borrowed(&l.mesh.colors[..]),
+            _ => Cow::Owned(
+                l.mesh
+                    .colors
+                    .iter()
+                    .map(|c| {
+                        [
+                            space.to_linear(c[0]),
+                            space.to_linear(c[1]),
+                            space.to_linear(c[2]),
+                            c[3],
+                        ]
+                    })
+                    .collect(),
+            ),
+        })
+        .collect()
+}
+
+fn meshes<'c>(
+    c: &'c Character,
+    colours: &'c [Cow<'c, [[f32; 4]]>],
+    overlays: &'c [GlbOverlay<'c>],
+) -> Vec<GlbMesh<'c>> {
+    c.layers
+        .iter()
+        .zip(colours)
+        .map(|(l, colours)| GlbMesh {
             name: l.layer.name(),
             positions: &l.mesh.positions,
             normals: &l.mesh.normals,
-            colors: &l.mesh.colors,
+            colors: colours,
             uvs: &l.mesh.uvs,
             indices: &l.mesh.indices,
             textures: l.textures.as_ref().map(|t| glb::GlbTextures {
@@ -65,12 +96,12 @@ fn meshes<'c>(c: &'c Character, overlays: &'c [GlbOverlay<'c>]) -> Vec<GlbMesh<'
 
 /// Encodes `c` as GLB (one node/mesh per non-empty layer).
 pub fn to_glb(c: &Character) -> Result<Vec<u8>> {
-    let o = overlays(c);
-    glb::encode(&meshes(c, &o))
+    let (o, k) = (overlays(c), linear_colours(c));
+    glb::encode(&meshes(c, &k, &o))
 }
 
 /// Writes `c` as GLB to `path` (atomically: no partial file on failure).
 pub fn save_glb(c: &Character, path: &Path) -> Result<()> {
-    let o = overlays(c);
-    glb::write(path, &meshes(c, &o))
+    let (o, k) = (overlays(c), linear_colours(c));
+    glb::write(path, &meshes(c, &k, &o))
 }

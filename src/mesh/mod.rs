@@ -12,7 +12,8 @@ pub struct Mesh {
     pub positions: Vec<[f32; 3]>,
     /// Area-weighted unit vertex normals.
     pub normals: Vec<[f32; 3]>,
-    /// Vertex colours, linear RGBA in [0, 1] (alpha 1; the pipeline linearises an sRGB field's colours).
+    /// Vertex colours, RGBA in [0, 1] (alpha 1), in the field's colour space (the pipeline's `Character`
+    /// says which).
     pub colors: Vec<[f32; 4]>,
     /// Triangle vertex indices, three per triangle.
     pub indices: Vec<u32>,

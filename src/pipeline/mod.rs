@@ -267,6 +267,9 @@ pub struct Character {
     pub layers: Vec<CharacterLayer>,
     /// What the extraction did and how long it took.
     pub stats: ExtractStats,
+    /// How the meshes' vertex colours are encoded: the field's colour space (the GLB linearises sRGB ones
+    /// for `COLOR_0`, which glTF defines as linear).
+    pub colour_space: ColourSpace,
     /// The face layers from the body layer's face chart (`None` without a baked body layer with a face
     /// chart, see [`GenerateOptions::face`]; otherwise the layers or why there are none).
     pub face: Option<face::FaceResult>,
@@ -310,15 +313,7 @@ pub fn generate(
     let dev_field = field.device(gpu)?;
     let colour = field.colour_space();
     let mut layers = Vec::with_capacity(ex.layers.len());
-    for mut l in ex.layers {
-        // Vertex colours are handed out linear (glTF's COLOR_0 is linear).
-        if colour != ColourSpace::Linear {
-            for c in &mut l.mesh.colors {
-                for v in &mut c[..3] {
-                    *v = colour.to_linear(*v);
-                }
-            }
-        }
+    for l in ex.layers {
         let t0 = std::time::Instant::now();
         let (mesh, clean) = if opts.min_island_voxels > 0.0 {
             remove_islands(&l.mesh, opts.min_island_voxels * voxel)
@@ -429,6 +424,7 @@ pub fn generate(
     Ok(Character {
         layers,
         stats,
+        colour_space: colour,
         face: face_result,
     })
 }
