@@ -57,6 +57,9 @@ enum Command {
         /// the atlas then needs N to be a multiple of 4 in 64..=4096).
         #[arg(long)]
         no_textures: bool,
+        /// With --texture-size: no face chart and no face layers (no iris or brow/lash primitives).
+        #[arg(long)]
+        no_face: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -257,6 +260,7 @@ struct MeshOptions {
     keep_islands: bool,
     texture_size: Option<u32>,
     no_textures: bool,
+    no_face: bool,
 }
 
 /// The model inputs of `generate`.
@@ -313,6 +317,7 @@ fn generate(
         triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
         atlas,
         textures,
+        face: !mesh.no_face,
         min_island_voxels: if mesh.keep_islands {
             0.0
         } else {
@@ -393,6 +398,14 @@ fn generate(
                 s.time_s
             );
         }
+    }
+    if let Some(f) = &c.face {
+        eprintln!("{}", f.describe());
+    } else if opts.face
+        && opts.textures.is_some()
+        && opts.layers.contains(&stdgen::field::Layer::Body)
+    {
+        eprintln!("face: no face layers (no front-facing face skin on the body layer)");
     }
     print_stats(&c.stats, wall);
     eprintln!("wrote {}", out.display());
@@ -729,6 +742,7 @@ fn main() -> ExitCode {
             keep_islands,
             texture_size,
             no_textures,
+            no_face,
             model,
             face_model,
             views,
@@ -743,6 +757,7 @@ fn main() -> ExitCode {
                 keep_islands,
                 texture_size,
                 no_textures,
+                no_face,
             },
             Inputs {
                 device,

@@ -2,12 +2,13 @@
 //! the network's triplanes from six views) in, a layered character out, meshes in the output frame.
 
 pub mod bake;
+pub mod face;
 pub mod trace;
 
 use crate::extract::{self, ExtractOptions, ExtractStats, Progress};
 use crate::field::grid::{GridSpec, MAX_RES};
-use crate::field::Field;
 use crate::field::Layer;
+use crate::field::{ColourSpace, Field};
 use crate::gpu::Gpu;
 use crate::mesh::atlas::{self, AtlasOptions, AtlasStats};
 use crate::mesh::clean::{remove_islands, CleanStats};
@@ -44,6 +45,9 @@ pub struct GenerateOptions {
     /// colours only). Needs an atlas: without [`GenerateOptions::atlas`] the bake's own
     /// ([`bake::TextureOptions::atlas`]) is made.
     pub textures: Option<bake::TextureOptions>,
+    /// The face as one chart of the body layer's atlas, the front camera's projection (see
+    /// [`atlas::unwrap_with_face_chart`]; default true; only with an atlas).
+    pub face: bool,
 }
 
 /// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
@@ -60,6 +64,7 @@ impl Default for GenerateOptions {
             triangles: TriangleBudget::full(),
             atlas: None,
             textures: None,
+            face: true,
         }
     }
 }
@@ -247,6 +252,12 @@ pub struct CharacterLayer {
     pub atlas: Option<AtlasStats>,
     /// Baked textures (`None` without [`GenerateOptions::textures`]).
     pub textures: Option<bake::LayerTextures>,
+    /// Per render vertex of `mesh`: the field's class there (argmax of the semantic probabilities at the
+    /// simplified vertex; 0 hair, 1 face skin, 2 body skin, 3 cloth).
+    pub classes: Vec<u8>,
+    /// The body layer's face chart (`None` for other layers, without an atlas or [`GenerateOptions::face`],
+    /// or where no front-facing face skin was found).
+    pub face_chart: Option<atlas::FaceChart>,
 }
 
 /// A generated layered character.
@@ -256,6 +267,12 @@ pub struct Character {
     pub layers: Vec<CharacterLayer>,
     /// What the extraction did and how long it took.
     pub stats: ExtractStats,
+    /// How the meshes' vertex colours are encoded: the field's colour space (the GLB linearises sRGB ones
+    /// for `COLOR_0`, which glTF defines as linear).
+    pub colour_space: ColourSpace,
+    /// The face layers from the body layer's face chart (`None` without a baked body layer with a face
+    /// chart, see [`GenerateOptions::face`]; otherwise the layers or why there are none).
+    pub face: Option<face::FaceResult>,
 }
 
 impl Character {
@@ -293,10 +310,8 @@ pub fn generate(
         .fold(0.0f32, f32::max);
     let (mut clean_s, mut simplify_s, mut atlas_s, mut bake_s) = (0.0, 0.0, 0.0, 0.0);
     let atlas_opts = opts.effective_atlas();
-    let dev_field = match opts.textures {
-        Some(_) => Some(field.device(gpu)?),
-        None => None,
-    };
+    let dev_field = field.device(gpu)?;
+    let colour = field.colour_space();
     let mut layers = Vec::with_capacity(ex.layers.len());
     for l in ex.layers {
         let t0 = std::time::Instant::now();
@@ -321,22 +336,41 @@ pub fn generate(
         };
         simplify_s += t0.elapsed().as_secs_f64();
         let mesh = to_output_frame(mesh);
-        let (mesh, atlas) = match &atlas_opts {
-            Some(a) => {
-                let (m, st) = atlas::unwrap(&mesh, a).map_err(|e| match e {
-                    Error::InvalidArgument(m) => {
-                        Error::InvalidArgument(format!("layer '{}': {m}", l.layer.name()))
-                    }
-                    e => e,
-                })?;
-                atlas_s += st.time_s;
-                (m, Some(st))
+        let classes = bake::vertex_classes(gpu, dev_field.as_ref(), &mesh)?;
+        let named = |e| match e {
+            Error::InvalidArgument(m) => {
+                Error::InvalidArgument(format!("layer '{}': {m}", l.layer.name()))
             }
-            None => (mesh, None),
+            e => e,
         };
-        let textures = match (&opts.textures, &dev_field) {
-            (Some(t), Some(f)) => {
-                let tex = bake::bake_layer(gpu, f.as_ref(), l.layer, &mesh, voxel, t)?;
+        let (mesh, atlas, face_chart) = match &atlas_opts {
+            Some(a) if opts.face && l.layer == Layer::Body => {
+                let (m, st, chart) = atlas::unwrap_with_face_chart(
+                    &mesh,
+                    &classes,
+                    crate::field::CLASS_FACE as u8,
+                    a,
+                )
+                .map_err(named)?;
+                atlas_s += st.time_s;
+                (m, Some(st), chart)
+            }
+            Some(a) => {
+                let (m, st) = atlas::unwrap(&mesh, a).map_err(named)?;
+                atlas_s += st.time_s;
+                (m, Some(st), None)
+            }
+            None => (mesh, None, None),
+        };
+        let classes = if mesh.weld.is_empty() {
+            classes
+        } else {
+            mesh.weld.iter().map(|&w| classes[w as usize]).collect()
+        };
+        let textures = match &opts.textures {
+            Some(t) => {
+                let tex =
+                    bake::bake_layer(gpu, dev_field.as_ref(), colour, l.layer, &mesh, voxel, t)?;
                 bake_s += tex.stats.time_s;
                 stats.field_evals += tex.stats.field_evals;
                 Some(tex)
@@ -353,6 +387,8 @@ pub fn generate(
             simplified,
             atlas,
             textures,
+            classes,
+            face_chart,
         });
     }
     let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
@@ -369,7 +405,28 @@ pub fn generate(
             gpu_s: 0.0,
         });
     }
-    Ok(Character { layers, stats })
+    let mut face_result = None;
+    if let Some(l) = layers.iter_mut().find(|l| l.layer == Layer::Body) {
+        if let (Some(chart), Some(tex)) = (&l.face_chart, &mut l.textures) {
+            let t0 = std::time::Instant::now();
+            let f = face::face_layers(&l.mesh, chart, tex)?;
+            // The body shows the face without its eyes' iris, brows and lash lines: those are the
+            // iris and brow/lash primitives now.
+            face::merge_base_skin(&f, tex);
+            face_result = Some(f);
+            stats.stages.push(extract::StageTime {
+                name: "face",
+                wall_s: t0.elapsed().as_secs_f64(),
+                gpu_s: 0.0,
+            });
+        }
+    }
+    Ok(Character {
+        layers,
+        stats,
+        colour_space: colour,
+        face: face_result,
+    })
 }
 
 /// Loads S-LRM weights (safetensors written by `stdgen convert`) and, optionally, the StdGEN++ face adapter
