@@ -51,11 +51,15 @@ fn result_of(meshes: Vec<(Layer, Mesh)>) -> *mut stdgen_result {
             simplified: Default::default(),
             atlas: None,
             textures: None,
+            classes: Vec::new(),
+            face_chart: None,
         })
         .collect();
     stdgen_result::new_handle(Character {
         layers,
         stats: Default::default(),
+        colour_space: Default::default(),
+        face: None,
     })
 }
 

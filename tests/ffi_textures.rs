@@ -63,7 +63,10 @@ fn quad(textured: bool) -> (Mesh, Option<LayerTextures>) {
             [0.8, 0.0, -0.6, -1.0],
         ],
         coverage: vec![1; 15],
+        classes: vec![2; 15],
         stats: Default::default(),
+        colour_space: Default::default(),
+        face: None,
     });
     (m, t)
 }
