@@ -65,8 +65,6 @@ fn quad(textured: bool) -> (Mesh, Option<LayerTextures>) {
         coverage: vec![1; 15],
         classes: vec![2; 15],
         stats: Default::default(),
-        colour_space: Default::default(),
-        face: None,
     });
     (m, t)
 }
@@ -90,12 +88,16 @@ fn result() -> (*mut stdgen_result, Vec<CharacterLayer>) {
             simplified: Default::default(),
             atlas: None,
             textures,
+            classes: Vec::new(),
+            face_chart: None,
         }
     })
     .collect();
     let r = stdgen_result::new_handle(Character {
         layers: layers.clone(),
         stats: Default::default(),
+        colour_space: Default::default(),
+        face: None,
     });
     (r, layers)
 }
