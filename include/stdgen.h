@@ -172,6 +172,12 @@
 // See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_texture_view`, added after the first ABI 2 layouts).
 #define STDGEN_TEXTURE_VIEW_SIZE_V2 40
 
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_gaze_view`, added after the first ABI 2 layouts).
+#define STDGEN_GAZE_VIEW_SIZE_V2 40
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
+#define STDGEN_EYE_VIEW_SIZE_V2 92
+
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
 
@@ -227,6 +233,13 @@
 // 2 IEEE half floats per vertex.
 #define STDGEN_UV_F16X2 1
 
+// `stdgen_result_face_primitive`: the iris patch (its own material; move its UVs by
+// `stdgen_gaze_offset` to move the irises).
+#define STDGEN_FACE_PRIMITIVE_IRIS 1
+
+// `stdgen_result_face_primitive`: the brow/lash overlay (alpha-blended over the body).
+#define STDGEN_FACE_PRIMITIVE_BROW_LASH 2
+
 // `stdgen_job_progress.state`: submitted, its thread has not started the work yet.
 #define STDGEN_JOB_QUEUED 1
 
@@ -272,6 +285,15 @@
 // `stdgen_texture_view.kind`: a layer's tangent-space normal map (RGBA8, linear; x, y, z as
 // `0.5 * v + 0.5` in R, G, B, +Y = the bitangent direction as glTF defines it; alpha 255).
 #define STDGEN_TEXTURE_NORMAL 2
+
+// `stdgen_texture_view.kind`: the face's iris layer (RGBA8, sRGB, straight alpha; the body's size, on the
+// body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_IRIS` primitive. Sample it clamped to edge at
+// `uv + stdgen_gaze_offset(...)`.
+#define STDGEN_TEXTURE_IRIS 3
+
+// `stdgen_texture_view.kind`: the face's brow and lash layer (RGBA8, sRGB, straight alpha; the body's size,
+// on the body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_BROW_LASH` overlay.
+#define STDGEN_TEXTURE_BROW_LASH 4
 
 // A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
@@ -448,52 +470,57 @@ typedef struct {
     uint64_t indices_bytes;
 } stdgen_copy_sizes;
 
-// One input view in host memory. Any size: views are composited on white and resized to the model's input
-// size the way the reference does. In an array of views every entry has the same `struct_size`, and the
-// entries are that many bytes apart.
+// The gaze contract of a result (`stdgen_result_gaze`).
 typedef struct {
-    // `sizeof(stdgen_image)`; at least `STDGEN_IMAGE_SIZE_V2`.
+    // Set by the caller to `sizeof(stdgen_gaze_view)` (at least `STDGEN_GAZE_VIEW_SIZE_V2`) before the
+    // call; stdgen sets it to the number of bytes it filled.
     uint32_t struct_size;
-    // `STDGEN_PIXEL_*`.
-    uint32_t format;
-    // Top-left pixel first.
-    const uint8_t *pixels;
-    // Width in pixels.
-    uint32_t width;
-    // Height in pixels.
-    uint32_t height;
-    // Bytes between the starts of two rows (>= width * bytes per pixel).
-    uint32_t row_stride;
-    // Zero.
+    // 1 when eyes were found (iris and brow/lash primitives and textures exist), 0 otherwise.
+    uint32_t available;
+    // NUL-terminated reason when `available` is 0 (no textures, no face chart, closed or hidden eyes, ...),
+    // an empty string otherwise; valid while the result lives.
+    const char *reason;
+    // Number of eyes (`stdgen_result_eye` index range); 0 when not available.
+    uint32_t eye_count;
+    // Suggested largest look angles, degrees (yaw left/right, pitch up/down).
+    float suggested_yaw_deg;
+    float suggested_pitch_deg;
+    // Index of the iris texture in `stdgen_result_texture` order (`STDGEN_NO_TEXTURE` when not available).
+    uint32_t iris_texture;
+    // Index of the brow/lash texture (`STDGEN_NO_TEXTURE` when not available).
+    uint32_t brow_lash_texture;
+    // Reserved, 0.
     uint32_t reserved;
-} stdgen_image;
+} stdgen_gaze_view;
 
-// What `stdgen_job_poll` reports.
+// One eye of the gaze contract (`stdgen_result_eye`). UV numbers are in the body layer's UV space
+// (glTF's: v down); sampling the iris texture at `uv + offset` moves the picture by `-offset`.
 typedef struct {
-    // Set by the caller to `sizeof(stdgen_job_progress)` (at least `STDGEN_JOB_PROGRESS_SIZE_V2`);
+    // Set by the caller to `sizeof(stdgen_eye_view)` (at least `STDGEN_EYE_VIEW_SIZE_V2`) before the call;
     // stdgen sets it to the number of bytes it filled.
     uint32_t struct_size;
-    // `STDGEN_JOB_*`.
-    uint32_t state;
-    // `STDGEN_STAGE_*` of the last progress report (0 before the first).
-    uint32_t stage;
-    // Fraction of that stage done, in [0, 1].
-    float fraction;
-    // `STDGEN_STATUS_OK` while queued, running or done; the final status when failed or cancelled.
-    stdgen_status status;
-    // Zero.
-    uint32_t reserved;
-} stdgen_job_progress;
-
-// How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
-typedef struct {
-    // `sizeof(stdgen_model_desc)`; at least `STDGEN_MODEL_DESC_SIZE_V2`.
-    uint32_t struct_size;
-    // UTF-8 path of the weights (safetensors written by `stdgen convert`).
-    const char *path;
-    // Optional UTF-8 path of the StdGEN++ face adapter (LoRA tensors only), or NULL.
-    const char *face_path;
-} stdgen_model_desc;
+    // 1 for the eye on the image's right in the front view (the character's left, +X), 0 for the other.
+    uint32_t image_right;
+    // Eye centre in the output frame (glTF: +Y up, facing +Z, metres).
+    float eye_centre[3];
+    // Eye-opening centre, body UV.
+    float eye_centre_uv[2];
+    // Fitted iris ellipse: centre and semi-axes, body UV.
+    float iris_centre_uv[2];
+    float iris_semi_axes_uv[2];
+    // The largest iris offsets (UV, >= 0) towards the image's left, right, up and down that keep every
+    // iris texel inside the eye opening.
+    float travel_left;
+    float travel_right;
+    float travel_up;
+    float travel_down;
+    // VRM-style range maps `(input max degrees, output scale in UV)`: horizontal outer, horizontal inner,
+    // vertical up, vertical down.
+    float range_horizontal_outer[2];
+    float range_horizontal_inner[2];
+    float range_vertical_up[2];
+    float range_vertical_down[2];
+} stdgen_eye_view;
 
 // A borrowed view of one layer, valid until its result is destroyed. Arrays are tightly packed:
 // `positions` and `normals` hold 3 floats per vertex, `colors` 4 (RGBA in [0,1]), `indices` 3 per
@@ -546,6 +573,53 @@ typedef struct {
     // Zero.
     uint32_t reserved;
 } stdgen_layer_view;
+
+// One input view in host memory. Any size: views are composited on white and resized to the model's input
+// size the way the reference does. In an array of views every entry has the same `struct_size`, and the
+// entries are that many bytes apart.
+typedef struct {
+    // `sizeof(stdgen_image)`; at least `STDGEN_IMAGE_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_PIXEL_*`.
+    uint32_t format;
+    // Top-left pixel first.
+    const uint8_t *pixels;
+    // Width in pixels.
+    uint32_t width;
+    // Height in pixels.
+    uint32_t height;
+    // Bytes between the starts of two rows (>= width * bytes per pixel).
+    uint32_t row_stride;
+    // Zero.
+    uint32_t reserved;
+} stdgen_image;
+
+// What `stdgen_job_poll` reports.
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_job_progress)` (at least `STDGEN_JOB_PROGRESS_SIZE_V2`);
+    // stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // `STDGEN_JOB_*`.
+    uint32_t state;
+    // `STDGEN_STAGE_*` of the last progress report (0 before the first).
+    uint32_t stage;
+    // Fraction of that stage done, in [0, 1].
+    float fraction;
+    // `STDGEN_STATUS_OK` while queued, running or done; the final status when failed or cancelled.
+    stdgen_status status;
+    // Zero.
+    uint32_t reserved;
+} stdgen_job_progress;
+
+// How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
+typedef struct {
+    // `sizeof(stdgen_model_desc)`; at least `STDGEN_MODEL_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // UTF-8 path of the weights (safetensors written by `stdgen convert`).
+    const char *path;
+    // Optional UTF-8 path of the StdGEN++ face adapter (LoRA tensors only), or NULL.
+    const char *face_path;
+} stdgen_model_desc;
 
 // A borrowed view of one texture of a result, valid until the result is destroyed. Rows run top to
 // bottom (UV (0, 0) is the first texel of the first row).
@@ -719,6 +793,50 @@ STDGEN_API
 stdgen_status stdgen_result_layer_copy(const stdgen_result *result,
                                        uint32_t layer,
                                        const stdgen_copy_desc *desc);
+
+// Fills `*view` with the gaze contract of `result`. A result without eyes (no textures, no face chart,
+// closed or hidden eyes) is not an error: `available = 0` and `reason` says why.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INTERNAL. Thread-safe.
+STDGEN_API stdgen_status stdgen_result_gaze(const stdgen_result *result, stdgen_gaze_view *view);
+
+// Fills `*view` with eye `index` (0 up to `stdgen_gaze_view.eye_count`) of `result`'s gaze contract.
+// Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (no gaze contract: the message gives the
+// reason; index out of range), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_eye(const stdgen_result *result,
+                                uint32_t index,
+                                stdgen_eye_view *view);
+
+// How far the iris picture moves, in body UV (u right, v down), when the character looks `yaw_deg` to its
+// left (> 0: towards +X, the image's right) and `pitch_deg` up (> 0), through each eye's VRM-style range
+// maps. Draw the iris primitive sampling its texture (clamped to edge) at `uv - offset` (as
+// `snippets/gaze/` do), or set `KHR_texture_transform.offset` / a material's UV offset to `-offset`. One
+// primitive carries both irises, so the offset is the smaller of the two eyes' on each axis: at any angle
+// no iris texel leaves its eye opening. Writes two floats to `out_uv_offset`; nothing on failure.
+//
+// Statuses: OK, NULL_POINTER, INVALID_ARGUMENT (no gaze contract: the message gives the reason; a NaN
+// or infinite angle), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_gaze_offset(const stdgen_result *result,
+                                 float yaw_deg,
+                                 float pitch_deg,
+                                 float *out_uv_offset);
+
+// Fills `*view` (a layer view) with the face primitive `which` (`STDGEN_FACE_PRIMITIVE_IRIS` or
+// `STDGEN_FACE_PRIMITIVE_BROW_LASH`): face-chart triangles of the body lifted along their normals, with
+// the body's UVs; `base_color_texture` is its texture (`STDGEN_TEXTURE_IRIS` / `STDGEN_TEXTURE_BROW_LASH`),
+// `weld` maps each vertex to the body render vertex it was copied from. Draw it after the body with
+// alpha (mask for the iris, blend for brow/lash). Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (`which` unknown; no such primitive: the
+// message gives the reason), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_face_primitive(const stdgen_result *result,
+                                           uint32_t which,
+                                           stdgen_layer_view *view);
 
 // Starts `stdgen_generate_reference(ctx, desc)` as a job and returns at once with `*job`. The descriptor
 // is checked now (its errors are returned here, nothing is started); its progress callback, if any, is

@@ -9,11 +9,13 @@
 #![allow(clippy::missing_safety_doc)]
 
 mod copy;
+mod face;
 mod job;
 mod model;
 mod result;
 
 pub use copy::*;
+pub use face::*;
 pub use job::*;
 pub use model::*;
 pub use result::*;
@@ -178,6 +180,10 @@ pub const STDGEN_COPY_DESC_SIZE_V2: u32 = 168;
 pub const STDGEN_COPY_SIZES_SIZE_V2: u32 = 72;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_texture_view`, added after the first ABI 2 layouts).
 pub const STDGEN_TEXTURE_VIEW_SIZE_V2: u32 = 40;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_gaze_view`, added after the first ABI 2 layouts).
+pub const STDGEN_GAZE_VIEW_SIZE_V2: u32 = 40;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
+pub const STDGEN_EYE_VIEW_SIZE_V2: u32 = 92;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;

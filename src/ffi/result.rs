@@ -16,6 +16,10 @@ pub struct stdgen_result {
     names: Vec<CString>,
     /// The result's textures in `stdgen_result_texture` order: (layer index, `STDGEN_TEXTURE_*` kind).
     textures: Vec<(u32, u32)>,
+    /// Why the result has no gaze contract (empty when it has one), for `stdgen_gaze_view.reason`.
+    pub(crate) face_reason: CString,
+    /// Names of the face primitives ("iris", "brow_lash").
+    pub(crate) face_names: [CString; 2],
 }
 
 impl stdgen_result {
@@ -25,8 +29,8 @@ impl stdgen_result {
             .iter()
             .map(|l| CString::new(l.layer.name()).unwrap_or_default())
             .collect();
-        // Layer by layer, base colour then normal map.
-        let textures = character
+        // Layer by layer, base colour then normal map; then the face's iris and brow/lash textures.
+        let mut textures: Vec<(u32, u32)> = character
             .layers
             .iter()
             .enumerate()
@@ -38,15 +42,62 @@ impl stdgen_result {
                 ]
             })
             .collect();
+        let body = character
+            .layers
+            .iter()
+            .position(|l| l.layer == crate::field::Layer::Body)
+            .map_or(u32::MAX, |i| i as u32);
+        if let Some(f) = &character.face {
+            if f.iris.is_some() {
+                textures.push((body, STDGEN_TEXTURE_IRIS));
+            }
+            if f.brow_lash.is_some() {
+                textures.push((body, STDGEN_TEXTURE_BROW_LASH));
+            }
+        }
+        let reason = match &character.face {
+            Some(f) => match &f.outcome {
+                crate::face::FaceOutcome::Layers(_) => String::new(),
+                crate::face::FaceOutcome::Unavailable(r, m) => format!("{r:?}: {m}"),
+            },
+            None if character.layers.iter().any(|l| l.textures.is_some()) => {
+                "no face chart (no body layer, or face layers turned off)".into()
+            }
+            None => "no textures (stdgen_generate_desc.texture_size is 0)".into(),
+        };
         stdgen_result {
             character,
             names,
             textures,
+            face_reason: CString::new(reason.replace('\0', " ")).unwrap_or_default(),
+            face_names: [c"iris".to_owned(), c"brow_lash".to_owned()],
+        }
+    }
+
+    /// Index of the body layer, or `u32::MAX` when the result has none.
+    pub(crate) fn body_index(&self) -> u32 {
+        self.character
+            .layers
+            .iter()
+            .position(|l| l.layer == crate::field::Layer::Body)
+            .map_or(u32::MAX, |i| i as u32)
+    }
+
+    /// The face primitive `which` (`STDGEN_FACE_PRIMITIVE_*`), if the result has it.
+    pub(crate) fn face_primitive(
+        &self,
+        which: u32,
+    ) -> Option<&crate::pipeline::face::FacePrimitive> {
+        let f = self.character.face.as_ref()?;
+        match which {
+            super::STDGEN_FACE_PRIMITIVE_IRIS => f.iris.as_ref(),
+            super::STDGEN_FACE_PRIMITIVE_BROW_LASH => f.brow_lash.as_ref(),
+            _ => None,
         }
     }
 
     /// The index in `stdgen_result_texture` order of layer `layer`'s texture of `kind`, or `u32::MAX`.
-    fn texture_index(&self, layer: u32, kind: u32) -> u32 {
+    pub(crate) fn texture_index(&self, layer: u32, kind: u32) -> u32 {
         self.textures
             .iter()
             .position(|&t| t == (layer, kind))
@@ -146,6 +197,13 @@ pub const STDGEN_TEXTURE_BASE_COLOR: u32 = 1;
 /// `stdgen_texture_view.kind`: a layer's tangent-space normal map (RGBA8, linear; x, y, z as
 /// `0.5 * v + 0.5` in R, G, B, +Y = the bitangent direction as glTF defines it; alpha 255).
 pub const STDGEN_TEXTURE_NORMAL: u32 = 2;
+/// `stdgen_texture_view.kind`: the face's iris layer (RGBA8, sRGB, straight alpha; the body's size, on the
+/// body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_IRIS` primitive. Sample it clamped to edge at
+/// `uv + stdgen_gaze_offset(...)`.
+pub const STDGEN_TEXTURE_IRIS: u32 = 3;
+/// `stdgen_texture_view.kind`: the face's brow and lash layer (RGBA8, sRGB, straight alpha; the body's size,
+/// on the body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_BROW_LASH` overlay.
+pub const STDGEN_TEXTURE_BROW_LASH: u32 = 4;
 
 /// A borrowed view of one texture of a result, valid until the result is destroyed. Rows run top to
 /// bottom (UV (0, 0) is the first texel of the first row).
@@ -308,18 +366,29 @@ pub unsafe extern "C" fn stdgen_result_texture(
                 ),
             )
         })?;
-        let t = r.character.layers[layer as usize]
-            .textures
-            .as_ref()
-            .ok_or_else(|| {
-                Failure(
-                    super::STDGEN_STATUS_INTERNAL,
-                    "texture of a layer without textures".into(),
-                )
-            })?;
+        let internal = |what: &str| Failure(super::STDGEN_STATUS_INTERNAL, what.into());
         let (img, color_space) = match kind {
-            STDGEN_TEXTURE_BASE_COLOR => (&t.base_color, STDGEN_COLOR_SPACE_SRGB),
-            _ => (&t.normal, STDGEN_COLOR_SPACE_LINEAR),
+            STDGEN_TEXTURE_IRIS | STDGEN_TEXTURE_BROW_LASH => {
+                let which = if kind == STDGEN_TEXTURE_IRIS {
+                    super::STDGEN_FACE_PRIMITIVE_IRIS
+                } else {
+                    super::STDGEN_FACE_PRIMITIVE_BROW_LASH
+                };
+                let p = r
+                    .face_primitive(which)
+                    .ok_or_else(|| internal("face texture without its primitive"))?;
+                (&p.image, STDGEN_COLOR_SPACE_SRGB)
+            }
+            _ => {
+                let t = r.character.layers[layer as usize]
+                    .textures
+                    .as_ref()
+                    .ok_or_else(|| internal("texture of a layer without textures"))?;
+                match kind {
+                    STDGEN_TEXTURE_BASE_COLOR => (&t.base_color, STDGEN_COLOR_SPACE_SRGB),
+                    _ => (&t.normal, STDGEN_COLOR_SPACE_LINEAR),
+                }
+            }
         };
         let v = stdgen_texture_view {
             struct_size: 0,

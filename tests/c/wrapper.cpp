@@ -124,7 +124,8 @@ int main(int argc, char **argv) {
             CHECK(t.ok(), "textured result: %s", t.get_status().message().c_str());
             if (t) {
                 const stdgen::result &tr = t.value();
-                CHECK(tr.texture_count() == 2, "%u textures", tr.texture_count());
+                // Base colour and normal map, then the iris and brow/lash layers when the face was found.
+                CHECK(tr.texture_count() == 2 || tr.texture_count() == 4, "%u textures", tr.texture_count());
                 const stdgen::layer_view v = tr.layer(0).value();
                 CHECK(v.has_textures() && v.tangents().size() == 4 * std::size_t(v.vertex_count()) &&
                           v.weld().size() == v.vertex_count() && v.uvs().size() == 2 * std::size_t(v.vertex_count()),
@@ -151,10 +152,12 @@ int main(int argc, char **argv) {
                 CHECK(tr.texture(ids[0]).value().kind() == STDGEN_TEXTURE_BASE_COLOR &&
                           tr.texture(ids[1]).value().color_space() == STDGEN_COLOR_SPACE_LINEAR,
                       "kinds");
-                auto none = tr.texture(2);
+                const uint32_t past = tr.texture_count();
+                auto none = tr.texture(past);
+                const std::string want = "texture index " + std::to_string(past) + " out of range";
                 CHECK(!none.ok() && none.get_status().code() == STDGEN_STATUS_INVALID_ARGUMENT &&
-                          none.get_status().message().find("texture index 2 out of range") != std::string::npos,
-                      "texture 2: %s", none.get_status().message().c_str());
+                          none.get_status().message().find(want) != std::string::npos,
+                      "texture %u: %s", past, none.get_status().message().c_str());
             }
         }
     }

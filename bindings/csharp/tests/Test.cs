@@ -265,7 +265,8 @@ static class Test
         using (Context ctx = new Context())
         using (Result r = ctx.GenerateReference(o))
         {
-            Check(r.TextureCount == 2 * r.LayerCount, "textures " + r.TextureCount + " for " + r.LayerCount + " layers");
+            // Base colour and normal map per layer, then the iris and brow/lash layers when the face was found.
+            Check(r.TextureCount == 2 * r.LayerCount || r.TextureCount == 2 * r.LayerCount + 2, "textures " + r.TextureCount + " for " + r.LayerCount + " layers");
             for (int i = 0; i < r.LayerCount; i++)
             {
                 Native.stdgen_layer_view v = r.View(i);
