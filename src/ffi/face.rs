@@ -276,12 +276,12 @@ pub unsafe extern "C" fn stdgen_result_face_primitive(
         let (kind, name) = match which {
             STDGEN_FACE_PRIMITIVE_IRIS => (super::STDGEN_TEXTURE_IRIS, 0),
             STDGEN_FACE_PRIMITIVE_BROW_LASH => (super::STDGEN_TEXTURE_BROW_LASH, 1),
-            w => return Err(Failure(
-                STDGEN_STATUS_INVALID_ARGUMENT,
-                format!(
+            w => {
+                let m = format!(
                     "face primitive {w} is not STDGEN_FACE_PRIMITIVE_IRIS (1) or _BROW_LASH (2)"
-                ),
-            )),
+                );
+                return Err(Failure(STDGEN_STATUS_INVALID_ARGUMENT, m));
+            }
         };
         let prim = r.face_primitive(which).ok_or_else(|| {
             let why = eyes(r).err().unwrap_or_else(|| "no such primitive".into());
