@@ -92,7 +92,10 @@ function expectedMeshes(json, name) {
     if ((prim.mode ?? 4) !== 4) throw new Error(`${name}: mesh '${node.name}' has primitive mode ${prim.mode}, expected 4 (triangles)`);
     const vertices = json.accessors[prim.attributes.POSITION]?.count ?? 0;
     const indexCount = prim.indices !== undefined ? json.accessors[prim.indices].count : vertices;
-    out.push({ name: node.name ?? mesh.name, vertices, triangles: indexCount / 3, attributes: Object.keys(prim.attributes).sort() });
+    // A baked layer's material has a base colour texture and no COLOR_0 (glTF would multiply the two).
+    const material = prim.material !== undefined ? json.materials?.[prim.material] : undefined;
+    const textured = material?.pbrMetallicRoughness?.baseColorTexture !== undefined;
+    out.push({ name: node.name ?? mesh.name, vertices, triangles: indexCount / 3, attributes: Object.keys(prim.attributes).sort(), textured });
   }
   return out;
 }
@@ -122,7 +125,11 @@ function compare(expected, result) {
     if (m.attributes.join(',') !== want.attributes.join(',')) {
       problems.push(`mesh '${want.name}': three.js attributes [${m.attributes.join(', ')}], the file's [${want.attributes.join(', ')}]`);
     }
-    for (const a of REQUIRED_ATTRIBUTES) {
+    const required = want.textured
+      ? REQUIRED_ATTRIBUTES.filter((a) => a !== 'COLOR_0').concat(['TEXCOORD_0', 'TANGENT'])
+      : REQUIRED_ATTRIBUTES;
+    if (want.textured && !m.textured) problems.push(`mesh '${want.name}': the file's material has a base colour texture, three.js's has none`);
+    for (const a of required) {
       if (!want.attributes.includes(a)) problems.push(`mesh '${want.name}' has no ${a} attribute (it has ${want.attributes.join(', ')})`);
     }
   }

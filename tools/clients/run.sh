@@ -40,10 +40,10 @@ check_browser() {
     node tools/browser-check/check.mjs "$glb" "$target_dir/browser-check/character.png" --self-test
     step_done "three.js in Chromium"
     # The same with a UV atlas, so TEXCOORD_0 is required and compared too.
-    step "three.js in Chromium, GLB with TEXCOORD_0 (--texture-size 512, grid 128x128x192)"
+    step "three.js in Chromium, GLB with TEXCOORD_0 (--texture-size 512 --no-face: baked textures, one primitive per layer; grid 128x128x192)"
     local uv_glb="$target_dir/browser-check/character-uv.glb"
     mkdir -p "$target_dir/browser-check"
-    "$target_dir/release/stdgen" generate --texture-size 512 --grid 128x128x192 --out "$uv_glb" 2>"$target_dir/browser-check/character-uv.log" ||
+    "$target_dir/release/stdgen" generate --texture-size 512 --no-face --grid 128x128x192 --out "$uv_glb" 2>"$target_dir/browser-check/character-uv.log" ||
         { cat "$target_dir/browser-check/character-uv.log" >&2; return 1; }
     node tools/browser-check/check.mjs "$uv_glb" "$target_dir/browser-check/character-uv.png" --require-attribute=TEXCOORD_0
     step_done "three.js in Chromium, GLB with TEXCOORD_0"
