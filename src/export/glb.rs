@@ -210,6 +210,35 @@ impl Builder {
     }
 }
 
+/// Bounds of `positions`, after checking every position is finite and every index names one of them
+/// (`what` names the mesh in the error).
+fn checked_bounds(
+    what: &str,
+    positions: &[[f32; 3]],
+    indices: &[u32],
+) -> Result<([f32; 3], [f32; 3])> {
+    let n = positions.len();
+    if let Some(&bad) = indices.iter().find(|&&i| i as usize >= n) {
+        return Err(Error::internal(format!(
+            "{what}: index {bad} >= {n} vertices"
+        )));
+    }
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in positions {
+        for a in 0..3 {
+            if !p[a].is_finite() {
+                return Err(Error::internal(format!(
+                    "{what}: non-finite position {p:?}"
+                )));
+            }
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    Ok((lo, hi))
+}
+
 /// The primitive of overlay `o`, with its material.
 fn overlay(b: &mut Builder, o: &GlbOverlay<'_>) -> Result<json::mesh::Primitive> {
     let n = o.positions.len();
@@ -222,26 +251,7 @@ fn overlay(b: &mut Builder, o: &GlbOverlay<'_>) -> Result<json::mesh::Primitive>
             o.indices.len()
         )));
     }
-    if let Some(&bad) = o.indices.iter().find(|&&i| i as usize >= n) {
-        return Err(Error::internal(format!(
-            "overlay '{}': index {bad} >= {n} vertices",
-            o.name
-        )));
-    }
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in o.positions {
-        for a in 0..3 {
-            if !p[a].is_finite() {
-                return Err(Error::internal(format!(
-                    "overlay '{}': non-finite position {p:?}",
-                    o.name
-                )));
-            }
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
+    let (lo, hi) = checked_bounds(&format!("overlay '{}'", o.name), o.positions, o.indices)?;
     if let Some(uv) = o.uvs.iter().find(|uv| !uv.iter().all(|x| x.is_finite())) {
         return Err(Error::internal(format!(
             "overlay '{}': non-finite texture coordinate {uv:?}",
@@ -417,26 +427,7 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         if m.indices.is_empty() || n == 0 {
             continue;
         }
-        if let Some(&bad) = m.indices.iter().find(|&&i| i as usize >= n) {
-            return Err(Error::internal(format!(
-                "mesh '{}': index {bad} >= {n} vertices",
-                m.name
-            )));
-        }
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for p in m.positions {
-            for a in 0..3 {
-                if !p[a].is_finite() {
-                    return Err(Error::internal(format!(
-                        "mesh '{}': non-finite position {p:?}",
-                        m.name
-                    )));
-                }
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+        let (lo, hi) = checked_bounds(&format!("mesh '{}'", m.name), m.positions, m.indices)?;
         let normals: Vec<[f32; 3]> = m
             .normals
             .iter()

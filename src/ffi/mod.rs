@@ -941,12 +941,14 @@ mod growth {
         // An older caller's struct: 16 bytes, `c` missing -> 0 (its default).
         let old: [u32; 4] = [16, 7, 9, 0];
         // SAFETY: 16 readable bytes, as its struct_size says.
-        let d = unsafe { read_desc(old.as_ptr() as *const Grown, "desc") }.unwrap();
+        let d = unsafe { read_desc(old.as_ptr() as *const Grown, "desc") }
+            .unwrap_or_else(|e| panic!("old-size desc refused: {}", e.1));
         assert_eq!((d.a, d.b, d.c), (7, 9, 0));
         // A newer caller's 40-byte struct: what lies past our 24 bytes is ignored.
         let new: [u64; 5] = [40 | (1 << 32), 2, 3, u64::MAX, u64::MAX];
         // SAFETY: 40 readable bytes.
-        let d = unsafe { read_desc(new.as_ptr() as *const Grown, "desc") }.unwrap();
+        let d = unsafe { read_desc(new.as_ptr() as *const Grown, "desc") }
+            .unwrap_or_else(|e| panic!("new-size desc refused: {}", e.1));
         assert_eq!((d.struct_size, d.a, d.b, d.c), (40, 1, 2, 3));
         // Below the minimum: refused by name.
         let tiny: [u32; 4] = [15, 0, 0, 0];
@@ -970,7 +972,8 @@ mod growth {
         old[..4].copy_from_slice(&16u32.to_ne_bytes());
         let p = old.as_mut_ptr() as *mut Grown;
         // SAFETY: 24 bytes (8 past the caller's struct, to see they stay untouched).
-        let n = unsafe { out_size(p, "out") }.unwrap();
+        let n =
+            unsafe { out_size(p, "out") }.unwrap_or_else(|e| panic!("out struct refused: {}", e.1));
         assert_eq!(n, 16);
         // SAFETY: the caller's struct holds n bytes.
         unsafe { write_out(p, v, n) };
@@ -985,7 +988,8 @@ mod growth {
         new[..4].copy_from_slice(&48u32.to_ne_bytes());
         let p = new.as_mut_ptr() as *mut Grown;
         // SAFETY: 48 bytes.
-        let n = unsafe { out_size(p, "out") }.unwrap();
+        let n =
+            unsafe { out_size(p, "out") }.unwrap_or_else(|e| panic!("out struct refused: {}", e.1));
         // SAFETY: as above.
         unsafe { write_out(p, v, n) };
         assert_eq!(

@@ -42,11 +42,7 @@ impl stdgen_result {
                 ]
             })
             .collect();
-        let body = character
-            .layers
-            .iter()
-            .position(|l| l.layer == crate::field::Layer::Body)
-            .map_or(u32::MAX, |i| i as u32);
+        let body = body_index(&character);
         if let Some(f) = &character.face {
             if f.iris.is_some() {
                 textures.push((body, STDGEN_TEXTURE_IRIS));
@@ -76,11 +72,7 @@ impl stdgen_result {
 
     /// Index of the body layer, or `u32::MAX` when the result has none.
     pub(crate) fn body_index(&self) -> u32 {
-        self.character
-            .layers
-            .iter()
-            .position(|l| l.layer == crate::field::Layer::Body)
-            .map_or(u32::MAX, |i| i as u32)
+        body_index(&self.character)
     }
 
     /// The face primitive `which` (`STDGEN_FACE_PRIMITIVE_*`), if the result has it.
@@ -121,6 +113,15 @@ impl stdgen_result {
             )
         })
     }
+}
+
+/// Index of `character`'s body layer, or `u32::MAX` when it has none.
+fn body_index(character: &Character) -> u32 {
+    character
+        .layers
+        .iter()
+        .position(|l| l.layer == crate::field::Layer::Body)
+        .map_or(u32::MAX, |i| i as u32)
 }
 
 /// A borrowed view of one layer, valid until its result is destroyed. Arrays are tightly packed:
