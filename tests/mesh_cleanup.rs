@@ -163,7 +163,8 @@ fn cli_triangle_budgets() {
             .output()
             .unwrap()
     };
-    let r = run(&["--triangles", "body=2000,hair=500"]);
+    // Vertex colours: this is about the budgets, not the bake.
+    let r = run(&["--triangles", "body=2000,hair=500", "--no-textures"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let (doc, _, _) = gltf::import(&out).unwrap();
     let tris = |name: &str| {
@@ -178,7 +179,7 @@ fn cli_triangle_budgets() {
     assert!(tris("hair") <= 500, "{}", tris("hair"));
     assert!(
         tris("cloth") > 2000,
-        "cloth keeps its full mesh: {}",
+        "cloth keeps the CLI's default (game) budget, above its 64x64x96 mesh: {}",
         tris("cloth")
     );
     std::fs::remove_file(&out).unwrap();

@@ -138,6 +138,9 @@ fn cli_generates_from_png_views_and_refuses_bad_view_sets() {
             "16x16x24",
             "--layers",
             "body,cloth,hair,whole",
+            // Vertex colours: the bake queries the network's decoder ~11 times per texel, and on lavapipe
+            // the decoder costs ~0.1 ms per point (a 256x256 bake of these four layers: 339 s).
+            "--no-textures",
             "--model",
         ])
         .arg(&weights)

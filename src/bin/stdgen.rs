@@ -7,7 +7,7 @@ use std::time::Instant;
 use stdgen::gpu::{DeviceChoice, Gpu, GpuOptions};
 use stdgen::mesh::atlas::AtlasOptions;
 use stdgen::pipeline::bake::TextureOptions;
-use stdgen::pipeline::{self, GenerateOptions};
+use stdgen::pipeline::{self, GenerateOptions, TriangleBudget};
 use stdgen::{Error, Result};
 
 #[derive(Parser)]
@@ -44,20 +44,20 @@ enum Command {
         /// Device-memory budget in MiB.
         #[arg(long, default_value_t = 4096)]
         budget_mib: u64,
-        /// Triangles per layer after clean-up: `full`, `game` (body 40k, cloth 40k, hair 25k), one count for
-        /// every layer, or `body=N,cloth=N,hair=N` (meshoptimizer simplification). Default `full`, or `game`
-        /// with --texture-size.
+        /// Triangles per layer after clean-up: `game` (the default: body 40k, cloth 40k, hair 25k), `full`
+        /// (every triangle; then vertex colours, as a UV atlas needs a budget), one count for every layer, or
+        /// `body=N,cloth=N,hair=N` (unnamed layers keep the game budget; meshoptimizer simplification).
         #[arg(long)]
         triangles: Option<String>,
-        /// Bake N x N textures per layer (16..=4096; base colour and normal map, embedded as PNG) in a UV
-        /// atlas per layer, written with TEXCOORD_0 and TANGENT.
+        /// Bake N x N textures per layer (16..=4096, default 1024; base colour and normal map, embedded as
+        /// PNG) in a UV atlas per layer, written with TEXCOORD_0 and TANGENT.
         #[arg(long, value_name = "N")]
         texture_size: Option<u32>,
-        /// With --texture-size: make the UV atlas (TEXCOORD_0) but bake no textures (vertex colours only;
-        /// the atlas then needs N to be a multiple of 4 in 64..=4096).
+        /// Vertex colours instead of baked textures (no UV atlas; with --texture-size N the atlas is still
+        /// made, sized for N x N, which must then be a multiple of 4 in 64..=4096).
         #[arg(long)]
         no_textures: bool,
-        /// With --texture-size: no face chart and no face layers (no iris or brow/lash primitives).
+        /// No face chart and no face layers (no iris or brow/lash primitives).
         #[arg(long)]
         no_face: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
@@ -281,15 +281,25 @@ fn generate(
     inputs: Inputs,
 ) -> Result<()> {
     let device = inputs.device.clone();
-    // An atlas needs a budget; without one given, the game budgets.
-    let triangles = mesh
+    // The defaults are a game asset: game triangle budgets, 1024x1024 textures and the face layers. `--triangles
+    // full` alone means vertex colours (an atlas of a full-resolution layer takes minutes); with an explicit
+    // --texture-size it is refused by `GenerateOptions::validate`, naming the layer.
+    let full_mesh = mesh
         .triangles
         .as_deref()
-        .unwrap_or(match mesh.texture_size {
-            Some(_) => "game",
-            None => "full",
-        });
-    let textures = match mesh.texture_size {
+        .is_some_and(|t| matches!(t.trim(), "full" | "0"));
+    let triangles = mesh.triangles.as_deref().unwrap_or("game");
+    let texture_size = match mesh.texture_size {
+        Some(n) => Some(n),
+        None if full_mesh || mesh.no_textures => None,
+        None => Some(stdgen::pipeline::bake::DEFAULT_TEXTURE_SIZE),
+    };
+    if full_mesh && mesh.texture_size.is_none() && !mesh.no_textures {
+        eprintln!(
+            "--triangles full: vertex colours, no textures (a UV atlas needs a triangle budget)"
+        );
+    }
+    let textures = match texture_size {
         Some(size) if !mesh.no_textures => {
             let t = TextureOptions {
                 size,
@@ -301,7 +311,7 @@ fn generate(
         }
         _ => None,
     };
-    let atlas = match (mesh.texture_size, &textures) {
+    let atlas = match (texture_size, &textures) {
         (_, Some(t)) => Some(t.atlas()),
         (Some(texture_size), None) => Some(AtlasOptions {
             texture_size,
@@ -309,12 +319,8 @@ fn generate(
         }),
         (None, None) => None,
     };
-    if let Some(a) = &atlas {
-        a.validate()
-            .map_err(|e| Error::invalid(format!("--texture-size: {}", e.message())))?;
-    }
     let opts = GenerateOptions {
-        triangles: stdgen::pipeline::TriangleBudget::parse(triangles)?,
+        triangles: TriangleBudget::parse_over(triangles, TriangleBudget::game())?,
         atlas,
         textures,
         face: !mesh.no_face,

@@ -98,6 +98,12 @@ impl TriangleBudget {
     /// Parses `full`, `game`, one count for every layer (`30000`) or per-layer counts
     /// (`body=40000,cloth=40000,hair=25000`, unnamed layers full); errors name the offending text.
     pub fn parse(s: &str) -> Result<TriangleBudget> {
+        Self::parse_over(s, TriangleBudget::full())
+    }
+
+    /// As [`TriangleBudget::parse`], but layers a per-layer list leaves unnamed keep `base`'s budget (the
+    /// CLI passes [`TriangleBudget::game`], its default, so `body=20000` changes only the body).
+    pub fn parse_over(s: &str, base: TriangleBudget) -> Result<TriangleBudget> {
         let s = s.trim();
         match s {
             "full" | "0" => return Ok(TriangleBudget::full()),
@@ -115,7 +121,7 @@ impl TriangleBudget {
             let n = count(s)?;
             return Ok(TriangleBudget { per_level: [n; 5] });
         }
-        let mut b = TriangleBudget::full();
+        let mut b = base;
         for part in s.split(',') {
             let (name, n) = part.split_once('=').ok_or_else(|| {
                 Error::invalid(format!("triangle budget '{s}': '{part}' is not layer=N"))

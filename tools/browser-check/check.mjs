@@ -2,14 +2,18 @@
 //
 // Loads IN.glb with three.js's GLTFLoader in headless Chromium (Debian's `chromium`, SwiftShader WebGL,
 // driven by playwright-core) and checks what three.js made of it against the GLB's own JSON:
-//   - meshes named body, cloth and hair exist, and three.js has exactly the file's meshes;
-//   - each mesh's vertex count, triangle count and attribute set equal the file's accessors;
-//   - every mesh has POSITION, NORMAL and COLOR_0 (TEXCOORD_0 / TANGENT are compared when the file has them);
+//   - meshes named body, cloth and hair exist, and three.js has exactly the file's primitives;
+//   - each primitive's vertex count, triangle count and attribute set equal the file's accessors;
+//   - every layer has POSITION, NORMAL and COLOR_0, or, when baked, TEXCOORD_0 and TANGENT and a base colour
+//     texture instead of COLOR_0; face overlays (iris: alpha mask, brow/lash: alpha blend) have UVs, a texture
+//     and the alpha mode three.js applied;
 //   - the front view was drawn (triangles submitted, the character covers part of the picture, lit).
 // Saves a screenshot (front and three-quarter views) to OUT.png. Exits 1 with one line per failure.
 // --require-attribute=NAME adds NAME (e.g. TEXCOORD_0 for a GLB made with --texture-size) to the attributes
 // every mesh must have.
-// --self-test also loads broken copies of IN.glb (a layer renamed, COLOR_0 dropped, the file truncated) and
+// --require-face requires the body's iris and brow/lash overlay primitives (the default `generate`).
+// --self-test also loads broken copies of IN.glb (a layer renamed, its COLOR_0 or TEXCOORD_0 dropped, the file
+// truncated, with --require-face the brow/lash overlay dropped) and
 // fails unless each one is refused with the expected message, so the check itself is shown to catch them.
 // Files are served from 127.0.0.1 only (this folder's page and node_modules/three); nothing comes from outside.
 import { chromium } from 'playwright-core';
@@ -26,10 +30,11 @@ const CHROMIUM = process.env.STDGEN_CHROMIUM || '/usr/bin/chromium';
 const here = path.dirname(new URL(import.meta.url).pathname);
 const args = process.argv.slice(2);
 const selfTest = args.includes('--self-test');
-for (const a of args.filter((x) => x.startsWith('--') && x !== '--self-test')) {
+const requireFace = args.includes('--require-face');
+for (const a of args.filter((x) => x.startsWith('--') && x !== '--self-test' && x !== '--require-face')) {
   const m = /^--require-attribute=(.+)$/.exec(a);
   if (!m || !KNOWN_ATTRIBUTES.includes(m[1])) {
-    console.error(`browser-check: unknown option '${a}' (--self-test, --require-attribute=${KNOWN_ATTRIBUTES.join('|')})`);
+    console.error(`browser-check: unknown option '${a}' (--self-test, --require-face, --require-attribute=${KNOWN_ATTRIBUTES.join('|')})`);
     process.exit(2);
   }
   if (!REQUIRED_ATTRIBUTES.includes(m[1])) REQUIRED_ATTRIBUTES.push(m[1]);
@@ -79,23 +84,34 @@ function writeGlb(json, bin) {
   return Buffer.concat(parts);
 }
 
-// What the file says each mesh node holds: name, vertex count, triangle count, attribute names.
+// What the file says each mesh node's primitives hold: layer name, primitive index, vertex count, triangle
+// count, attribute names, material. A layer is one primitive, or (the body with the face layers) the layer
+// followed by its overlays, each with its own textured material (iris: alpha mask, brow/lash: alpha blend).
 function expectedMeshes(json, name) {
   const out = [];
   for (const node of json.nodes || []) {
     if (node.mesh === undefined) continue;
     const mesh = json.meshes[node.mesh];
-    if (!mesh || mesh.primitives.length !== 1) {
-      throw new Error(`${name}: node '${node.name}' has ${mesh ? mesh.primitives.length : 0} primitives; stdgen writes exactly 1 per layer`);
-    }
-    const prim = mesh.primitives[0];
-    if ((prim.mode ?? 4) !== 4) throw new Error(`${name}: mesh '${node.name}' has primitive mode ${prim.mode}, expected 4 (triangles)`);
-    const vertices = json.accessors[prim.attributes.POSITION]?.count ?? 0;
-    const indexCount = prim.indices !== undefined ? json.accessors[prim.indices].count : vertices;
-    // A baked layer's material has a base colour texture and no COLOR_0 (glTF would multiply the two).
-    const material = prim.material !== undefined ? json.materials?.[prim.material] : undefined;
-    const textured = material?.pbrMetallicRoughness?.baseColorTexture !== undefined;
-    out.push({ name: node.name ?? mesh.name, vertices, triangles: indexCount / 3, attributes: Object.keys(prim.attributes).sort(), textured });
+    if (!mesh || mesh.primitives.length === 0) throw new Error(`${name}: node '${node.name}' has no primitives`);
+    mesh.primitives.forEach((prim, i) => {
+      if ((prim.mode ?? 4) !== 4) throw new Error(`${name}: mesh '${node.name}' primitive ${i} has mode ${prim.mode}, expected 4 (triangles)`);
+      const vertices = json.accessors[prim.attributes.POSITION]?.count ?? 0;
+      const indexCount = prim.indices !== undefined ? json.accessors[prim.indices].count : vertices;
+      // A baked layer's material has a base colour texture and no COLOR_0 (glTF would multiply the two).
+      const material = prim.material !== undefined ? json.materials?.[prim.material] : undefined;
+      const textured = material?.pbrMetallicRoughness?.baseColorTexture !== undefined;
+      out.push({
+        name: node.name ?? mesh.name,
+        mesh: node.mesh,
+        primitive: i,
+        vertices,
+        triangles: indexCount / 3,
+        attributes: Object.keys(prim.attributes).sort(),
+        textured,
+        material: material?.name ?? '',
+        alphaMode: material?.alphaMode ?? 'OPAQUE',
+      });
+    });
   }
   return out;
 }
@@ -105,32 +121,50 @@ function compare(expected, result) {
   const problems = [];
   if (!result.ok) return [`three.js could not load the file: ${result.error}`];
   if (!result.webgl) problems.push('no WebGL renderer string: the page did not get a WebGL context');
-  const names = expected.map((m) => m.name);
+  const layers = expected.filter((m) => m.primitive === 0);
+  const names = layers.map((m) => m.name);
   for (const want of REQUIRED_MESHES) {
     if (!names.includes(want)) problems.push(`missing mesh '${want}' (the file has: ${names.join(', ') || 'none'})`);
   }
-  const got = new Map(result.meshes.map((m) => [m.name, m]));
+  if (requireFace) {
+    const body = expected.filter((m) => m.name === 'body').map((m) => m.material);
+    for (const overlay of ['iris', 'brow_lash']) {
+      if (!body.includes(overlay)) problems.push(`no ${overlay} overlay primitive on the body (its materials: ${body.join(', ')})`);
+    }
+  }
+  const got = new Map(result.meshes.map((m) => [`${m.mesh}/${m.primitive}`, m]));
   if (result.meshes.length !== expected.length) {
-    problems.push(`three.js made ${result.meshes.length} meshes (${[...got.keys()].join(', ')}), the file has ${expected.length} (${names.join(', ')})`);
+    problems.push(`three.js made ${result.meshes.length} meshes (${result.meshes.map((m) => m.name).join(', ')}), the file has ${expected.length} primitives (${names.join(', ')})`);
   }
   for (const want of expected) {
-    const m = got.get(want.name);
+    const label = want.primitive === 0 ? `mesh '${want.name}'` : `mesh '${want.name}' overlay ${want.primitive} ('${want.material}')`;
+    const m = got.get(`${want.mesh}/${want.primitive}`);
     if (!m) {
-      problems.push(`mesh '${want.name}' is in the file but three.js has no mesh of that name`);
+      problems.push(`${label} is in the file but three.js made nothing of it`);
       continue;
     }
-    if (m.vertices !== want.vertices) problems.push(`mesh '${want.name}': three.js has ${m.vertices} vertices, the file's POSITION accessor ${want.vertices}`);
-    if (m.triangles !== want.triangles) problems.push(`mesh '${want.name}': three.js has ${m.triangles} triangles, the file's index accessor ${want.triangles}`);
-    if (want.triangles === 0) problems.push(`mesh '${want.name}' has no triangles`);
+    if (m.vertices !== want.vertices) problems.push(`${label}: three.js has ${m.vertices} vertices, the file's POSITION accessor ${want.vertices}`);
+    if (m.triangles !== want.triangles) problems.push(`${label}: three.js has ${m.triangles} triangles, the file's index accessor ${want.triangles}`);
+    if (want.triangles === 0) problems.push(`${label} has no triangles`);
     if (m.attributes.join(',') !== want.attributes.join(',')) {
-      problems.push(`mesh '${want.name}': three.js attributes [${m.attributes.join(', ')}], the file's [${want.attributes.join(', ')}]`);
+      problems.push(`${label}: three.js attributes [${m.attributes.join(', ')}], the file's [${want.attributes.join(', ')}]`);
     }
-    const required = want.textured
-      ? REQUIRED_ATTRIBUTES.filter((a) => a !== 'COLOR_0').concat(['TEXCOORD_0', 'TANGENT'])
-      : REQUIRED_ATTRIBUTES;
-    if (want.textured && !m.textured) problems.push(`mesh '${want.name}': the file's material has a base colour texture, three.js's has none`);
+    let required;
+    if (want.primitive > 0) {
+      // An overlay is drawn from its own texture over the layer: UVs, a texture and a non-opaque material.
+      required = ['POSITION', 'TEXCOORD_0'];
+      if (!want.textured) problems.push(`${label}: the overlay's material has no base colour texture`);
+      if (want.alphaMode === 'OPAQUE') problems.push(`${label}: the overlay's material is opaque`);
+      if (want.alphaMode === 'MASK' && !(m.alphaTest > 0)) problems.push(`${label}: alpha mask in the file, three.js's material has no alphaTest`);
+      if (want.alphaMode === 'BLEND' && !m.transparent) problems.push(`${label}: alpha blend in the file, three.js's material is not transparent`);
+    } else {
+      required = want.textured
+        ? REQUIRED_ATTRIBUTES.filter((a) => a !== 'COLOR_0').concat(['TEXCOORD_0', 'TANGENT'])
+        : REQUIRED_ATTRIBUTES;
+    }
+    if (want.textured && !m.textured) problems.push(`${label}: the file's material has a base colour texture, three.js's has none`);
     for (const a of required) {
-      if (!want.attributes.includes(a)) problems.push(`mesh '${want.name}' has no ${a} attribute (it has ${want.attributes.join(', ')})`);
+      if (!want.attributes.includes(a)) problems.push(`${label} has no ${a} attribute (it has ${want.attributes.join(', ')})`);
     }
   }
   if (!(result.drawnTriangles > 0)) problems.push(`nothing was drawn (${result.drawnTriangles} triangles rendered)`);
@@ -226,20 +260,28 @@ try {
   }
   for (const p of problems) console.error(`browser-check: FAIL ${glbPath}: ${p}`);
   failed = problems.length > 0;
-  if (!failed) console.log(`browser-check: PASS ${glbPath}: ${result.meshes.length} meshes match the file; screenshot ${pngPath}`);
+  if (!failed) console.log(`browser-check: PASS ${glbPath}: ${result.meshes.length} meshes (primitives) match the file; screenshot ${pngPath}`);
 
   if (selfTest) {
     const { json, bin } = readGlb(new Uint8Array(bytes), glbPath);
     const renamed = structuredClone(json);
     renamed.nodes.forEach((n) => { if (n.name === 'hair') n.name = 'hxir'; });
     if (renamed.meshes) renamed.meshes.forEach((m) => { if (m.name === 'hair') m.name = 'hxir'; });
+    // The attribute that colours a layer: TEXCOORD_0 when it is baked, COLOR_0 otherwise.
+    const baked = expectedMeshes(json, glbPath).some((m) => m.primitive === 0 && m.textured);
+    const colourAttribute = baked ? 'TEXCOORD_0' : 'COLOR_0';
     const noColour = structuredClone(json);
-    noColour.meshes.forEach((m) => m.primitives.forEach((p) => { delete p.attributes.COLOR_0; }));
+    noColour.meshes.forEach((m) => { delete m.primitives[0].attributes[colourAttribute]; });
     const cases = [
       ['renamed-hair.glb', writeGlb(renamed, bin), "missing mesh 'hair'"],
-      ['no-colour.glb', writeGlb(noColour, bin), 'has no COLOR_0 attribute'],
+      ['no-colour.glb', writeGlb(noColour, bin), `has no ${colourAttribute} attribute`],
       ['truncated.glb', bytes.subarray(0, Math.floor(bytes.length / 2)), 'could not load'],
     ];
+    if (requireFace) {
+      const noLash = structuredClone(json);
+      noLash.meshes.forEach((m) => { m.primitives = m.primitives.filter((p) => json.materials?.[p.material]?.name !== 'brow_lash'); });
+      cases.push(['no-brow-lash.glb', writeGlb(noLash, bin), 'no brow_lash overlay']);
+    }
     for (const [key, broken, message] of cases) {
       const [brokenProblems] = await checkModel(key, broken, null);
       if (brokenProblems.some((p) => p.includes(message))) {

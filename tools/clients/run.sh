@@ -36,17 +36,18 @@ step_done() { awk -v a="$step_started" -v b="$EPOCHREALTIME" -v s="$1" 'BEGIN { 
 check_browser() {
     local glb="$target_dir/demo/character.glb"
     [[ -f "$glb" ]] || { echo "tools/clients/run.sh: $glb is missing: cargo run --release -- generate --out $glb" >&2; return 1; }
-    step "three.js in Chromium"
-    node tools/browser-check/check.mjs "$glb" "$target_dir/browser-check/character.png" --self-test
+    # The demo GLB is the default `generate`: baked textures (TEXCOORD_0, TANGENT) and the face overlays.
+    step "three.js in Chromium (the default generate: baked textures, iris and brow/lash overlays)"
+    node tools/browser-check/check.mjs "$glb" "$target_dir/browser-check/character.png" --require-face --self-test
     step_done "three.js in Chromium"
-    # The same with a UV atlas, so TEXCOORD_0 is required and compared too.
-    step "three.js in Chromium, GLB with TEXCOORD_0 (--texture-size 512 --no-face: baked textures, one primitive per layer; grid 128x128x192)"
-    local uv_glb="$target_dir/browser-check/character-uv.glb"
+    # The same with vertex colours, so COLOR_0 is required and compared too.
+    step "three.js in Chromium, GLB with COLOR_0 (--no-textures: vertex colours at the game budgets; grid 128x128x192)"
+    local colour_glb="$target_dir/browser-check/character-colours.glb"
     mkdir -p "$target_dir/browser-check"
-    "$target_dir/release/stdgen" generate --texture-size 512 --no-face --grid 128x128x192 --out "$uv_glb" 2>"$target_dir/browser-check/character-uv.log" ||
-        { cat "$target_dir/browser-check/character-uv.log" >&2; return 1; }
-    node tools/browser-check/check.mjs "$uv_glb" "$target_dir/browser-check/character-uv.png" --require-attribute=TEXCOORD_0
-    step_done "three.js in Chromium, GLB with TEXCOORD_0"
+    "$target_dir/release/stdgen" generate --no-textures --grid 128x128x192 --out "$colour_glb" 2>"$target_dir/browser-check/character-colours.log" ||
+        { cat "$target_dir/browser-check/character-colours.log" >&2; return 1; }
+    node tools/browser-check/check.mjs "$colour_glb" "$target_dir/browser-check/character-colours.png" --require-attribute=COLOR_0 --self-test
+    step_done "three.js in Chromium, GLB with COLOR_0"
 }
 
 # Runs Godot with a clean user-data folder, a fixed locale and no audio; fails on a timeout, a non-zero exit,
