@@ -6,6 +6,8 @@ extends Spatial
 #   godot3-server --no-window --path godot_sample/godot3 --stdgen-test  checks, one STDGEN_GODOT3_TEST line, exit code
 #   xvfb-run godot3 --path godot_sample/godot3 --stdgen-screenshot=OUT.png   renders once, saves OUT.png, exits
 # --stdgen-grid=XxYxZ sets the grid (default 128x128x192: at 64x64x96 the thin cloth shell breaks up).
+# --stdgen-textures=N bakes NxN textures (default 512; 0: full meshes with vertex colours, no face layers).
+# --stdgen-look=YAW,PITCH turns the eyes (degrees; the iris material's uv1_offset) before the screenshot.
 
 const REQUIRED_LAYERS = ["body", "cloth", "hair"]
 # Area-weighted share of triangles whose front face (Godot 3: clockwise, as Plane(a, b, c) takes it) points
@@ -18,6 +20,8 @@ onready var character = $StdgenCharacter
 var mode = "view"
 var screenshot_path = ""
 var grid = [128, 128, 192]
+var texture_size = 512
+var look = Vector2(0, 0)
 var thread = Thread.new()
 var generating = false
 var frames_while_generating = 0
@@ -38,18 +42,30 @@ func _ready():
 				fail("--stdgen-grid: '%s' is not XxYxZ" % arg)
 				return
 			grid = [int(parts[0]), int(parts[1]), int(parts[2])]
+		elif arg.begins_with("--stdgen-textures="):
+			var t = arg.substr(len("--stdgen-textures="), arg.length())
+			if not t.is_valid_integer():
+				fail("--stdgen-textures: '%s' is not an integer" % t)
+				return
+			texture_size = int(t)
+		elif arg.begins_with("--stdgen-look="):
+			var angles = arg.substr(len("--stdgen-look="), arg.length()).split(",")
+			if angles.size() != 2 or not (angles[0].is_valid_float() and angles[1].is_valid_float()):
+				fail("--stdgen-look: '%s' is not YAW,PITCH" % arg)
+				return
+			look = Vector2(float(angles[0]), float(angles[1]))
 	if not character.has_method("generate"):
 		fail("the StdgenCharacter NativeScript did not load (bin/libstdgen_godot3.so: run build.sh; see the errors above)")
 		return
 	started_ms = OS.get_ticks_msec()
 	generating = true
-	var err = thread.start(self, "_generate_on_thread", grid)
+	var err = thread.start(self, "_generate_on_thread", grid + [texture_size])
 	if err != OK:
 		fail("Thread.start returned %d" % err)
 
 
 func _generate_on_thread(g):
-	var ok = character.generate(g[0], g[1], g[2])
+	var ok = character.generate(g[0], g[1], g[2], g[3])
 	call_deferred("_on_generated", ok)
 
 
@@ -71,6 +87,12 @@ func _on_generated(ok):
 		return
 	print("stdgen: %d layers generated in %d ms (%d frames drawn meanwhile), %d meshes built" % [character.layer_count(), generate_ms, frames_while_generating, built])
 	frame_character()
+	if look != Vector2(0, 0):
+		var moved = look_at_angles(look.x, look.y)
+		if moved == null:
+			fail("--stdgen-look: " + character.get_error())
+			return
+		print("stdgen: eyes turned by yaw %.1f, pitch %.1f degrees: iris uv1_offset %s" % [look.x, look.y, str(moved)])
 	if mode == "test":
 		run_test()
 	elif mode == "screenshot":
@@ -98,6 +120,73 @@ func frame_character():
 	$Sun.look_at(centre, Vector3.UP)
 
 
+# The iris material of the body (surface 1, when the face layers exist), or null.
+func iris_material():
+	var body = character.get_node_or_null("body")
+	if body == null or body.mesh == null or body.mesh.get_surface_count() < 3:
+		return null
+	return body.mesh.surface_get_material(1)
+
+
+# Turns the eyes: the gaze contract's UV offset for (yaw, pitch), applied as the iris material's
+# uv1_offset (-offset: the iris picture moves by +offset). Returns the offset, or null.
+func look_at_angles(yaw, pitch):
+	var offset = character.gaze_offset(yaw, pitch)
+	var material = iris_material()
+	if offset == null or material == null:
+		return null
+	material.uv1_offset = Vector3(-offset.x, -offset.y, 0)
+	return offset
+
+
+# The textured surfaces and the face: UVs, tangents, baked textures, the iris and brow/lash overlays and
+# the gaze contract, as the C ABI gave them. Appends to `problems`; returns a summary.
+func check_face_and_textures(problems):
+	var face = character.face_info()
+	if face == null:
+		problems.append("face_info: " + character.get_error())
+		return ""
+	if texture_size == 0:
+		if face.available:
+			problems.append("face layers without textures")
+		return "no-textures"
+	if not face.available:
+		problems.append("no face layers on the reference character: " + face.reason)
+		return ""
+	var iris = iris_material()
+	if iris == null:
+		problems.append("the body has no iris surface")
+		return ""
+	if not iris.params_use_alpha_scissor or iris.albedo_texture == null:
+		problems.append("the iris material is not an alpha-scissored texture")
+	var lash = character.get_node("body").mesh.surface_get_material(2)
+	if lash == null or not lash.flags_transparent or lash.albedo_texture == null:
+		problems.append("the brow/lash material is not an alpha-blended texture")
+	var centre = character.gaze_offset(0, 0)
+	if centre == null or centre.length() > 1e-6:
+		problems.append("gaze_offset(0, 0) = %s, expected (0, 0)" % str(centre))
+	var yaw = face.suggested_yaw_deg
+	var pitch = face.suggested_pitch_deg
+	var left = character.gaze_offset(yaw, 0)
+	var right = character.gaze_offset(-yaw, 0)
+	var up = character.gaze_offset(0, pitch)
+	var down = character.gaze_offset(0, -pitch)
+	if left == null or right == null or up == null or down == null:
+		problems.append("gaze_offset at the suggested angles: " + character.get_error())
+		return ""
+	if not (left.x * right.x < 0.0 and abs(left.y) < 1e-6):
+		problems.append("yaw +-%.1f: offsets %s and %s should move the iris in x only, opposite ways" % [yaw, str(left), str(right)])
+	if not (up.y * down.y < 0.0 and abs(up.x) < 1e-6):
+		problems.append("pitch +-%.1f: offsets %s and %s should move the iris in y only, opposite ways" % [pitch, str(up), str(down)])
+	var moved = look_at_angles(yaw, 0)
+	if moved == null or iris.uv1_offset.distance_to(Vector3(-left.x, -left.y, 0)) > 1e-6:
+		problems.append("the iris material's uv1_offset %s is not -%s" % [str(iris.uv1_offset), str(left)])
+	look_at_angles(0, 0)
+	if character.gaze_offset("left", 0) != null or character.get_error().find("yaw_deg") < 0:
+		problems.append("gaze_offset(\"left\", 0) was not refused naming yaw_deg: '%s'" % character.get_error())
+	return "face(eyes=%d,yaw=%.1f:%.4f,pitch=%.1f:%.4f)" % [face.eye_count, yaw, left.x, pitch, up.y]
+
+
 func run_test():
 	var problems = []
 	var summary = []
@@ -116,8 +205,10 @@ func run_test():
 			problems.append("no MeshInstance with a mesh named '%s'" % info.name)
 			continue
 		var mesh = mi.mesh
-		if mesh.get_surface_count() != 1:
-			problems.append("%s: %d surfaces, expected 1" % [info.name, mesh.get_surface_count()])
+		# The layer, plus the iris and brow/lash overlays on a baked body.
+		var surfaces = 3 if info.name == "body" and texture_size > 0 else 1
+		if mesh.get_surface_count() != surfaces:
+			problems.append("%s: %d surfaces, expected %d" % [info.name, mesh.get_surface_count(), surfaces])
 			continue
 		var vc = mesh.surface_get_array_len(0)
 		var ic = mesh.surface_get_array_index_len(0)
@@ -133,6 +224,19 @@ func run_test():
 		if nrm.size() != vc or col.size() != vc:
 			problems.append("%s: %d normals and %d colours for %d vertices" % [info.name, nrm.size(), col.size(), vc])
 			continue
+		var material = mesh.surface_get_material(0)
+		if texture_size > 0:
+			var uv = arrays[Mesh.ARRAY_TEX_UV]
+			var tangents = arrays[Mesh.ARRAY_TANGENT]
+			if uv == null or uv.size() != vc or tangents == null or tangents.size() != 4 * vc:
+				problems.append("%s: UVs %s and tangents %s for %d vertices" % [info.name, str(uv.size() if uv else 0), str(tangents.size() if tangents else 0), vc])
+				continue
+			var albedo = material.albedo_texture if material else null
+			if albedo == null or albedo.get_width() != texture_size or albedo.get_height() != texture_size or not material.normal_enabled or material.normal_texture == null:
+				problems.append("%s: the material has no %dx%d base colour texture and normal map" % [info.name, texture_size, texture_size])
+				continue
+		elif material == null or not material.vertex_color_use_as_albedo:
+			problems.append("%s: the material does not use the vertex colours" % info.name)
 		var ft = info.first_triangle
 		if idx.size() < 3 or ft.size() != 3 or idx[0] != ft[0] or idx[1] != ft[2] or idx[2] != ft[1]:
 			problems.append("%s: first triangle %s in Godot, %s in the C ABI: expected (a, c, b) for (a, b, c)" % [info.name, str([idx[0], idx[1], idx[2]]), str(ft)])
@@ -158,6 +262,7 @@ func run_test():
 	for want in REQUIRED_LAYERS:
 		if not (want in names):
 			problems.append("no layer '%s' (the result has %s)" % [want, str(names)])
+	var face_summary = check_face_and_textures(problems)
 	if frames_while_generating < 1:
 		problems.append("no frame was processed while generating: the game loop was blocked")
 	# Bad input is refused with a message naming the value, and the result survives it.
@@ -179,7 +284,7 @@ func run_test():
 	if character.layer_count() != n:
 		problems.append("a refused call changed the result (%d layers, was %d)" % [character.layer_count(), n])
 	if problems.empty():
-		print("STDGEN_GODOT3_TEST: PASS grid=%dx%dx%d layers=%s min_cw=%.4f (>= %.2f) frames_during_generation=%d generate_ms=%d" % [grid[0], grid[1], grid[2], PoolStringArray(summary).join(","), worst_winding, WINDING_MIN, frames_while_generating, generate_ms])
+		print("STDGEN_GODOT3_TEST: PASS grid=%dx%dx%d textures=%d layers=%s %s min_cw=%.4f (>= %.2f) frames_during_generation=%d generate_ms=%d" % [grid[0], grid[1], grid[2], texture_size, PoolStringArray(summary).join(","), face_summary, worst_winding, WINDING_MIN, frames_while_generating, generate_ms])
 		finish(0)
 	else:
 		fail(PoolStringArray(problems).join("; "))

@@ -81,7 +81,7 @@ check_godot3() {
     godot_sample/godot3/build.sh -DSTDGEN_GODOT3_SELF_TEST_KEEP_GLTF_WINDING
     local log="$target_dir/godot3/selftest.log" rc=0
     LANG=en_US.UTF-8 XDG_DATA_HOME="$target_dir/godot3/userdata" timeout "$GODOT_TIMEOUT_S" \
-        "$GODOT3_SERVER" --no-window --audio-driver Dummy --path godot_sample/godot3 --stdgen-test >"$log" 2>&1 || rc=$?
+        "$GODOT3_SERVER" --no-window --audio-driver Dummy --path godot_sample/godot3 --stdgen-test --stdgen-textures=0 >"$log" 2>&1 || rc=$?
     if [[ $rc -ne 1 ]] || ! grep -q "^STDGEN_GODOT3_TEST: FAIL .*as Godot's clockwise front faces" "$log"; then
         cat "$log"
         echo "tools/clients/run.sh: the Godot 3 test did not catch the unconverted winding (exit $rc)" >&2
@@ -94,7 +94,12 @@ check_godot3() {
     godot_sample/godot3/build.sh
     step_done "Godot 3 plugin build"
 
-    step "Godot 3 headless test ($GODOT3_SERVER --no-window)"
+    step "Godot 3 headless test, vertex colours ($GODOT3_SERVER --no-window --stdgen-textures=0)"
+    run_godot "$GODOT3_SERVER" STDGEN_GODOT3_TEST "$target_dir/godot3/test-colours.log" \
+        "$GODOT3_SERVER" --no-window --stdgen-test --stdgen-textures=0
+    step_done "Godot 3 headless test, vertex colours"
+
+    step "Godot 3 headless test, baked textures and the face ($GODOT3_SERVER --no-window, textures 512)"
     run_godot "$GODOT3_SERVER" STDGEN_GODOT3_TEST "$target_dir/godot3/test.log" \
         "$GODOT3_SERVER" --no-window --stdgen-test
     # The headers the plugin was compiled against must not be newer than the Godot that loads it.
@@ -112,7 +117,7 @@ check_godot3() {
     local png="$target_dir/godot3/character.png"
     rm -f "$png"
     run_godot "$GODOT3" STDGEN_GODOT3_SCREENSHOT "$target_dir/godot3/screenshot.log" \
-        xvfb-run -a -s "-screen 0 1024x768x24" "$GODOT3" "--stdgen-screenshot=$png"
+        xvfb-run -a -s "-screen 0 1024x768x24" "$GODOT3" "--stdgen-screenshot=$png" --stdgen-look=20,0
     [[ -s "$png" ]] || { echo "tools/clients/run.sh: $png was not written" >&2; return 1; }
     step_done "Godot 3 screenshot"
 }

@@ -4,13 +4,26 @@
  * linked against libstdgen.so (rpath $ORIGIN: the library sits next to this plugin in res://bin/).
  *
  * GDScript methods:
- *   generate(grid_x, grid_y, grid_z) -> bool   Generates the built-in reference character. Blocks for the
+ *   generate(grid_x, grid_y, grid_z[, texture_size]) -> bool
+ *                                              Generates the built-in reference character. Blocks for the
  *                                               whole generation; safe to call from a Thread (it touches no
- *                                               node). On false, get_error() says why and the
- *                                               previous result, if any, is kept.
+ *                                               node). texture_size 0 (the default): full meshes with vertex
+ *                                               colours; 16..4096: game triangle budgets, a UV atlas and
+ *                                               baked textures per layer, and the face layers. On false,
+ *                                               get_error() says why and the previous result, if any, is kept.
  *   build_meshes() -> int                      Main thread: one ArrayMesh + MeshInstance child per layer,
- *                                               named after the layer, vertex colours as albedo. Returns the
- *                                               number of MeshInstances added, -1 on failure.
+ *                                               named after the layer. Vertex colours as albedo, or, when
+ *                                               baked, UVs, tangents and a SpatialMaterial with the base
+ *                                               colour (sRGB) and normal map as ImageTextures; the body then
+ *                                               gets two more surfaces: the iris (surface 1, alpha scissor,
+ *                                               clamped: move it with uv1_offset) and the brow/lash overlay
+ *                                               (surface 2, alpha blend). Returns the number of
+ *                                               MeshInstances added, -1 on failure.
+ *   face_info() -> Dictionary                  stdgen_result_gaze: available, reason, eye_count,
+ *                                               suggested_yaw_deg, suggested_pitch_deg.
+ *   gaze_offset(yaw_deg, pitch_deg) -> Vector2 stdgen_gaze_offset: how far the iris picture moves in UV;
+ *                                               set the iris material's uv1_offset to -offset (null and
+ *                                               get_error() when there is no gaze contract).
  *   layer_count() -> int                       Layers of the last result (0 before generate).
  *   layer_info(i) -> Dictionary                What the C ABI says about layer i: name, semantic,
  *                                               vertex_count, index_count, empty, first_triangle (glTF CCW).
@@ -154,6 +167,22 @@ static int int_arg(character *c, const char *method, int num_args, godot_variant
     return 1;
 }
 
+/* A number (int or float) argument of a GDScript call. */
+static int real_arg(character *c, const char *method, int num_args, godot_variant **args, int index,
+                    const char *name, double *out) {
+    if (index >= num_args) {
+        set_error(c, "%s: argument %d (%s) is missing", method, index + 1, name);
+        return 0;
+    }
+    godot_variant_type t = api->godot_variant_get_type(args[index]);
+    if (t != GODOT_VARIANT_TYPE_INT && t != GODOT_VARIANT_TYPE_REAL) {
+        set_error(c, "%s: %s must be a number, got variant type %d", method, name, (int)t);
+        return 0;
+    }
+    *out = api->godot_variant_as_real(args[index]);
+    return 1;
+}
+
 /* ---- instance lifetime ---- */
 
 static GDCALLINGCONV void *character_create(godot_object *owner, void *method_data) {
@@ -182,8 +211,15 @@ static GDCALLINGCONV godot_variant m_generate(godot_object *obj, void *md, void 
     character *c = ud;
     const char *names[3] = {"grid_x", "grid_y", "grid_z"};
     int64_t grid[3];
-    if (num_args != 3) {
-        set_error(c, "generate: takes 3 arguments (grid_x, grid_y, grid_z), got %d", num_args);
+    int64_t texture_size = 0;
+    if (num_args != 3 && num_args != 4) {
+        set_error(c, "generate: takes 3 or 4 arguments (grid_x, grid_y, grid_z[, texture_size]), got %d", num_args);
+        return v_bool(0);
+    }
+    /* The library checks the range (16..4096) and names the value; only the type is checked here. */
+    if (num_args == 4 && !int_arg(c, "generate", num_args, args, 3, "texture_size", &texture_size)) return v_bool(0);
+    if (texture_size < 0 || texture_size > 0xffffffffLL) {
+        set_error(c, "generate: texture_size = %lld is out of range (0, or 16 to 4096 texels)", (long long)texture_size);
         return v_bool(0);
     }
     for (int i = 0; i < 3; i++) {
@@ -212,6 +248,11 @@ static GDCALLINGCONV godot_variant m_generate(godot_object *obj, void *md, void 
     gd.grid_x = (uint32_t)grid[0];
     gd.grid_y = (uint32_t)grid[1];
     gd.grid_z = (uint32_t)grid[2];
+    if (texture_size > 0) {
+        /* Textures need a UV atlas, and an atlas a triangle budget: the game budgets for every layer. */
+        for (int i = 0; i < 5; i++) gd.triangles[i] = STDGEN_TRIANGLES_GAME;
+        gd.texture_size = (uint32_t)texture_size;
+    }
     stdgen_result *r = NULL;
     stdgen_status s = stdgen_generate_reference(c->ctx, &gd, &r);
     if (s != STDGEN_STATUS_OK) {
@@ -303,7 +344,7 @@ static GDCALLINGCONV godot_variant m_layer_info(godot_object *obj, void *md, voi
 }
 
 /* Godot's Mesh.ArrayType slots and PrimitiveType. */
-enum { ARRAY_VERTEX = 0, ARRAY_NORMAL = 1, ARRAY_COLOR = 3, ARRAY_INDEX = 8, ARRAY_MAX = 9 };
+enum { ARRAY_VERTEX = 0, ARRAY_NORMAL = 1, ARRAY_TANGENT = 2, ARRAY_COLOR = 3, ARRAY_TEX_UV = 4, ARRAY_INDEX = 8, ARRAY_MAX = 9 };
 enum { PRIMITIVE_TRIANGLES = 4 };
 
 /* The surface arrays of one layer, in Godot's clockwise winding. */
@@ -370,6 +411,34 @@ static godot_array surface_arrays(const stdgen_layer_view *v) {
     api->godot_variant_new_pool_int_array(&e, &idx);
     api->godot_array_set(&arrays, ARRAY_INDEX, &e);
     api->godot_variant_destroy(&e);
+    /* UVs (glTF's and Godot's (0, 0) are both the image's top-left) and tangents (xyz + bitangent sign,
+     * which the winding swap does not change: it depends on the UV frame only). */
+    if (v->has_uvs && v->uvs) {
+        godot_pool_vector2_array uv;
+        api->godot_pool_vector2_array_new(&uv);
+        api->godot_pool_vector2_array_resize(&uv, (godot_int)v->vertex_count);
+        godot_pool_vector2_array_write_access *wu = api->godot_pool_vector2_array_write(&uv);
+        godot_vector2 *u = api->godot_pool_vector2_array_write_access_ptr(wu);
+        for (uint32_t i = 0; i < v->vertex_count; i++) api->godot_vector2_new(&u[i], v->uvs[2 * (size_t)i], v->uvs[2 * (size_t)i + 1]);
+        api->godot_pool_vector2_array_write_access_destroy(wu);
+        api->godot_variant_new_pool_vector2_array(&e, &uv);
+        api->godot_array_set(&arrays, ARRAY_TEX_UV, &e);
+        api->godot_variant_destroy(&e);
+        api->godot_pool_vector2_array_destroy(&uv);
+    }
+    if (v->has_textures && v->tangents) {
+        godot_pool_real_array tg;
+        api->godot_pool_real_array_new(&tg);
+        api->godot_pool_real_array_resize(&tg, (godot_int)(4 * (size_t)v->vertex_count));
+        godot_pool_real_array_write_access *wt = api->godot_pool_real_array_write(&tg);
+        godot_real *t = api->godot_pool_real_array_write_access_ptr(wt);
+        for (size_t i = 0; i < 4 * (size_t)v->vertex_count; i++) t[i] = v->tangents[i];
+        api->godot_pool_real_array_write_access_destroy(wt);
+        api->godot_variant_new_pool_real_array(&e, &tg);
+        api->godot_array_set(&arrays, ARRAY_TANGENT, &e);
+        api->godot_variant_destroy(&e);
+        api->godot_pool_real_array_destroy(&tg);
+    }
     api->godot_pool_vector3_array_destroy(&pos);
     api->godot_pool_vector3_array_destroy(&nrm);
     api->godot_pool_color_array_destroy(&col);
@@ -377,13 +446,113 @@ static godot_array surface_arrays(const stdgen_layer_view *v) {
     return arrays;
 }
 
-/* One ArrayMesh + MeshInstance child of the owner for layer `v`. */
-static int build_layer(character *c, const stdgen_layer_view *v) {
-    godot_object *mesh = new_object(c, "ArrayMesh");
-    if (mesh == NULL) return 0;
-    godot_variant mesh_v; /* holds the mesh's first reference */
-    api->godot_variant_new_object(&mesh_v, mesh);
+/* Godot 3's Image.FORMAT_RGBA8 and Texture.FLAG_* bits. */
+enum { IMAGE_FORMAT_RGBA8 = 5 };
+enum { TEX_MIPMAPS = 1, TEX_REPEAT = 2, TEX_FILTER = 4, TEX_CONVERT_TO_LINEAR = 16 };
 
+/* An ImageTexture (in *out, holding its reference) of result texture `index`, with Texture flags `flags`.
+ * Returns 0 with the error set. */
+static int texture_variant(character *c, uint32_t index, int flags, godot_variant *out) {
+    stdgen_texture_view t;
+    memset(&t, 0, sizeof t);
+    t.struct_size = sizeof t;
+    stdgen_status s = stdgen_result_texture(c->result, index, &t);
+    if (s != STDGEN_STATUS_OK) {
+        set_stdgen_error(c, "stdgen_result_texture", s);
+        return 0;
+    }
+    if (t.format != STDGEN_TEXTURE_FORMAT_RGBA8 || t.row_stride < 4 * t.width) {
+        set_error(c, "texture %u: format %u, row stride %u for width %u: this plugin takes tightly sized RGBA8 rows",
+                  index, t.format, t.row_stride, t.width);
+        return 0;
+    }
+    /* Image.create_from_data takes tightly packed rows, top row first (as stdgen gives them). */
+    godot_pool_byte_array bytes;
+    api->godot_pool_byte_array_new(&bytes);
+    api->godot_pool_byte_array_resize(&bytes, (godot_int)(4 * (size_t)t.width * t.height));
+    godot_pool_byte_array_write_access *wb = api->godot_pool_byte_array_write(&bytes);
+    uint8_t *dst = api->godot_pool_byte_array_write_access_ptr(wb);
+    for (uint32_t y = 0; y < t.height; y++) {
+        memcpy(dst + 4 * (size_t)t.width * y, t.pixels + (size_t)t.row_stride * y, 4 * (size_t)t.width);
+    }
+    api->godot_pool_byte_array_write_access_destroy(wb);
+
+    godot_object *image = new_object(c, "Image");
+    if (image == NULL) {
+        api->godot_pool_byte_array_destroy(&bytes);
+        return 0;
+    }
+    godot_variant image_v;
+    api->godot_variant_new_object(&image_v, image);
+    godot_variant create[5] = {v_int(t.width), v_int(t.height), v_bool(0), v_int(IMAGE_FORMAT_RGBA8)};
+    api->godot_variant_new_pool_byte_array(&create[4], &bytes);
+    api->godot_pool_byte_array_destroy(&bytes);
+    int ok = call(c, "Image", "create_from_data", image, NULL, 5, create);
+    godot_object *texture = ok ? new_object(c, "ImageTexture") : NULL;
+    if (texture) {
+        api->godot_variant_new_object(out, texture);
+        godot_variant from[2];
+        api->godot_variant_new_copy(&from[0], &image_v);
+        from[1] = v_int(flags);
+        ok = call(c, "ImageTexture", "create_from_image", texture, NULL, 2, from);
+        if (!ok) api->godot_variant_destroy(out);
+    } else {
+        ok = 0;
+    }
+    api->godot_variant_destroy(&image_v);
+    return ok;
+}
+
+static godot_variant v_real(double x) {
+    godot_variant v;
+    api->godot_variant_new_real(&v, x);
+    return v;
+}
+
+/* What a surface of a layer mesh is: the layer itself, or one of the body's face overlays. */
+enum surface_kind { SURFACE_LAYER, SURFACE_IRIS, SURFACE_BROW_LASH };
+
+/* Sets a texture property of `material` to result texture `index`. */
+static int set_texture(character *c, godot_object *material, const char *property, uint32_t index, int flags) {
+    godot_variant tex;
+    if (!texture_variant(c, index, flags, &tex)) return 0;
+    return set_property(c, material, property, tex);
+}
+
+/* The SpatialMaterial (in *out, holding its reference) of a surface. */
+static int make_material(character *c, const stdgen_layer_view *v, enum surface_kind kind, godot_variant *out) {
+    godot_object *material = new_object(c, "SpatialMaterial");
+    if (material == NULL) return 0;
+    api->godot_variant_new_object(out, material);
+    int ok;
+    if (kind == SURFACE_LAYER && !v->has_textures) {
+        /* stdgen's colours are linear, as glTF's COLOR_0 is: no sRGB conversion. */
+        ok = set_property(c, material, "vertex_color_use_as_albedo", v_bool(1)) &&
+             set_property(c, material, "roughness", v_int(1));
+    } else if (kind == SURFACE_LAYER) {
+        /* The base colour is sRGB (Godot converts it to linear when sampling); the normal map is linear,
+         * tangent space with +Y up as glTF's (and Godot 3's) convention has it. */
+        ok = set_texture(c, material, "albedo_texture", v->base_color_texture, TEX_MIPMAPS | TEX_FILTER | TEX_CONVERT_TO_LINEAR) &&
+             set_property(c, material, "normal_enabled", v_bool(1)) &&
+             set_texture(c, material, "normal_texture", v->normal_texture, TEX_MIPMAPS | TEX_FILTER) &&
+             set_property(c, material, "roughness", v_real(0.8));
+    } else {
+        /* The overlays sample their own textures clamped to the edge (no TEX_REPEAT), so the iris can
+         * move by its UV offset without wrapping. Iris: alpha scissor at 0.5; brow/lash: alpha blend. */
+        ok = set_texture(c, material, "albedo_texture", v->base_color_texture, TEX_MIPMAPS | TEX_FILTER | TEX_CONVERT_TO_LINEAR) &&
+             set_property(c, material, "roughness", v_real(0.6)) &&
+             (kind == SURFACE_IRIS
+                  ? set_property(c, material, "params_use_alpha_scissor", v_bool(1)) &&
+                        set_property(c, material, "params_alpha_scissor_threshold", v_real(0.5))
+                  : set_property(c, material, "flags_transparent", v_bool(1)));
+    }
+    if (!ok) api->godot_variant_destroy(out);
+    return ok;
+}
+
+/* Adds `v` as surface `surface` of `mesh`, with its material. */
+static int add_surface(character *c, godot_object *mesh, const stdgen_layer_view *v, enum surface_kind kind,
+                       int64_t surface) {
     godot_array arrays = surface_arrays(v);
     godot_array no_blend_shapes;
     api->godot_array_new(&no_blend_shapes);
@@ -394,24 +563,54 @@ static int build_layer(character *c, const stdgen_layer_view *v) {
     add[3] = v_int(0); /* no compression: Godot keeps stdgen's floats as they are */
     api->godot_array_destroy(&arrays);
     api->godot_array_destroy(&no_blend_shapes);
-    int ok = call(c, "ArrayMesh", "add_surface_from_arrays", mesh, NULL, 4, add);
+    if (!call(c, "ArrayMesh", "add_surface_from_arrays", mesh, NULL, 4, add)) return 0;
+    godot_variant mat_v;
+    if (!make_material(c, v, kind, &mat_v)) return 0;
+    godot_variant sm[2] = {v_int(surface), mat_v}; /* call() destroys both */
+    return call(c, "ArrayMesh", "surface_set_material", mesh, NULL, 2, sm);
+}
 
-    godot_object *material = ok ? new_object(c, "SpatialMaterial") : NULL;
-    if (material) {
-        godot_variant mat_v;
-        api->godot_variant_new_object(&mat_v, material);
-        /* stdgen's colours are linear, as glTF's COLOR_0 is: no sRGB conversion. */
-        ok = set_property(c, material, "vertex_color_use_as_albedo", v_bool(1)) &&
-             set_property(c, material, "roughness", v_int(1));
-        if (ok) {
-            godot_variant sm[2] = {v_int(0), mat_v}; /* call() destroys both */
-            ok = call(c, "ArrayMesh", "surface_set_material", mesh, NULL, 2, sm);
-        } else {
-            api->godot_variant_destroy(&mat_v);
-        }
-    } else {
-        ok = 0;
+/* The body's face overlays (iris, then brow/lash) as surfaces 1 and 2 when the result has a gaze contract. */
+static int add_face_surfaces(character *c, godot_object *mesh) {
+    stdgen_gaze_view g;
+    memset(&g, 0, sizeof g);
+    g.struct_size = sizeof g;
+    stdgen_status s = stdgen_result_gaze(c->result, &g);
+    if (s != STDGEN_STATUS_OK) {
+        set_stdgen_error(c, "stdgen_result_gaze", s);
+        return 0;
     }
+    if (!g.available) {
+        char line[600];
+        snprintf(line, sizeof line, "stdgen: no face layers: %s", g.reason ? g.reason : "");
+        print_line(line);
+        return 1;
+    }
+    const uint32_t which[2] = {STDGEN_FACE_PRIMITIVE_IRIS, STDGEN_FACE_PRIMITIVE_BROW_LASH};
+    const enum surface_kind kinds[2] = {SURFACE_IRIS, SURFACE_BROW_LASH};
+    for (int i = 0; i < 2; i++) {
+        stdgen_layer_view p;
+        memset(&p, 0, sizeof p);
+        p.struct_size = sizeof p;
+        s = stdgen_result_face_primitive(c->result, which[i], &p);
+        if (s != STDGEN_STATUS_OK) {
+            set_stdgen_error(c, "stdgen_result_face_primitive", s);
+            return 0;
+        }
+        if (!add_surface(c, mesh, &p, kinds[i], 1 + i)) return 0;
+    }
+    return 1;
+}
+
+/* One ArrayMesh + MeshInstance child of the owner for layer `v`. */
+static int build_layer(character *c, const stdgen_layer_view *v) {
+    godot_object *mesh = new_object(c, "ArrayMesh");
+    if (mesh == NULL) return 0;
+    godot_variant mesh_v; /* holds the mesh's first reference */
+    api->godot_variant_new_object(&mesh_v, mesh);
+
+    int ok = add_surface(c, mesh, v, SURFACE_LAYER, 0);
+    if (ok && v->has_textures && strcmp(v->name, "body") == 0) ok = add_face_surfaces(c, mesh);
 
     godot_object *instance = ok ? new_object(c, "MeshInstance") : NULL;
     if (instance) {
@@ -476,6 +675,64 @@ static GDCALLINGCONV godot_variant m_build_meshes(godot_object *obj, void *md, v
         built++;
     }
     return v_int(built);
+}
+
+static GDCALLINGCONV godot_variant m_face_info(godot_object *obj, void *md, void *ud, int n, godot_variant **a) {
+    (void)obj;
+    (void)md;
+    (void)n;
+    (void)a;
+    character *c = ud;
+    if (c->result == NULL) {
+        set_error(c, "face_info: no result yet (call generate first)");
+        return v_nil();
+    }
+    stdgen_gaze_view g;
+    memset(&g, 0, sizeof g);
+    g.struct_size = sizeof g;
+    stdgen_status s = stdgen_result_gaze(c->result, &g);
+    if (s != STDGEN_STATUS_OK) {
+        set_stdgen_error(c, "stdgen_result_gaze", s);
+        return v_nil();
+    }
+    godot_dictionary d;
+    api->godot_dictionary_new(&d);
+    dict_set(&d, "available", v_bool(g.available != 0));
+    dict_set(&d, "reason", v_str(g.reason ? g.reason : ""));
+    dict_set(&d, "eye_count", v_int(g.eye_count));
+    dict_set(&d, "suggested_yaw_deg", v_real(g.suggested_yaw_deg));
+    dict_set(&d, "suggested_pitch_deg", v_real(g.suggested_pitch_deg));
+    godot_variant out;
+    api->godot_variant_new_dictionary(&out, &d);
+    api->godot_dictionary_destroy(&d);
+    return out;
+}
+
+static GDCALLINGCONV godot_variant m_gaze_offset(godot_object *obj, void *md, void *ud, int num_args,
+                                                godot_variant **args) {
+    (void)obj;
+    (void)md;
+    character *c = ud;
+    double yaw, pitch;
+    if (c->result == NULL) {
+        set_error(c, "gaze_offset: no result yet (call generate first)");
+        return v_nil();
+    }
+    if (!real_arg(c, "gaze_offset", num_args, args, 0, "yaw_deg", &yaw) ||
+        !real_arg(c, "gaze_offset", num_args, args, 1, "pitch_deg", &pitch)) {
+        return v_nil();
+    }
+    float offset[2] = {0.0f, 0.0f};
+    stdgen_status s = stdgen_gaze_offset(c->result, (float)yaw, (float)pitch, offset);
+    if (s != STDGEN_STATUS_OK) {
+        set_stdgen_error(c, "stdgen_gaze_offset", s);
+        return v_nil();
+    }
+    godot_vector2 o;
+    api->godot_vector2_new(&o, offset[0], offset[1]);
+    godot_variant out;
+    api->godot_variant_new_vector2(&out, &o);
+    return out;
 }
 
 static GDCALLINGCONV godot_variant m_save_glb(godot_object *obj, void *md, void *ud, int num_args,
@@ -549,4 +806,6 @@ void STDGEN_GODOT_EXPORT godot_nativescript_init(void *handle) {
     register_method(handle, "layer_info", m_layer_info);
     register_method(handle, "build_meshes", m_build_meshes);
     register_method(handle, "save_glb", m_save_glb);
+    register_method(handle, "face_info", m_face_info);
+    register_method(handle, "gaze_offset", m_gaze_offset);
 }
