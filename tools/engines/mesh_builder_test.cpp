@@ -181,6 +181,114 @@ bool parse_grid(const char *s, uint32_t g[3]) {
 
 } // namespace
 
+// The game asset (textures 512): UVs and tangents of every layer in both engines' frames, every texture in
+// both channel orders against the C ABI's view, and the gaze offset.
+static void check_baked(stdgen_context *ctx, const uint32_t grid[3]) {
+    stdgen_engine::Job job;
+    std::string err;
+    stdgen_status st = job.submit_reference(ctx, grid[0], grid[1], grid[2], &err, 512);
+    CHECK(st == STDGEN_STATUS_OK, "%s", err.c_str());
+    if (st != STDGEN_STATUS_OK) return;
+    stdgen_engine::JobState js;
+    do {
+        std::this_thread::sleep_for(std::chrono::milliseconds(16));
+        st = job.poll(js, &err);
+    } while (st == STDGEN_STATUS_OK && !js.finished());
+    stdgen_result *result = nullptr;
+    st = job.take_result(&result, &err);
+    CHECK(st == STDGEN_STATUS_OK, "textured job: %s", err.c_str());
+    if (st != STDGEN_STATUS_OK) return;
+
+    uint32_t count = 0;
+    stdgen_result_layer_count(result, &count);
+    std::vector<MeshBuffers> ue, gd;
+    CHECK(stdgen_engine::copy_all_layers(result, Target::Unreal, ue, &err) == STDGEN_STATUS_OK, "%s", err.c_str());
+    CHECK(stdgen_engine::copy_all_layers(result, Target::Godot, gd, &err) == STDGEN_STATUS_OK, "%s", err.c_str());
+    for (uint32_t i = 0; i < count && i < ue.size() && i < gd.size(); ++i) {
+        stdgen_layer_view v;
+        std::memset(&v, 0, sizeof v);
+        v.struct_size = sizeof v;
+        stdgen_result_layer(result, i, &v);
+        const MeshBuffers &u = ue[i], &g = gd[i];
+        const size_t n = v.vertex_count;
+        CHECK(v.has_textures && u.uvs.size() == 2 * n && g.uvs.size() == 2 * n && u.tangents.size() == 4 * n &&
+                  g.tangents.size() == 4 * n,
+              "layer %s: %zu / %zu UVs, %zu / %zu tangents for %zu vertices", v.name, u.uvs.size(), g.uvs.size(),
+              u.tangents.size(), g.tangents.size(), n);
+        if (u.tangents.size() != 4 * n || g.tangents.size() != 4 * n || u.uvs.size() != 2 * n) continue;
+        size_t bad_uv = 0, bad_godot = 0, bad_unreal = 0;
+        for (size_t k = 0; k < n; ++k) {
+            for (int c = 0; c < 2; ++c)
+                if (u.uvs[2 * k + c] != v.uvs[2 * k + c] || g.uvs[2 * k + c] != v.uvs[2 * k + c]) ++bad_uv;
+            const float *t = v.tangents + 4 * k;
+            for (int c = 0; c < 4; ++c)
+                if (std::fabs(g.tangents[4 * k + c] - t[c]) > 1e-6f) ++bad_godot;
+            // Unreal: xyz as normals map, (z, -x, y); w negated (the mapping mirrors).
+            const float want[4] = {t[2], -t[0], t[1], -t[3]};
+            for (int c = 0; c < 4; ++c)
+                if (std::fabs(u.tangents[4 * k + c] - want[c]) > 1e-6f) ++bad_unreal;
+        }
+        CHECK(bad_uv == 0, "layer %s: %zu UV components differ from the view's", v.name, bad_uv);
+        CHECK(bad_godot == 0, "layer %s: %zu Godot tangent components differ from glTF's", v.name, bad_godot);
+        CHECK(bad_unreal == 0, "layer %s: %zu Unreal tangent components are not (z, -x, y, -w)", v.name, bad_unreal);
+        CHECK(u.base_color_texture == v.base_color_texture && u.normal_texture == v.normal_texture,
+              "layer %s: texture indices", v.name);
+    }
+
+    uint32_t textures = 0;
+    stdgen_result_texture_count(result, &textures);
+    CHECK(textures >= 2 * count, "%u textures for %u baked layers", textures, count);
+    for (uint32_t i = 0; i < textures; ++i) {
+        stdgen_texture_view t;
+        std::memset(&t, 0, sizeof t);
+        t.struct_size = sizeof t;
+        stdgen_result_texture(result, i, &t);
+        stdgen_engine::TextureBuffer rgba, bgra;
+        CHECK(stdgen_engine::copy_texture(result, i, stdgen_engine::texel_order_of(Target::Godot), rgba, &err) ==
+                  STDGEN_STATUS_OK,
+              "%s", err.c_str());
+        CHECK(stdgen_engine::copy_texture(result, i, stdgen_engine::texel_order_of(Target::Unreal), bgra, &err) ==
+                  STDGEN_STATUS_OK,
+              "%s", err.c_str());
+        const size_t texels = static_cast<size_t>(t.width) * t.height;
+        if (rgba.texels.size() != 4 * texels || bgra.texels.size() != 4 * texels) {
+            CHECK(false, "texture %u: %zu / %zu bytes for %zu texels", i, rgba.texels.size(), bgra.texels.size(), texels);
+            continue;
+        }
+        size_t bad = 0;
+        const uint32_t ch = t.format == STDGEN_TEXTURE_FORMAT_RGBA8 ? 4 : 1;
+        for (uint32_t y = 0; y < t.height; ++y) {
+            for (uint32_t x = 0; x < t.width; ++x) {
+                const uint8_t *px = t.pixels + static_cast<size_t>(t.row_stride) * y + ch * static_cast<size_t>(x);
+                const uint8_t want[4] = {px[0], ch == 4 ? px[1] : px[0], ch == 4 ? px[2] : px[0],
+                                         ch == 4 ? px[3] : static_cast<uint8_t>(255)};
+                const uint8_t *r = &rgba.texels[4 * (static_cast<size_t>(t.width) * y + x)];
+                const uint8_t *b = &bgra.texels[4 * (static_cast<size_t>(t.width) * y + x)];
+                if (r[0] != want[0] || r[1] != want[1] || r[2] != want[2] || r[3] != want[3] || b[0] != want[2] ||
+                    b[1] != want[1] || b[2] != want[0] || b[3] != want[3])
+                    ++bad;
+            }
+        }
+        CHECK(bad == 0, "texture %u (kind %u): %zu texels differ from the view", i, t.kind, bad);
+        const bool colour = t.kind != STDGEN_TEXTURE_NORMAL;
+        CHECK(rgba.srgb == (t.color_space == STDGEN_COLOR_SPACE_SRGB) && (!colour || rgba.srgb) &&
+                  (colour || !rgba.srgb),
+              "texture %u (kind %u): srgb %d", i, t.kind, rgba.srgb ? 1 : 0);
+    }
+    std::printf("baked: %u layers with UVs and tangents, %u textures copied as RGBA and BGRA\n", count, textures);
+
+    // The face: a look to the side moves the iris in u only, opposite ways for opposite looks.
+    float left[2] = {0, 0}, right[2] = {0, 0};
+    st = stdgen_engine::gaze_offset(result, 20.0f, 0.0f, left, &err);
+    CHECK(st == STDGEN_STATUS_OK, "%s", err.c_str());
+    st = stdgen_engine::gaze_offset(result, -20.0f, 0.0f, right, &err);
+    CHECK(st == STDGEN_STATUS_OK, "%s", err.c_str());
+    std::printf("gaze: yaw +20 -> (%.5f, %.5f), yaw -20 -> (%.5f, %.5f)\n", left[0], left[1], right[0], right[1]);
+    CHECK(left[0] * right[0] < 0 && left[1] == 0 && right[1] == 0, "yaw offsets (%g, %g) and (%g, %g)", left[0],
+          left[1], right[0], right[1]);
+    stdgen_result_destroy(result);
+}
+
 int main(int argc, char **argv) {
     uint32_t grid[3] = {64, 64, 96};
     if (argc > 1 && !parse_grid(argv[1], grid)) {
@@ -345,7 +453,17 @@ int main(int argc, char **argv) {
           err.c_str());
     CHECK(none.vertex_count() == 0 && none.indices.empty(), "a failed copy left data");
 
+    // Without textures there is no gaze contract: refused with the library's reason.
+    {
+        float off[2] = {0, 0};
+        st = stdgen_engine::gaze_offset(result, 20.0f, 0.0f, off, &err);
+        std::printf("refused as expected: %s\n", err.c_str());
+        CHECK(st != STDGEN_STATUS_OK, "gaze_offset on a result without textures succeeded");
+    }
     stdgen_result_destroy(result);
+
+    check_baked(ctx, grid);
+
     stdgen_context_destroy(ctx);
     CHECK(g_validation_messages.load() == 0, "%d Vulkan validation messages (above)", g_validation_messages.load());
     stdgen_set_log_callback(nullptr, nullptr, STDGEN_LOG_WARN);

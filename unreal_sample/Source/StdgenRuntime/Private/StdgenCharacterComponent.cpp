@@ -3,6 +3,7 @@
 
 #include "Engine/Texture2D.h"
 #include "GameFramework/Actor.h"
+#include "Materials/MaterialInstanceDynamic.h"
 #include "Materials/MaterialInterface.h"
 #include "ProceduralMeshComponent.h"
 
@@ -55,7 +56,8 @@ bool UStdgenCharacterComponent::GenerateReference() {
     if (RefuseIfRunning() || !EnsureContext()) return false;
     std::string Error;
     if (Job.submit_reference(Context, static_cast<uint32_t>(GridXY), static_cast<uint32_t>(GridXY),
-                             static_cast<uint32_t>(GridZ), &Error) != STDGEN_STATUS_OK)
+                             static_cast<uint32_t>(GridZ), &Error,
+                             static_cast<uint32_t>(FMath::Max(TextureSize, 0))) != STDGEN_STATUS_OK)
         return Fail(ToFString(Error));
     State = stdgen_engine::JobState{};
     LastError.Empty();
@@ -118,7 +120,7 @@ bool UStdgenCharacterComponent::GenerateFromImages(const TArray<UTexture2D *> &V
     }
     std::string Error;
     if (Job.submit_images(Context, Model, Images.data(), 6, static_cast<uint32_t>(GridXY), static_cast<uint32_t>(GridXY),
-                          static_cast<uint32_t>(GridZ), &Error) != STDGEN_STATUS_OK)
+                          static_cast<uint32_t>(GridZ), &Error, static_cast<uint32_t>(FMath::Max(TextureSize, 0))) != STDGEN_STATUS_OK)
         return Fail(ToFString(Error));
     State = stdgen_engine::JobState{};
     LastError.Empty();
@@ -154,7 +156,43 @@ void UStdgenCharacterComponent::Finish() {
         return;
     }
     BuildSections(Result);
-    stdgen_result_destroy(Result);
+    stdgen_result_destroy(LastResult);
+    LastResult = Result;
+}
+
+bool UStdgenCharacterComponent::GetGazeOffset(float YawDeg, float PitchDeg, FVector2D &Offset) {
+    if (LastResult == nullptr) return Fail(TEXT("GetGazeOffset: no character generated yet"));
+    float Uv[2] = {0.0f, 0.0f};
+    std::string Error;
+    if (stdgen_engine::gaze_offset(LastResult, YawDeg, PitchDeg, Uv, &Error) != STDGEN_STATUS_OK)
+        return Fail(ToFString(Error));
+    Offset = FVector2D(Uv[0], Uv[1]);
+    return true;
+}
+
+// A transient texture of result texture `Index`: BGRA8 (PF_B8G8R8A8), sRGB for colour, linear for the
+// normal map (TC_Normalmap), mips left to the engine's default streaming.
+UTexture2D *UStdgenCharacterComponent::MakeTexture(const stdgen_result *Result, uint32_t Index) {
+    stdgen_engine::TextureBuffer Tex;
+    std::string Error;
+    if (stdgen_engine::copy_texture(Result, Index, stdgen_engine::TexelOrder::BGRA, Tex, &Error) != STDGEN_STATUS_OK) {
+        Fail(ToFString(Error));
+        return nullptr;
+    }
+    UTexture2D *T = UTexture2D::CreateTransient(static_cast<int32>(Tex.width), static_cast<int32>(Tex.height), PF_B8G8R8A8);
+    if (T == nullptr) {
+        Fail(FString::Printf(TEXT("UTexture2D::CreateTransient(%u, %u) failed"), Tex.width, Tex.height));
+        return nullptr;
+    }
+    T->SRGB = Tex.srgb;
+    if (Tex.kind == STDGEN_TEXTURE_NORMAL) T->CompressionSettings = TC_Normalmap;
+    FTexture2DMipMap &Mip = T->GetPlatformData()->Mips[0];
+    void *Dst = Mip.BulkData.Lock(LOCK_READ_WRITE);
+    FMemory::Memcpy(Dst, Tex.texels.data(), Tex.texels.size());
+    Mip.BulkData.Unlock();
+    T->UpdateResource();
+    Textures.Add(T);
+    return T;
 }
 
 void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
@@ -175,16 +213,24 @@ void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
         TargetMesh->RegisterComponent();
     }
     TargetMesh->ClearAllMeshSections();
+    Textures.Reset();
     LayerCount = 0;
     for (const stdgen_engine::MeshBuffers &Layer : Layers) {
         if (Layer.vertex_count() == 0 || Layer.indices.empty()) continue; // a layer the field had nothing of
         const int32 NV = static_cast<int32>(Layer.vertex_count());
         TArray<FVector> Vertices, Normals;
         TArray<FLinearColor> Colors;
+        TArray<FVector2D> UV0;
+        TArray<FProcMeshTangent> Tangents;
         TArray<int32> Triangles;
         Vertices.SetNumUninitialized(NV);
         Normals.SetNumUninitialized(NV);
         Colors.SetNumUninitialized(NV);
+        const bool Baked = !Layer.uvs.empty() && !Layer.tangents.empty();
+        if (Baked) {
+            UV0.SetNumUninitialized(NV);
+            Tangents.SetNumUninitialized(NV);
+        }
         for (int32 V = 0; V < NV; ++V) {
             const float *P = &Layer.positions[3 * V];
             const float *N = &Layer.normals[3 * V];
@@ -192,13 +238,29 @@ void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
             Vertices[V] = FVector(P[0], P[1], P[2]);
             Normals[V] = FVector(N[0], N[1], N[2]);
             Colors[V] = FLinearColor(C[0], C[1], C[2], C[3]);
+            if (Baked) {
+                // UV (0, 0) is the texture's first row in Unreal as in glTF; the tangent's w is already
+                // negated for Unreal's mirrored frame (bFlipTangentY = w < 0).
+                UV0[V] = FVector2D(Layer.uvs[2 * V], Layer.uvs[2 * V + 1]);
+                const float *T = &Layer.tangents[4 * V];
+                Tangents[V] = FProcMeshTangent(FVector(T[0], T[1], T[2]), T[3] < 0.0f);
+            }
         }
         Triangles.Append(Layer.indices.data(), static_cast<int32>(Layer.indices.size()));
         // No collision; colours stay linear (bSRGBConversion = false): the material's Vertex Color node
         // reads them as stored.
-        TargetMesh->CreateMeshSection_LinearColor(LayerCount, Vertices, Triangles, Normals, TArray<FVector2D>(), Colors,
-                                                  TArray<FProcMeshTangent>(), false, false);
-        if (Material != nullptr) TargetMesh->SetMaterial(LayerCount, Material);
+        TargetMesh->CreateMeshSection_LinearColor(LayerCount, Vertices, Triangles, Normals, UV0, Colors, Tangents,
+                                                  false, false);
+        if (Material != nullptr && Baked && Layer.base_color_texture != UINT32_MAX) {
+            UMaterialInstanceDynamic *Mid = UMaterialInstanceDynamic::Create(Material, this);
+            UTexture2D *BaseColor = MakeTexture(Result, Layer.base_color_texture);
+            UTexture2D *Normal = Layer.normal_texture != UINT32_MAX ? MakeTexture(Result, Layer.normal_texture) : nullptr;
+            if (BaseColor != nullptr) Mid->SetTextureParameterValue(TEXT("BaseColor"), BaseColor);
+            if (Normal != nullptr) Mid->SetTextureParameterValue(TEXT("Normal"), Normal);
+            TargetMesh->SetMaterial(LayerCount, Mid);
+        } else if (Material != nullptr) {
+            TargetMesh->SetMaterial(LayerCount, Material);
+        }
         ++LayerCount;
     }
     OnGenerated.Broadcast(LayerCount);
@@ -206,6 +268,8 @@ void UStdgenCharacterComponent::BuildSections(const stdgen_result *Result) {
 
 void UStdgenCharacterComponent::EndPlay(const EEndPlayReason::Type EndPlayReason) {
     Job.reset(); // cancels and joins a running job
+    stdgen_result_destroy(LastResult);
+    LastResult = nullptr;
     stdgen_model_destroy(Model);
     Model = nullptr;
     stdgen_context_destroy(Context);

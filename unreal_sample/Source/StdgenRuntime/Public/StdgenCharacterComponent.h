@@ -1,11 +1,14 @@
 // UStdgenCharacterComponent: generates a layered character with stdgen on a stdgen job (the built-in
 // reference character, or six views with a model), polls the job from TickComponent without blocking the
-// game thread, and builds one section per layer (body, cloth, hair) on a UProceduralMeshComponent with
+// game thread, and builds one section per layer (body, cloth, hair) on a UProceduralMeshComponent: with
+// TextureSize > 0 (the default 1024) the game asset, UVs, tangents and the baked base colour (sRGB) and
+// normal map as transient UTexture2Ds on a UMaterialInstanceDynamic per section; with 0, full meshes with
 // vertex colours. Layers come through StdgenMeshBuilder.h in Unreal's frame (+Z up, centimetres, the
 // character faces +X) and winding (clockwise front faces).
 //
 // Not compiled in stdgen's CI (no Unreal Engine there); StdgenMeshBuilder.h is, and is tested against
-// libstdgen (tools/engines/run.sh). Textures (UTexture2D) follow once stdgen's layers carry them.
+// libstdgen (tools/engines/run.sh), textures and the gaze offset included. The face's iris and brow/lash
+// overlays are not built here yet (the C ABI's copy-out takes layers only); GetGazeOffset gives the offset.
 #pragma once
 
 #include "Components/ActorComponent.h"
@@ -40,7 +43,13 @@ class STDGENRUNTIME_API UStdgenCharacterComponent : public UActorComponent {
     UPROPERTY(EditAnywhere, BlueprintReadWrite, Category = "Stdgen")
     TObjectPtr<UProceduralMeshComponent> TargetMesh;
 
-    /** Material for every section; it should read the Vertex Color node (stdgen's colours are linear). */
+    /** Edge of the baked textures per layer (16..4096; 0: full meshes with vertex colours, no textures). */
+    UPROPERTY(EditAnywhere, BlueprintReadWrite, Category = "Stdgen", meta = (ClampMin = "0", ClampMax = "4096"))
+    int32 TextureSize = 1024;
+
+    /** Material for every section. With textures, a parent material with texture parameters "BaseColor"
+     *  (sampler type Color) and "Normal" (sampler type Normal), read through TexCoord 0; without, it should
+     *  read the Vertex Color node (stdgen's colours are linear). */
     UPROPERTY(EditAnywhere, BlueprintReadWrite, Category = "Stdgen")
     TObjectPtr<UMaterialInterface> Material;
 
@@ -84,6 +93,11 @@ class STDGENRUNTIME_API UStdgenCharacterComponent : public UActorComponent {
     UFUNCTION(BlueprintPure, Category = "Stdgen")
     int32 GetLayerCount() const { return LayerCount; }
 
+    /** The iris UV offset for a look direction (degrees; the gaze contract's range maps), as the last
+     *  result's stdgen_gaze_offset gives it; false when it has no face layers (see GetLastError). */
+    UFUNCTION(BlueprintCallable, Category = "Stdgen")
+    bool GetGazeOffset(float YawDeg, float PitchDeg, FVector2D &Offset);
+
     virtual void TickComponent(float DeltaTime, ELevelTick TickType,
                                FActorComponentTickFunction *ThisTickFunction) override;
     virtual void EndPlay(const EEndPlayReason::Type EndPlayReason) override;
@@ -95,8 +109,15 @@ class STDGENRUNTIME_API UStdgenCharacterComponent : public UActorComponent {
     void Finish();
     void BuildSections(const stdgen_result *Result);
 
+    UTexture2D *MakeTexture(const stdgen_result *Result, uint32_t Index);
+
     stdgen_context *Context = nullptr;
     stdgen_model *Model = nullptr;
+    /** The last result, kept for the gaze offset (destroyed by the next one and in EndPlay). */
+    stdgen_result *LastResult = nullptr;
+    /** The section textures, kept referenced. */
+    UPROPERTY(Transient)
+    TArray<TObjectPtr<UTexture2D>> Textures;
     FString LoadedModelPath;
     stdgen_engine::Job Job;
     stdgen_engine::JobState State;

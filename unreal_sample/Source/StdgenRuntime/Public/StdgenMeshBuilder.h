@@ -13,6 +13,9 @@
 //               left-handed) + STDGEN_WINDING_CW (Unreal's front faces are clockwise as seen from the front);
 //       Godot:  STDGEN_FRAME_GODOT (= glTF: +Y up, metres, the character faces +Z = Vector3.MODEL_FRONT;
 //               right-handed) + STDGEN_WINDING_CW (Godot's front faces are clockwise too);
+//   - UVs and tangents of baked layers (tangents in the engine's frame; Unreal's mirrored frame negates w),
+//     and the baked textures as tightly packed 8-bit texels in the engine's channel order (Unreal's
+//     PF_B8G8R8A8: BGRA; Godot's Image::FORMAT_RGBA8: RGBA);
 //   - a non-blocking job wrapper (submit, poll once per frame, take the result).
 #pragma once
 
@@ -71,6 +74,15 @@ struct MeshBuffers {
     std::vector<float> colors;
     /// 3 per triangle, in the target's winding.
     std::vector<int32_t> indices;
+    /// 2 floats per vertex ((0, 0) = the texture's top-left texel row, as Unreal and Godot both sample), or
+    /// empty when the layer has no UV atlas.
+    std::vector<float> uvs;
+    /// 4 floats per vertex (xyz in the target's frame, bitangent sign w for the target's handedness), or
+    /// empty when the layer has no baked textures.
+    std::vector<float> tangents;
+    /// `stdgen_result_texture` indices of the base colour texture and normal map (UINT32_MAX: none).
+    uint32_t base_color_texture = UINT32_MAX;
+    uint32_t normal_texture = UINT32_MAX;
 
     size_t vertex_count() const { return positions.size() / 3; }
     size_t triangle_count() const { return indices.size() / 3; }
@@ -119,6 +131,20 @@ inline stdgen_status copy_layer(const stdgen_result *result, uint32_t layer, Tar
     m.normals.resize(static_cast<size_t>(sizes.vertex_count) * 3);
     m.colors.resize(static_cast<size_t>(sizes.vertex_count) * 4);
     m.indices.resize(sizes.index_count);
+    if (sizes.has_uvs) {
+        m.uvs.resize(static_cast<size_t>(sizes.vertex_count) * 2);
+        desc.uvs.data = m.uvs.data();
+        desc.uvs.size = m.uvs.size() * sizeof(float);
+    }
+    if (sizes.has_tangents) {
+        m.tangents.resize(static_cast<size_t>(sizes.vertex_count) * 4);
+        desc.tangents.data = m.tangents.data();
+        desc.tangents.size = m.tangents.size() * sizeof(float);
+    }
+    if (view.has_textures) {
+        m.base_color_texture = view.base_color_texture;
+        m.normal_texture = view.normal_texture;
+    }
     desc.positions.data = m.positions.data();
     desc.positions.size = m.positions.size() * sizeof(float);
     desc.normals.data = m.normals.data();
@@ -156,6 +182,94 @@ inline stdgen_status copy_all_layers(const stdgen_result *result, Target target,
     return STDGEN_STATUS_OK;
 }
 
+/// Channel order of a copied texture.
+enum class TexelOrder {
+    /// R, G, B, A bytes (Godot's Image::FORMAT_RGBA8, glTF's PNGs).
+    RGBA,
+    /// B, G, R, A bytes (Unreal's PF_B8G8R8A8, the format UTexture2D::CreateTransient takes by default).
+    BGRA,
+};
+
+/// The channel order `target`'s textures are made in.
+inline TexelOrder texel_order_of(Target target) {
+    return target == Target::Unreal ? TexelOrder::BGRA : TexelOrder::RGBA;
+}
+
+/// One texture of a result, as an engine's 8-bit texture wants it.
+struct TextureBuffer {
+    uint32_t width = 0;
+    uint32_t height = 0;
+    /// `STDGEN_TEXTURE_*` (base colour, normal map, iris, brow/lash, ...).
+    uint32_t kind = 0;
+    /// Index of the layer it belongs to.
+    uint32_t layer = 0;
+    /// True for sRGB-encoded colour (create the engine texture as sRGB), false for linear data (normal maps).
+    bool srgb = false;
+    /// `width * height * 4` bytes, rows top to bottom, tightly packed, in the requested channel order. A
+    /// one-channel (R8) texture is widened to (r, r, r, 255).
+    std::vector<uint8_t> texels;
+};
+
+/// Copies texture `index` of `result` into `out` in channel order `order`. Returns STDGEN_STATUS_OK, or the
+/// failing status with `*error` set (out is then left empty).
+inline stdgen_status copy_texture(const stdgen_result *result, uint32_t index, TexelOrder order, TextureBuffer &out,
+                                  std::string *error) {
+    out = TextureBuffer{};
+    stdgen_texture_view t;
+    std::memset(&t, 0, sizeof t);
+    t.struct_size = sizeof t;
+    stdgen_status st = stdgen_result_texture(result, index, &t);
+    if (st != STDGEN_STATUS_OK) {
+        if (error != nullptr) *error = describe_failure("stdgen_result_texture", st);
+        return st;
+    }
+    const uint32_t channels = t.format == STDGEN_TEXTURE_FORMAT_RGBA8 ? 4 : t.format == STDGEN_TEXTURE_FORMAT_R8 ? 1 : 0;
+    if (channels == 0 || t.row_stride < t.width * channels || t.pixels == nullptr) {
+        if (error != nullptr) {
+            *error = "texture " + std::to_string(index) + ": format " + std::to_string(t.format) + ", row stride " +
+                     std::to_string(t.row_stride) + " for width " + std::to_string(t.width) +
+                     " is not an RGBA8 or R8 image this copy knows";
+        }
+        return STDGEN_STATUS_FORMAT_UNSUPPORTED;
+    }
+    TextureBuffer b;
+    b.width = t.width;
+    b.height = t.height;
+    b.kind = t.kind;
+    b.layer = t.layer;
+    b.srgb = t.color_space == STDGEN_COLOR_SPACE_SRGB;
+    b.texels.resize(static_cast<size_t>(t.width) * t.height * 4);
+    const bool swap = order == TexelOrder::BGRA;
+    for (uint32_t y = 0; y < t.height; ++y) {
+        const uint8_t *src = t.pixels + static_cast<size_t>(t.row_stride) * y;
+        uint8_t *dst = b.texels.data() + static_cast<size_t>(t.width) * 4 * y;
+        for (uint32_t x = 0; x < t.width; ++x, dst += 4) {
+            if (channels == 1) {
+                dst[0] = dst[1] = dst[2] = src[x];
+                dst[3] = 255;
+                continue;
+            }
+            const uint8_t *px = src + 4 * static_cast<size_t>(x);
+            dst[0] = swap ? px[2] : px[0];
+            dst[1] = px[1];
+            dst[2] = swap ? px[0] : px[2];
+            dst[3] = px[3];
+        }
+    }
+    out = std::move(b);
+    return STDGEN_STATUS_OK;
+}
+
+/// The iris UV offset for a look direction (`stdgen_gaze_offset`): how far the iris picture moves; an
+/// engine adds minus it to the iris material's UVs. Returns STDGEN_STATUS_OK, or the failing status with
+/// `*error` set (e.g. no gaze contract: textures off, or no eyes found).
+inline stdgen_status gaze_offset(const stdgen_result *result, float yaw_deg, float pitch_deg, float out_uv[2],
+                                 std::string *error) {
+    stdgen_status st = stdgen_gaze_offset(result, yaw_deg, pitch_deg, out_uv);
+    if (st != STDGEN_STATUS_OK && error != nullptr) *error = describe_failure("stdgen_gaze_offset", st);
+    return st;
+}
+
 /// What one poll of a job saw.
 struct JobState {
     /// `STDGEN_JOB_*` (0 before the first poll).
@@ -189,11 +303,12 @@ class Job {
     ~Job() { reset(); }
 
     /// Starts the reference character at grid `gx` x `gy` x `gz` (0s: the library's default) on a thread
-    /// stdgen owns; returns at once.
+    /// stdgen owns; returns at once. `texture_size` > 0 asks for the game asset: game triangle budgets, a
+    /// UV atlas and `texture_size`-square baked textures per layer, and the face layers.
     stdgen_status submit_reference(const stdgen_context *ctx, uint32_t gx, uint32_t gy, uint32_t gz,
-                                   std::string *error) {
+                                   std::string *error, uint32_t texture_size = 0) {
         reset();
-        stdgen_generate_desc gd = grid_desc(gx, gy, gz);
+        stdgen_generate_desc gd = grid_desc(gx, gy, gz, texture_size);
         stdgen_status st = stdgen_job_submit_reference(ctx, &gd, &job_);
         if (st != STDGEN_STATUS_OK) {
             job_ = nullptr;
@@ -205,9 +320,10 @@ class Job {
     /// Starts a generation from six views (`views[0..6]`, StdGEN camera order) with `model`; the pixels may
     /// be freed on return.
     stdgen_status submit_images(const stdgen_context *ctx, const stdgen_model *model, const stdgen_image *views,
-                                uint32_t view_count, uint32_t gx, uint32_t gy, uint32_t gz, std::string *error) {
+                                uint32_t view_count, uint32_t gx, uint32_t gy, uint32_t gz, std::string *error,
+                                uint32_t texture_size = 0) {
         reset();
-        stdgen_generate_desc gd = grid_desc(gx, gy, gz);
+        stdgen_generate_desc gd = grid_desc(gx, gy, gz, texture_size);
         stdgen_status st = stdgen_job_submit_images(ctx, model, views, view_count, &gd, &job_);
         if (st != STDGEN_STATUS_OK) {
             job_ = nullptr;
@@ -273,13 +389,17 @@ class Job {
     }
 
   private:
-    static stdgen_generate_desc grid_desc(uint32_t gx, uint32_t gy, uint32_t gz) {
+    static stdgen_generate_desc grid_desc(uint32_t gx, uint32_t gy, uint32_t gz, uint32_t texture_size) {
         stdgen_generate_desc gd;
         std::memset(&gd, 0, sizeof gd);
         gd.struct_size = sizeof gd;
         gd.grid_x = gx;
         gd.grid_y = gy;
         gd.grid_z = gz;
+        if (texture_size > 0) {
+            for (uint32_t &t : gd.triangles) t = STDGEN_TRIANGLES_GAME;
+            gd.texture_size = texture_size;
+        }
         return gd;
     }
 
