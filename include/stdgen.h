@@ -252,7 +252,7 @@
 // Finished with an error (`stdgen_job_progress.status`; `stdgen_job_take_result` gives its message).
 #define STDGEN_JOB_FAILED 4
 
-// Stopped by `stdgen_job_cancel` (or the progress callback) before it finished.
+// Stopped by `stdgen_job_cancel` / `_destroy` / `_release` (or the progress callback) before it finished.
 #define STDGEN_JOB_CANCELLED 5
 
 // `stdgen_job_wait`: no timeout.
@@ -902,6 +902,22 @@ STDGEN_API stdgen_status stdgen_job_take_result(const stdgen_job *job, stdgen_re
 // Returns no status. No other thread may be using the job. From the job's own progress callback it
 // cancels without waiting (the job's thread ends by itself).
 STDGEN_API void stdgen_job_destroy(stdgen_job *job);
+
+// Cancels a job and lets go of it at once, without waiting for it to stop (`stdgen_job_destroy` waits
+// until the job's next progress point, which can be seconds into a long stage); NULL does nothing. The
+// job's thread stops at its next progress point and then frees what it holds (its references to the
+// context and model included) by itself. A result already taken stays valid. Before unloading libstdgen,
+// wait until `stdgen_job_threads` reports 0.
+//
+// Returns no status. No other thread may be using the job.
+STDGEN_API void stdgen_job_release(stdgen_job *job);
+
+// Writes the number of job threads that have not ended yet, released jobs' included, to `*count`
+// (0 means no stdgen job thread is running: libstdgen may be unloaded once every handle is destroyed).
+//
+// Statuses: OK, NULL_POINTER.
+// Thread-safe.
+STDGEN_API stdgen_status stdgen_job_threads(uint32_t *count);
 
 // Loads a model onto `ctx`'s device (LoRA merged at load). Writes `*out` only on success; every missing,
 // unexpected or mis-shaped tensor is reported by name (`STDGEN_STATUS_WEIGHT_MISMATCH`).

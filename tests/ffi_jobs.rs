@@ -9,9 +9,10 @@ use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use stdgen::ffi::{
-    Failure, JobCore, Snapshot, STDGEN_JOB_CANCELLED, STDGEN_JOB_DONE, STDGEN_JOB_FAILED,
-    STDGEN_JOB_QUEUED, STDGEN_JOB_RUNNING, STDGEN_STATUS_CANCELLED, STDGEN_STATUS_INTERNAL,
-    STDGEN_STATUS_NOT_READY, STDGEN_STATUS_OK, STDGEN_STATUS_OVER_BUDGET,
+    live_job_threads, Failure, JobCore, Snapshot, CANCELLED_BY_CALLER, STDGEN_JOB_CANCELLED,
+    STDGEN_JOB_DONE, STDGEN_JOB_FAILED, STDGEN_JOB_QUEUED, STDGEN_JOB_RUNNING,
+    STDGEN_STATUS_CANCELLED, STDGEN_STATUS_INTERNAL, STDGEN_STATUS_NOT_READY, STDGEN_STATUS_OK,
+    STDGEN_STATUS_OVER_BUDGET,
 };
 
 const LONG: Duration = Duration::from_secs(20);
@@ -228,4 +229,62 @@ fn the_job_knows_its_own_thread() {
     );
     assert!(core.wait(Some(LONG)));
     job.lock().unwrap().take();
+}
+
+#[test]
+fn a_cancelled_job_says_who_stopped_it() {
+    // Cancelled through the job: the message names stdgen_job_cancel, whatever the work said.
+    let job = JobCore::<u32>::spawn(move |rep| {
+        while rep.report(2, 0.5) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Err(stdgen::Error::Cancelled.into())
+    })
+    .unwrap();
+    poll_until(&job, |s| s.state == STDGEN_JOB_RUNNING);
+    job.cancel();
+    assert!(job.wait(Some(LONG)));
+    let f = job.take().unwrap_err();
+    assert_eq!(
+        (f.0, f.1.as_str()),
+        (STDGEN_STATUS_CANCELLED, CANCELLED_BY_CALLER)
+    );
+    // Stopped by the caller's own progress callback (the job was not cancelled): its message stays.
+    let job = JobCore::<u32>::spawn(move |_rep| Err(stdgen::Error::Cancelled.into())).unwrap();
+    assert!(job.wait(Some(LONG)));
+    let f = job.take().unwrap_err();
+    assert_eq!(f.0, STDGEN_STATUS_CANCELLED);
+    assert!(f.1.contains("progress callback"), "{}", f.1);
+}
+
+#[test]
+fn releasing_a_running_job_returns_at_once_and_its_thread_ends_by_itself() {
+    let ended = Arc::new(AtomicBool::new(false));
+    let flag = ended.clone();
+    let job = JobCore::<u32>::spawn(move |rep| {
+        while rep.report(1, 0.0) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // A long stretch without a progress point: release must not wait for it.
+        std::thread::sleep(Duration::from_millis(400));
+        flag.store(true, Ordering::SeqCst);
+        Err(Failure(STDGEN_STATUS_CANCELLED, "cancelled".into()))
+    })
+    .unwrap();
+    poll_until(&job, |s| s.state == STDGEN_JOB_RUNNING);
+    let t0 = Instant::now();
+    job.release();
+    let took = t0.elapsed();
+    assert!(took < Duration::from_millis(200), "release took {took:?}");
+    assert!(
+        !ended.load(Ordering::SeqCst),
+        "the work ended before release returned"
+    );
+    // Its thread is still counted until it ends (other tests' threads may be counted too).
+    assert!(live_job_threads() >= 1);
+    let t0 = Instant::now();
+    while !ended.load(Ordering::SeqCst) {
+        assert!(t0.elapsed() < LONG, "the released job's work never ended");
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }

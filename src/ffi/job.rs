@@ -26,7 +26,7 @@ pub const STDGEN_JOB_RUNNING: u32 = 2;
 pub const STDGEN_JOB_DONE: u32 = 3;
 /// Finished with an error (`stdgen_job_progress.status`; `stdgen_job_take_result` gives its message).
 pub const STDGEN_JOB_FAILED: u32 = 4;
-/// Stopped by `stdgen_job_cancel` (or the progress callback) before it finished.
+/// Stopped by `stdgen_job_cancel` / `_destroy` / `_release` (or the progress callback) before it finished.
 pub const STDGEN_JOB_CANCELLED: u32 = 5;
 
 /// `stdgen_job_wait`: no timeout.
@@ -80,7 +80,38 @@ impl<T> Reporter<'_, T> {
     }
 }
 
-/// A unit of work on its own thread, with the job state machine. Dropping it cancels and joins.
+/// Job threads that have not ended yet, released ones included (`stdgen_job_threads`).
+static LIVE_THREADS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+
+/// The message of a job stopped by `stdgen_job_cancel` / `stdgen_job_destroy` / `stdgen_job_release`
+/// (rather than by the caller's progress callback, whose stop keeps [`Error::Cancelled`]'s message).
+pub const CANCELLED_BY_CALLER: &str =
+    "cancelled by stdgen_job_cancel (or stdgen_job_destroy / stdgen_job_release)";
+
+/// The number of job threads still running, released jobs' included.
+#[doc(hidden)]
+pub fn live_job_threads() -> u32 {
+    LIVE_THREADS.load(Ordering::SeqCst)
+}
+
+/// Counts a job thread from its start to its end (also when the work panics past the catch).
+struct LiveThread;
+
+impl LiveThread {
+    fn start() -> LiveThread {
+        LIVE_THREADS.fetch_add(1, Ordering::SeqCst);
+        LiveThread
+    }
+}
+
+impl Drop for LiveThread {
+    fn drop(&mut self) {
+        LIVE_THREADS.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// A unit of work on its own thread, with the job state machine. Dropping it cancels and joins;
+/// [`JobCore::release`] cancels without waiting.
 #[doc(hidden)]
 pub struct JobCore<T: Send + 'static> {
     shared: Arc<Shared<T>>,
@@ -108,9 +139,11 @@ impl<T: Send + 'static> JobCore<T> {
             cancel: AtomicBool::new(false),
         });
         let s = shared.clone();
+        let live = LiveThread::start();
         let thread = std::thread::Builder::new()
             .name("stdgen-job".into())
             .spawn(move || {
+                let _live = live;
                 let outcome = {
                     let mut st = s.lock();
                     if s.cancel.load(Ordering::SeqCst) {
@@ -134,6 +167,13 @@ impl<T: Send + 'static> JobCore<T> {
                     })
                 })
                 .unwrap_or_else(|| Err(Error::Cancelled.into()));
+                // A stop the caller asked for through the job says so (the work only sees "stop").
+                let outcome = match outcome {
+                    Err(Failure(STDGEN_STATUS_CANCELLED, _)) if s.cancel.load(Ordering::SeqCst) => {
+                        Err(Failure(STDGEN_STATUS_CANCELLED, CANCELLED_BY_CALLER.into()))
+                    }
+                    other => other,
+                };
                 let mut st = s.lock();
                 let (state, status) = match &outcome {
                     Ok(_) => (STDGEN_JOB_DONE, STDGEN_STATUS_OK),
@@ -226,6 +266,21 @@ impl<T: Send + 'static> JobCore<T> {
                 )
             }),
         }
+    }
+}
+
+impl<T: Send + 'static> JobCore<T> {
+    /// Cancels the job and lets go of it without waiting: its thread stops at its next progress point and
+    /// ends by itself, dropping the work (and what it holds) there.
+    pub fn release(mut self) {
+        self.cancel();
+        // Dropping the handle detaches the thread; with no handle left, `drop` does not join.
+        drop(
+            self.thread
+                .get_mut()
+                .unwrap_or_else(|e| e.into_inner())
+                .take(),
+        );
     }
 }
 
@@ -492,6 +547,41 @@ pub unsafe extern "C" fn stdgen_job_destroy(job: *mut stdgen_job) {
         }
         Ok(())
     });
+}
+
+/// Cancels a job and lets go of it at once, without waiting for it to stop (`stdgen_job_destroy` waits
+/// until the job's next progress point, which can be seconds into a long stage); NULL does nothing. The
+/// job's thread stops at its next progress point and then frees what it holds (its references to the
+/// context and model included) by itself. A result already taken stays valid. Before unloading libstdgen,
+/// wait until `stdgen_job_threads` reports 0.
+///
+/// Returns no status. No other thread may be using the job.
+#[no_mangle]
+pub unsafe extern "C" fn stdgen_job_release(job: *mut stdgen_job) {
+    let _ = boundary(|| {
+        if !job.is_null() {
+            // SAFETY: job came from stdgen_job_submit_* and is destroyed (released) once.
+            unsafe { Box::from_raw(job) }.core.release();
+        }
+        Ok(())
+    });
+}
+
+/// Writes the number of job threads that have not ended yet, released jobs' included, to `*count`
+/// (0 means no stdgen job thread is running: libstdgen may be unloaded once every handle is destroyed).
+///
+/// Statuses: OK, NULL_POINTER.
+/// Thread-safe.
+#[no_mangle]
+pub unsafe extern "C" fn stdgen_job_threads(count: *mut u32) -> stdgen_status {
+    boundary(|| {
+        if count.is_null() {
+            return Err(null("count"));
+        }
+        // SAFETY: count is non-NULL.
+        unsafe { *count = live_job_threads() };
+        Ok(())
+    })
 }
 
 const _: () = {

@@ -201,7 +201,7 @@ int main(int argc, char **argv) {
         CHECK(stdgen_job_wait(job, STDGEN_WAIT_FOREVER) == STDGEN_STATUS_OK, "wait after cancel");
         CHECK(poll_once(job, &sc, "cancelled job") == STDGEN_JOB_CANCELLED, "state %u after cancel", sc.last_state);
         r = NULL;
-        EXPECT_FAIL(stdgen_job_take_result(job, &r), STDGEN_STATUS_CANCELLED, "cancelled");
+        EXPECT_FAIL(stdgen_job_take_result(job, &r), STDGEN_STATUS_CANCELLED, "cancelled by stdgen_job_cancel");
         CHECK(r == NULL, "a cancelled job wrote *result");
         stdgen_job_destroy(job);
         job = NULL;
@@ -218,18 +218,40 @@ int main(int argc, char **argv) {
         seen sd = {0, 0, 0, 0, 0.0f};
         while (poll_once(job, &sd, "destroyed job") == STDGEN_JOB_QUEUED) sleep_ms(1);
     }
+    /* Release another running job: returns at once; its thread ends by itself. */
+    stdgen_job *released = NULL;
+    CHECK(stdgen_job_submit_images(ctx, model, views, 6, &slow, &released) == STDGEN_STATUS_OK && released,
+          "submit to release");
+    double release_s = 0.0;
+    if (released) {
+        seen se = {0, 0, 0, 0, 0.0f};
+        while (poll_once(released, &se, "released job") == STDGEN_JOB_QUEUED) sleep_ms(1);
+        double tr = now_s();
+        stdgen_job_release(released);
+        release_s = now_s() - tr;
+        CHECK(release_s < 0.05, "stdgen_job_release took %.1f ms", release_s * 1e3);
+    }
+    stdgen_job_release(NULL);
     stdgen_model_destroy(model);
     stdgen_context_destroy(ctx);
     double td = now_s();
     stdgen_job_destroy(job);
     double destroy_s = now_s() - td;
+    /* Every job thread ends (the released one too) before the process exits: LeakSanitizer sees nothing. */
+    uint32_t threads = 1;
+    EXPECT_FAIL(stdgen_job_threads(NULL), STDGEN_STATUS_NULL_POINTER, "count");
+    for (int i = 0; i < 60000 && threads != 0; i++) {
+        CHECK(stdgen_job_threads(&threads) == STDGEN_STATUS_OK, "stdgen_job_threads");
+        if (threads) sleep_ms(1);
+    }
+    CHECK(threads == 0, "%u job threads still running a minute after the last release", threads);
 
     if (failures) {
         fprintf(stderr, "%d check(s) failed\n", failures);
         return 1;
     }
     printf("c jobs test: submit %.1f ms, %u polls (longest %.2f ms), %u polls saw both running, destroy-while-running "
-           "%.0f ms, all checks passed\n",
-           submit_s * 1e3, sa.polls, longest_poll * 1e3, both_running, destroy_s * 1e3);
+           "%.0f ms, release-while-running %.2f ms, all checks passed\n",
+           submit_s * 1e3, sa.polls, longest_poll * 1e3, both_running, destroy_s * 1e3, release_s * 1e3);
     return 0;
 }
