@@ -38,6 +38,8 @@ func _process(_delta: float) -> void:
 
 func _on_generated(layers: int) -> void:
 	print("stdgen: %d layers, %d frames drawn while generating" % [layers, frames_while_generating])
+	# The gaze contract: how far the iris picture moves for a look 20 degrees to the side.
+	print("stdgen: gaze_offset(20, 0) = %s %s" % [character.gaze_offset(20.0, 0.0), character.get_last_error()])
 	frame_character()
 
 

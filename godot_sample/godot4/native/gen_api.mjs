@@ -23,7 +23,8 @@ lines.push("#pragma once");
 lines.push(`#define STDGEN_GD_API_VERSION "${h.version_major}.${h.version_minor}"`);
 
 const sizes = api.builtin_class_sizes.find((c) => c.build_configuration === "float_64") ?? fail("float_64 sizes");
-for (const name of ["StringName", "String", "Variant", "Array", "Dictionary", "PackedVector3Array", "PackedColorArray", "PackedInt32Array"]) {
+for (const name of ["StringName", "String", "Variant", "Array", "Dictionary", "PackedVector3Array", "PackedColorArray", "PackedInt32Array",
+    "PackedVector2Array", "PackedFloat32Array", "PackedByteArray", "Vector2"]) {
     const s = sizes.sizes.find((x) => x.name === name) ?? fail(`size of ${name}`);
     lines.push(`#define STDGEN_GD_SIZE_${name} ${s.size}`);
 }
@@ -39,6 +40,11 @@ const methods = [
     ["Node", "set_process"],
     ["Node", "queue_free"],
     ["Object", "emit_signal"],
+    ["Image", "create_from_data"],
+    ["ImageTexture", "create_from_image"],
+    ["BaseMaterial3D", "set_texture"],
+    ["BaseMaterial3D", "set_feature"],
+    ["RefCounted", "unreference"],
 ];
 for (const [cls, name] of methods) {
     const m = (classes.get(cls) ?? fail(`class ${cls}`)).methods?.find((x) => x.name === name) ?? fail(`method ${cls}.${name}`);
@@ -49,7 +55,7 @@ const setName = classes.get("Node").methods.find((x) => x.name === "set_name");
 lines.push(`#define STDGEN_GD_SET_NAME_TAKES_STRING_NAME ${setName.arguments[0].type === "StringName" ? 1 : 0}`);
 
 const builtins = new Map(api.builtin_classes.map((c) => [c.name, c]));
-for (const cls of ["Array", "PackedVector3Array", "PackedColorArray", "PackedInt32Array"]) {
+for (const cls of ["Array", "PackedVector3Array", "PackedColorArray", "PackedInt32Array", "PackedVector2Array", "PackedFloat32Array", "PackedByteArray"]) {
     const m = (builtins.get(cls) ?? fail(`builtin ${cls}`)).methods.find((x) => x.name === "resize") ?? fail(`${cls}.resize`);
     lines.push(`#define STDGEN_GD_HASH_${cls}_resize ${m.hash}`);
 }
@@ -59,7 +65,11 @@ const enumValue = (cls, enumName, valueName) => {
     const v = e.values.find((x) => x.name === valueName) ?? fail(`${cls}.${enumName}.${valueName}`);
     lines.push(`#define STDGEN_GD_${cls}_${valueName} ${v.value}`);
 };
-for (const v of ["ARRAY_VERTEX", "ARRAY_NORMAL", "ARRAY_COLOR", "ARRAY_INDEX", "ARRAY_MAX"]) enumValue("Mesh", "ArrayType", v);
+for (const v of ["ARRAY_VERTEX", "ARRAY_NORMAL", "ARRAY_TANGENT", "ARRAY_COLOR", "ARRAY_TEX_UV", "ARRAY_INDEX", "ARRAY_MAX"]) enumValue("Mesh", "ArrayType", v);
+enumValue("Image", "Format", "FORMAT_RGBA8");
+enumValue("BaseMaterial3D", "TextureParam", "TEXTURE_ALBEDO");
+enumValue("BaseMaterial3D", "TextureParam", "TEXTURE_NORMAL");
+enumValue("BaseMaterial3D", "Feature", "FEATURE_NORMAL_MAPPING");
 enumValue("Mesh", "PrimitiveType", "PRIMITIVE_TRIANGLES");
 enumValue("BaseMaterial3D", "Flags", "FLAG_ALBEDO_FROM_VERTEX_COLOR");
 enumValue("Node", "InternalMode", "INTERNAL_MODE_DISABLED");

@@ -1,6 +1,7 @@
 // stdgen's Godot 4 GDExtension: a `StdgenCharacter` node (extends Node3D) that generates stdgen's reference
 // character on a stdgen job without blocking the game loop and shows it as one MeshInstance3D per layer
-// (ArrayMesh with vertex colours as albedo).
+// (ArrayMesh; by default with UVs, tangents and the baked base colour and normal map as ImageTextures on a
+// StandardMaterial3D, else vertex colours as albedo).
 //
 // Written in C++17 against the plain C gdextension_interface.h (Godot 4.3's, as the gdextension-api crate
 // ships it; no godot-cpp). Layer data comes through StdgenMeshBuilder.h (the engine-independent part shared
@@ -10,13 +11,17 @@
 //
 // GDScript API:
 //   generate_reference(grid: int) -> bool   starts a job at grid x grid x (grid * 3 / 2); false (and
-//                                           get_last_error()) if it was refused
+//                                           get_last_error()) if it was refused; bakes texture_size-square
+//                                           textures (set_texture_size(n), default 1024; 0: vertex colours)
+//   set_texture_size(n: int)                16..4096, or 0 for vertex colours (checked by the library)
+//   gaze_offset(yaw_deg: float, pitch_deg: float) -> Vector2   the last result's stdgen_gaze_offset (the
+//                                           iris UV offset; (0, 0) and get_last_error() when there is none)
 //   is_generating() -> bool, get_progress() -> float (0..1), get_layer_count() -> int (meshes built),
 //   get_last_error() -> String, cancel()
 //   signals: generated(layers: int), generation_failed(message: String)
 // The job is polled once per frame from _process; when it is done the meshes are built on the main thread.
-// Not here: generation from six images (the C ABI has it; needs a model path property), textures (no layer
-// has them yet), gaze (stdgen has no gaze call).
+// Not here: generation from six images (the C ABI has it; needs a model path property), the face's iris and
+// brow/lash overlay surfaces (the C ABI's copy-out takes layers only; stdgen_result_face_primitive has them).
 #include "StdgenMeshBuilder.h"
 #include "gdextension_interface.h"
 #include "godot_api.h"
@@ -59,6 +64,10 @@ struct Api {
     GDExtensionInterfacePackedVector3ArrayOperatorIndex vec3_index = nullptr;
     GDExtensionInterfacePackedColorArrayOperatorIndex color_index = nullptr;
     GDExtensionInterfacePackedInt32ArrayOperatorIndex int32_index = nullptr;
+    GDExtensionInterfacePackedVector2ArrayOperatorIndex vec2_index = nullptr;
+    GDExtensionInterfacePackedFloat32ArrayOperatorIndex float32_index = nullptr;
+    GDExtensionInterfacePackedByteArrayOperatorIndex byte_index = nullptr;
+    GDExtensionInterfaceObjectDestroy object_destroy = nullptr;
     GDExtensionInterfacePrintError print_error = nullptr;
     GDExtensionInterfaceObjectGetInstanceId object_id = nullptr;
     GDExtensionInterfaceObjectGetInstanceFromId object_from_id = nullptr;
@@ -134,6 +143,9 @@ using Dictionary = Builtin<GDEXTENSION_VARIANT_TYPE_DICTIONARY, STDGEN_GD_SIZE_D
 using PackedVector3Array = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_VECTOR3_ARRAY, STDGEN_GD_SIZE_PackedVector3Array>;
 using PackedColorArray = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_COLOR_ARRAY, STDGEN_GD_SIZE_PackedColorArray>;
 using PackedInt32Array = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_INT32_ARRAY, STDGEN_GD_SIZE_PackedInt32Array>;
+using PackedVector2Array = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_VECTOR2_ARRAY, STDGEN_GD_SIZE_PackedVector2Array>;
+using PackedFloat32Array = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_FLOAT32_ARRAY, STDGEN_GD_SIZE_PackedFloat32Array>;
+using PackedByteArray = Builtin<GDEXTENSION_VARIANT_TYPE_PACKED_BYTE_ARRAY, STDGEN_GD_SIZE_PackedByteArray>;
 
 // `resize(n)` of a builtin array type (returns an Error code as int).
 bool resize(GDExtensionVariantType type, Ptr self, const char *type_name, int64_t hash, int64_t n) {
@@ -154,7 +166,9 @@ bool resize(GDExtensionVariantType type, Ptr self, const char *type_name, int64_
 struct Binds {
     GDExtensionMethodBindPtr add_surface = nullptr, set_mesh = nullptr, set_material_override = nullptr,
                              set_flag = nullptr, add_child = nullptr, set_name = nullptr, set_process = nullptr,
-                             queue_free = nullptr, emit_signal = nullptr;
+                             queue_free = nullptr, emit_signal = nullptr, image_from_data = nullptr,
+                             texture_from_image = nullptr, set_texture = nullptr, set_feature = nullptr,
+                             unreference = nullptr;
 };
 Binds b;
 
@@ -181,7 +195,63 @@ struct StdgenCharacter {
     std::vector<GDObjectInstanceID> meshes; // the MeshInstance3D children this node added
     std::string last_error;
     int64_t layer_count = 0;
+    int64_t texture_size = 1024;
+    stdgen_result *result = nullptr; // the last result, for gaze_offset
+    StdgenCharacter() = default;
+    StdgenCharacter(const StdgenCharacter &) = delete;
+    StdgenCharacter &operator=(const StdgenCharacter &) = delete;
+    ~StdgenCharacter() {
+        job.reset(); // cancels and joins a running job first
+        stdgen_result_destroy(result);
+    }
 };
+
+// Drops one reference the extension holds on a RefCounted object (destroying it if it was the last).
+void unref(GDExtensionObjectPtr obj) {
+    if (obj == nullptr) return;
+    GDExtensionBool died = 0;
+    g.ptrcall(b.unreference, obj, nullptr, P(&died));
+    if (died) g.object_destroy(obj);
+}
+
+// An ImageTexture of `t` (RGBA8 rows), or nullptr. Static methods returning Ref<T> write a Ref into the
+// return slot: the extension then holds one reference on the object (dropped with unref()).
+GDExtensionObjectPtr make_texture(const stdgen_engine::TextureBuffer &t) {
+    PackedByteArray bytes;
+    const int64_t n = static_cast<int64_t>(t.texels.size());
+    if (n == 0 || !resize(GDEXTENSION_VARIANT_TYPE_PACKED_BYTE_ARRAY, bytes.ptr(), "PackedByteArray",
+                          STDGEN_GD_HASH_PackedByteArray_resize, n))
+        return nullptr;
+    std::memcpy(g.byte_index(bytes.ptr(), 0), t.texels.data(), t.texels.size());
+    int64_t w = t.width, h = t.height, format = STDGEN_GD_Image_FORMAT_RGBA8;
+    GDExtensionBool mipmaps = 0;
+    GDExtensionObjectPtr image = nullptr;
+    {
+        const GDExtensionConstTypePtr args[5] = {P(&w), P(&h), P(&mipmaps), P(&format), bytes.ptr()};
+        g.ptrcall(b.image_from_data, nullptr, args, P(&image));
+    }
+    if (image == nullptr) {
+        report_error("Image.create_from_data(" + std::to_string(w) + ", " + std::to_string(h) + ") failed");
+        return nullptr;
+    }
+    GDExtensionObjectPtr texture = nullptr;
+    {
+        const GDExtensionConstTypePtr args[1] = {P(&image)};
+        g.ptrcall(b.texture_from_image, nullptr, args, P(&texture));
+    }
+    unref(image); // the texture keeps what it needs of the image
+    if (texture == nullptr) report_error("ImageTexture.create_from_image failed");
+    return texture;
+}
+
+// BaseMaterial3D.set_texture(param, texture), then the extension's reference on the texture is dropped (the
+// material keeps its own).
+void set_material_texture(GDExtensionObjectPtr material, int64_t param, GDExtensionObjectPtr texture) {
+    if (texture == nullptr) return;
+    const GDExtensionConstTypePtr args[2] = {P(&param), P(&texture)};
+    g.ptrcall(b.set_texture, material, args, nullptr);
+    unref(texture);
+}
 
 void set_process(StdgenCharacter *c, bool on) {
     GDExtensionBool v = on ? 1 : 0;
@@ -219,9 +289,11 @@ void free_meshes(StdgenCharacter *c) {
     c->layer_count = 0;
 }
 
-// One MeshInstance3D child for one layer: ArrayMesh (vertices, normals, colours, indices) + a material that
-// takes albedo from the vertex colours.
-bool add_layer(StdgenCharacter *c, const stdgen_engine::MeshBuffers &m) {
+// One MeshInstance3D child for one layer: ArrayMesh (vertices, normals, colours, indices; UVs and tangents
+// when baked) + a material with the baked base colour and normal map (`base_color` / `normal`, empty when
+// none), or albedo from the vertex colours.
+bool add_layer(StdgenCharacter *c, const stdgen_engine::MeshBuffers &m, const stdgen_engine::TextureBuffer &base_color,
+               const stdgen_engine::TextureBuffer &normal) {
     const int64_t nv = static_cast<int64_t>(m.vertex_count());
     const int64_t ni = static_cast<int64_t>(m.indices.size());
     PackedVector3Array verts, normals;
@@ -259,6 +331,23 @@ bool add_layer(StdgenCharacter *c, const stdgen_engine::MeshBuffers &m) {
     put(STDGEN_GD_Mesh_ARRAY_NORMAL, GDEXTENSION_VARIANT_TYPE_PACKED_VECTOR3_ARRAY, normals.ptr());
     put(STDGEN_GD_Mesh_ARRAY_COLOR, GDEXTENSION_VARIANT_TYPE_PACKED_COLOR_ARRAY, colors.ptr());
     put(STDGEN_GD_Mesh_ARRAY_INDEX, GDEXTENSION_VARIANT_TYPE_PACKED_INT32_ARRAY, indices.ptr());
+    // UV (0, 0) is the first texel row in Godot as in glTF; tangents are glTF's (Godot's frame is glTF's).
+    PackedVector2Array uvs;
+    PackedFloat32Array tangents;
+    const bool baked = m.uvs.size() == static_cast<size_t>(nv) * 2 && m.tangents.size() == static_cast<size_t>(nv) * 4 &&
+                       !base_color.texels.empty();
+    if (baked) {
+        if (!resize(GDEXTENSION_VARIANT_TYPE_PACKED_VECTOR2_ARRAY, uvs.ptr(), "PackedVector2Array",
+                    STDGEN_GD_HASH_PackedVector2Array_resize, nv) ||
+            !resize(GDEXTENSION_VARIANT_TYPE_PACKED_FLOAT32_ARRAY, tangents.ptr(), "PackedFloat32Array",
+                    STDGEN_GD_HASH_PackedFloat32Array_resize, nv * 4))
+            return false;
+        static_assert(STDGEN_GD_SIZE_Vector2 == 2 * sizeof(float), "Vector2 is 2 floats in a float_64 build");
+        std::memcpy(g.vec2_index(uvs.ptr(), 0), m.uvs.data(), m.uvs.size() * sizeof(float));
+        std::memcpy(g.float32_index(tangents.ptr(), 0), m.tangents.data(), m.tangents.size() * sizeof(float));
+        put(STDGEN_GD_Mesh_ARRAY_TEX_UV, GDEXTENSION_VARIANT_TYPE_PACKED_VECTOR2_ARRAY, uvs.ptr());
+        put(STDGEN_GD_Mesh_ARRAY_TANGENT, GDEXTENSION_VARIANT_TYPE_PACKED_FLOAT32_ARRAY, tangents.ptr());
+    }
 
     // Refcounted objects from construct_object start unowned: the first Ref (set_mesh's, set_material's)
     // takes them over, so the MeshInstance3D ends up their only owner.
@@ -276,7 +365,18 @@ bool add_layer(StdgenCharacter *c, const stdgen_engine::MeshBuffers &m) {
         const GDExtensionConstTypePtr args[5] = {P(&primitive), arrays.ptr(), blend_shapes.ptr(), lods.ptr(), P(&flags)};
         g.ptrcall(b.add_surface, mesh, args, nullptr);
     }
-    {
+    if (baked) {
+        // Godot 4 samples albedo textures as sRGB and normal maps as linear data (OpenGL convention, +Y up,
+        // as glTF's): stdgen's textures are exactly that.
+        set_material_texture(material, STDGEN_GD_BaseMaterial3D_TEXTURE_ALBEDO, make_texture(base_color));
+        if (!normal.texels.empty()) {
+            int64_t feature = STDGEN_GD_BaseMaterial3D_FEATURE_NORMAL_MAPPING;
+            GDExtensionBool on = 1;
+            const GDExtensionConstTypePtr args[2] = {P(&feature), P(&on)};
+            g.ptrcall(b.set_feature, material, args, nullptr);
+            set_material_texture(material, STDGEN_GD_BaseMaterial3D_TEXTURE_NORMAL, make_texture(normal));
+        }
+    } else {
         int64_t flag = STDGEN_GD_BaseMaterial3D_FLAG_ALBEDO_FROM_VERTEX_COLOR;
         GDExtensionBool on = 1;
         const GDExtensionConstTypePtr args[2] = {P(&flag), P(&on)};
@@ -316,16 +416,28 @@ void finish(StdgenCharacter *c) {
         return;
     }
     std::vector<stdgen_engine::MeshBuffers> layers;
-    const stdgen_status st = stdgen_engine::copy_all_layers(result, stdgen_engine::Target::Godot, layers, &err);
-    stdgen_result_destroy(result);
+    stdgen_status st = stdgen_engine::copy_all_layers(result, stdgen_engine::Target::Godot, layers, &err);
+    // Each layer's base colour and normal map, RGBA8 as Godot's Image::FORMAT_RGBA8 takes them.
+    std::vector<stdgen_engine::TextureBuffer> base_colors(layers.size()), normals(layers.size());
+    for (size_t i = 0; i < layers.size() && st == STDGEN_STATUS_OK; ++i) {
+        const stdgen_engine::TexelOrder order = stdgen_engine::texel_order_of(stdgen_engine::Target::Godot);
+        if (layers[i].base_color_texture != UINT32_MAX)
+            st = stdgen_engine::copy_texture(result, layers[i].base_color_texture, order, base_colors[i], &err);
+        if (st == STDGEN_STATUS_OK && layers[i].normal_texture != UINT32_MAX)
+            st = stdgen_engine::copy_texture(result, layers[i].normal_texture, order, normals[i], &err);
+    }
     if (st != STDGEN_STATUS_OK) {
+        stdgen_result_destroy(result);
         fail(c, err);
         return;
     }
+    stdgen_result_destroy(c->result);
+    c->result = result; // kept for gaze_offset
     free_meshes(c);
-    for (const auto &layer : layers) {
+    for (size_t i = 0; i < layers.size(); ++i) {
+        const auto &layer = layers[i];
         if (layer.vertex_count() == 0 || layer.indices.empty()) continue; // a layer the field had nothing of
-        if (!add_layer(c, layer)) {
+        if (!add_layer(c, layer, base_colors[i], normals[i])) {
             fail(c, "could not build the mesh of layer '" + layer.name + "'");
             return;
         }
@@ -356,6 +468,12 @@ bool generate_reference(StdgenCharacter *c, int64_t grid) {
         report_error(c->last_error);
         return false;
     }
+    if (c->texture_size < 0 || c->texture_size > 4096) {
+        c->last_error = "generate_reference: texture size " + std::to_string(c->texture_size) +
+                        " is out of range (0 for vertex colours, or 16..4096)";
+        report_error(c->last_error);
+        return false;
+    }
     if (grid < 2 || grid > 1024) {
         c->last_error = "generate_reference: grid " + std::to_string(grid) + " is out of range (2..1024)";
         report_error(c->last_error);
@@ -377,7 +495,7 @@ bool generate_reference(StdgenCharacter *c, int64_t grid) {
     }
     const uint32_t xy = static_cast<uint32_t>(grid), z = static_cast<uint32_t>(grid * 3 / 2);
     std::string err;
-    if (c->job.submit_reference(g_ctx, xy, xy, z, &err) != STDGEN_STATUS_OK) {
+    if (c->job.submit_reference(g_ctx, xy, xy, z, &err, static_cast<uint32_t>(c->texture_size)) != STDGEN_STATUS_OK) {
         c->last_error = err;
         report_error(err);
         return false;
@@ -429,10 +547,46 @@ GDExtensionClassCallVirtual get_virtual(void *, GDExtensionConstStringNamePtr na
 }
 
 // The exposed methods, each as a Variant call and a ptrcall.
-enum class Method { GenerateReference, IsGenerating, GetProgress, GetLayerCount, GetLastError, Cancel };
+enum class Method { GenerateReference, IsGenerating, GetProgress, GetLayerCount, GetLastError, Cancel, SetTextureSize, GazeOffset };
 
-void write_return(Method m, StdgenCharacter *c, int64_t arg, bool ptr, void *ret) {
+// A method's arguments, already converted: at most two, ints or floats.
+struct Args {
+    int64_t i = 0;
+    double f[2] = {0.0, 0.0};
+};
+
+// The iris UV offset of the last result for a look direction; (0, 0) with the error set when there is none.
+void gaze_offset(StdgenCharacter *c, double yaw, double pitch, float out[2]) {
+    out[0] = out[1] = 0.0f;
+    if (c->result == nullptr) {
+        c->last_error = "gaze_offset: no character generated yet";
+        report_error(c->last_error);
+        return;
+    }
+    std::string err;
+    if (stdgen_engine::gaze_offset(c->result, static_cast<float>(yaw), static_cast<float>(pitch), out, &err) !=
+        STDGEN_STATUS_OK) {
+        c->last_error = err;
+        report_error(err);
+        out[0] = out[1] = 0.0f;
+    }
+}
+
+void write_return(Method m, StdgenCharacter *c, const Args &a, bool ptr, void *ret) {
+    const int64_t arg = a.i;
     switch (m) {
+    case Method::SetTextureSize:
+        c->texture_size = arg;
+        break;
+    case Method::GazeOffset: {
+        float v[2];
+        gaze_offset(c, a.f[0], a.f[1], v);
+        if (ptr)
+            std::memcpy(ret, v, sizeof v); // Vector2 is 2 floats (float_64 build)
+        else
+            g.from_type(GDEXTENSION_VARIANT_TYPE_VECTOR2)(P(ret), P(v));
+        break;
+    }
     case Method::GenerateReference:
     case Method::IsGenerating: {
         const bool v = m == Method::GenerateReference ? generate_reference(c, arg) : c->job.active();
@@ -475,47 +629,75 @@ void write_return(Method m, StdgenCharacter *c, int64_t arg, bool ptr, void *ret
     }
 }
 
-bool takes_int(Method m) { return m == Method::GenerateReference; }
+// Number of arguments of `m` and whether they are floats (else one int).
+int arg_count(Method m) {
+    return m == Method::GenerateReference || m == Method::SetTextureSize ? 1 : m == Method::GazeOffset ? 2 : 0;
+}
+bool takes_floats(Method m) { return m == Method::GazeOffset; }
 
 void method_call(void *userdata, GDExtensionClassInstancePtr instance, const GDExtensionConstVariantPtr *args,
                  GDExtensionInt argc, GDExtensionVariantPtr ret, GDExtensionCallError *error) {
     const Method m = static_cast<Method>(reinterpret_cast<uintptr_t>(userdata));
-    const GDExtensionInt want = takes_int(m) ? 1 : 0;
+    const GDExtensionInt want = arg_count(m);
     if (argc != want) {
         error->error = argc < want ? GDEXTENSION_CALL_ERROR_TOO_FEW_ARGUMENTS : GDEXTENSION_CALL_ERROR_TOO_MANY_ARGUMENTS;
         error->expected = static_cast<int32_t>(want);
         return;
     }
-    int64_t arg = 0;
-    if (want == 1) {
-        if (g.variant_get_type(args[0]) != GDEXTENSION_VARIANT_TYPE_INT) {
+    Args a;
+    for (GDExtensionInt i = 0; i < want; ++i) {
+        const GDExtensionVariantType t = g.variant_get_type(args[i]);
+        // A float parameter takes an int too (GDScript's 20 for 20.0).
+        const bool ok = takes_floats(m) ? (t == GDEXTENSION_VARIANT_TYPE_FLOAT || t == GDEXTENSION_VARIANT_TYPE_INT)
+                                        : t == GDEXTENSION_VARIANT_TYPE_INT;
+        if (!ok) {
             error->error = GDEXTENSION_CALL_ERROR_INVALID_ARGUMENT;
-            error->argument = 0;
-            error->expected = GDEXTENSION_VARIANT_TYPE_INT;
+            error->argument = static_cast<int32_t>(i);
+            error->expected = takes_floats(m) ? GDEXTENSION_VARIANT_TYPE_FLOAT : GDEXTENSION_VARIANT_TYPE_INT;
             return;
         }
-        g.to_type(GDEXTENSION_VARIANT_TYPE_INT)(P(&arg), P(args[0]));
+        if (!takes_floats(m)) {
+            g.to_type(GDEXTENSION_VARIANT_TYPE_INT)(P(&a.i), P(args[i]));
+        } else if (t == GDEXTENSION_VARIANT_TYPE_INT) {
+            int64_t v = 0;
+            g.to_type(GDEXTENSION_VARIANT_TYPE_INT)(P(&v), P(args[i]));
+            a.f[i] = static_cast<double>(v);
+        } else {
+            g.to_type(GDEXTENSION_VARIANT_TYPE_FLOAT)(P(&a.f[i]), P(args[i]));
+        }
     }
     error->error = GDEXTENSION_CALL_OK;
-    write_return(m, reinterpret_cast<StdgenCharacter *>(instance), arg, false, ret);
+    write_return(m, reinterpret_cast<StdgenCharacter *>(instance), a, false, ret);
 }
 
 void method_ptrcall(void *userdata, GDExtensionClassInstancePtr instance, const GDExtensionConstTypePtr *args,
                     GDExtensionTypePtr ret) {
     const Method m = static_cast<Method>(reinterpret_cast<uintptr_t>(userdata));
-    const int64_t arg = takes_int(m) ? *static_cast<const int64_t *>(static_cast<const void *>(args[0])) : 0;
-    write_return(m, reinterpret_cast<StdgenCharacter *>(instance), arg, true, ret);
+    Args a;
+    // ptrcall passes ints as int64 and floats as double.
+    if (takes_floats(m)) {
+        for (int i = 0; i < arg_count(m); ++i) a.f[i] = *static_cast<const double *>(static_cast<const void *>(args[i]));
+    } else if (arg_count(m) == 1) {
+        a.i = *static_cast<const int64_t *>(static_cast<const void *>(args[0]));
+    }
+    write_return(m, reinterpret_cast<StdgenCharacter *>(instance), a, true, ret);
 }
 
-void register_method(const char *name, Method m, GDExtensionVariantType ret_type, const char *arg_name) {
+void register_method(const char *name, Method m, GDExtensionVariantType ret_type, const char *arg_name,
+                     const char *arg2_name = nullptr) {
     StringName method_name(name);
     StringName empty("");
-    StringName arg_sn(arg_name != nullptr ? arg_name : "");
+    StringName arg_sn(arg_name != nullptr ? arg_name : ""), arg2_sn(arg2_name != nullptr ? arg2_name : "");
     String hint("");
     GDExtensionPropertyInfo ret_info = {ret_type, empty.ptr(), empty.ptr(), 0, hint.ptr(), 6 /* default usage */};
-    GDExtensionPropertyInfo arg_info = {GDEXTENSION_VARIANT_TYPE_INT, arg_sn.ptr(), empty.ptr(), 0, hint.ptr(), 6};
+    const GDExtensionVariantType arg_type = takes_floats(m) ? GDEXTENSION_VARIANT_TYPE_FLOAT : GDEXTENSION_VARIANT_TYPE_INT;
+    GDExtensionPropertyInfo arg_info[2] = {{arg_type, arg_sn.ptr(), empty.ptr(), 0, hint.ptr(), 6},
+                                           {arg_type, arg2_sn.ptr(), empty.ptr(), 0, hint.ptr(), 6}};
     GDExtensionClassMethodArgumentMetadata ret_meta = GDEXTENSION_METHOD_ARGUMENT_METADATA_NONE;
-    GDExtensionClassMethodArgumentMetadata arg_meta = GDEXTENSION_METHOD_ARGUMENT_METADATA_INT_IS_INT32;
+    const GDExtensionClassMethodArgumentMetadata one_meta = takes_floats(m)
+                                                                ? GDEXTENSION_METHOD_ARGUMENT_METADATA_REAL_IS_DOUBLE
+                                                                : GDEXTENSION_METHOD_ARGUMENT_METADATA_INT_IS_INT32;
+    GDExtensionClassMethodArgumentMetadata arg_meta[2] = {one_meta, one_meta};
     GDExtensionClassMethodInfo info{};
     info.name = method_name.ptr();
     info.method_userdata = reinterpret_cast<void *>(static_cast<uintptr_t>(m));
@@ -525,9 +707,9 @@ void register_method(const char *name, Method m, GDExtensionVariantType ret_type
     info.has_return_value = ret_type != GDEXTENSION_VARIANT_TYPE_NIL ? 1 : 0;
     info.return_value_info = &ret_info;
     info.return_value_metadata = ret_meta;
-    info.argument_count = arg_name != nullptr ? 1 : 0;
-    info.arguments_info = &arg_info;
-    info.arguments_metadata = &arg_meta;
+    info.argument_count = static_cast<uint32_t>(arg_count(m));
+    info.arguments_info = arg_info;
+    info.arguments_metadata = arg_meta;
     g.register_method(g.library, g_class_name->ptr(), &info);
 }
 
@@ -551,7 +733,12 @@ void initialize(void *, GDExtensionInitializationLevel level) {
         !bind(b.set_name, "Node", "set_name", STDGEN_GD_HASH_Node_set_name) ||
         !bind(b.set_process, "Node", "set_process", STDGEN_GD_HASH_Node_set_process) ||
         !bind(b.queue_free, "Node", "queue_free", STDGEN_GD_HASH_Node_queue_free) ||
-        !bind(b.emit_signal, "Object", "emit_signal", STDGEN_GD_HASH_Object_emit_signal))
+        !bind(b.emit_signal, "Object", "emit_signal", STDGEN_GD_HASH_Object_emit_signal) ||
+        !bind(b.image_from_data, "Image", "create_from_data", STDGEN_GD_HASH_Image_create_from_data) ||
+        !bind(b.texture_from_image, "ImageTexture", "create_from_image", STDGEN_GD_HASH_ImageTexture_create_from_image) ||
+        !bind(b.set_texture, "BaseMaterial3D", "set_texture", STDGEN_GD_HASH_BaseMaterial3D_set_texture) ||
+        !bind(b.set_feature, "BaseMaterial3D", "set_feature", STDGEN_GD_HASH_BaseMaterial3D_set_feature) ||
+        !bind(b.unreference, "RefCounted", "unreference", STDGEN_GD_HASH_RefCounted_unreference))
         return; // each failure was reported by name; the class is not registered
     StringName parent("Node3D");
     GDExtensionClassCreationInfo3 info{};
@@ -566,6 +753,8 @@ void initialize(void *, GDExtensionInitializationLevel level) {
     register_method("get_layer_count", Method::GetLayerCount, GDEXTENSION_VARIANT_TYPE_INT, nullptr);
     register_method("get_last_error", Method::GetLastError, GDEXTENSION_VARIANT_TYPE_STRING, nullptr);
     register_method("cancel", Method::Cancel, GDEXTENSION_VARIANT_TYPE_NIL, nullptr);
+    register_method("set_texture_size", Method::SetTextureSize, GDEXTENSION_VARIANT_TYPE_NIL, "size");
+    register_method("gaze_offset", Method::GazeOffset, GDEXTENSION_VARIANT_TYPE_VECTOR2, "yaw_deg", "pitch_deg");
     register_signal("generated", GDEXTENSION_VARIANT_TYPE_INT, "layers");
     register_signal("generation_failed", GDEXTENSION_VARIANT_TYPE_STRING, "message");
 }
@@ -609,7 +798,11 @@ stdgen_godot4_init(GDExtensionInterfaceGetProcAddress get_proc_address, GDExtens
                     load(g.array_index, "array_operator_index") &&
                     load(g.vec3_index, "packed_vector3_array_operator_index") &&
                     load(g.color_index, "packed_color_array_operator_index") &&
-                    load(g.int32_index, "packed_int32_array_operator_index") && load(g.print_error, "print_error") &&
+                    load(g.int32_index, "packed_int32_array_operator_index") &&
+                    load(g.vec2_index, "packed_vector2_array_operator_index") &&
+                    load(g.float32_index, "packed_float32_array_operator_index") &&
+                    load(g.byte_index, "packed_byte_array_operator_index") &&
+                    load(g.object_destroy, "object_destroy") && load(g.print_error, "print_error") &&
                     load(g.object_id, "object_get_instance_id") &&
                     load(g.object_from_id, "object_get_instance_from_id");
     if (!ok) return 0;
