@@ -247,6 +247,8 @@ namespace Stdgen
         [DllImport(Library)] public static extern uint stdgen_job_cancel(JobHandle job);
         [DllImport(Library)] public static extern uint stdgen_job_take_result(JobHandle job, out ResultHandle result);
         [DllImport(Library)] public static extern void stdgen_job_destroy(IntPtr job);
+        [DllImport(Library)] public static extern void stdgen_job_release(IntPtr job);
+        [DllImport(Library)] public static extern uint stdgen_job_threads(out uint count);
 
         [DllImport(Library)] public static extern uint stdgen_result_layer_count(ResultHandle result, out uint count);
         [DllImport(Library)] public static extern uint stdgen_result_texture_count(ResultHandle result, out uint count);
@@ -334,7 +336,10 @@ namespace Stdgen
         protected override bool ReleaseHandle() { Native.stdgen_result_destroy(handle); return true; }
     }
 
-    /// <summary>Releasing a running job cancels it and waits for its next progress point.</summary>
+    /// <summary>Releasing a running job cancels it. Without a progress callback it returns at once
+    /// (stdgen_job_release: the job's thread ends by itself, so a finalizer or Dispose on the game thread
+    /// never waits); with one it waits for the job's next progress point (stdgen_job_destroy), because
+    /// the callback must stay alive as long as the job's thread may call it.</summary>
     public sealed class JobHandle : StdgenHandle
     {
         // The job's progress callback, kept alive (even through finalization) until the job is destroyed.
@@ -342,8 +347,15 @@ namespace Stdgen
 
         protected override bool ReleaseHandle()
         {
-            Native.stdgen_job_destroy(handle);
-            if (progress.IsAllocated) progress.Free();
+            if (progress.IsAllocated)
+            {
+                Native.stdgen_job_destroy(handle);
+                progress.Free();
+            }
+            else
+            {
+                Native.stdgen_job_release(handle);
+            }
             return true;
         }
     }

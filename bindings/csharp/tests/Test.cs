@@ -219,6 +219,21 @@ static class Test
                 Check(c.State == JobState.Cancelled && c.Status == Native.STDGEN_STATUS_CANCELLED, "after cancel: " + c.State + " status " + c.Status);
                 Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_CANCELLED", "", "TakeResult of a cancelled job");
             }
+            // Disposing a running job without a progress callback does not wait for it (stdgen_job_release);
+            // its thread ends by itself.
+            {
+                Job running = ctx.SubmitReference(new GenerateOptions());
+                DateTime deadline = DateTime.UtcNow.AddSeconds(30);
+                while (running.Poll().Stage == 0 && DateTime.UtcNow < deadline) Thread.Sleep(2);
+                DateTime t0 = DateTime.UtcNow;
+                running.Dispose();
+                double ms = (DateTime.UtcNow - t0).TotalMilliseconds;
+                Check(ms < 100, "disposing a running job took " + ms + " ms");
+                uint threads = 1;
+                deadline = DateTime.UtcNow.AddSeconds(60);
+                while (DateTime.UtcNow < deadline && Native.stdgen_job_threads(out threads) == 0 && threads != 0) Thread.Sleep(5);
+                Check(threads == 0, threads + " job threads still running a minute after the release");
+            }
             // Progress callbacks: stages in order ending at (4, 1); on a job, on another thread, and a true return cancels.
             List<uint> stages = new List<uint>();
             float lastFraction = -1;

@@ -189,11 +189,23 @@ def test_cancelled_job(ctx):
 
 def test_closing_a_running_job_cancels_it(ctx):
     job = ctx.submit_reference()
+    deadline = time.monotonic() + 60
+    while job.poll().stage == 0:
+        assert time.monotonic() < deadline
+        time.sleep(0.002)
     t = time.monotonic()
-    job.close()  # cancels and joins: must not wait for the whole generation
-    assert time.monotonic() - t < 5
+    job.close()  # no progress callback: stdgen_job_release, returns at once
+    assert time.monotonic() - t < 0.1
     with pytest.raises(ValueError, match="Job is closed"):
         job.poll()
+    # Its thread ends by itself.
+    count = stdgen.ffi.new("uint32_t *", 1)
+    while time.monotonic() < deadline:
+        assert stdgen.lib.stdgen_job_threads(count) == 0
+        if count[0] == 0:
+            break
+        time.sleep(0.005)
+    assert count[0] == 0
 
 
 def bad(call, status_name, *fragments):

@@ -441,8 +441,10 @@ class JobProgress:
 
 
 class Job(_Owner):
-    """A generation running on a thread of stdgen's (``stdgen_job``). Closing a running job cancels it
-    and waits for it to stop."""
+    """A generation running on a thread of stdgen's (``stdgen_job``). Closing a running job cancels it;
+    without a progress callback it returns at once (``stdgen_job_release``: the job's thread ends by
+    itself), with one it waits for the job's next progress point (``stdgen_job_destroy``), since the
+    callback must outlive the job's thread."""
 
     _kind = "Job"
     _release_on_close = True
@@ -451,7 +453,8 @@ class Job(_Owner):
         self.context = context
         self._progress = progress
         # The C callback must outlive the job's thread: the handle keeps it until stdgen_job_destroy.
-        super().__init__(_Handle(ptr, _destroy(lib.stdgen_job_destroy), keep=(context._handle, progress)))
+        free = lib.stdgen_job_destroy if progress is not None else lib.stdgen_job_release
+        super().__init__(_Handle(ptr, _destroy(free), keep=(context._handle, progress)))
 
     def poll(self) -> JobProgress:
         """The job's state now; never blocks on the work."""
