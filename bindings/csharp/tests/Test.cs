@@ -253,6 +253,11 @@ static class Test
                 Throws(delegate { job.TakeResult(); }, "STDGEN_STATUS_CANCELLED", "", "TakeResult of a job its callback cancelled");
             }
             Check(callbackThread != mainThread, "the job's progress callback ran on the main thread");
+            // What native code calls is one static method marked for IL2CPP, not an instance delegate.
+            MethodInfo trampoline = typeof(Context).Assembly.GetType("Stdgen.ProgressThunk")
+                .GetMethod("Trampoline", BindingFlags.NonPublic | BindingFlags.Static);
+            Check(trampoline != null && trampoline.GetCustomAttributes(typeof(MonoPInvokeCallbackAttribute), false).Length == 1,
+                  "the progress trampoline is not a static method with [MonoPInvokeCallback]");
             GenerateOptions throwing = small;
             throwing.Progress = delegate(uint stage, float fraction) { throw new InvalidOperationException("from the callback"); };
             Throws(delegate { ctx.GenerateReference(throwing); }, "STDGEN_STATUS_CANCELLED", "from the callback", "a throwing progress callback");

@@ -360,29 +360,58 @@ namespace Stdgen
         }
     }
 
+    /// <summary>Marks a static method that native code calls, for ahead-of-time compilers: Unity's IL2CPP
+    /// matches the attribute by its name in any namespace (Unity's own is AOT.MonoPInvokeCallbackAttribute;
+    /// this one keeps the bindings free of UnityEngine) and then emits a native entry point for it.</summary>
+    [AttributeUsage(AttributeTargets.Method)]
+    public sealed class MonoPInvokeCallbackAttribute : Attribute
+    {
+        public readonly Type DelegateType;
+        public MonoPInvokeCallbackAttribute(Type delegateType) { DelegateType = delegateType; }
+    }
+
     /// <summary>Progress callback: the stage (STDGEN_STAGE_*) and the fraction of it done; return true to
-    /// cancel. Called between GPU submissions, on the job's thread for jobs. Under Mono and .NET; Unity's
-    /// IL2CPP cannot call an instance delegate from native code, so there poll the job instead.</summary>
+    /// cancel. Called between GPU submissions, on the job's thread for jobs. Native code calls one static
+    /// trampoline (marked for IL2CPP) with a GCHandle of the callback as its user data, so it works under
+    /// Mono, .NET and Unity's IL2CPP alike.</summary>
     public delegate bool ProgressCallback(uint stage, float fraction);
 
-    /// <summary>Wraps a ProgressCallback as the C function pointer; an exception in it cancels and is kept
-    /// to be thrown by the call (or TakeResult).</summary>
+    /// <summary>Wraps a ProgressCallback for the C ABI: the static trampoline as the function pointer, a
+    /// GCHandle of this object as its user data. An exception in the callback cancels and is kept to be
+    /// thrown by the call (or TakeResult).</summary>
     internal sealed class ProgressThunk
     {
         readonly ProgressCallback callback;
-        internal readonly Native.ProgressFn Fn;
         internal Exception Error;
+        /// <summary>Held until the call returns (synchronous) or the job is destroyed.</summary>
+        internal GCHandle Self;
+
+        // One delegate for every callback, kept alive for the process; its pointer is what stdgen calls.
+        static readonly Native.ProgressFn trampoline = Trampoline;
+        internal static readonly IntPtr TrampolinePointer = Marshal.GetFunctionPointerForDelegate(trampoline);
 
         internal ProgressThunk(ProgressCallback callback)
         {
             this.callback = callback;
-            Fn = Call;
+            Self = GCHandle.Alloc(this);
         }
 
-        int Call(IntPtr user, uint stage, float fraction)
+        [MonoPInvokeCallback(typeof(Native.ProgressFn))]
+        static int Trampoline(IntPtr user, uint stage, float fraction)
+        {
+            ProgressThunk t = user == IntPtr.Zero ? null : GCHandle.FromIntPtr(user).Target as ProgressThunk;
+            return t == null ? 0 : t.Call(stage, fraction);
+        }
+
+        int Call(uint stage, float fraction)
         {
             try { return callback(stage, fraction) ? 1 : 0; }
             catch (Exception e) { Error = e; return 1; }
+        }
+
+        internal void Free()
+        {
+            if (Self.IsAllocated) Self.Free();
         }
 
         internal void ThrowIfFailed()
@@ -431,7 +460,8 @@ namespace Stdgen
             if (Progress != null)
             {
                 thunk = new ProgressThunk(Progress);
-                d.progress = Marshal.GetFunctionPointerForDelegate(thunk.Fn);
+                d.progress = ProgressThunk.TrampolinePointer;
+                d.progress_user_data = GCHandle.ToIntPtr(thunk.Self);
             }
             return d;
         }
@@ -462,8 +492,11 @@ namespace Stdgen
             Native.stdgen_generate_desc d = options.ToNative(out thunk);
             ResultHandle r;
             uint status = Native.stdgen_generate_reference(Handle, ref d, out r);
-            GC.KeepAlive(thunk);
-            if (thunk != null) thunk.ThrowIfFailed();
+            if (thunk != null)
+            {
+                thunk.Free();
+                thunk.ThrowIfFailed();
+            }
             Native.Check(status);
             return new Result(r, this);
         }
@@ -474,8 +507,14 @@ namespace Stdgen
             ProgressThunk thunk;
             Native.stdgen_generate_desc d = options.ToNative(out thunk);
             JobHandle j;
-            Native.Check(Native.stdgen_job_submit_reference(Handle, ref d, out j));
-            if (thunk != null) j.progress = GCHandle.Alloc(thunk);
+            uint status = Native.stdgen_job_submit_reference(Handle, ref d, out j);
+            if (status != Native.STDGEN_STATUS_OK)
+            {
+                if (thunk != null) thunk.Free();
+                Native.Check(status);
+            }
+            // The job's handle frees the callback's GCHandle once the job's thread is gone.
+            if (thunk != null) j.progress = thunk.Self;
             return new Job(j, this, thunk);
         }
 
