@@ -60,6 +60,14 @@ enum Command {
         /// With --texture-size: no face chart and no face layers (no iris or brow/lash primitives).
         #[arg(long)]
         no_face: bool,
+        /// With --texture-size: write the face input of the learned-model slot into DIR (crop.png,
+        /// classes.png, crop_to_uv.json), also when no eyes were found.
+        #[arg(long, value_name = "DIR")]
+        face_input_out: Option<PathBuf>,
+        /// With --texture-size: replace the face layers with an external model's, read from DIR
+        /// (brow_lash.png, base_skin.png, iris.png, RGBA8 at the crop's size), before writing the GLB.
+        #[arg(long, value_name = "DIR")]
+        face_layers: Option<PathBuf>,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -261,6 +269,8 @@ struct MeshOptions {
     texture_size: Option<u32>,
     no_textures: bool,
     no_face: bool,
+    face_input_out: Option<PathBuf>,
+    face_layers: Option<PathBuf>,
 }
 
 /// The model inputs of `generate`.
@@ -354,7 +364,7 @@ fn generate(
         }
         true
     };
-    let c = match &inputs.model {
+    let mut c = match &inputs.model {
         None => pipeline::generate_reference(&gpu, &opts, &mut progress)?,
         Some(m) => {
             let model = pipeline::load_model(&gpu, m, inputs.face_model.as_deref())?;
@@ -369,6 +379,7 @@ fn generate(
     };
     // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
     gpu.check_validation()?;
+    face_slot(&mut c, &mesh)?;
     stdgen::export::save_glb(&c, &out)?;
     let wall = t0.elapsed().as_secs_f64();
     for l in &c.layers {
@@ -409,6 +420,51 @@ fn generate(
     }
     print_stats(&c.stats, wall);
     eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+/// `--face-input-out` and `--face-layers` of `generate`.
+fn face_slot(c: &mut pipeline::Character, mesh: &MeshOptions) -> Result<()> {
+    if mesh.face_input_out.is_none() && mesh.face_layers.is_none() {
+        return Ok(());
+    }
+    let f = c.face.as_ref().ok_or_else(|| {
+        Error::invalid(
+            "--face-input-out / --face-layers: the character has no face chart (they need \
+             --texture-size, the body layer and no --no-face)",
+        )
+    })?;
+    let [_, _, w, h] = f.crop;
+    if let Some(dir) = &mesh.face_input_out {
+        let written = stdgen::face::files::write_face_input(
+            dir,
+            w,
+            h,
+            &f.input.rgba,
+            &f.input.classes,
+            f.crop,
+            f.texture_size,
+            f.crop_to_uv_affine(),
+        )?;
+        for p in written {
+            eprintln!("wrote {}", p.display());
+        }
+    }
+    if let Some(dir) = &mesh.face_layers {
+        let [brow_lash, base_skin, iris] = stdgen::face::files::read_face_layers(dir, w, h)?;
+        let layers = stdgen::face::ExternalLayers {
+            brow_lash: &brow_lash,
+            base_skin: &base_skin,
+            iris: &iris,
+        };
+        pipeline::set_face_layers(c, &layers).map_err(|e| match e {
+            Error::InvalidArgument(m) => {
+                Error::InvalidArgument(format!("--face-layers {}: {m}", dir.display()))
+            }
+            e => e,
+        })?;
+        eprintln!("face layers from {}", dir.display());
+    }
     Ok(())
 }
 
@@ -743,6 +799,8 @@ fn main() -> ExitCode {
             texture_size,
             no_textures,
             no_face,
+            face_input_out,
+            face_layers,
             model,
             face_model,
             views,
@@ -758,6 +816,8 @@ fn main() -> ExitCode {
                 texture_size,
                 no_textures,
                 no_face,
+                face_input_out,
+                face_layers,
             },
             Inputs {
                 device,

@@ -203,12 +203,7 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
     };
     let face_comp = face.components(false).swap_remove(0);
     // Eye whites can be close to a pale skin: whiter-than-skin pixels (lower chroma, light) are marks too.
-    let skin_chroma = chroma(skin_lab);
-    let white = |c: Lab| c[0] >= SCLERA_MIN_L && chroma(c) < WHITE_CHROMA.min(0.6 * skin_chroma);
-    let marks = Mask::from_fn(w, h, |p| {
-        let d = delta_e(lab[p], skin_lab);
-        face.bits[p] && (d > SKIN_DELTA_E || (white(lab[p]) && d > WHITE_DELTA_E))
-    });
+    let marks = skin_marks(&lab, &face, skin_lab);
     let min_area = ((face_comp.pixels.len() as f32 * 0.0005) as usize).max(8);
     let comps: Vec<Component> = marks
         .components(true)
@@ -377,9 +372,54 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
         }
     }
 
-    // The gaze contract.
+    let shapes: Vec<EyeShape> = eyes
+        .into_iter()
+        .map(|e| EyeShape {
+            region: e.region,
+            ellipse: e.iris_ellipse,
+            centroid: e.centroid,
+            image_right: e.image_right,
+        })
+        .collect();
+    let gaze = gaze_contract(&shapes, &iris, w, h, input.projection);
+    Ok(FaceOutcome::Layers(Box::new(FaceLayers {
+        width: input.width,
+        height: input.height,
+        base_skin,
+        iris,
+        brow_lash,
+        eye_mask,
+        gaze,
+    })))
+}
+
+/// One eye's opening and fitted iris, what the gaze contract is computed from.
+#[derive(Debug, Clone)]
+pub struct EyeShape {
+    /// The eye opening (lash line included).
+    pub region: Mask,
+    /// The fitted iris ellipse, pixels.
+    pub ellipse: Ellipse,
+    /// Centroid of the opening, pixels.
+    pub centroid: [f32; 2],
+    /// Whether this is the eye on the image's right.
+    pub image_right: bool,
+}
+
+/// The gaze contract of `eyes` (image-left first) over the `w x h` RGBA8 `iris` layer: each eye's travel
+/// (every iris texel with alpha > 0 inside its opening stays inside), its range maps, its centres in pixels
+/// and UV of the image, and its model-frame centre through `projection` (see [`FaceInput::projection`]).
+/// Both the classical decomposition and [`super::external`] use it.
+pub fn gaze_contract(
+    eyes: &[EyeShape],
+    iris: &[u8],
+    w: usize,
+    h: usize,
+    projection: Option<([[f32; 4]; 3], &[f32])>,
+) -> GazeContract {
+    let n = w * h;
     let mut gaze_eyes = Vec::new();
-    for e in &eyes {
+    for e in eyes {
         let pts: Vec<(i64, i64)> = (0..n)
             .filter(|&p| iris[4 * p + 3] != 0 && e.region.bits[p])
             .map(|p| ((p % w) as i64, (p / w) as i64))
@@ -387,7 +427,7 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
         let inside = |x: i64, y: i64| e.region.at(x, y);
         let t = travel(&pts, &inside, w as i64, h as i64, w.max(h) as u32);
         let (fw, fh) = (w as f32, h as f32);
-        let model = input.projection.map(|(m, depth)| {
+        let model = projection.map(|(m, depth)| {
             let (x, y) = (e.centroid[0], e.centroid[1]);
             let p = (y as usize).min(h - 1) * w + (x as usize).min(w - 1);
             let d = depth[p];
@@ -415,13 +455,10 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
             eye_centre_px: e.centroid,
             eye_centre_uv: [e.centroid[0] / fw, e.centroid[1] / fh],
             eye_centre_model: model.filter(|p| p.iter().all(|v| v.is_finite())),
-            iris_centre_px: e.iris_ellipse.centre,
-            iris_semi_axes_px: e.iris_ellipse.semi_axes,
-            iris_centre_uv: [e.iris_ellipse.centre[0] / fw, e.iris_ellipse.centre[1] / fh],
-            iris_semi_axes_uv: [
-                e.iris_ellipse.semi_axes[0] / fw,
-                e.iris_ellipse.semi_axes[1] / fh,
-            ],
+            iris_centre_px: e.ellipse.centre,
+            iris_semi_axes_px: e.ellipse.semi_axes,
+            iris_centre_uv: [e.ellipse.centre[0] / fw, e.ellipse.centre[1] / fh],
+            iris_semi_axes_uv: [e.ellipse.semi_axes[0] / fw, e.ellipse.semi_axes[1] / fh],
             travel_px: t,
             horizontal_outer: hmap(outward),
             horizontal_inner: hmap(inward),
@@ -429,22 +466,54 @@ pub fn decompose(input: &FaceInput<'_>) -> Result<FaceOutcome> {
             vertical_down: vmap(t.down),
         });
     }
-    Ok(FaceOutcome::Layers(Box::new(FaceLayers {
-        width: input.width,
-        height: input.height,
-        base_skin,
-        iris,
-        brow_lash,
-        eye_mask,
-        gaze: GazeContract {
-            available: true,
-            reason: None,
-            image_size: [input.width, input.height],
-            suggested_yaw_deg: SUGGESTED_YAW_DEG,
-            suggested_pitch_deg: SUGGESTED_PITCH_DEG,
-            eyes: gaze_eyes,
-        },
-    })))
+    GazeContract {
+        available: true,
+        reason: None,
+        image_size: [w as u32, h as u32],
+        suggested_yaw_deg: SUGGESTED_YAW_DEG,
+        suggested_pitch_deg: SUGGESTED_PITCH_DEG,
+        eyes: gaze_eyes,
+    }
+}
+
+/// The marks on the face: pixels of `face` more than [`SKIN_DELTA_E`] from the skin colour, or whiter
+/// than the skin (eye whites can be close to a pale skin: lighter than [`SCLERA_MIN_L`], lower chroma)
+/// and at least [`WHITE_DELTA_E`] from it.
+pub fn skin_marks(lab: &[Lab], face: &Mask, skin_lab: Lab) -> Mask {
+    let skin_chroma = chroma(skin_lab);
+    let white = |c: Lab| c[0] >= SCLERA_MIN_L && chroma(c) < WHITE_CHROMA.min(0.6 * skin_chroma);
+    Mask::from_fn(face.width, face.height, |p| {
+        let d = delta_e(lab[p], skin_lab);
+        face.bits[p] && (d > SKIN_DELTA_E || (white(lab[p]) && d > WHITE_DELTA_E))
+    })
+}
+
+/// The most common colour among the pixels where `cand` holds (binned by 4 L*a*b* units; the mean of
+/// the fullest bin), `None` if there are none.
+pub fn skin_mode(lab: &[Lab], cand: &dyn Fn(usize) -> bool) -> Option<Lab> {
+    let mut bins = std::collections::HashMap::<[i32; 3], (usize, [f64; 3])>::new();
+    for p in (0..lab.len()).filter(|&p| cand(p)) {
+        let key = lab[p].map(|v| (v / 4.0).floor() as i32);
+        let e = bins.entry(key).or_insert((0, [0.0; 3]));
+        e.0 += 1;
+        for (acc, v) in e.1.iter_mut().zip(lab[p]) {
+            *acc += v as f64;
+        }
+    }
+    let (_, (count, sum)) = bins.into_iter().max_by_key(|(k, v)| (v.0, *k))?;
+    Some(sum.map(|s| (s / count as f64) as f32))
+}
+
+/// The face region of a class map: the largest 4-connected region of opaque (`rgba` alpha >= 128)
+/// face-skin pixels ([`CLASS_FACE`]) with its holes filled where the class map says face skin; `None`
+/// without face-skin pixels.
+pub fn class_face_mask(classes: &[u8], rgba: &[u8], w: usize, h: usize) -> Option<Mask> {
+    let region = Mask::from_fn(w, h, |p| classes[p] == CLASS_FACE && rgba[4 * p + 3] >= 128);
+    let largest = region.components(false).into_iter().next()?;
+    let filled = Mask::of(w, h, &largest.pixels).filled();
+    Some(Mask::from_fn(w, h, |p| {
+        filled.bits[p] && classes[p] == CLASS_FACE
+    }))
 }
 
 /// Pixel range `[a, b)` covering `c +- r`, clipped to `0..n`.
@@ -461,41 +530,18 @@ fn face_region(
     opaque: &dyn Fn(usize) -> bool,
 ) -> Option<(Mask, Lab)> {
     let (w, h) = (input.width as usize, input.height as usize);
-    let n = w * h;
-    let skin_mode = |cand: &dyn Fn(usize) -> bool| -> Option<Lab> {
-        // The most common colour, binned by 4 L*a*b* units.
-        let mut bins = std::collections::HashMap::<[i32; 3], (usize, [f64; 3])>::new();
-        for p in (0..n).filter(|&p| cand(p)) {
-            let key = lab[p].map(|v| (v / 4.0).floor() as i32);
-            let e = bins.entry(key).or_insert((0, [0.0; 3]));
-            e.0 += 1;
-            for (acc, v) in e.1.iter_mut().zip(lab[p]) {
-                *acc += v as f64;
-            }
-        }
-        let (_, (count, sum)) = bins.into_iter().max_by_key(|(k, v)| (v.0, *k))?;
-        Some(sum.map(|s| (s / count as f64) as f32))
-    };
-    let (region, skin) = match input.classes {
+    match input.classes {
         Some(cls) => {
-            let cand = |p: usize| cls[p] == CLASS_FACE && opaque(p);
-            let skin = skin_mode(&cand)?;
-            (Mask::from_fn(w, h, cand), skin)
+            let skin = skin_mode(lab, &|p| cls[p] == CLASS_FACE && opaque(p))?;
+            Some((class_face_mask(cls, input.rgba, w, h)?, skin))
         }
         None => {
-            let skin = skin_mode(opaque)?;
+            let skin = skin_mode(lab, opaque)?;
             let cand = Mask::from_fn(w, h, |p| opaque(p) && delta_e(lab[p], skin) <= SKIN_DELTA_E);
-            (cand, skin)
+            let largest = cand.components(false).into_iter().next()?;
+            Some((Mask::of(w, h, &largest.pixels).filled(), skin))
         }
-    };
-    let largest = region.components(false).into_iter().next()?;
-    let filled = Mask::of(w, h, &largest.pixels).filled();
-    // Holes are painted features only when the class map agrees they are face skin (or there is none).
-    let face = match input.classes {
-        Some(cls) => Mask::from_fn(w, h, |p| filled.bits[p] && cls[p] == CLASS_FACE),
-        None => filled,
-    };
-    Some((face, skin))
+    }
 }
 
 fn has_sclera(c: &Component, lab: &[Lab]) -> bool {
@@ -584,29 +630,7 @@ fn split_eye(
         .filter(|&p| iris_filled.bits[p] && region.bits[p] && !lash_mask.bits[p])
         .collect();
     let iris_m = Mask::of(w, h, &iris);
-    // Edge points between iris and eye white: midpoints of 4-neighbour pairs.
-    let mut edge = Vec::new();
-    for &p in &iris {
-        let (x, y) = ((p % w) as i64, (p / w) as i64);
-        for (dx, dy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
-            let (nx, ny) = (x + dx, y + dy);
-            if region.at(nx, ny) && !iris_m.at(nx, ny) && !lash_mask.at(nx, ny) {
-                edge.push([
-                    x as f32 + 0.5 + 0.5 * dx as f32,
-                    y as f32 + 0.5 + 0.5 * dy as f32,
-                ]);
-            }
-        }
-    }
-    let moments = moments_ellipse(&iris, w);
-    let iris_ellipse = fit_axis_ellipse(&edge)
-        .filter(|e| {
-            e.semi_axes[0] < c.w() as f32
-                && e.semi_axes[1] < 1.5 * c.h() as f32
-                && (e.centre[0] - moments.centre[0]).abs() < moments.semi_axes[0]
-                && (e.centre[1] - moments.centre[1]).abs() < moments.semi_axes[1]
-        })
-        .unwrap_or(moments);
+    let iris_ellipse = fit_iris(&iris, &region, &lash_mask, c.w() as f32, c.h() as f32);
     let sclera: Vec<usize> = cluster(light)
         .into_iter()
         .filter(|&p| !iris_m.bits[p])
@@ -629,7 +653,8 @@ fn split_eye(
     })
 }
 
-fn centroid(m: &Mask) -> [f32; 2] {
+/// Centroid of a mask's set pixels (pixel centres at `i + 0.5`).
+pub fn centroid(m: &Mask) -> [f32; 2] {
     let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0usize);
     for (p, &b) in m.bits.iter().enumerate() {
         if b {
@@ -639,6 +664,38 @@ fn centroid(m: &Mask) -> [f32; 2] {
         }
     }
     [(sx / n.max(1) as f64) as f32, (sy / n.max(1) as f64) as f32]
+}
+
+/// The iris ellipse of one eye: a least-squares fit ([`fit_axis_ellipse`]) to the edge between the visible
+/// `iris` pixels and the rest of the eye opening `region` (the edge under the `lash` line is left out),
+/// kept when its semi-axes are under `max_w` and `1.5 max_h` and its centre is within the moments
+/// ellipse's semi-axes of the moments centre; otherwise the moments ellipse of the pixels.
+pub fn fit_iris(iris: &[usize], region: &Mask, lash: &Mask, max_w: f32, max_h: f32) -> Ellipse {
+    let w = region.width;
+    let iris_m = Mask::of(w, region.height, iris);
+    // Edge points between iris and eye white: midpoints of 4-neighbour pairs.
+    let mut edge = Vec::new();
+    for &p in iris {
+        let (x, y) = ((p % w) as i64, (p / w) as i64);
+        for (dx, dy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+            let (nx, ny) = (x + dx, y + dy);
+            if region.at(nx, ny) && !iris_m.at(nx, ny) && !lash.at(nx, ny) {
+                edge.push([
+                    x as f32 + 0.5 + 0.5 * dx as f32,
+                    y as f32 + 0.5 + 0.5 * dy as f32,
+                ]);
+            }
+        }
+    }
+    let moments = moments_ellipse(iris, w);
+    fit_axis_ellipse(&edge)
+        .filter(|e| {
+            e.semi_axes[0] < max_w
+                && e.semi_axes[1] < 1.5 * max_h
+                && (e.centre[0] - moments.centre[0]).abs() < moments.semi_axes[0]
+                && (e.centre[1] - moments.centre[1]).abs() < moments.semi_axes[1]
+        })
+        .unwrap_or(moments)
 }
 
 /// The axis-aligned ellipse with the same area centroid and second moments as a pixel set.

@@ -96,3 +96,70 @@ pub fn write_layers(
     }
     Ok(out)
 }
+
+/// Writes the face input of the learned-model slot into `dir` (created if missing): `crop.png` (RGBA8
+/// sRGB), `classes.png` (8-bit grey, the class values) and `crop_to_uv.json` (`width`, `height`, `crop`
+/// `[x0, y0, w, h]` in body texels, `texture_size`, `crop_to_uv` row-major 2x3 and the pixel convention);
+/// returns the paths written. Everything is encoded before anything is written.
+pub fn write_face_input(
+    dir: &Path,
+    width: u32,
+    height: u32,
+    rgba: &[u8],
+    classes: &[u8],
+    crop: [u32; 4],
+    texture_size: u32,
+    crop_to_uv: [f32; 6],
+) -> Result<Vec<std::path::PathBuf>> {
+    let json = serde_json::json!({
+        "width": width,
+        "height": height,
+        "crop": crop,
+        "texture_size": texture_size,
+        "crop_to_uv": crop_to_uv,
+        "convention": "uv = [[m0, m1, m2], [m3, m4, m5]] * (x, y, 1) for continuous crop pixel coordinates: \
+                       pixel (i, j) covers [i, i+1) x [j, j+1), its centre is (i + 0.5, j + 0.5); uv as glTF's (v down)",
+        "layers": "give brow_lash.png, base_skin.png and iris.png (RGBA8, this width x height) to --face-layers",
+    });
+    let files: Vec<(&str, Vec<u8>)> = vec![
+        ("crop.png", png_rgba8(width, height, rgba)?),
+        ("classes.png", png_l8(width, height, classes)?),
+        (
+            "crop_to_uv.json",
+            serde_json::to_string_pretty(&json)
+                .map_err(|e| Error::internal(format!("crop_to_uv JSON: {e}")))?
+                .into_bytes(),
+        ),
+    ];
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
+    let mut out = Vec::new();
+    for (name, bytes) in files {
+        let p = dir.join(name);
+        crate::io::write_atomic(&p, &bytes)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Reads `brow_lash.png`, `base_skin.png` and `iris.png` (StdGEN++'s frame order) from `dir` as RGBA8,
+/// each required to be `width x height`; errors name the file and its size.
+pub fn read_face_layers(dir: &Path, width: u32, height: u32) -> Result<[Vec<u8>; 3]> {
+    let read = |name: &str| -> Result<Vec<u8>> {
+        let p = dir.join(name);
+        let img = read_rgba8(&p)?;
+        if (img.width, img.height) != (width, height) {
+            return Err(Error::invalid(format!(
+                "{}: {}x{} pixels; face layers must be the face crop's {width}x{height}",
+                p.display(),
+                img.width,
+                img.height
+            )));
+        }
+        Ok(img.pixels)
+    };
+    Ok([
+        read("brow_lash.png")?,
+        read("base_skin.png")?,
+        read("iris.png")?,
+    ])
+}

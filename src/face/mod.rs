@@ -11,12 +11,17 @@
 //! opening takes the sclera's median colour in `base_skin`, lash lines and brows the skin's median colour;
 //! the iris layer fills the fitted ellipse's hidden part with the iris' median colour. The gaze contract
 //! ([`gaze`]) gives each eye's iris travel and VRM-style range maps.
+//!
+//! The learned-model slot ([`external`]): three layers from any model, validated, give the same
+//! [`FaceLayers`] through the same ellipse fit and gaze code.
 
 pub mod color;
 pub mod decompose;
+pub mod external;
 pub mod files;
 pub mod gaze;
 pub mod regions;
 
 pub use decompose::{decompose, Ellipse, FaceInput, FaceLayers, FaceOutcome, Unavailable};
+pub use external::{from_layers, ExternalLayers};
 pub use gaze::{EyeGaze, GazeContract, RangeMap, Travel};

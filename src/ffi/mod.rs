@@ -184,6 +184,10 @@ pub const STDGEN_TEXTURE_VIEW_SIZE_V2: u32 = 40;
 pub const STDGEN_GAZE_VIEW_SIZE_V2: u32 = 40;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
 pub const STDGEN_EYE_VIEW_SIZE_V2: u32 = 92;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_face_input`, added after the first ABI 2 layouts).
+pub const STDGEN_FACE_INPUT_SIZE_V2: u32 = 80;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_face_layers_desc`, added after the first ABI 2 layouts).
+pub const STDGEN_FACE_LAYERS_DESC_SIZE_V2: u32 = 32;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;

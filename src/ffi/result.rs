@@ -10,26 +10,46 @@ use std::ffi::{c_char, CStr, CString};
 use std::path::Path;
 use std::sync::Arc;
 
-/// A generated layered character. Opaque and immutable: any number of threads may read one result at once.
+/// A generated layered character. Opaque: any number of threads may read one result at once. Its meshes
+/// never change; its face (layers, gaze contract, face primitives and textures, and the body's base colour
+/// texture they are merged into) is replaced as a whole by `stdgen_result_set_face_layers`, and every
+/// superseded face stays alive until the result is destroyed, so views handed out earlier never dangle.
 pub struct stdgen_result {
     pub(crate) character: Character,
     names: Vec<CString>,
-    /// The result's textures in `stdgen_result_texture` order: (layer index, `STDGEN_TEXTURE_*` kind).
-    textures: Vec<(u32, u32)>,
-    /// Why the result has no gaze contract (empty when it has one), for `stdgen_gaze_view.reason`.
-    pub(crate) face_reason: CString,
+    /// Every face state the result has had, the current one last (append-only; see the type's docs).
+    face_states: parking_lot::Mutex<Vec<Arc<FaceState>>>,
+    /// Held while a new face state is computed, so two replacements do not interleave.
+    pub(crate) face_writer: parking_lot::Mutex<()>,
     /// Names of the face primitives ("iris", "brow_lash").
     pub(crate) face_names: [CString; 2],
 }
 
-impl stdgen_result {
-    pub(crate) fn new(character: Character) -> Self {
-        let names = character
-            .layers
-            .iter()
-            .map(|l| CString::new(l.layer.name()).unwrap_or_default())
-            .collect();
-        // Layer by layer, base colour then normal map; then the face's iris and brow/lash textures.
+/// The face part of a result that `stdgen_result_set_face_layers` replaces.
+pub(crate) struct FaceState {
+    /// The face and the body's base colour texture with its base skin merged, when external layers
+    /// replaced the generated ones (`None`: the character's own).
+    pub(crate) replaced: Option<(
+        crate::pipeline::face::FaceResult,
+        crate::pipeline::bake::Image,
+    )>,
+    /// The result's textures in `stdgen_result_texture` order: (layer index, `STDGEN_TEXTURE_*` kind).
+    pub(crate) textures: Vec<(u32, u32)>,
+    /// Why the result has no gaze contract (empty when it has one), for `stdgen_gaze_view.reason`.
+    pub(crate) reason: CString,
+}
+
+impl FaceState {
+    /// The state of `character` with `face` (and the body's base colour `base_color`) replacing its own.
+    pub(crate) fn new(
+        character: &Character,
+        replaced: Option<(
+            crate::pipeline::face::FaceResult,
+            crate::pipeline::bake::Image,
+        )>,
+    ) -> Self {
+        // Layer by layer, base colour then normal map; then the face's iris, brow/lash and eye-mask
+        // textures.
         let mut textures: Vec<(u32, u32)> = character
             .layers
             .iter()
@@ -42,16 +62,20 @@ impl stdgen_result {
                 ]
             })
             .collect();
-        let body = body_index(&character);
-        if let Some(f) = &character.face {
+        let body = body_index(character);
+        let face = replaced.as_ref().map(|r| &r.0).or(character.face.as_ref());
+        if let Some(f) = face {
             if f.iris.is_some() {
                 textures.push((body, STDGEN_TEXTURE_IRIS));
             }
             if f.brow_lash.is_some() {
                 textures.push((body, STDGEN_TEXTURE_BROW_LASH));
             }
+            if f.eye_mask.is_some() {
+                textures.push((body, STDGEN_TEXTURE_EYE_MASK));
+            }
         }
-        let reason = match &character.face {
+        let reason = match face {
             Some(f) => match &f.outcome {
                 crate::face::FaceOutcome::Layers(_) => String::new(),
                 crate::face::FaceOutcome::Unavailable(r, m) => format!("{r:?}: {m}"),
@@ -61,11 +85,27 @@ impl stdgen_result {
             }
             None => "no textures (stdgen_generate_desc.texture_size is 0)".into(),
         };
+        FaceState {
+            replaced,
+            textures,
+            reason: CString::new(reason.replace('\0', " ")).unwrap_or_default(),
+        }
+    }
+}
+
+impl stdgen_result {
+    pub(crate) fn new(character: Character) -> Self {
+        let names = character
+            .layers
+            .iter()
+            .map(|l| CString::new(l.layer.name()).unwrap_or_default())
+            .collect();
+        let state = Arc::new(FaceState::new(&character, None));
         stdgen_result {
             character,
             names,
-            textures,
-            face_reason: CString::new(reason.replace('\0', " ")).unwrap_or_default(),
+            face_states: parking_lot::Mutex::new(vec![state]),
+            face_writer: parking_lot::Mutex::new(()),
             face_names: [c"iris".to_owned(), c"brow_lash".to_owned()],
         }
     }
@@ -75,12 +115,57 @@ impl stdgen_result {
         body_index(&self.character)
     }
 
-    /// The face primitive `which` (`STDGEN_FACE_PRIMITIVE_*`), if the result has it.
-    pub(crate) fn face_primitive(
-        &self,
+    /// The current face state (hold the `Arc` while reading; pointers into it stay valid until the
+    /// result is destroyed).
+    pub(crate) fn face_state(&self) -> Arc<FaceState> {
+        let states = self.face_states.lock();
+        Arc::clone(states.last().expect("a result has a face state"))
+    }
+
+    /// Makes `state` current, keeping every earlier one alive (views into them stay valid).
+    pub(crate) fn push_face_state(&self, state: FaceState) {
+        self.face_states.lock().push(Arc::new(state));
+    }
+
+    /// The face of `state`: its replacement, or the character's own.
+    pub(crate) fn face<'a>(
+        &'a self,
+        state: &'a FaceState,
+    ) -> Option<&'a crate::pipeline::face::FaceResult> {
+        state
+            .replaced
+            .as_ref()
+            .map(|r| &r.0)
+            .or(self.character.face.as_ref())
+    }
+
+    /// The character as `state` has it (a copy with the replaced face and body texture, only when
+    /// external layers were set).
+    pub(crate) fn character_with(&self, state: &FaceState) -> std::borrow::Cow<'_, Character> {
+        match &state.replaced {
+            None => std::borrow::Cow::Borrowed(&self.character),
+            Some((face, base_color)) => {
+                let mut c = self.character.clone();
+                c.face = Some(face.clone());
+                if let Some(t) = c
+                    .layers
+                    .get_mut(self.body_index() as usize)
+                    .and_then(|l| l.textures.as_mut())
+                {
+                    t.base_color = base_color.clone();
+                }
+                std::borrow::Cow::Owned(c)
+            }
+        }
+    }
+
+    /// The face primitive `which` (`STDGEN_FACE_PRIMITIVE_*`) of `state`, if it has it.
+    pub(crate) fn face_primitive<'a>(
+        &'a self,
+        state: &'a FaceState,
         which: u32,
-    ) -> Option<&crate::pipeline::face::FacePrimitive> {
-        let f = self.character.face.as_ref()?;
+    ) -> Option<&'a crate::pipeline::face::FacePrimitive> {
+        let f = self.face(state)?;
         match which {
             super::STDGEN_FACE_PRIMITIVE_IRIS => f.iris.as_ref(),
             super::STDGEN_FACE_PRIMITIVE_BROW_LASH => f.brow_lash.as_ref(),
@@ -90,10 +175,7 @@ impl stdgen_result {
 
     /// The index in `stdgen_result_texture` order of layer `layer`'s texture of `kind`, or `u32::MAX`.
     pub(crate) fn texture_index(&self, layer: u32, kind: u32) -> u32 {
-        self.textures
-            .iter()
-            .position(|&t| t == (layer, kind))
-            .map_or(u32::MAX, |i| i as u32)
+        texture_index_in(&self.face_state(), layer, kind)
     }
 
     /// A new handle owning `character` (also for tests that make a character by hand; release it with
@@ -113,6 +195,15 @@ impl stdgen_result {
             )
         })
     }
+}
+
+/// The index in `state`'s texture list of layer `layer`'s texture of `kind`, or `u32::MAX`.
+pub(crate) fn texture_index_in(state: &FaceState, layer: u32, kind: u32) -> u32 {
+    state
+        .textures
+        .iter()
+        .position(|&t| t == (layer, kind))
+        .map_or(u32::MAX, |i| i as u32)
 }
 
 /// Index of `character`'s body layer, or `u32::MAX` when it has none.
@@ -185,7 +276,7 @@ pub const STDGEN_NO_TEXTURE: u32 = u32::MAX;
 
 /// `stdgen_texture_view.format`: 4 bytes per texel, R, G, B, A (straight alpha).
 pub const STDGEN_TEXTURE_FORMAT_RGBA8: u32 = 1;
-/// `stdgen_texture_view.format`: 1 byte per texel (masks; no texture of this version has it).
+/// `stdgen_texture_view.format`: 1 byte per texel (masks: `STDGEN_TEXTURE_EYE_MASK`).
 pub const STDGEN_TEXTURE_FORMAT_R8: u32 = 2;
 
 /// `stdgen_texture_view.color_space`: sRGB-encoded colour (upload as an `*_SRGB` format).
@@ -205,6 +296,10 @@ pub const STDGEN_TEXTURE_IRIS: u32 = 3;
 /// `stdgen_texture_view.kind`: the face's brow and lash layer (RGBA8, sRGB, straight alpha; the body's size,
 /// on the body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_BROW_LASH` overlay.
 pub const STDGEN_TEXTURE_BROW_LASH: u32 = 4;
+/// `stdgen_texture_view.kind`: the face's eye-opening mask (R8, linear; 255 inside an eye opening, lash
+/// line included, 0 elsewhere; the body's size, on the body's UVs like the iris texture). A shader can
+/// clip the moved iris with it: sample the mask at `uv`, the iris at `uv - offset`.
+pub const STDGEN_TEXTURE_EYE_MASK: u32 = 5;
 
 /// A borrowed view of one texture of a result, valid until the result is destroyed. Rows run top to
 /// bottom (UV (0, 0) is the first texel of the first row).
@@ -335,7 +430,7 @@ pub unsafe extern "C" fn stdgen_result_texture_count(
             return Err(null("count"));
         }
         // SAFETY: count is writable.
-        unsafe { *count = r.textures.len() as u32 };
+        unsafe { *count = r.face_state().textures.len() as u32 };
         Ok(())
     })
 }
@@ -358,16 +453,37 @@ pub unsafe extern "C" fn stdgen_result_texture(
         let r = unsafe { handle(result, "result") }?;
         // SAFETY: per the header the caller set struct_size in *view.
         let n = unsafe { out_size(view, "view") }?;
-        let &(layer, kind) = r.textures.get(index as usize).ok_or_else(|| {
+        let state = r.face_state();
+        let &(layer, kind) = state.textures.get(index as usize).ok_or_else(|| {
             Failure(
                 STDGEN_STATUS_INVALID_ARGUMENT,
                 format!(
                     "texture index {index} out of range (the result has {} textures)",
-                    r.textures.len()
+                    state.textures.len()
                 ),
             )
         })?;
         let internal = |what: &str| Failure(super::STDGEN_STATUS_INTERNAL, what.into());
+        if kind == STDGEN_TEXTURE_EYE_MASK {
+            let m = r
+                .face(&state)
+                .and_then(|f| f.eye_mask.as_ref())
+                .ok_or_else(|| internal("eye-mask texture without a face"))?;
+            let v = stdgen_texture_view {
+                struct_size: 0,
+                width: m.width,
+                height: m.height,
+                row_stride: m.width,
+                format: STDGEN_TEXTURE_FORMAT_R8,
+                color_space: STDGEN_COLOR_SPACE_LINEAR,
+                kind,
+                layer,
+                pixels: m.texels.as_ptr(),
+            };
+            // SAFETY: view holds n bytes (checked by out_size).
+            unsafe { write_out(view, v, n) };
+            return Ok(());
+        }
         let (img, color_space) = match kind {
             STDGEN_TEXTURE_IRIS | STDGEN_TEXTURE_BROW_LASH => {
                 let which = if kind == STDGEN_TEXTURE_IRIS {
@@ -376,7 +492,7 @@ pub unsafe extern "C" fn stdgen_result_texture(
                     super::STDGEN_FACE_PRIMITIVE_BROW_LASH
                 };
                 let p = r
-                    .face_primitive(which)
+                    .face_primitive(&state, which)
                     .ok_or_else(|| internal("face texture without its primitive"))?;
                 (&p.image, STDGEN_COLOR_SPACE_SRGB)
             }
@@ -385,8 +501,12 @@ pub unsafe extern "C" fn stdgen_result_texture(
                     .textures
                     .as_ref()
                     .ok_or_else(|| internal("texture of a layer without textures"))?;
+                let replaced = state.replaced.as_ref().filter(|_| layer == r.body_index());
                 match kind {
-                    STDGEN_TEXTURE_BASE_COLOR => (&t.base_color, STDGEN_COLOR_SPACE_SRGB),
+                    STDGEN_TEXTURE_BASE_COLOR => (
+                        replaced.map_or(&t.base_color, |(_, b)| b),
+                        STDGEN_COLOR_SPACE_SRGB,
+                    ),
                     _ => (&t.normal, STDGEN_COLOR_SPACE_LINEAR),
                 }
             }
@@ -434,7 +554,8 @@ pub unsafe extern "C" fn stdgen_result_save_glb(
         }
         // SAFETY: per the header.
         let r = unsafe { handle(result, "result") }?;
-        crate::export::save_glb(&r.character, Path::new(p))?;
+        let state = r.face_state();
+        crate::export::save_glb(&r.character_with(&state), Path::new(p))?;
         Ok(())
     })
 }

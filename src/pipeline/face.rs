@@ -6,7 +6,7 @@
 //! size, and its gaze contract's UV numbers are in the body layer's UV space.
 
 use super::bake::{Image, LayerTextures};
-use crate::face::{self, FaceInput, FaceOutcome};
+use crate::face::{self, ExternalLayers, FaceInput, FaceOutcome};
 use crate::mesh::atlas::FaceChart;
 use crate::mesh::{model_to_output, Mesh};
 use crate::{Error, Result};
@@ -32,6 +32,37 @@ pub struct FaceResult {
     /// The brow/lash overlay primitive (the face-chart triangles under the brow/lash layer, lifted
     /// [`BROW_LASH_LIFT`]), with the eyes found.
     pub brow_lash: Option<FacePrimitive>,
+    /// The eye-opening mask at the body's texture size (R8: 255 inside an opening, 0 elsewhere and
+    /// outside the crop), with the eyes found; on the body's UVs like the iris and brow/lash textures.
+    pub eye_mask: Option<MaskImage>,
+    /// What the layers were computed from: the canonical front crop (RGBA8 sRGB; alpha 255 where a chart
+    /// triangle covers the texel, else 0), its class map (one byte a texel, as [`FaceInput::classes`];
+    /// 255 where uncovered), the crop-pixel -> model-frame transform and the depth of every texel.
+    pub input: CropInput,
+}
+
+/// The inputs of a face decomposition (see [`FaceResult::input`]).
+#[derive(Debug, Clone)]
+pub struct CropInput {
+    /// `4 * w * h` bytes, RGBA8 sRGB.
+    pub rgba: Vec<u8>,
+    /// `w * h` class bytes.
+    pub classes: Vec<u8>,
+    /// Row-major 3x4 matrix from `(x, y, depth, 1)` to the model frame.
+    pub projection: [[f32; 4]; 3],
+    /// `w * h` depths (NaN where uncovered).
+    pub depth: Vec<f32>,
+}
+
+/// A one-byte-per-texel image (masks), rows top to bottom.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MaskImage {
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// `width * height` bytes.
+    pub texels: Vec<u8>,
 }
 
 /// Lift of the iris patch along the vertex normals, model units (0.5 mm on a 1.9 m figure's scale).
@@ -58,6 +89,49 @@ impl FaceResult {
             (self.crop[0] as f32 + px[0]) / s,
             (self.crop[1] as f32 + px[1]) / s,
         ]
+    }
+
+    /// The crop-to-UV transform, row-major 2x3: `uv = M * (x, y, 1)` for continuous crop pixel
+    /// coordinates (pixel `(i, j)` covers `[i, i + 1) x [j, j + 1)`, its centre is `(i + 0.5, j + 0.5)`),
+    /// so a layer texel's centre maps to the body UV where the texture's texel centre is.
+    pub fn crop_to_uv_affine(&self) -> [f32; 6] {
+        let s = self.texture_size as f32;
+        [
+            1.0 / s,
+            0.0,
+            self.crop[0] as f32 / s,
+            0.0,
+            1.0 / s,
+            self.crop[1] as f32 / s,
+        ]
+    }
+
+    /// The face recomputed from an external model's three layers (see [`crate::face::external`]) over
+    /// the same crop, mesh and chart: new layers, eye-opening masks, iris ellipses, gaze contract, eye
+    /// centres and primitives. `self` is left as it was; on error nothing is computed.
+    pub fn with_layers(
+        &self,
+        mesh: &Mesh,
+        chart: &FaceChart,
+        layers: &ExternalLayers<'_>,
+    ) -> Result<FaceResult> {
+        let input = FaceInput {
+            width: self.crop[2],
+            height: self.crop[3],
+            rgba: &self.input.rgba,
+            classes: Some(&self.input.classes),
+            projection: Some((self.input.projection, &self.input.depth)),
+        };
+        let l = face::from_layers(&input, layers)?;
+        Ok(finish(
+            mesh,
+            chart,
+            FaceOutcome::Layers(Box::new(l)),
+            self.crop,
+            self.texture_size,
+            self.covered.clone(),
+            self.input.clone(),
+        ))
     }
 
     /// The layers, if the eyes were found.
@@ -202,7 +276,31 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
         classes: Some(&classes),
         projection: Some((m, &depth)),
     };
-    let mut outcome = face::decompose(&input)?;
+    let outcome = face::decompose(&input)?;
+    let crop = [x0, y0, w as u32, h as u32];
+    let input = CropInput {
+        rgba,
+        classes,
+        projection: m,
+        depth,
+    };
+    Ok(finish(mesh, chart, outcome, crop, size, covered, input))
+}
+
+/// The face result of `outcome` (layers at the crop's size): UV numbers of the gaze contract moved to the
+/// body layer's UV space, the model-frame eye centres to the output frame, and the primitives and the
+/// eye-mask texture built. The classical and the external path share it.
+fn finish(
+    mesh: &Mesh,
+    chart: &FaceChart,
+    mut outcome: FaceOutcome,
+    crop: [u32; 4],
+    size: u32,
+    covered: Vec<bool>,
+    input: CropInput,
+) -> FaceResult {
+    let [x0, y0, w, h] = crop;
+    let sf = size as f32;
     let mut eye_centres = Vec::new();
     if let FaceOutcome::Layers(l) = &mut outcome {
         // UV numbers of the crop to the body layer's UV space.
@@ -230,8 +328,7 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
             }
         }
     }
-    let crop = [x0, y0, w as u32, h as u32];
-    let (iris, brow_lash) = match &outcome {
+    let (iris, brow_lash, eye_mask) = match &outcome {
         FaceOutcome::Layers(l) => (
             primitive(
                 mesh,
@@ -251,10 +348,11 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
                 &l.brow_lash,
                 BROW_LASH_LIFT,
             ),
+            Some(place_mask(&l.eye_mask, crop, size)),
         ),
-        FaceOutcome::Unavailable(..) => (None, None),
+        FaceOutcome::Unavailable(..) => (None, None, None),
     };
-    Ok(FaceResult {
+    FaceResult {
         outcome,
         crop,
         texture_size: size,
@@ -262,7 +360,24 @@ pub fn face_layers(mesh: &Mesh, chart: &FaceChart, tex: &LayerTextures) -> Resul
         covered,
         iris,
         brow_lash,
-    })
+        eye_mask,
+        input,
+    }
+}
+
+/// A crop-sized R8 mask placed at the crop of a `size`-texel square (0 elsewhere).
+fn place_mask(mask: &[u8], crop: [u32; 4], size: u32) -> MaskImage {
+    let [x0, y0, w, h] = crop.map(|v| v as usize);
+    let mut texels = vec![0u8; (size * size) as usize];
+    for y in 0..h {
+        let k = (y0 + y) * size as usize + x0;
+        texels[k..k + w].copy_from_slice(&mask[y * w..(y + 1) * w]);
+    }
+    MaskImage {
+        width: size,
+        height: size,
+        texels,
+    }
 }
 
 /// The face-chart triangles covering a crop pixel where `under` holds, lifted `lift` along the vertex
@@ -322,7 +437,7 @@ fn primitive(
 
 /// Writes the face layers' `base_skin` (clean eye whites, no iris, brows or lash lines) into the body's
 /// base colour texture where a face-chart triangle covers the texel.
-pub fn merge_base_skin(face: &FaceResult, tex: &mut LayerTextures) {
+pub fn merge_base_skin(face: &FaceResult, base_color: &mut Image) {
     let Some(l) = face.layers() else { return };
     let [x0, y0, w, h] = face.crop.map(|v| v as usize);
     let size = face.texture_size as usize;
@@ -331,7 +446,7 @@ pub fn merge_base_skin(face: &FaceResult, tex: &mut LayerTextures) {
             let p = y * w + x;
             if face.covered[p] && l.base_skin[4 * p + 3] != 0 {
                 let k = 4 * ((y0 + y) * size + x0 + x);
-                tex.base_color.rgba[k..k + 3].copy_from_slice(&l.base_skin[4 * p..4 * p + 3]);
+                base_color.rgba[k..k + 3].copy_from_slice(&l.base_skin[4 * p..4 * p + 3]);
             }
         }
     }

@@ -412,7 +412,7 @@ pub fn generate(
             let f = face::face_layers(&l.mesh, chart, tex)?;
             // The body shows the face without its eyes' iris, brows and lash lines: those are the
             // iris and brow/lash primitives now.
-            face::merge_base_skin(&f, tex);
+            face::merge_base_skin(&f, &mut tex.base_color);
             face_result = Some(f);
             stats.stages.push(extract::StageTime {
                 name: "face",
@@ -427,6 +427,33 @@ pub fn generate(
         colour_space: colour,
         face: face_result,
     })
+}
+
+/// Replaces `c`'s face layers with an external model's (the learned-model slot, see
+/// [`crate::face::external`]): validates them against the face crop, recomputes the eye openings, iris
+/// ellipses, gaze contract and face primitives, and merges the new base skin into the body's base colour
+/// texture. On error `c` is unchanged; an error also when `c` has no face (no textures, no body layer,
+/// face layers off).
+pub fn set_face_layers(c: &mut Character, layers: &crate::face::ExternalLayers<'_>) -> Result<()> {
+    let f = c.face.as_ref().ok_or_else(|| {
+        Error::invalid(
+            "the character has no face chart (it needs a body layer, textures and face layers on)",
+        )
+    })?;
+    let body = c
+        .layers
+        .iter_mut()
+        .find(|l| l.layer == Layer::Body)
+        .ok_or_else(|| Error::internal("a face without a body layer"))?;
+    let (Some(chart), Some(tex)) = (&body.face_chart, &mut body.textures) else {
+        return Err(Error::internal(
+            "a face without the body's face chart or textures",
+        ));
+    };
+    let new = f.with_layers(&body.mesh, chart, layers)?;
+    face::merge_base_skin(&new, &mut tex.base_color);
+    c.face = Some(new);
+    Ok(())
 }
 
 /// Loads S-LRM weights (safetensors written by `stdgen convert`) and, optionally, the StdGEN++ face adapter

@@ -170,12 +170,12 @@ static void textured(stdgen_context *ctx, const char *raw_path, const char *glb_
     if (!r) return;
     uint32_t nl = 0, nt = 0;
     stdgen_result_layer_count(r, &nl);
-    /* Base colour and normal map per layer, then the iris and brow/lash layers when the face was found. */
+    /* Base colour and normal map per layer, then the iris, brow/lash and eye-mask textures when the face was found. */
     stdgen_gaze_view g;
     memset(&g, 0, sizeof g);
     g.struct_size = sizeof g;
     CHECK(stdgen_result_gaze(r, &g) == STDGEN_STATUS_OK, "gaze view");
-    CHECK(stdgen_result_texture_count(r, &nt) == STDGEN_STATUS_OK && nt == 2 * nl + (g.available ? 2u : 0u),
+    CHECK(stdgen_result_texture_count(r, &nt) == STDGEN_STATUS_OK && nt == 2 * nl + (g.available ? 3u : 0u),
           "%u textures, %u layers, gaze available %u (%s)", nt, nl, g.available, g.reason ? g.reason : "");
     check_result(r, 2, "textured");
     for (uint32_t li = 0; li < nl; li++) {

@@ -124,8 +124,8 @@ int main(int argc, char **argv) {
             CHECK(t.ok(), "textured result: %s", t.get_status().message().c_str());
             if (t) {
                 const stdgen::result &tr = t.value();
-                // Base colour and normal map, then the iris and brow/lash layers when the face was found.
-                CHECK(tr.texture_count() == 2 || tr.texture_count() == 4, "%u textures", tr.texture_count());
+                // Base colour and normal map, then the iris, brow/lash and eye-mask textures when the face was found.
+                CHECK(tr.texture_count() == 2 || tr.texture_count() == 5, "%u textures", tr.texture_count());
                 const stdgen::layer_view v = tr.layer(0).value();
                 CHECK(v.has_textures() && v.tangents().size() == 4 * std::size_t(v.vertex_count()) &&
                           v.weld().size() == v.vertex_count() && v.uvs().size() == 2 * std::size_t(v.vertex_count()),

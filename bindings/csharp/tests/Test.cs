@@ -88,7 +88,7 @@ static class Test
                 seen.Add(key + ".size");
             }
         }
-        Check(structs == 11, "C# declares " + structs + " structs, expected 11");
+        Check(structs == 13, "C# declares " + structs + " structs, expected 13");
         foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
         {
             if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;
@@ -266,7 +266,7 @@ static class Test
         using (Result r = ctx.GenerateReference(o))
         {
             // Base colour and normal map per layer, then the iris and brow/lash layers when the face was found.
-            Check(r.TextureCount == 2 * r.LayerCount || r.TextureCount == 2 * r.LayerCount + 2, "textures " + r.TextureCount + " for " + r.LayerCount + " layers");
+            Check(r.TextureCount == 2 * r.LayerCount || r.TextureCount == 2 * r.LayerCount + 3, "textures " + r.TextureCount + " for " + r.LayerCount + " layers");
             for (int i = 0; i < r.LayerCount; i++)
             {
                 Native.stdgen_layer_view v = r.View(i);

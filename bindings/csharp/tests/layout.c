@@ -71,14 +71,27 @@ int main(void) {
     F(stdgen_texture_view, row_stride); F(stdgen_texture_view, format); F(stdgen_texture_view, color_space);
     F(stdgen_texture_view, kind); F(stdgen_texture_view, layer); F(stdgen_texture_view, pixels);
 
+    S(stdgen_face_input);
+    F(stdgen_face_input, struct_size); F(stdgen_face_input, width); F(stdgen_face_input, height);
+    F(stdgen_face_input, crop_row_stride); F(stdgen_face_input, crop); F(stdgen_face_input, classes_row_stride);
+    F(stdgen_face_input, crop_x); F(stdgen_face_input, classes); F(stdgen_face_input, crop_y);
+    F(stdgen_face_input, texture_size); F(stdgen_face_input, crop_to_uv); F(stdgen_face_input, eyes_found);
+    F(stdgen_face_input, reserved);
+
+    S(stdgen_face_layers_desc);
+    F(stdgen_face_layers_desc, struct_size); F(stdgen_face_layers_desc, reserved); F(stdgen_face_layers_desc, brow_lash);
+    F(stdgen_face_layers_desc, base_skin); F(stdgen_face_layers_desc, iris);
+
     /* The minimum sizes the C# side declares as constants. */
     printf("STDGEN_CONTEXT_DESC_SIZE_V2 %d\nSTDGEN_DEVICE_INFO_SIZE_V2 %d\nSTDGEN_GENERATE_DESC_SIZE_V2 %d\n"
            "STDGEN_MODEL_DESC_SIZE_V2 %d\nSTDGEN_IMAGE_SIZE_V2 %d\nSTDGEN_LAYER_VIEW_SIZE_V2 %d\n"
            "STDGEN_JOB_PROGRESS_SIZE_V2 %d\nSTDGEN_COPY_DESC_SIZE_V2 %d\nSTDGEN_COPY_SIZES_SIZE_V2 %d\n"
-           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
+           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_FACE_INPUT_SIZE_V2 %d\nSTDGEN_FACE_LAYERS_DESC_SIZE_V2 %d\n"
+           "STDGEN_ABI_VERSION %d\n",
            STDGEN_CONTEXT_DESC_SIZE_V2, STDGEN_DEVICE_INFO_SIZE_V2, STDGEN_GENERATE_DESC_SIZE_V2,
            STDGEN_MODEL_DESC_SIZE_V2, STDGEN_IMAGE_SIZE_V2, STDGEN_LAYER_VIEW_SIZE_V2,
            STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2,
-           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_ABI_VERSION);
+           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_FACE_INPUT_SIZE_V2, STDGEN_FACE_LAYERS_DESC_SIZE_V2,
+           STDGEN_ABI_VERSION);
     return 0;
 }

@@ -371,3 +371,50 @@ def test_a_missing_library_is_named_at_import(tmp_path):
     run = subprocess.run([sys.executable, "-c", "import stdgen"], env=env, capture_output=True, text=True)
     assert run.returncode != 0
     assert "ImportError" in run.stderr and f"STDGEN_LIBRARY={missing!r} is not a file" in run.stderr, run.stderr
+
+
+def test_face_slot_eye_mask_face_input_and_set_face_layers(ctx):
+    # A textured body at a small grid (the face chart needs textures); the face found classically.
+    with ctx.generate_reference(grid=(64, 64, 96), layers=["body"], texture_size=512) as result:
+        by_kind = {t.kind: t for t in result.textures()}
+        mask = by_kind[stdgen.TEXTURE_EYE_MASK]
+        assert mask.pixels.shape == (512, 512) and mask.pixels.dtype == np.uint8
+        assert mask.color_space == stdgen.lib.STDGEN_COLOR_SPACE_LINEAR
+        assert set(np.unique(mask.pixels)) <= {0, 255} and (mask.pixels == 255).sum() > 20
+        fi = result.face_input()
+        assert fi.eyes_found and fi.crop.shape == (fi.height, fi.width, 4)
+        assert np.array_equal(fi.crop[..., 3] == 255, fi.classes != 255)
+        np.testing.assert_allclose(fi.crop_to_uv @ [0.5, 0.5, 1.0],
+                                   [(fi.crop_x + 0.5) / 512, (fi.crop_y + 0.5) / 512], atol=1e-6)
+        ys, xs = slice(fi.crop_y, fi.crop_y + fi.height), slice(fi.crop_x, fi.crop_x + fi.width)
+        # The eye mask lies inside the crop.
+        outside = mask.pixels.copy()
+        outside[ys, xs] = 0
+        assert not outside.any()
+        brow_lash = np.array(by_kind[stdgen.TEXTURE_BROW_LASH].pixels[ys, xs])
+        iris = np.array(by_kind[stdgen.TEXTURE_IRIS].pixels[ys, xs])
+        base_skin = np.array(by_kind[stdgen.TEXTURE_BASE_COLOR].pixels[ys, xs])
+        old_mask = np.array(mask.pixels)
+        # Bad input: named errors, nothing changes.
+        with pytest.raises(stdgen.StdgenError, match="desc.iris"):
+            result.set_face_layers(brow_lash, base_skin, iris[:, :-1])
+        with pytest.raises(stdgen.StdgenError, match="no opaque pixel"):
+            result.set_face_layers(brow_lash, base_skin, np.zeros_like(iris))
+        with pytest.raises(stdgen.StdgenError, match="face layer iris"):
+            result.set_face_layers(brow_lash, base_skin, iris[..., :3])
+        assert result.texture_count == len(by_kind)
+        np.testing.assert_array_equal(result.texture(len(by_kind) - 1).pixels, old_mask)
+        # The decomposition's own layers back: the same eye mask; an iris moved 3 texels right shows in
+        # the new iris texture, and the old array still reads the old one.
+        result.set_face_layers(brow_lash, base_skin, iris)
+        new = {t.kind: t for t in result.textures()}
+        np.testing.assert_array_equal(new[stdgen.TEXTURE_EYE_MASK].pixels, old_mask)
+        moved = np.zeros_like(iris)
+        moved[:, 3:] = iris[:, :-3]
+        result.set_face_layers(brow_lash, base_skin, moved)
+        now = {t.kind: t for t in result.textures()}
+        np.testing.assert_array_equal(now[stdgen.TEXTURE_IRIS].pixels[ys, xs], moved)
+        np.testing.assert_array_equal(by_kind[stdgen.TEXTURE_IRIS].pixels[ys, xs], iris)
+    with ctx.generate_reference(grid=(32, 32, 48), layers=["body"]) as plain:
+        with pytest.raises(stdgen.StdgenError, match="no textures"):
+            plain.face_input()

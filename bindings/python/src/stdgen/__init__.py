@@ -303,10 +303,13 @@ class _Progress:
             raise self.error
 
 
-def _generate_desc(grid, layers, dense: bool, memory_budget: int, progress=None):
+def _generate_desc(grid, layers, dense: bool, memory_budget: int, progress=None, texture_size: int = 0):
     d = _new("stdgen_generate_desc")
     d.grid_x, d.grid_y, d.grid_z = _grid(grid)
     d.layers = _layers(layers)
+    if not isinstance(texture_size, int) or texture_size < 0 or texture_size > 0xFFFFFFFF:
+        raise _invalid(f"texture_size = {texture_size!r} (expected 0 or a texel count)")
+    d.texture_size = texture_size
     d.flags = lib.STDGEN_GENERATE_DENSE if dense else 0
     if memory_budget < 0:
         raise _invalid(f"memory_budget = {memory_budget} is negative")
@@ -334,10 +337,12 @@ class Context(_Owner):
         _check(lib.stdgen_context_create(desc, out), "stdgen_context_create")
         super().__init__(_Handle(out[0], _destroy(lib.stdgen_context_destroy)))
 
-    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None) -> "Result":
+    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None,
+                           texture_size=0) -> "Result":
         """Generates the built-in reference character, blocking this thread (the GIL is released).
-        ``progress(stage, fraction)``, if given, is called between GPU submissions; a true return cancels."""
-        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
+        ``progress(stage, fraction)``, if given, is called between GPU submissions; a true return cancels.
+        ``texture_size`` > 0 bakes textures of that size in a UV atlas per layer (and the face layers)."""
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress, texture_size)
         out = ffi.new("stdgen_result **")
         status = lib.stdgen_generate_reference(self._ptr, desc, out)
         if prog is not None:
@@ -556,6 +561,63 @@ def _array(handle: _Handle, ptr, shape: tuple, typestr: str) -> np.ndarray:
     return np.asarray(_ArrayOwner(handle, address, shape, typestr))
 
 
+class Texture:
+    """One texture of a result (``stdgen_result_texture``): ``kind`` (``TEXTURE_*``), ``layer``, ``width``,
+    ``height``, ``color_space`` (``lib.STDGEN_COLOR_SPACE_*``) and ``pixels``, a zero-copy read-only uint8
+    array of shape (height, width, 4) for RGBA8 or (height, width) for R8 (the eye-opening mask)."""
+
+    def __init__(self, handle: _Handle, view):
+        self.kind = view.kind
+        self.layer = view.layer
+        self.width = view.width
+        self.height = view.height
+        self.color_space = view.color_space
+        channels = 4 if view.format == lib.STDGEN_TEXTURE_FORMAT_RGBA8 else 1
+        if view.row_stride != channels * view.width:
+            raise StdgenError(lib.STDGEN_STATUS_INTERNAL, f"texture row stride {view.row_stride} for width {view.width}")
+        shape = (view.height, view.width, 4) if channels == 4 else (view.height, view.width)
+        self.pixels = _array(handle, view.pixels, shape, "|u1")
+
+
+TEXTURE_BASE_COLOR = 1
+TEXTURE_NORMAL = 2
+TEXTURE_IRIS = 3
+TEXTURE_BROW_LASH = 4
+TEXTURE_EYE_MASK = 5
+
+
+class FaceInput:
+    """What the face decomposition worked from (``stdgen_result_face_input``): ``crop`` (height, width, 4)
+    RGBA8 sRGB and ``classes`` (height, width) uint8, zero-copy and read-only; ``crop_x``, ``crop_y`` and
+    ``texture_size`` (body texels); ``crop_to_uv`` (2, 3) float32: ``uv = M @ (x, y, 1)`` for continuous
+    crop pixel coordinates (pixel centres at ``i + 0.5``); ``eyes_found``."""
+
+    def __init__(self, handle: _Handle, view):
+        self.width = view.width
+        self.height = view.height
+        self.crop_x = view.crop_x
+        self.crop_y = view.crop_y
+        self.texture_size = view.texture_size
+        self.eyes_found = bool(view.eyes_found)
+        self.crop_to_uv = np.array(list(view.crop_to_uv), dtype=np.float32).reshape(2, 3)
+        self.crop = _array(handle, view.crop, (view.height, view.width, 4), "|u1")
+        self.classes = _array(handle, view.classes, (view.height, view.width), "|u1")
+
+
+def _layer_image(name: str, a):
+    a = np.asarray(a)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 4:
+        raise _invalid(f"face layer {name}: expected a (height, width, 4) uint8 array, got {a.dtype} {a.shape}")
+    a = np.ascontiguousarray(a)
+    img = _new("stdgen_image")
+    img.format = lib.STDGEN_PIXEL_RGBA8
+    img.width, img.height = a.shape[1], a.shape[0]
+    img.row_stride = a.strides[0]
+    buf = ffi.from_buffer(a)
+    img.pixels = ffi.cast("const uint8_t *", buf)
+    return img, (a, buf)
+
+
 class Result(_Owner):
     """A generated layered character (``stdgen_result``). Keeps its Context alive."""
 
@@ -596,6 +658,39 @@ class Result(_Owner):
 
     def layers(self) -> list:
         return [self.layer(i) for i in range(len(self))]
+
+    @property
+    def texture_count(self) -> int:
+        count = ffi.new("uint32_t *")
+        _check(lib.stdgen_result_texture_count(self._ptr, count), "stdgen_result_texture_count")
+        return count[0]
+
+    def texture(self, index: int) -> Texture:
+        """Texture ``index`` (0 .. texture_count - 1)."""
+        if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"texture index {index!r} is not a non-negative integer")
+        view = _new("stdgen_texture_view")
+        _check(lib.stdgen_result_texture(self._ptr, index, view), "stdgen_result_texture")
+        return Texture(self._handle, view)
+
+    def textures(self) -> list:
+        return [self.texture(i) for i in range(self.texture_count)]
+
+    def face_input(self) -> FaceInput:
+        """The face crop, its class map and the crop-to-UV transform, for an external face model."""
+        view = _new("stdgen_face_input")
+        _check(lib.stdgen_result_face_input(self._ptr, view), "stdgen_result_face_input")
+        return FaceInput(self._handle, view)
+
+    def set_face_layers(self, brow_lash, base_skin, iris) -> None:
+        """Replaces the face layers with an external model's (StdGEN++'s frame order; each a
+        (height, width, 4) uint8 RGBA array of the face input's size) and recomputes eye masks, irises and
+        the gaze contract. Arrays and textures taken before stay valid and unchanged; on error nothing
+        changes."""
+        images = [_layer_image(n, a) for n, a in (("brow_lash", brow_lash), ("base_skin", base_skin), ("iris", iris))]
+        desc = _new("stdgen_face_layers_desc")
+        desc.brow_lash, desc.base_skin, desc.iris = (img for img, _ in images)
+        _check(lib.stdgen_result_set_face_layers(self._ptr, desc), "stdgen_result_set_face_layers")
 
     def save_glb(self, path) -> None:
         """Writes the result as GLB (one named node/mesh per non-empty layer); atomic."""
