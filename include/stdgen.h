@@ -178,6 +178,12 @@
 // See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
 #define STDGEN_EYE_VIEW_SIZE_V2 92
 
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_face_input`, added after the first ABI 2 layouts).
+#define STDGEN_FACE_INPUT_SIZE_V2 80
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_face_layers_desc`, added after the first ABI 2 layouts).
+#define STDGEN_FACE_LAYERS_DESC_SIZE_V2 32
+
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
 
@@ -270,7 +276,7 @@
 // `stdgen_texture_view.format`: 4 bytes per texel, R, G, B, A (straight alpha).
 #define STDGEN_TEXTURE_FORMAT_RGBA8 1
 
-// `stdgen_texture_view.format`: 1 byte per texel (masks; no texture of this version has it).
+// `stdgen_texture_view.format`: 1 byte per texel (masks: `STDGEN_TEXTURE_EYE_MASK`).
 #define STDGEN_TEXTURE_FORMAT_R8 2
 
 // `stdgen_texture_view.color_space`: sRGB-encoded colour (upload as an `*_SRGB` format).
@@ -295,6 +301,11 @@
 // on the body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_BROW_LASH` overlay.
 #define STDGEN_TEXTURE_BROW_LASH 4
 
+// `stdgen_texture_view.kind`: the face's eye-opening mask (R8, linear; 255 inside an eye opening, lash
+// line included, 0 elsewhere; the body's size, on the body's UVs like the iris texture). A shader can
+// clip the moved iris with it: sample the mask at `uv`, the iris at `uv - offset`.
+#define STDGEN_TEXTURE_EYE_MASK 5
+
 // A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
 
@@ -304,7 +315,10 @@ typedef struct stdgen_job stdgen_job;
 // Loaded S-LRM weights on a context's device. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_model stdgen_model;
 
-// A generated layered character. Opaque and immutable: any number of threads may read one result at once.
+// A generated layered character. Opaque: any number of threads may read one result at once. Its meshes
+// never change; its face (layers, gaze contract, face primitives and textures, and the body's base colour
+// texture they are merged into) is replaced as a whole by `stdgen_result_set_face_layers`, and every
+// superseded face stays alive until the result is destroyed, so views handed out earlier never dangle.
 typedef struct stdgen_result stdgen_result;
 
 // Status code of every fallible call. Codes live in blocks that are never renumbered:
@@ -574,6 +588,45 @@ typedef struct {
     uint32_t reserved;
 } stdgen_layer_view;
 
+// What a face decomposition works from (`stdgen_result_face_input`): the canonical front crop of the
+// body layer's face chart, its class map and where the crop lies in the body's UV space, so an external
+// model's layers (`stdgen_result_set_face_layers`) map onto the body. Pointers are borrowed, valid until
+// the result is destroyed.
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_face_input)` (at least `STDGEN_FACE_INPUT_SIZE_V2`) before the
+    // call; stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // Crop width and height in pixels (the size every layer given to `stdgen_result_set_face_layers` must
+    // have).
+    uint32_t width;
+    uint32_t height;
+    // Bytes between the starts of two rows of `crop` (`4 * width`).
+    uint32_t crop_row_stride;
+    // The crop: RGBA8, sRGB, straight alpha, top row first; alpha 255 where a face-chart triangle covers
+    // the pixel's centre, 0 (and black) elsewhere. The body's baked base colour before any face layer was
+    // merged.
+    const uint8_t *crop;
+    // Bytes between the starts of two rows of `classes` (`width`).
+    uint32_t classes_row_stride;
+    // The crop's left column in texels of the body layer's textures.
+    uint32_t crop_x;
+    // The class map: one byte a pixel, the field's semantic classes (0 hair, 1 face skin, 2 body skin,
+    // 3 cloth), 255 where no face-chart triangle covers the pixel.
+    const uint8_t *classes;
+    // The crop's top row in texels of the body layer's textures.
+    uint32_t crop_y;
+    // Edge of the body layer's square textures, texels.
+    uint32_t texture_size;
+    // Crop to body UV, row-major 2x3: `u = m[0] x + m[1] y + m[2]`, `v = m[3] x + m[4] y + m[5]` for
+    // continuous crop pixel coordinates (pixel `(i, j)` covers `[i, i + 1) x [j, j + 1)`; its centre
+    // `(i + 0.5, j + 0.5)` maps to the centre of the body texel it was cropped from). UV as glTF's: v down.
+    float crop_to_uv[6];
+    // 1 when the result's current face layers found two eyes (classically or set from outside), else 0.
+    uint32_t eyes_found;
+    // Zero.
+    uint32_t reserved;
+} stdgen_face_input;
+
 // One input view in host memory. Any size: views are composited on white and resized to the model's input
 // size the way the reference does. In an array of views every entry has the same `struct_size`, and the
 // entries are that many bytes apart.
@@ -593,6 +646,22 @@ typedef struct {
     // Zero.
     uint32_t reserved;
 } stdgen_image;
+
+// Three face layers from an external model (`stdgen_result_set_face_layers`), in StdGEN++'s frame order.
+// Each is an RGBA8 `stdgen_image` (straight alpha, sRGB) exactly `stdgen_face_input.width x height`.
+typedef struct {
+    // `sizeof(stdgen_face_layers_desc)`; at least `STDGEN_FACE_LAYERS_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // Zero.
+    uint32_t reserved;
+    // Brows and lash lines, transparent elsewhere.
+    const stdgen_image *brow_lash;
+    // Face skin with clean eye whites (the eye white also under the iris): alpha 255 over the whole face
+    // region (the crop's class-1 pixels).
+    const stdgen_image *base_skin;
+    // Iris, pupil and highlights, one opaque (alpha >= 128) region per eye, transparent elsewhere.
+    const stdgen_image *iris;
+} stdgen_face_layers_desc;
 
 // What `stdgen_job_poll` reports.
 typedef struct {
@@ -837,6 +906,36 @@ STDGEN_API
 stdgen_status stdgen_result_face_primitive(const stdgen_result *result,
                                            uint32_t which,
                                            stdgen_layer_view *view);
+
+// Fills `*view` with what the face decomposition worked from: the front crop of the body's face chart
+// (RGBA8 sRGB), its class map (R8), its size and its crop-to-UV transform, for an external model whose
+// layers `stdgen_result_set_face_layers` then applies. Available whenever the result has a face chart,
+// also when no eyes were found. Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (no face chart: the message says why: no
+// textures, no body layer, face layers off), INTERNAL. Thread-safe.
+STDGEN_API stdgen_status stdgen_result_face_input(const stdgen_result *result, stdgen_face_input *view);
+
+// Replaces the result's face layers with an external model's (`*desc`: brow + lash, base skin with eye
+// white, iris; each exactly the `stdgen_result_face_input` size), validated, and recomputes from them the
+// eye-opening masks (each iris' opaque region picks the base skin's eye white under it; the brow/lash
+// layer's opaque regions touching that eye white are its lash line; the opening is both with holes
+// filled), each iris' ellipse and centre, the gaze contract (travel, range maps), the iris and brow/lash
+// primitives and textures and the eye-mask texture, and merges the new base skin into the body's base
+// colour texture (over the face region). The texture list may grow (a result whose eyes were not found
+// gains the face's textures). On any failure nothing changes.
+//
+// Statuses: OK, NULL_POINTER (desc, a layer or its pixels), STRUCT_SIZE, INVALID_ARGUMENT (no face chart;
+// a layer of the wrong size or format, a row stride under `4 * width`; a base skin not opaque over the
+// face region; an iris layer without one opaque region per eye; no eye white under an iris: the message
+// names the layer, the value and where), INTERNAL.
+// Thread-safe, also while other threads read the result: views handed out before the call (layers,
+// textures, the gaze reason, face input) stay valid and unchanged until the result is destroyed (the
+// superseded face is kept); views taken after it show the new face. Two calls at once apply one after
+// the other.
+STDGEN_API
+stdgen_status stdgen_result_set_face_layers(const stdgen_result *result,
+                                            const stdgen_face_layers_desc *desc);
 
 // Starts `stdgen_generate_reference(ctx, desc)` as a job and returns at once with `*job`. The descriptor
 // is checked now (its errors are returned here, nothing is started); its progress callback, if any, is

@@ -46,6 +46,11 @@ namespace Stdgen
         public const uint STDGEN_COLOR_SPACE_LINEAR = 2;
         public const uint STDGEN_TEXTURE_BASE_COLOR = 1;
         public const uint STDGEN_TEXTURE_NORMAL = 2;
+        public const uint STDGEN_TEXTURE_IRIS = 3;
+        public const uint STDGEN_TEXTURE_BROW_LASH = 4;
+        public const uint STDGEN_TEXTURE_EYE_MASK = 5;
+        public const uint STDGEN_FACE_INPUT_SIZE_V2 = 80;
+        public const uint STDGEN_FACE_LAYERS_DESC_SIZE_V2 = 32;
         public const uint STDGEN_WAIT_FOREVER = 0xFFFFFFFF;
         public const uint STDGEN_PIXEL_RGBA8 = 1;
         public const uint STDGEN_PIXEL_RGB8 = 2;
@@ -224,6 +229,36 @@ namespace Stdgen
             public IntPtr pixels;
         }
 
+        /// <summary>The face crop, its class map and the crop-to-UV transform (stdgen_result_face_input).</summary>
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_face_input
+        {
+            public uint struct_size;
+            public uint width;
+            public uint height;
+            public uint crop_row_stride;
+            public IntPtr crop;
+            public uint classes_row_stride;
+            public uint crop_x;
+            public IntPtr classes;
+            public uint crop_y;
+            public uint texture_size;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 6)] public float[] crop_to_uv;
+            public uint eyes_found;
+            public uint reserved;
+        }
+
+        /// <summary>An external model's face layers (stdgen_result_set_face_layers): pointers to stdgen_image.</summary>
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_face_layers_desc
+        {
+            public uint struct_size;
+            public uint reserved;
+            public IntPtr brow_lash;
+            public IntPtr base_skin;
+            public IntPtr iris;
+        }
+
         [DllImport(Library)] public static extern uint stdgen_version();
         [DllImport(Library)] public static extern uint stdgen_abi_version();
         [DllImport(Library)] public static extern IntPtr stdgen_status_string(uint status);
@@ -254,6 +289,8 @@ namespace Stdgen
         [DllImport(Library)] public static extern uint stdgen_result_layer(ResultHandle result, uint index, ref stdgen_layer_view view);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy_bounds(ResultHandle result, uint layer, ref stdgen_copy_desc desc, ref stdgen_copy_sizes sizes);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy(ResultHandle result, uint layer, ref stdgen_copy_desc desc);
+        [DllImport(Library)] public static extern uint stdgen_result_face_input(ResultHandle result, ref stdgen_face_input view);
+        [DllImport(Library)] public static extern uint stdgen_result_set_face_layers(ResultHandle result, ref stdgen_face_layers_desc desc);
         [DllImport(Library)] public static extern uint stdgen_result_save_glb(ResultHandle result, IntPtr utf8Path);
         [DllImport(Library)] public static extern void stdgen_result_destroy(IntPtr result);
 
