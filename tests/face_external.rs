@@ -156,7 +156,7 @@ fn face_external_shifted_iris_moves_the_ellipse_and_the_travel() {
     // A different iris colour changes the layer, not the geometry.
     let mut green = l.iris.clone();
     for px in green.chunks_mut(4).filter(|p| p[3] != 0) {
-        px[0] = px[0] / 2;
+        px[0] /= 2;
         px[1] = 200;
     }
     let g = from_layers(

@@ -438,8 +438,6 @@ fn face_slot(c: &mut pipeline::Character, mesh: &MeshOptions) -> Result<()> {
     if let Some(dir) = &mesh.face_input_out {
         let written = stdgen::face::files::write_face_input(
             dir,
-            w,
-            h,
             &f.input.rgba,
             &f.input.classes,
             f.crop,

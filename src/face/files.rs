@@ -97,20 +97,20 @@ pub fn write_layers(
     Ok(out)
 }
 
-/// Writes the face input of the learned-model slot into `dir` (created if missing): `crop.png` (RGBA8
+/// Writes the face input of the learned-model slot (the crop `[x0, y0, w, h]` of a `texture_size` body
+/// texture: `rgba` and `classes` at `w x h`) into `dir` (created if missing): `crop.png` (RGBA8
 /// sRGB), `classes.png` (8-bit grey, the class values) and `crop_to_uv.json` (`width`, `height`, `crop`
 /// `[x0, y0, w, h]` in body texels, `texture_size`, `crop_to_uv` row-major 2x3 and the pixel convention);
 /// returns the paths written. Everything is encoded before anything is written.
 pub fn write_face_input(
     dir: &Path,
-    width: u32,
-    height: u32,
     rgba: &[u8],
     classes: &[u8],
     crop: [u32; 4],
     texture_size: u32,
     crop_to_uv: [f32; 6],
 ) -> Result<Vec<std::path::PathBuf>> {
+    let [_, _, width, height] = crop;
     let json = serde_json::json!({
         "width": width,
         "height": height,
