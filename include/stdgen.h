@@ -1052,7 +1052,8 @@ stdgen_status stdgen_result_layer(const stdgen_result *result,
                                   stdgen_layer_view *view);
 
 // Number of textures in `result` (written to `*count`): 2 per layer with textures (base colour and normal
-// map), 0 for a result generated without `texture_size`.
+// map), then the face's iris, brow/lash and eye-mask textures when its eyes were found; 0 for a result
+// generated without `texture_size`. `stdgen_result_set_face_layers` may add the face's three.
 //
 // Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
 STDGEN_API stdgen_status stdgen_result_texture_count(const stdgen_result *result, uint32_t *count);

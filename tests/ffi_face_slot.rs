@@ -413,6 +413,13 @@ fn ffi_face_slot_eye_mask_face_input_and_set_face_layers() {
     let texel = 1.0 / 512.0;
     for (a, b) in before_eyes.iter().zip(&after) {
         let d = (b.iris_centre_uv[0] - a.iris_centre_uv[0]) / texel;
+        eprintln!(
+            "iris moved 3 texels: centre moved {d:.3} texels; travel right {} -> {}, left {} -> {} texels",
+            a.travel_right / texel,
+            b.travel_right / texel,
+            a.travel_left / texel,
+            b.travel_left / texel
+        );
         assert!(
             (d - 3.0).abs() < 0.75,
             "iris centre moved {d} texels: {a:?} -> {b:?}"

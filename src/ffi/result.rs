@@ -415,7 +415,8 @@ pub(crate) fn layer_tangents(l: &crate::pipeline::CharacterLayer) -> Option<&[[f
 }
 
 /// Number of textures in `result` (written to `*count`): 2 per layer with textures (base colour and normal
-/// map), 0 for a result generated without `texture_size`.
+/// map), then the face's iris, brow/lash and eye-mask textures when its eyes were found; 0 for a result
+/// generated without `texture_size`. `stdgen_result_set_face_layers` may add the face's three.
 ///
 /// Statuses: OK, NULL_POINTER, INTERNAL. Thread-safe.
 #[no_mangle]
