@@ -9,7 +9,13 @@
 //!   skin): named errors, the gaze view, eye views and every texture byte-identical before and after;
 //! - an iris layer drawn 3 texels to the image's right: iris centres move 3 texels right (+-0.75), right
 //!   travel shrinks, left travel grows; views taken before the call still read the old bytes;
-//! - a result without textures: `stdgen_result_face_input` says why.
+//! - a result without textures: `stdgen_result_face_input` says why;
+//! - a result whose face had no eyes (the generated character with its classical outcome replaced by
+//!   "no eyes", as when bangs hide them): gaze unavailable, face input still there; after the layers are
+//!   set the gaze contract is available with two eyes and the iris, brow/lash and eye-mask textures join
+//!   the texture list.
+
+mod support;
 
 use std::ffi::CStr;
 use stdgen::ffi::*;
@@ -448,4 +454,93 @@ fn ffi_face_slot_eye_mask_face_input_and_set_face_layers() {
         stdgen_result_destroy(r);
         stdgen_context_destroy(ctx);
     }
+}
+
+#[test]
+fn ffi_face_slot_unavailable_face_becomes_available() {
+    support::gpu::with_gpu(|gpu| {
+        use stdgen::field::Layer;
+        use stdgen::pipeline::bake::TextureOptions;
+        use stdgen::pipeline::{self, GenerateOptions, TriangleBudget};
+        let opts = GenerateOptions {
+            grid: [64, 64, 96],
+            layers: vec![Layer::Body],
+            triangles: TriangleBudget {
+                per_level: [8000; 5],
+            },
+            textures: Some(TextureOptions {
+                size: 512,
+                gutter: 8,
+            }),
+            ..Default::default()
+        };
+        let mut c = pipeline::generate_reference(gpu, &opts, &mut |_, _| true).unwrap();
+        let f = c.face.as_mut().expect("a face");
+        let [x0, y0, w, h] = f.crop.map(|v| v as usize);
+        let crop_of = |img: &stdgen::pipeline::bake::Image| -> Vec<u8> {
+            let mut out = Vec::new();
+            for y in y0..y0 + h {
+                let k = 4 * (y * img.width as usize + x0);
+                out.extend_from_slice(&img.rgba[k..k + 4 * w]);
+            }
+            out
+        };
+        let iris = crop_of(&f.iris.as_ref().unwrap().image);
+        let brow_lash = crop_of(&f.brow_lash.as_ref().unwrap().image);
+        let base_skin = crop_of(&c.layers[0].textures.as_ref().unwrap().base_color);
+        // The classical path finding no eyes.
+        let f = c.face.as_mut().unwrap();
+        f.outcome = stdgen::face::FaceOutcome::Unavailable(
+            stdgen::face::Unavailable::EyesHidden,
+            "test: eyes hidden".into(),
+        );
+        (f.iris, f.brow_lash, f.eye_mask) = (None, None, None);
+        let r = stdgen_result::new_handle(c);
+        let g = gaze(r);
+        assert_eq!((g.available, g.eye_count), (0, 0));
+        let fi = face_input(r).unwrap();
+        assert_eq!(
+            (fi.eyes_found, fi.width as usize, fi.height as usize),
+            (0, w, h)
+        );
+        let before = textures(r).len();
+        let (w, h) = (w as u32, h as u32);
+        assert_eq!(
+            set(
+                r,
+                &image(&brow_lash, w, h),
+                &image(&base_skin, w, h),
+                &image(&iris, w, h)
+            ),
+            0,
+            "{}",
+            message()
+        );
+        let g = gaze(r);
+        // SAFETY: NUL-terminated, lives with the result.
+        let reason = unsafe { CStr::from_ptr(g.reason) }.to_string_lossy();
+        assert_eq!((g.available, g.eye_count, reason.as_ref()), (1, 2, ""));
+        let after = textures(r);
+        assert_eq!(after.len(), before + 3);
+        let kinds: Vec<u32> = after[before..].iter().map(|t| t.0.kind).collect();
+        assert_eq!(
+            kinds,
+            [
+                STDGEN_TEXTURE_IRIS,
+                STDGEN_TEXTURE_BROW_LASH,
+                STDGEN_TEXTURE_EYE_MASK
+            ]
+        );
+        assert_eq!(after[before].0.pixels, {
+            let i = g.iris_texture;
+            texture(r, i).0.pixels
+        });
+        assert_eq!(face_input(r).unwrap().eyes_found, 1);
+        for e in eyes(r) {
+            assert!(e.travel_left > 0.0 && e.travel_right > 0.0, "{e:?}");
+            assert!(e.eye_centre.iter().all(|v| v.is_finite()), "{e:?}");
+        }
+        // SAFETY: made above, destroyed once.
+        unsafe { stdgen_result_destroy(r) };
+    });
 }
