@@ -53,6 +53,7 @@ fn result_of(meshes: Vec<(Layer, Mesh)>) -> *mut stdgen_result {
             textures: None,
             classes: Vec::new(),
             face_chart: None,
+            lods: Vec::new(),
         })
         .collect();
     stdgen_result::new_handle(Character {

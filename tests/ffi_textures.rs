@@ -90,6 +90,7 @@ fn result() -> (*mut stdgen_result, Vec<CharacterLayer>) {
             textures,
             classes: Vec::new(),
             face_chart: None,
+            lods: Vec::new(),
         }
     })
     .collect();

@@ -64,6 +64,11 @@ enum Command {
         /// another one of their layer, are removed).
         #[arg(long)]
         keep_islands: bool,
+        /// Extra levels of detail per layer: a count N (1/2, 1/4, ... 1/2^N of LOD0's triangles) or
+        /// decreasing ratios (`0.5,0.25`); index buffers over LOD0's vertices, written as MSFT_lod
+        /// meshes. Default 0 (LOD0 only: levels cost a simplification each and not every engine uses them).
+        #[arg(long, value_name = "N|R,R,...")]
+        lods: Option<String>,
         /// S-LRM weights (safetensors from `stdgen convert`); without it the reference character is used.
         #[arg(long)]
         model: Option<PathBuf>,
@@ -258,6 +263,7 @@ fn print_stats(stats: &stdgen::extract::options::ExtractStats, wall: f64) {
 struct MeshOptions {
     triangles: Option<String>,
     keep_islands: bool,
+    lods: Option<String>,
     texture_size: Option<u32>,
     no_textures: bool,
     no_face: bool,
@@ -329,6 +335,12 @@ fn generate(
         memory_budget: budget_mib
             .checked_mul(1 << 20)
             .ok_or_else(|| Error::invalid(format!("--budget-mib {budget_mib} is too large")))?,
+        lods: match &mesh.lods {
+            Some(s) => stdgen::mesh::lod::parse_lods(s)
+                .map_err(|e| Error::invalid(format!("--lods: {}", e.message())))?,
+            None => Vec::new(),
+        },
+        lod_seams: Default::default(),
     };
     opts.validate()?;
     let view_paths = pipeline::view_paths(&inputs.views)?;
@@ -383,6 +395,17 @@ fn generate(
             eprintln!(
                 "      atlas {} charts, utilisation {:.3}, L2 stretch {:.3}, {} -> {} vertices, {:.2} s",
                 a.charts, a.utilisation, a.stretch, a.vertices_before, a.vertices_after, a.time_s
+            );
+        }
+        for (k, d) in l.lods.iter().enumerate() {
+            eprintln!(
+                "      LOD{} {:>8} triangles (ratio {}), error {:.2e}, screen coverage {:.4}, {:.3} s",
+                k + 1,
+                d.n_triangles(),
+                d.ratio,
+                d.error,
+                d.screen_coverage,
+                d.time_s
             );
         }
         if let Some(t) = &l.textures {
@@ -740,6 +763,7 @@ fn main() -> ExitCode {
             budget_mib,
             triangles,
             keep_islands,
+            lods,
             texture_size,
             no_textures,
             no_face,
@@ -755,6 +779,7 @@ fn main() -> ExitCode {
             MeshOptions {
                 triangles,
                 keep_islands,
+                lods,
                 texture_size,
                 no_textures,
                 no_face,

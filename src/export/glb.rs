@@ -2,7 +2,9 @@
 //! NORMAL, COLOR_0 (unsigned-byte normalised RGBA), TEXCOORD_0 (f32, where the mesh has a UV atlas) and u32
 //! indices. A layer with baked textures gets TANGENT and a material of its own (baseColorTexture +
 //! normalTexture, embedded PNGs, one trilinear mipmapped sampler) instead of COLOR_0, which glTF would
-//! multiply into the texture. Meshes are expected in the output frame
+//! multiply into the texture. A layer's coarser levels of detail are meshes of their own that share its
+//! vertex accessors, on nodes outside the scene that the layer's node references with `MSFT_lod` (listed in
+//! `extensionsUsed`, not required: a viewer without it shows LOD0). Meshes are expected in the output frame
 //! (+Y up, facing +Z, counter-clockwise front faces), which is glTF's own.
 
 use crate::io::write_atomic;
@@ -35,6 +37,19 @@ pub struct GlbMesh<'a> {
     pub textures: Option<GlbTextures<'a>>,
     /// Further primitives of this mesh, each with its own alpha-tested or blended material.
     pub overlays: &'a [GlbOverlay<'a>],
+    /// Coarser levels of detail (LOD1, LOD2, ...), index buffers over this mesh's vertices; each becomes
+    /// a mesh of its own (sharing the vertex attributes, material and overlays) on a node outside the
+    /// scene, referenced from this mesh's node by the `MSFT_lod` extension.
+    pub lods: &'a [GlbLod<'a>],
+}
+
+/// One coarser level of a [`GlbMesh`].
+#[derive(Clone, Copy)]
+pub struct GlbLod<'a> {
+    /// Triangle indices into the [`GlbMesh`]'s vertices.
+    pub indices: &'a [u32],
+    /// The screen coverage below which this level is shown (in (0, 1], decreasing from level to level).
+    pub screen_coverage: f32,
 }
 
 /// How an overlay's texture alpha is used.
@@ -593,6 +608,7 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         for o in m.overlays {
             primitives.push(overlay(&mut b, o)?);
         }
+        let lod_nodes = lods(&mut b, m, &primitives)?;
         let mesh = b.root.push(json::Mesh {
             extensions: None,
             extras: Default::default(),
@@ -600,11 +616,34 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             primitives,
             weights: None,
         });
-        nodes.push(b.root.push(json::Node {
+        let mut node = json::Node {
             mesh: Some(mesh),
             name: Some(m.name.to_string()),
             ..Default::default()
-        }));
+        };
+        if !lod_nodes.is_empty() {
+            // MSFT_lod: `ids` on the base node, one screen coverage per level (base included) in its
+            // extras; the last is the coverage below which the object is culled (0: never).
+            let mut coverage: Vec<f32> = m.lods.iter().map(|l| l.screen_coverage).collect();
+            coverage.push(0.0);
+            let ids: Vec<u32> = lod_nodes.iter().map(|n| n.value() as u32).collect();
+            let mut others = serde_json::Map::new();
+            others.insert(MSFT_LOD.to_string(), serde_json::json!({ "ids": ids }));
+            node.extensions = Some(json::extensions::scene::Node {
+                others,
+                ..Default::default()
+            });
+            let extras = serde_json::json!({ "MSFT_screencoverage": coverage });
+            node.extras = Some(
+                serde_json::value::to_raw_value(&extras)
+                    .map_err(|e| Error::internal(format!("glTF extras: {e}")))?,
+            );
+            let ext = MSFT_LOD.to_string();
+            if !b.root.extensions_used.contains(&ext) {
+                b.root.extensions_used.push(ext);
+            }
+        }
+        nodes.push(b.root.push(node));
     }
     pad4(&mut b.bin, 0);
     let scene = b.root.push(json::Scene {
@@ -645,6 +684,69 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
         .map_err(|e| Error::internal(format!("GLB container: {e}")))
 }
 
+/// The glTF extension that references a node's coarser levels.
+pub const MSFT_LOD: &str = "MSFT_lod";
+
+/// The nodes (outside the scene) of `m`'s coarser levels: each level's mesh has `primitives` (the base
+/// mesh's, so the same vertex attributes, material and overlays) with the first primitive's indices
+/// replaced by the level's. Errors name the level whose index is out of range or whose coverages do not
+/// decrease.
+fn lods(
+    b: &mut Builder,
+    m: &GlbMesh<'_>,
+    primitives: &[json::mesh::Primitive],
+) -> Result<Vec<Index<json::Node>>> {
+    let mut out = Vec::with_capacity(m.lods.len());
+    let mut prev = f32::INFINITY;
+    for (k, l) in m.lods.iter().enumerate() {
+        let what = format!("mesh '{}' LOD {}", m.name, k + 1);
+        if l.indices.is_empty() || l.indices.len() % 3 != 0 {
+            return Err(Error::internal(format!(
+                "{what}: {} indices (a positive multiple of 3 is needed)",
+                l.indices.len()
+            )));
+        }
+        checked_bounds(&what, m.positions, l.indices)?;
+        if !(l.screen_coverage > 0.0 && l.screen_coverage <= 1.0 && l.screen_coverage < prev) {
+            return Err(Error::internal(format!(
+                "{what}: screen coverage {} is not in (0, 1] and below the previous level's {prev}",
+                l.screen_coverage
+            )));
+        }
+        prev = l.screen_coverage;
+        let view = b.view(
+            bytemuck::cast_slice(l.indices),
+            Target::ElementArrayBuffer,
+            None,
+        );
+        let idx = b.accessor(
+            view,
+            l.indices.len(),
+            ComponentType::U32,
+            Type::Scalar,
+            false,
+            None,
+            None,
+        );
+        let mut prims = primitives.to_vec();
+        prims[0].indices = Some(idx);
+        let name = format!("{}_lod{}", m.name, k + 1);
+        let mesh = b.root.push(json::Mesh {
+            extensions: None,
+            extras: Default::default(),
+            name: Some(name.clone()),
+            primitives: prims,
+            weights: None,
+        });
+        out.push(b.root.push(json::Node {
+            mesh: Some(mesh),
+            name: Some(name),
+            ..Default::default()
+        }));
+    }
+    Ok(out)
+}
+
 /// Writes `meshes` to `path` atomically (a temporary file renamed into place), so a failure never leaves
 /// a partial file behind.
 pub fn write(path: &Path, meshes: &[GlbMesh<'_>]) -> Result<()> {
@@ -667,6 +769,7 @@ mod tests {
             indices: &[0, 1, 2],
             textures: None,
             overlays: &[],
+            lods: &[],
         };
         let b = encode(&[m]).unwrap();
         assert_eq!(&b[0..4], b"glTF");
@@ -705,6 +808,7 @@ mod tests {
             indices: &[0, 0, 5],
             textures: None,
             overlays: &[],
+            lods: &[],
         };
         assert!(encode(&[m]).is_err());
     }

@@ -65,15 +65,33 @@ fn linear_colours(c: &Character) -> Vec<Cow<'_, [[f32; 4]]>> {
         .collect()
 }
 
+/// Each layer's coarser levels, for `MSFT_lod`.
+fn lods(c: &Character) -> Vec<Vec<glb::GlbLod<'_>>> {
+    c.layers
+        .iter()
+        .map(|l| {
+            l.lods
+                .iter()
+                .map(|d| glb::GlbLod {
+                    indices: &d.indices,
+                    screen_coverage: d.screen_coverage,
+                })
+                .collect()
+        })
+        .collect()
+}
+
 fn meshes<'c>(
     c: &'c Character,
     colours: &'c [Cow<'c, [[f32; 4]]>],
     overlays: &'c [GlbOverlay<'c>],
+    lods: &'c [Vec<glb::GlbLod<'c>>],
 ) -> Vec<GlbMesh<'c>> {
     c.layers
         .iter()
         .zip(colours)
-        .map(|(l, colours)| GlbMesh {
+        .zip(lods)
+        .map(|((l, colours), lods)| GlbMesh {
             name: l.layer.name(),
             positions: &l.mesh.positions,
             normals: &l.mesh.normals,
@@ -90,18 +108,19 @@ fn meshes<'c>(
             } else {
                 &[]
             },
+            lods,
         })
         .collect()
 }
 
 /// Encodes `c` as GLB (one node/mesh per non-empty layer).
 pub fn to_glb(c: &Character) -> Result<Vec<u8>> {
-    let (o, k) = (overlays(c), linear_colours(c));
-    glb::encode(&meshes(c, &k, &o))
+    let (o, k, d) = (overlays(c), linear_colours(c), lods(c));
+    glb::encode(&meshes(c, &k, &o, &d))
 }
 
 /// Writes `c` as GLB to `path` (atomically: no partial file on failure).
 pub fn save_glb(c: &Character, path: &Path) -> Result<()> {
-    let (o, k) = (overlays(c), linear_colours(c));
-    glb::write(path, &meshes(c, &k, &o))
+    let (o, k, d) = (overlays(c), linear_colours(c), lods(c));
+    glb::write(path, &meshes(c, &k, &o, &d))
 }

@@ -1,8 +1,9 @@
 //! Triangle meshes as the extraction hands them out, the frame they are handed out in, and what makes them
-//! game assets: clean-up ([`clean`]), simplification ([`simplify`]) and a UV atlas ([`atlas`]).
+//! game assets: clean-up ([`clean`]), simplification ([`simplify`]), a UV atlas ([`atlas`]) and levels of detail ([`lod`]).
 
 pub mod atlas;
 pub mod clean;
+pub mod lod;
 pub mod simplify;
 
 /// A triangle mesh in the output frame (glTF: +Y up, the character faces +Z), counter-clockwise front faces.

@@ -12,6 +12,7 @@ use crate::field::{ColourSpace, Field};
 use crate::gpu::Gpu;
 use crate::mesh::atlas::{self, AtlasOptions, AtlasStats};
 use crate::mesh::clean::{remove_islands, CleanStats};
+use crate::mesh::lod::{self, LodLevel, LodSeams};
 use crate::mesh::simplify::{simplify, SimplifyStats};
 use crate::mesh::{model_to_output, Mesh};
 use crate::{Error, Result};
@@ -48,6 +49,12 @@ pub struct GenerateOptions {
     /// The face as one chart of the body layer's atlas, the front camera's projection (see
     /// [`atlas::unwrap_with_face_chart`]; default true; only with an atlas).
     pub face: bool,
+    /// Extra levels of detail per layer, as fractions of LOD0's triangles (each in (0, 1), decreasing;
+    /// see [`lod::build_lods`]). Empty, the default: LOD0 only (an engine that wants levels asks for
+    /// them; they cost a simplification per level and are index buffers over LOD0's vertices).
+    pub lods: Vec<f32>,
+    /// How the levels treat UV seams ([`LodSeams::Slide`] by default).
+    pub lod_seams: LodSeams,
 }
 
 /// The default clean-up threshold: components under 2 fine voxels across (sub-voxel bubbles, specks).
@@ -65,6 +72,8 @@ impl Default for GenerateOptions {
             atlas: None,
             textures: None,
             face: true,
+            lods: Vec::new(),
+            lod_seams: LodSeams::default(),
         }
     }
 }
@@ -169,6 +178,7 @@ impl GenerateOptions {
         if let Some(t) = &self.textures {
             t.validate()?;
         }
+        lod::validate_ratios(&self.lods)?;
         if let Some(a) = &self.effective_atlas() {
             a.validate()?;
             for l in &self.layers {
@@ -258,6 +268,9 @@ pub struct CharacterLayer {
     /// The body layer's face chart (`None` for other layers, without an atlas or [`GenerateOptions::face`],
     /// or where no front-facing face skin was found).
     pub face_chart: Option<atlas::FaceChart>,
+    /// Extra levels of detail (LOD1, LOD2, ...; empty without [`GenerateOptions::lods`]): index buffers
+    /// over `mesh`'s vertices, so its UVs, tangents and textures serve every level.
+    pub lods: Vec<LodLevel>,
 }
 
 /// A generated layered character.
@@ -308,7 +321,8 @@ pub fn generate(
     let voxel = (0..3)
         .map(|a| eo.grid.scale[a] / eo.grid.res[a] as f32)
         .fold(0.0f32, f32::max);
-    let (mut clean_s, mut simplify_s, mut atlas_s, mut bake_s) = (0.0, 0.0, 0.0, 0.0);
+    let (mut clean_s, mut simplify_s, mut atlas_s, mut bake_s, mut lod_s) =
+        (0.0, 0.0, 0.0, 0.0, 0.0);
     let atlas_opts = opts.effective_atlas();
     let dev_field = field.device(gpu)?;
     let colour = field.colour_space();
@@ -367,6 +381,8 @@ pub fn generate(
         } else {
             mesh.weld.iter().map(|&w| classes[w as usize]).collect()
         };
+        let lods = lod::build_lods(&mesh, &opts.lods, opts.lod_seams).map_err(named)?;
+        lod_s += lods.iter().map(|l| l.time_s).sum::<f64>();
         let textures = match &opts.textures {
             Some(t) => {
                 let tex =
@@ -389,6 +405,7 @@ pub fn generate(
             textures,
             classes,
             face_chart,
+            lods,
         });
     }
     let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
@@ -397,6 +414,9 @@ pub fn generate(
     }
     if opts.textures.is_some() {
         mesh_stages.push(("bake", bake_s));
+    }
+    if !opts.lods.is_empty() {
+        mesh_stages.push(("lod", lod_s));
     }
     for (name, wall_s) in mesh_stages {
         stats.stages.push(extract::StageTime {
