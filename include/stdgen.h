@@ -178,6 +178,12 @@
 // See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
 #define STDGEN_EYE_VIEW_SIZE_V2 92
 
+// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_lod_view`, added after the first ABI 2 layouts).
+#define STDGEN_LOD_VIEW_SIZE_V2 40
+
+// The most extra levels of detail per layer (`stdgen_generate_desc.lod_count`).
+#define STDGEN_MAX_LODS 8
+
 // Log levels of the log callback.
 #define STDGEN_LOG_ERROR 1
 
@@ -392,6 +398,14 @@ typedef struct {
     uint32_t texture_size;
     // Texels around each chart that repeat the chart's surface, 4..=64; 0 = 8. Only with `texture_size`.
     uint32_t texture_gutter;
+    // Extra levels of detail per layer, 0..=`STDGEN_MAX_LODS` (0 = none): index buffers over each
+    // layer's vertices (`stdgen_result_layer_lod`).
+    uint32_t lod_count;
+    // The levels' fractions of level 0's triangles, each in (0, 1) and decreasing; the first
+    // `lod_count` entries are used, all zero = 1/2, 1/4, ... Entries from `lod_count` on must be 0.
+    float lod_ratios[8];
+    // Reserved, 0.
+    uint32_t reserved_lod;
 } stdgen_generate_desc;
 
 // One caller buffer of `stdgen_copy_desc`. `data = NULL`: this attribute is not copied.
@@ -440,6 +454,12 @@ typedef struct {
     stdgen_buffer tangents;
     // 3 indices per triangle, per `index_format`.
     stdgen_buffer indices;
+    // The level of detail whose indices `indices` receives (0 = the layer's own, ..
+    // `stdgen_result_lod_count` - 1); the vertex attributes are the same for every level. Out of range:
+    // `STDGEN_STATUS_INVALID_ARGUMENT`.
+    uint32_t lod;
+    // Reserved, 0.
+    uint32_t reserved;
 } stdgen_copy_desc;
 
 // What a copy of a layer needs, from `stdgen_result_layer_copy_bounds`.
@@ -611,6 +631,33 @@ typedef struct {
     uint32_t reserved;
 } stdgen_job_progress;
 
+// One level of detail of a layer (`stdgen_result_layer_lod`). Level 0 is the layer itself (the
+// indices of `stdgen_layer_view`); levels 1.. are coarser index buffers over the same vertices, so the
+// layer's positions, normals, UVs, tangents and textures serve every level.
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_lod_view)` (at least `STDGEN_LOD_VIEW_SIZE_V2`) before the
+    // call; stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // The level (0 = the layer's own triangles).
+    uint32_t lod;
+    // Indices (3 per triangle, counter-clockwise front faces, into the layer's vertices).
+    uint32_t index_count;
+    // Triangles (`index_count / 3`).
+    uint32_t triangle_count;
+    // The indices; valid until the result is destroyed.
+    const uint32_t *indices;
+    // meshoptimizer's error estimate of this level against level 0, metres (0 for level 0).
+    float error;
+    // Below this screen coverage (the layer's largest extent as a fraction of a 1080-pixel viewport's
+    // height) the level's error is under one pixel; 1 for level 0. Decreasing from level to level (the
+    // GLB's `MSFT_screencoverage`).
+    float screen_coverage;
+    // The fraction of level 0's triangles asked for (1 for level 0).
+    float ratio;
+    // Reserved, 0.
+    uint32_t reserved;
+} stdgen_lod_view;
+
 // How to load a model. Zero-initialise and set `struct_size = sizeof(stdgen_model_desc)`.
 typedef struct {
     // `sizeof(stdgen_model_desc)`; at least `STDGEN_MODEL_DESC_SIZE_V2`.
@@ -773,8 +820,9 @@ stdgen_status stdgen_generate_reference(const stdgen_context *ctx,
 // Fills `*sizes` with the counts and the byte sizes each buffer of `desc` needs for layer `layer` (the
 // buffers' `data` and `size` are ignored). Nothing is written on failure.
 //
-// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
-// below the element size), FORMAT_UNSUPPORTED (16-bit indices that do not fit), INTERNAL. Thread-safe.
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, `lod`, an unknown format, a
+// stride below the element size), FORMAT_UNSUPPORTED (16-bit indices that do not fit), INTERNAL.
+// Thread-safe.
 STDGEN_API
 stdgen_status stdgen_result_layer_copy_bounds(const stdgen_result *result,
                                               uint32_t layer,
@@ -785,8 +833,8 @@ stdgen_status stdgen_result_layer_copy_bounds(const stdgen_result *result,
 // in its formats, strides, frame and winding. Every buffer is checked before anything is written: on
 // failure nothing is.
 //
-// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
-// below the element size), BUFFER_TOO_SMALL (the message names the buffer, its size and the size needed),
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, `lod`, an unknown format, a
+// stride below the element size), BUFFER_TOO_SMALL (the message names the buffer, its size and the size needed),
 // FORMAT_UNSUPPORTED (16-bit indices that do not fit; UVs or tangents the layer does not have), INTERNAL.
 // Thread-safe (several threads may copy from one result at once; their buffers must not overlap).
 STDGEN_API
@@ -902,6 +950,26 @@ STDGEN_API stdgen_status stdgen_job_take_result(const stdgen_job *job, stdgen_re
 // Returns no status. No other thread may be using the job. From the job's own progress callback it
 // cancels without waiting (the job's thread ends by itself).
 STDGEN_API void stdgen_job_destroy(stdgen_job *job);
+
+// Number of levels of detail of layer `layer` (written to `*count`): 1 (the layer itself) plus the
+// extra levels asked for with `stdgen_generate_desc.lod_count`.
+//
+// Statuses: OK, NULL_POINTER, INVALID_ARGUMENT (layer index out of range), INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_lod_count(const stdgen_result *result,
+                                      uint32_t layer,
+                                      uint32_t *count);
+
+// Fills `*view` (whose `struct_size` the caller set) with level `lod` of layer `layer` of `result`; the
+// pointer stays valid until `stdgen_result_destroy(result)`. Nothing is written on failure.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index or level out of range),
+// INTERNAL. Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_layer_lod(const stdgen_result *result,
+                                      uint32_t layer,
+                                      uint32_t lod,
+                                      stdgen_lod_view *view);
 
 // Loads a model onto `ctx`'s device (LoRA merged at load). Writes `*out` only on success; every missing,
 // unexpected or mis-shaped tensor is reported by name (`STDGEN_STATUS_WEIGHT_MISMATCH`).

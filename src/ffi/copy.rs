@@ -1,6 +1,7 @@
 //! Copy-out: a layer written into the caller's own (e.g. mapped GPU) buffers, in the caller's formats,
 //! strides, frame and winding.
 
+use super::lod::level_indices;
 use super::result::layer_tangents;
 use super::{
     abi_struct, boundary, handle, out_size, read_desc, stdgen_result, stdgen_status, write_out,
@@ -96,8 +97,15 @@ pub struct stdgen_copy_desc {
     pub tangents: stdgen_buffer,
     /// 3 indices per triangle, per `index_format`.
     pub indices: stdgen_buffer,
+    // ---- Appended after the first ABI 2 layout (a caller with STDGEN_COPY_DESC_SIZE_V2 bytes gets level 0) ----
+    /// The level of detail whose indices `indices` receives (0 = the layer's own, ..
+    /// `stdgen_result_lod_count` - 1); the vertex attributes are the same for every level. Out of range:
+    /// `STDGEN_STATUS_INVALID_ARGUMENT`.
+    pub lod: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
 }
-abi_struct!(stdgen_copy_desc, STDGEN_COPY_DESC_SIZE_V2, indices: stdgen_buffer);
+abi_struct!(stdgen_copy_desc, STDGEN_COPY_DESC_SIZE_V2, reserved: u32);
 
 /// What a copy of a layer needs, from `stdgen_result_layer_copy_bounds`.
 #[repr(C)]
@@ -187,6 +195,7 @@ struct Plan {
 fn plan(
     name: &str,
     m: &Mesh,
+    indices: &[u32],
     tangents: Option<&[[f32; 4]]>,
     d: &stdgen_copy_desc,
 ) -> Result<Plan, Failure> {
@@ -262,7 +271,7 @@ fn plan(
             16,
             if has_tangents { nv } else { 0 },
         )?,
-        indices: Slot::new("indices", &d.indices, index_size, m.indices.len())?,
+        indices: Slot::new("indices", &d.indices, index_size, indices.len())?,
     })
 }
 
@@ -301,8 +310,9 @@ fn put_f32s(out: &mut [u8], v: &[f32]) {
 /// Fills `*sizes` with the counts and the byte sizes each buffer of `desc` needs for layer `layer` (the
 /// buffers' `data` and `size` are ignored). Nothing is written on failure.
 ///
-/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
-/// below the element size), FORMAT_UNSUPPORTED (16-bit indices that do not fit), INTERNAL. Thread-safe.
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, `lod`, an unknown format, a
+/// stride below the element size), FORMAT_UNSUPPORTED (16-bit indices that do not fit), INTERNAL.
+/// Thread-safe.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_result_layer_copy_bounds(
     result: *const stdgen_result,
@@ -318,11 +328,12 @@ pub unsafe extern "C" fn stdgen_result_layer_copy_bounds(
         // SAFETY: per the header.
         let n = unsafe { out_size(sizes, "sizes") }?;
         let l = r.layer(layer)?;
-        let p = plan(l.layer.name(), &l.mesh, layer_tangents(l), &d)?;
+        let indices = level_indices(l, layer, d.lod)?;
+        let p = plan(l.layer.name(), &l.mesh, indices, layer_tangents(l), &d)?;
         let s = stdgen_copy_sizes {
             struct_size: 0,
             vertex_count: l.mesh.positions.len() as u32,
-            index_count: l.mesh.indices.len() as u32,
+            index_count: indices.len() as u32,
             index_size: p.index_size as u32,
             has_uvs: p.has_uvs as u32,
             has_tangents: p.has_tangents as u32,
@@ -343,8 +354,8 @@ pub unsafe extern "C" fn stdgen_result_layer_copy_bounds(
 /// in its formats, strides, frame and winding. Every buffer is checked before anything is written: on
 /// failure nothing is.
 ///
-/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, an unknown format, a stride
-/// below the element size), BUFFER_TOO_SMALL (the message names the buffer, its size and the size needed),
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (layer index, `lod`, an unknown format, a
+/// stride below the element size), BUFFER_TOO_SMALL (the message names the buffer, its size and the size needed),
 /// FORMAT_UNSUPPORTED (16-bit indices that do not fit; UVs or tangents the layer does not have), INTERNAL.
 /// Thread-safe (several threads may copy from one result at once; their buffers must not overlap).
 #[no_mangle]
@@ -362,7 +373,8 @@ pub unsafe extern "C" fn stdgen_result_layer_copy(
         let name = l.layer.name();
         let m = &l.mesh;
         let tangents = layer_tangents(l);
-        let p = plan(name, m, tangents, &d)?;
+        let indices = level_indices(l, layer, d.lod)?;
+        let p = plan(name, m, indices, tangents, &d)?;
         let buffers = [
             ("positions", &d.positions, p.positions),
             ("normals", &d.normals, p.normals),
@@ -476,7 +488,7 @@ pub unsafe extern "C" fn stdgen_result_layer_copy(
                         (true, 2) => i - 1,
                         _ => i,
                     };
-                    let v = m.indices[k];
+                    let v = indices[k];
                     if p.index_size == 2 {
                         o.copy_from_slice(&(v as u16).to_ne_bytes());
                     } else {

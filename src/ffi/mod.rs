@@ -11,12 +11,14 @@
 mod copy;
 mod face;
 mod job;
+mod lod;
 mod model;
 mod result;
 
 pub use copy::*;
 pub use face::*;
 pub use job::*;
+pub use lod::*;
 pub use model::*;
 pub use result::*;
 
@@ -184,6 +186,10 @@ pub const STDGEN_TEXTURE_VIEW_SIZE_V2: u32 = 40;
 pub const STDGEN_GAZE_VIEW_SIZE_V2: u32 = 40;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_eye_view`, added after the first ABI 2 layouts).
 pub const STDGEN_EYE_VIEW_SIZE_V2: u32 = 92;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2` (`stdgen_lod_view`, added after the first ABI 2 layouts).
+pub const STDGEN_LOD_VIEW_SIZE_V2: u32 = 40;
+/// The most extra levels of detail per layer (`stdgen_generate_desc.lod_count`).
+pub const STDGEN_MAX_LODS: u32 = 8;
 
 /// Log levels of the log callback.
 pub const STDGEN_LOG_ERROR: u32 = 1;
@@ -748,8 +754,16 @@ pub struct stdgen_generate_desc {
     pub texture_size: u32,
     /// Texels around each chart that repeat the chart's surface, 4..=64; 0 = 8. Only with `texture_size`.
     pub texture_gutter: u32,
+    /// Extra levels of detail per layer, 0..=`STDGEN_MAX_LODS` (0 = none): index buffers over each
+    /// layer's vertices (`stdgen_result_layer_lod`).
+    pub lod_count: u32,
+    /// The levels' fractions of level 0's triangles, each in (0, 1) and decreasing; the first
+    /// `lod_count` entries are used, all zero = 1/2, 1/4, ... Entries from `lod_count` on must be 0.
+    pub lod_ratios: [f32; 8],
+    /// Reserved, 0.
+    pub reserved_lod: u32,
 }
-abi_struct!(stdgen_generate_desc, STDGEN_GENERATE_DESC_SIZE_V2, texture_gutter: u32);
+abi_struct!(stdgen_generate_desc, STDGEN_GENERATE_DESC_SIZE_V2, reserved_lod: u32);
 
 pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptions, Failure> {
     let mut o = GenerateOptions::default();
@@ -792,8 +806,44 @@ pub(crate) fn generate_options(d: &stdgen_generate_desc) -> Result<GenerateOptio
         o.memory_budget = d.memory_budget;
     }
     mesh_options(d, &mut o)?;
+    o.lods = lod_ratios(d)?;
     o.validate()?;
     Ok(o)
+}
+
+/// The extra levels of `d` (see `stdgen_generate_desc.lod_count`); errors name the offending field.
+fn lod_ratios(d: &stdgen_generate_desc) -> Result<Vec<f32>, Failure> {
+    let n = d.lod_count as usize;
+    if d.lod_count > STDGEN_MAX_LODS {
+        return Err(Error::invalid(format!(
+            "desc.lod_count = {} is more than STDGEN_MAX_LODS ({STDGEN_MAX_LODS})",
+            d.lod_count
+        ))
+        .into());
+    }
+    if let Some(i) = (n..d.lod_ratios.len()).find(|&i| d.lod_ratios[i] != 0.0) {
+        return Err(Error::invalid(format!(
+            "desc.lod_ratios[{i}] = {} beyond desc.lod_count = {n} (must be 0)",
+            d.lod_ratios[i]
+        ))
+        .into());
+    }
+    if d.reserved_lod != 0 {
+        return Err(Error::invalid(format!(
+            "desc.reserved_lod = {} (must be 0)",
+            d.reserved_lod
+        ))
+        .into());
+    }
+    let given = &d.lod_ratios[..n];
+    let ratios = if given.iter().all(|&r| r == 0.0) {
+        crate::mesh::lod::halving_ratios(n)
+    } else {
+        given.to_vec()
+    };
+    crate::mesh::lod::validate_ratios(&ratios)
+        .map_err(|e| Error::invalid(format!("desc.lod_ratios: {}", e.message())))?;
+    Ok(ratios)
 }
 
 /// The clean-up, triangle budget and texture fields of `d` (all zero: today's defaults, as for a caller
