@@ -39,6 +39,8 @@ namespace Stdgen
         public const uint STDGEN_LAYER_CLOTH = 1 << 3;
         public const uint STDGEN_LAYER_HAIR = 1 << 4;
         public const uint STDGEN_TEXTURE_VIEW_SIZE_V2 = 40;
+        public const uint STDGEN_LOD_VIEW_SIZE_V2 = 40;
+        public const uint STDGEN_MAX_LODS = 8;
         public const uint STDGEN_NO_TEXTURE = 0xFFFFFFFF;
         public const uint STDGEN_TEXTURE_FORMAT_RGBA8 = 1;
         public const uint STDGEN_TEXTURE_FORMAT_R8 = 2;
@@ -105,6 +107,11 @@ namespace Stdgen
             public float min_island_voxels;
             public uint texture_size;
             public uint texture_gutter;
+            // Appended with levels of detail.
+            public uint lod_count;
+            [MarshalAs(UnmanagedType.ByValArray, SizeConst = 8)]
+            public float[] lod_ratios;
+            public uint reserved_lod;
         }
 
         [StructLayout(LayoutKind.Sequential)]
@@ -131,6 +138,23 @@ namespace Stdgen
             public stdgen_buffer uvs;
             public stdgen_buffer tangents;
             public stdgen_buffer indices;
+            // Appended with levels of detail: the level whose indices `indices` receives (0 = the layer's own).
+            public uint lod;
+            public uint reserved;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_lod_view
+        {
+            public uint struct_size;
+            public uint lod;
+            public uint index_count;
+            public uint triangle_count;
+            public IntPtr indices;
+            public float error;
+            public float screen_coverage;
+            public float ratio;
+            public uint reserved;
         }
 
         [StructLayout(LayoutKind.Sequential)]
@@ -254,6 +278,8 @@ namespace Stdgen
         [DllImport(Library)] public static extern uint stdgen_result_layer(ResultHandle result, uint index, ref stdgen_layer_view view);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy_bounds(ResultHandle result, uint layer, ref stdgen_copy_desc desc, ref stdgen_copy_sizes sizes);
         [DllImport(Library)] public static extern uint stdgen_result_layer_copy(ResultHandle result, uint layer, ref stdgen_copy_desc desc);
+        [DllImport(Library)] public static extern uint stdgen_result_lod_count(ResultHandle result, uint layer, out uint count);
+        [DllImport(Library)] public static extern uint stdgen_result_layer_lod(ResultHandle result, uint layer, uint lod, ref stdgen_lod_view view);
         [DllImport(Library)] public static extern uint stdgen_result_save_glb(ResultHandle result, IntPtr utf8Path);
         [DllImport(Library)] public static extern void stdgen_result_destroy(IntPtr result);
 
@@ -390,6 +416,8 @@ namespace Stdgen
         public uint TextureSize;
         /// <summary>Triangles per layer level (0 whole .. 4 hair); null or 0 = the library's default.</summary>
         public uint[] Triangles;
+        /// <summary>Extra levels of detail per layer (0..STDGEN_MAX_LODS; 1/2, 1/4, ... of LOD0's triangles).</summary>
+        public uint Lods;
         /// <summary>Optional; see ProgressCallback.</summary>
         public ProgressCallback Progress;
 
@@ -415,6 +443,8 @@ namespace Stdgen
                 Array.Copy(Triangles, d.triangles, 5);
             }
             d.texture_size = TextureSize;
+            d.lod_count = Lods;
+            d.lod_ratios = new float[Native.STDGEN_MAX_LODS];
             thunk = null;
             if (Progress != null)
             {
@@ -672,12 +702,36 @@ namespace Stdgen
             return l;
         }
 
-        /// <summary>Copies layer `index` through stdgen_result_layer_copy (f32 colours and UVs).</summary>
-        public MeshData CopyLayer(int index, Frame frame = Frame.Gltf, Winding winding = Winding.Ccw, IndexFormat indexFormat = IndexFormat.U32)
+        /// <summary>Number of levels of detail of layer `index` (1: the layer itself, plus the extra levels
+        /// asked for with stdgen_generate_desc.lod_count).</summary>
+        public int LodCount(int index)
         {
+            if (index < 0) throw StdgenException.Invalid("layer index " + index + " is negative");
+            uint n;
+            Native.Check(Native.stdgen_result_lod_count(Handle, (uint)index, out n));
+            return (int)n;
+        }
+
+        /// <summary>Level `lod` of layer `index` (its index pointer is valid while this Result is not disposed).</summary>
+        public Native.stdgen_lod_view Lod(int index, int lod)
+        {
+            if (index < 0) throw StdgenException.Invalid("layer index " + index + " is negative");
+            if (lod < 0) throw StdgenException.Invalid("lod " + lod + " is negative");
+            Native.stdgen_lod_view v = new Native.stdgen_lod_view();
+            v.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_lod_view));
+            Native.Check(Native.stdgen_result_layer_lod(Handle, (uint)index, (uint)lod, ref v));
+            return v;
+        }
+
+        /// <summary>Copies layer `index` through stdgen_result_layer_copy (f32 colours and UVs); `lod` picks
+        /// the level of detail whose indices are copied (the vertices are the same for every level).</summary>
+        public MeshData CopyLayer(int index, Frame frame = Frame.Gltf, Winding winding = Winding.Ccw, IndexFormat indexFormat = IndexFormat.U32, int lod = 0)
+        {
+            if (lod < 0) throw StdgenException.Invalid("lod " + lod + " is negative");
             LayerInfo info = Layer(index);
             Native.stdgen_copy_desc d = new Native.stdgen_copy_desc();
             d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_copy_desc));
+            d.lod = (uint)lod;
             d.frame = (uint)frame;
             d.winding = (uint)winding;
             d.index_format = (uint)indexFormat;

@@ -88,7 +88,7 @@ static class Test
                 seen.Add(key + ".size");
             }
         }
-        Check(structs == 11, "C# declares " + structs + " structs, expected 11");
+        Check(structs == 12, "C# declares " + structs + " structs, expected 12");
         foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
         {
             if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;
@@ -127,6 +127,7 @@ static class Test
         Native.Check(Native.stdgen_set_log_callback(logFn, IntPtr.Zero, 3));
         // Odd, unequal axes: a swapped or rounded grid shows.
         GenerateOptions small = GenerateOptions.Grid(21, 19, 33);
+        small.Lods = 2;
         using (Context ctx = new Context())
         {
             int polls = 0;
@@ -189,6 +190,27 @@ static class Test
                     for (int t = 0; windOk && t < vi.Length / 3; t++)
                         windOk = u.Indices16[3 * t] == vi[3 * t] && u.Indices16[3 * t + 1] == vi[3 * t + 2] && u.Indices16[3 * t + 2] == vi[3 * t + 1];
                     Check(windOk, info.Name + ": clockwise indices are not (a, c, b)");
+
+                    // Levels of detail: index buffers over the same vertices, fewer triangles level by level.
+                    Check(result.LodCount(i) == 3, info.Name + ": " + result.LodCount(i) + " levels, expected 3");
+                    Native.stdgen_lod_view l0 = result.Lod(i, 0);
+                    Check(l0.index_count == info.IndexCount && l0.indices == v.indices, info.Name + ": level 0 is not the layer's own indices");
+                    uint prevTris = l0.triangle_count;
+                    for (int k = 1; k < 3; k++)
+                    {
+                        Native.stdgen_lod_view lv = result.Lod(i, k);
+                        Check(lv.triangle_count > 0 && lv.triangle_count < prevTris, info.Name + " LOD" + k + ": " + lv.triangle_count + " triangles after " + prevTris);
+                        prevTris = lv.triangle_count;
+                        MeshData c = result.CopyLayer(i, Frame.Gltf, Winding.Ccw, IndexFormat.U32, k);
+                        Check(c.VertexCount == n && c.IndexCount == (int)lv.index_count, info.Name + " LOD" + k + ": copied " + c.IndexCount + " indices, view has " + lv.index_count);
+                        int[] li = Ints(lv.indices, (int)lv.index_count);
+                        bool lodSame = true;
+                        for (int q = 0; q < li.Length; q++) lodSame &= li[q] == (int)c.Indices32[q] && (uint)li[q] < info.VertexCount;
+                        Check(lodSame, info.Name + " LOD" + k + ": copied indices differ from the view or are out of range");
+                    }
+                    int layerIndex = i;
+                    Throws(delegate { result.Lod(layerIndex, 3); }, "STDGEN_STATUS_INVALID_ARGUMENT", "lod 3", "Lod(" + i + ", 3)");
+                    Throws(delegate { result.CopyLayer(layerIndex, Frame.Gltf, Winding.Ccw, IndexFormat.U32, 5); }, "STDGEN_STATUS_INVALID_ARGUMENT", "lod 5", "CopyLayer(lod 5)");
                 }
 
                 Throws(delegate { result.Layer(7); }, "STDGEN_STATUS_INVALID_ARGUMENT", "7", "Layer(7)");

@@ -28,7 +28,8 @@ int main(void) {
     F(stdgen_generate_desc, memory_budget); F(stdgen_generate_desc, progress);
     F(stdgen_generate_desc, progress_user_data); F(stdgen_generate_desc, triangles);
     F(stdgen_generate_desc, min_island_voxels); F(stdgen_generate_desc, texture_size);
-    F(stdgen_generate_desc, texture_gutter);
+    F(stdgen_generate_desc, texture_gutter); F(stdgen_generate_desc, lod_count);
+    F(stdgen_generate_desc, lod_ratios); F(stdgen_generate_desc, reserved_lod);
 
     S(stdgen_buffer);
     F(stdgen_buffer, data); F(stdgen_buffer, size); F(stdgen_buffer, stride); F(stdgen_buffer, reserved);
@@ -38,6 +39,12 @@ int main(void) {
     F(stdgen_copy_desc, index_format); F(stdgen_copy_desc, color_format); F(stdgen_copy_desc, uv_format);
     F(stdgen_copy_desc, positions); F(stdgen_copy_desc, normals); F(stdgen_copy_desc, colors);
     F(stdgen_copy_desc, uvs); F(stdgen_copy_desc, tangents); F(stdgen_copy_desc, indices);
+    F(stdgen_copy_desc, lod); F(stdgen_copy_desc, reserved);
+
+    S(stdgen_lod_view);
+    F(stdgen_lod_view, struct_size); F(stdgen_lod_view, lod); F(stdgen_lod_view, index_count);
+    F(stdgen_lod_view, triangle_count); F(stdgen_lod_view, indices); F(stdgen_lod_view, error);
+    F(stdgen_lod_view, screen_coverage); F(stdgen_lod_view, ratio); F(stdgen_lod_view, reserved);
 
     S(stdgen_copy_sizes);
     F(stdgen_copy_sizes, struct_size); F(stdgen_copy_sizes, vertex_count); F(stdgen_copy_sizes, index_count);
@@ -75,10 +82,10 @@ int main(void) {
     printf("STDGEN_CONTEXT_DESC_SIZE_V2 %d\nSTDGEN_DEVICE_INFO_SIZE_V2 %d\nSTDGEN_GENERATE_DESC_SIZE_V2 %d\n"
            "STDGEN_MODEL_DESC_SIZE_V2 %d\nSTDGEN_IMAGE_SIZE_V2 %d\nSTDGEN_LAYER_VIEW_SIZE_V2 %d\n"
            "STDGEN_JOB_PROGRESS_SIZE_V2 %d\nSTDGEN_COPY_DESC_SIZE_V2 %d\nSTDGEN_COPY_SIZES_SIZE_V2 %d\n"
-           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
+           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_LOD_VIEW_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
            STDGEN_CONTEXT_DESC_SIZE_V2, STDGEN_DEVICE_INFO_SIZE_V2, STDGEN_GENERATE_DESC_SIZE_V2,
            STDGEN_MODEL_DESC_SIZE_V2, STDGEN_IMAGE_SIZE_V2, STDGEN_LAYER_VIEW_SIZE_V2,
            STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2,
-           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_ABI_VERSION);
+           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_LOD_VIEW_SIZE_V2, STDGEN_ABI_VERSION);
     return 0;
 }

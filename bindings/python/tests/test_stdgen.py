@@ -67,6 +67,30 @@ def test_copy_layer_applies_frame_winding_and_formats(ctx):
         assert list(only) == ["indices"] and only["indices"].dtype == np.uint32
 
 
+def test_levels_of_detail_share_the_vertices_and_copy_in_the_engines_winding(ctx):
+    with ctx.generate_reference(grid=(33, 31, 49), lods=[0.5, 0.25]) as result:
+        for i, layer in enumerate(result.layers()):
+            assert result.lod_count(i) == 3
+            l0 = result.lod(i, 0)
+            np.testing.assert_array_equal(l0["indices"].reshape(-1, 3), layer.indices)
+            assert l0["ratio"] == 1.0 and l0["error"] == 0.0
+            prev = l0
+            for k, ratio in ((1, 0.5), (2, 0.25)):
+                lv = result.lod(i, k)
+                assert 0 < lv["triangle_count"] < prev["triangle_count"], (layer.name, k)
+                assert lv["ratio"] == ratio
+                assert 0 < lv["screen_coverage"] < prev["screen_coverage"] or k == 1
+                assert lv["indices"].max() < layer.vertex_count
+                c = result.copy_layer(i, winding="cw", attributes=("indices",), lod=k)
+                np.testing.assert_array_equal(c["indices"].reshape(-1, 3), lv["indices"].reshape(-1, 3)[:, [0, 2, 1]])
+                prev = lv
+        bad(lambda: result.lod(0, 3), "STDGEN_STATUS_INVALID_ARGUMENT", "lod 3")
+        bad(lambda: result.copy_layer(0, lod=9), "STDGEN_STATUS_INVALID_ARGUMENT", "lod 9")
+        bad(lambda: result.lod(5, 0), "STDGEN_STATUS_INVALID_ARGUMENT", "5")
+    bad(lambda: ctx.generate_reference(grid=GRID, lods=[0.5, 0.6]), "STDGEN_STATUS_INVALID_ARGUMENT", "0.6")
+    bad(lambda: ctx.generate_reference(grid=GRID, lods=99), "STDGEN_STATUS_INVALID_ARGUMENT", "99")
+
+
 def test_job_polled_to_done_gives_the_same_character_as_the_sync_call(ctx):
     with ctx.generate_reference(grid=GRID) as sync:
         expected = [(layer.name, layer.positions.copy(), layer.indices.copy()) for layer in sync.layers()]

@@ -303,9 +303,20 @@ class _Progress:
             raise self.error
 
 
-def _generate_desc(grid, layers, dense: bool, memory_budget: int, progress=None):
+def _generate_desc(grid, layers, dense: bool, memory_budget: int, progress=None, lods=0):
     d = _new("stdgen_generate_desc")
     d.grid_x, d.grid_y, d.grid_z = _grid(grid)
+    if isinstance(lods, int) and not isinstance(lods, bool):
+        if lods < 0 or lods > lib.STDGEN_MAX_LODS:
+            raise _invalid(f"lods = {lods} is not in 0..{lib.STDGEN_MAX_LODS}")
+        d.lod_count = lods
+    else:
+        ratios = list(lods)
+        if len(ratios) > lib.STDGEN_MAX_LODS:
+            raise _invalid(f"lods: {len(ratios)} ratios, at most {lib.STDGEN_MAX_LODS}")
+        d.lod_count = len(ratios)
+        for i, r in enumerate(ratios):
+            d.lod_ratios[i] = r
     d.layers = _layers(layers)
     d.flags = lib.STDGEN_GENERATE_DENSE if dense else 0
     if memory_budget < 0:
@@ -334,10 +345,13 @@ class Context(_Owner):
         _check(lib.stdgen_context_create(desc, out), "stdgen_context_create")
         super().__init__(_Handle(out[0], _destroy(lib.stdgen_context_destroy)))
 
-    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None) -> "Result":
+    def generate_reference(self, grid=None, layers=None, dense=False, memory_budget=0, progress=None,
+                           lods=0) -> "Result":
         """Generates the built-in reference character, blocking this thread (the GIL is released).
-        ``progress(stage, fraction)``, if given, is called between GPU submissions; a true return cancels."""
-        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress)
+        ``progress(stage, fraction)``, if given, is called between GPU submissions; a true return cancels.
+        ``lods``: extra levels of detail per layer, a count (1/2, 1/4, ... of LOD0's triangles) or a list
+        of decreasing ratios (see :meth:`Result.lod`)."""
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress, lods)
         out = ffi.new("stdgen_result **")
         status = lib.stdgen_generate_reference(self._ptr, desc, out)
         if prog is not None:
@@ -602,19 +616,53 @@ class Result(_Owner):
         cpath = ffi.new("char[]", os.fsencode(path))
         _check(lib.stdgen_result_save_glb(self._ptr, cpath), "stdgen_result_save_glb")
 
+    def lod_count(self, index: int) -> int:
+        """Number of levels of detail of layer ``index``: 1 (the layer itself) plus the extra levels."""
+        if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"layer index {index!r} is not a non-negative integer")
+        count = ffi.new("uint32_t *")
+        _check(lib.stdgen_result_lod_count(self._ptr, index, count), "stdgen_result_lod_count")
+        return count[0]
+
+    def lod(self, index: int, lod: int) -> dict:
+        """Level ``lod`` of layer ``index`` (``stdgen_result_layer_lod``): ``indices`` (a copy, flat
+        uint32 into the layer's vertices), ``triangle_count``, ``error`` (metres), ``screen_coverage`` and
+        ``ratio``. Level 0 is the layer's own triangles."""
+        if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"layer index {index!r} is not a non-negative integer")
+        if not isinstance(lod, int) or lod < 0 or lod > 0xFFFFFFFF:
+            raise _invalid(f"lod {lod!r} is not a non-negative integer")
+        view = _new("stdgen_lod_view")
+        _check(lib.stdgen_result_layer_lod(self._ptr, index, lod, view), "stdgen_result_layer_lod")
+        n = view.index_count
+        indices = np.frombuffer(ffi.buffer(view.indices, 4 * n), dtype=np.uint32).copy() if n else \
+            np.zeros(0, dtype=np.uint32)
+        return {
+            "indices": indices,
+            "triangle_count": view.triangle_count,
+            "error": view.error,
+            "screen_coverage": view.screen_coverage,
+            "ratio": view.ratio,
+        }
+
     def copy_layer(self, index: int, frame="gltf", winding="ccw", index_format="u32", color_format="f32",
-                   uv_format="f32", attributes=("positions", "normals", "colors", "uvs", "indices")) -> dict:
+                   uv_format="f32", attributes=("positions", "normals", "colors", "uvs", "indices"),
+                   lod=0) -> dict:
         """Copies layer ``index`` into new (owned, writable) numpy arrays through
         ``stdgen_result_layer_copy``, in the frame ("gltf", "godot", "unreal"), winding ("ccw", "cw")
         and formats asked for. Returns a dict of the ``attributes`` copied ("uvs" only when the layer has
-        them); indices are flat, uint16 or uint32 as the index format gives."""
+        them); indices are flat, uint16 or uint32 as the index format gives, of level of detail ``lod``
+        (0: the layer's own; the vertices are the same for every level)."""
         if not isinstance(index, int) or index < 0 or index > 0xFFFFFFFF:
             raise _invalid(f"layer index {index!r} is not a non-negative integer")
+        if not isinstance(lod, int) or lod < 0 or lod > 0xFFFFFFFF:
+            raise _invalid(f"lod {lod!r} is not a non-negative integer")
         known = ("positions", "normals", "colors", "uvs", "indices")
         for a in attributes:
             if a not in known:
                 raise _invalid(f"unknown attribute {a!r} (expected some of {', '.join(known)})")
         desc = _new("stdgen_copy_desc")
+        desc.lod = lod
         desc.frame = _choice("frame", frame, _FRAMES)
         desc.winding = _choice("winding", winding, _WINDINGS)
         desc.index_format = _choice("index_format", index_format, _INDEX_FORMATS)
