@@ -589,6 +589,8 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
         env_f32("STDGEN_BENCH_AREA_DISTORTION", defaults.max_area_distortion)
     );
 
+    bench_lods(&gpu, &full)?;
+
     // The texture bake: the whole pipeline at the game budgets with baked textures (STDGEN_BENCH_BAKE,
     // default 1024 texels), time per stage and per layer.
     let bake_size = std::env::var("STDGEN_BENCH_BAKE")
@@ -628,6 +630,72 @@ fn bench_mesh(device: Option<String>) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// Levels of detail of the game-budget layers with a 1024 UV atlas (ratios 1/2, 1/4, 1/8), for both seam
+/// treatments: triangles, time, meshoptimizer's error, and Chamfer / Hausdorff distance (1e5 samples
+/// each way) of every level to the full mesh.
+fn bench_lods(gpu: &Gpu, full: &pipeline::Character) -> Result<()> {
+    use stdgen::mesh::lod::{build_lods, LodSeams};
+    let ratios = stdgen::mesh::lod::halving_ratios(3);
+    let opts = GenerateOptions {
+        triangles: pipeline::TriangleBudget::game(),
+        atlas: Some(stdgen::mesh::atlas::AtlasOptions::default()),
+        lods: ratios.clone(),
+        ..Default::default()
+    };
+    let c = pipeline::generate_reference(gpu, &opts, &mut |_, _| true)?;
+    let voxel = 2.1 / 384.0;
+    println!(
+        "{:<6} {:>5} {:>4} {:>7} {:>9} {:>10} {:>11} {:>8}",
+        "layer", "seams", "lod", "tris", "mo error", "chamfer", "hausdorff", "time"
+    );
+    for (f, l) in full.layers.iter().zip(&c.layers) {
+        let a = quality::sample_mesh_surface(&f.mesh.positions, &f.mesh.indices, 100_000, 1);
+        let ta = quality::KdTree::new(&a);
+        let measure = |indices: &[u32], seed: u64| {
+            let b = quality::sample_mesh_surface(&l.mesh.positions, indices, 100_000, seed);
+            let d = quality::chamfer_f1(&b, &a, voxel);
+            let tb = quality::KdTree::new(&b);
+            let h = b
+                .iter()
+                .map(|&q| ta.nearest_distance(q))
+                .chain(a.iter().map(|&q| tb.nearest_distance(q)))
+                .fold(0.0, f64::max);
+            (d.chamfer, h)
+        };
+        let (c0, h0) = measure(&l.mesh.indices, 2);
+        println!(
+            "{:<6} {:>5} {:>4} {:>7} {:>9.2e} {:>10.5} {:>11.5} {:>7.3}s",
+            l.layer.name(),
+            "-",
+            0,
+            l.mesh.n_triangles(),
+            l.simplified.error,
+            c0,
+            h0,
+            0.0
+        );
+        let locked = build_lods(&l.mesh, &ratios, LodSeams::Lock)?;
+        for (seams, levels) in [("slide", &l.lods), ("lock", &locked)] {
+            for (k, d) in levels.iter().enumerate() {
+                let (ch, h) = measure(&d.indices, 3 + k as u64);
+                println!(
+                    "{:<6} {:>5} {:>4} {:>7} {:>9.2e} {:>10.5} {:>11.5} {:>7.3}s",
+                    l.layer.name(),
+                    seams,
+                    k + 1,
+                    d.n_triangles(),
+                    d.error,
+                    ch,
+                    h,
+                    d.time_s
+                );
+            }
+        }
+    }
+    println!("(distances to the full mesh in metres; a fine voxel is {voxel:.5}; two samplings of one surface are ~0.0018 apart)");
     Ok(())
 }
 

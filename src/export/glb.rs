@@ -629,10 +629,7 @@ pub fn encode(meshes: &[GlbMesh<'_>]) -> Result<Vec<u8>> {
             let ids: Vec<u32> = lod_nodes.iter().map(|n| n.value() as u32).collect();
             let mut others = serde_json::Map::new();
             others.insert(MSFT_LOD.to_string(), serde_json::json!({ "ids": ids }));
-            node.extensions = Some(json::extensions::scene::Node {
-                others,
-                ..Default::default()
-            });
+            node.extensions = Some(json::extensions::scene::Node { others });
             let extras = serde_json::json!({ "MSFT_screencoverage": coverage });
             node.extras = Some(
                 serde_json::value::to_raw_value(&extras)

@@ -223,11 +223,17 @@ mod tests {
     fn ratios_are_validated_with_named_values() {
         assert!(validate_ratios(&[0.5, 0.25]).is_ok());
         assert!(validate_ratios(&[]).is_ok());
-        let e = validate_ratios(&[0.5, 0.5]).unwrap_err().message();
+        let e = validate_ratios(&[0.5, 0.5])
+            .unwrap_err()
+            .message()
+            .to_string();
         assert!(e.contains("LOD 2 ratio 0.5"), "{e}");
-        let e = validate_ratios(&[1.0]).unwrap_err().message();
+        let e = validate_ratios(&[1.0]).unwrap_err().message().to_string();
         assert!(e.contains("LOD 1 ratio 1"), "{e}");
-        let e = validate_ratios(&[f32::NAN]).unwrap_err().message();
+        let e = validate_ratios(&[f32::NAN])
+            .unwrap_err()
+            .message()
+            .to_string();
         assert!(e.contains("NaN"), "{e}");
         assert!(validate_ratios(&[0.0]).is_err());
         assert!(validate_ratios(&halving_ratios(MAX_LODS + 1)).is_err());
@@ -238,9 +244,9 @@ mod tests {
         assert_eq!(parse_lods("0").unwrap(), Vec::<f32>::new());
         assert_eq!(parse_lods("3").unwrap(), vec![0.5, 0.25, 0.125]);
         assert_eq!(parse_lods("0.6, 0.2").unwrap(), vec![0.6, 0.2]);
-        let e = parse_lods("0.5,x").unwrap_err().message();
+        let e = parse_lods("0.5,x").unwrap_err().message().to_string();
         assert!(e.contains("'x'"), "{e}");
-        let e = parse_lods("0.2,0.4").unwrap_err().message();
+        let e = parse_lods("0.2,0.4").unwrap_err().message().to_string();
         assert!(e.contains("0.4"), "{e}");
         assert!(parse_lods("many").unwrap_err().message().contains("many"));
         assert!(parse_lods("99").is_err());
