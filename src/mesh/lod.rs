@@ -90,6 +90,11 @@ pub fn parse_lods(s: &str) -> Result<Vec<f32>> {
     Ok(out)
 }
 
+/// The largest error a level may have, relative to LOD0's extent (meshoptimizer's `target_error`): a level
+/// stops above its triangle target rather than exceed it. Measured at the default grid and game budgets:
+/// without a cap the cloth's 1/8 level (1,619 charts) reached an error of 0.19 m (9 % of the extent).
+pub const MAX_RELATIVE_ERROR: f32 = 0.01;
+
 /// The viewport height, in pixels, the screen coverages are computed for.
 pub const COVERAGE_VIEWPORT_PX: f32 = 1080.0;
 
@@ -133,7 +138,8 @@ pub fn seam_vertices(mesh: &Mesh) -> Vec<bool> {
 
 /// Makes the extra levels of `mesh` (LOD0) for `ratios` (see [`validate_ratios`]). A level never has
 /// more triangles than the one before it; meshoptimizer may stop above a level's target where the
-/// topology (locked borders, seams) allows no further collapse.
+/// topology (locked borders, seams) allows no further collapse or the next would exceed
+/// [`MAX_RELATIVE_ERROR`].
 pub fn build_lods(mesh: &Mesh, ratios: &[f32], seams: LodSeams) -> Result<Vec<LodLevel>> {
     validate_ratios(ratios)?;
     let n = mesh.positions.len();
@@ -173,7 +179,7 @@ pub fn build_lods(mesh: &Mesh, ratios: &[f32], seams: LodSeams) -> Result<Vec<Lo
                 &adapter,
                 l,
                 target * 3,
-                f32::MAX,
+                MAX_RELATIVE_ERROR,
                 meshopt::SimplifyOptions::LockBorder,
                 Some(&mut rel),
             ),
@@ -181,7 +187,7 @@ pub fn build_lods(mesh: &Mesh, ratios: &[f32], seams: LodSeams) -> Result<Vec<Lo
                 &mesh.indices,
                 &adapter,
                 target * 3,
-                f32::MAX,
+                MAX_RELATIVE_ERROR,
                 meshopt::SimplifyOptions::LockBorder,
                 Some(&mut rel),
             ),
