@@ -13,12 +13,14 @@ mod face;
 mod job;
 mod model;
 mod result;
+mod vulkan;
 
 pub use copy::*;
 pub use face::*;
 pub use job::*;
 pub use model::*;
 pub use result::*;
+pub use vulkan::*;
 
 use crate::field::Layer;
 use crate::gpu::{DeviceChoice, Gpu, GpuOptions};
@@ -507,13 +509,23 @@ pub struct stdgen_context_desc {
     pub device_index: i32,
     /// `STDGEN_CONTEXT_*` flags.
     pub flags: u32,
+    // ---- Appended after the first ABI 2 layout: a caller whose struct_size is STDGEN_CONTEXT_DESC_SIZE_V2 gets stdgen's own device ----
+    /// The engine's Vulkan device to run on (read during the call only), or NULL: stdgen creates its own.
+    /// With it, `device_index` must be -1. A pointer to a struct of its own rather than fields here, so
+    /// the Vulkan part grows by its own `struct_size` and callers without Vulkan see one NULL pointer.
+    pub vulkan_device: *const stdgen_vulkan_device,
 }
-abi_struct!(stdgen_context_desc, STDGEN_CONTEXT_DESC_SIZE_V2, flags: u32);
+abi_struct!(stdgen_context_desc, STDGEN_CONTEXT_DESC_SIZE_V2, vulkan_device: *const stdgen_vulkan_device);
 
 /// A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 pub struct stdgen_context {
     pub(crate) gpu: Gpu,
 }
+
+const _: () = {
+    const fn shareable<T: Send + Sync>() {}
+    shareable::<stdgen_context>();
+};
 
 /// Borrows a live handle made by `Arc::into_raw`.
 ///
@@ -550,10 +562,14 @@ pub(crate) unsafe fn release<T>(p: *const T) {
     }
 }
 
-/// Creates a context. Writes `*out` only on success.
+/// Creates a context, on stdgen's own Vulkan device or (with `desc->vulkan_device`) on the engine's.
+/// Writes `*out` only on success.
 ///
 /// Statuses: OK, NULL_POINTER, STRUCT_SIZE, ABI_MISMATCH (`abi_version` is not this library's, e.g. an
-/// ABI 1 caller), INVALID_ARGUMENT, NO_DEVICE, DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
+/// ABI 1 caller), INVALID_ARGUMENT (also: an engine queue family or queue index out of range, one queue
+/// callback without the other), NO_DEVICE (also: the engine's device lacks what stdgen needs, named: a
+/// queue family without compute, Vulkan below 1.1, subgroup operations), DEVICE_ERROR, OUT_OF_MEMORY,
+/// INTERNAL.
 /// Thread-safe. The context may be shared between threads afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_context_create(
@@ -595,7 +611,21 @@ pub unsafe extern "C" fn stdgen_context_create(
             }
         };
         let validation = (d.flags & STDGEN_CONTEXT_VALIDATION != 0).then_some(true);
-        let gpu = Gpu::new(&GpuOptions { device, validation })?;
+        let gpu = if d.vulkan_device.is_null() {
+            Gpu::new(&GpuOptions { device, validation })?
+        } else {
+            if device != DeviceChoice::Auto {
+                return Err(Error::invalid(format!(
+                    "device_index {} with vulkan_device: the device is the engine's, pass -1",
+                    d.device_index
+                ))
+                .into());
+            }
+            // SAFETY: per the header, vulkan_device points to a struct of its struct_size bytes.
+            let v = unsafe { read_desc(d.vulkan_device, "desc->vulkan_device") }?;
+            // SAFETY: per the header, the handles are live and outlive the context.
+            unsafe { vulkan::open(&v, validation) }?
+        };
         let ctx = Arc::new(stdgen_context { gpu });
         // SAFETY: out is non-null and writable per the header.
         unsafe { *out = Arc::into_raw(ctx) as *mut stdgen_context };

@@ -534,13 +534,14 @@ impl<'a> Recorder<'a> {
             .vk("vkCreateFence")?;
         let cmds = [cmd];
         let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
-        {
-            let queue = shared.queue.lock();
-            // SAFETY: the queue is externally synchronised by its mutex; `cmd` is executable and the fence
-            // unsignalled.
-            unsafe { dev.queue_submit(*queue, &submit, res.fence) }.vk("vkQueueSubmit")?;
-            res.submitted = true;
-        }
+        shared.with_queue(|queue| {
+            // SAFETY: the queue is externally synchronised (stdgen's mutex and the engine's queue lock);
+            // `cmd` is executable and the fence unsignalled.
+            unsafe { dev.queue_submit(queue, &submit, res.fence) }.vk("vkQueueSubmit")
+        })?;
+        res.submitted = true;
+        // The fence wait does not use the queue, so it runs without the queue lock (an engine's frame is
+        // not held up for the length of stdgen's work).
         // SAFETY: the fence was submitted above.
         unsafe { dev.wait_for_fences(&[res.fence], true, u64::MAX) }.vk("vkWaitForFences")?;
         timings.dispatches = n_dispatch;

@@ -54,9 +54,33 @@ impl MemoryStats {
     }
 }
 
+/// The engine's queue-lock callbacks (`lock(user)` before, `unlock(user)` after every use of the queue that
+/// Vulkan requires to be externally synchronised), for a device stdgen shares with an engine.
+#[derive(Clone, Copy)]
+pub struct QueueLock {
+    /// Called before the queue is used.
+    pub lock: unsafe extern "C" fn(user: *mut std::ffi::c_void),
+    /// Called after the queue was used, once per `lock`.
+    pub unlock: unsafe extern "C" fn(user: *mut std::ffi::c_void),
+    /// Passed to both.
+    pub user: *mut std::ffi::c_void,
+}
+
+// SAFETY: the engine promises (C ABI docs) that its callbacks may be called from any thread with `user`.
+unsafe impl Send for QueueLock {}
+// SAFETY: as above.
+unsafe impl Sync for QueueLock {}
+
+impl std::fmt::Debug for QueueLock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "QueueLock({:p})", self.user)
+    }
+}
+
 /// State shared by every object made from one device.
 pub struct DeviceShared {
     pub(crate) raw: ash::Device,
+    pub(crate) physical: vk::PhysicalDevice,
     pub(crate) queue: Mutex<vk::Queue>,
     pub(crate) queue_family: u32,
     pub(crate) timestamps: bool,
@@ -65,6 +89,10 @@ pub struct DeviceShared {
     pub(crate) names: DebugNames,
     pub(crate) info: DeviceInfo,
     pub(crate) memory: MemoryStats,
+    /// The engine's queue lock, for a device stdgen does not own.
+    pub(crate) queue_lock: Option<QueueLock>,
+    /// Whether stdgen created the device (and destroys it); false for an engine's device.
+    pub(crate) owns_device: bool,
     // Dropped last: the device must go before the instance.
     pub(crate) instance: Instance,
 }
@@ -74,23 +102,63 @@ impl DeviceShared {
     pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
         self.names.set(handle, name);
     }
+
+    /// Runs `f` with the queue, holding stdgen's queue mutex and, on an engine's device, the engine's
+    /// queue lock (lock before, unlock after, also when `f` fails).
+    pub(crate) fn with_queue<T>(&self, f: impl FnOnce(vk::Queue) -> T) -> T {
+        let queue = self.queue.lock();
+        struct Unlock(Option<QueueLock>);
+        impl Drop for Unlock {
+            fn drop(&mut self) {
+                if let Some(l) = self.0 {
+                    // SAFETY: the engine's callback, called once per `lock` with its own user pointer.
+                    unsafe { (l.unlock)(l.user) };
+                }
+            }
+        }
+        if let Some(l) = self.queue_lock {
+            // SAFETY: as above.
+            unsafe { (l.lock)(l.user) };
+        }
+        let _unlock = Unlock(self.queue_lock);
+        f(*queue)
+    }
 }
 
 impl Drop for DeviceShared {
     fn drop(&mut self) {
         // Every object holding an `Arc<DeviceShared>` (buffers, recorders) is gone, so nothing but the
         // pipelines and the allocator uses the device any more.
-        // SAFETY: a valid device; waiting is always allowed.
-        let _ = unsafe { self.raw.device_wait_idle() };
+        if self.owns_device {
+            // SAFETY: a valid device; waiting is always allowed (stdgen's own device has only its queue).
+            let _ = unsafe { self.raw.device_wait_idle() };
+        }
+        // On an engine's device no wait is needed (nor allowed without every queue's lock): every stdgen
+        // submission waits for its fence before returning, so none is in flight here.
         for (_, p) in self.pipelines.lock().drain() {
             // SAFETY: the device is idle, so no submission uses the pipeline.
             unsafe { p.destroy(&self.raw) };
         }
         // The allocator frees its memory blocks when dropped; it must go before the device.
         drop(self.allocator.lock().take());
-        // SAFETY: every child object (pipelines, buffers, memory) was destroyed above or by its owner.
-        unsafe { self.raw.destroy_device(None) };
+        if self.owns_device {
+            // SAFETY: every child object (pipelines, buffers, memory) was destroyed above or by its owner.
+            unsafe { self.raw.destroy_device(None) };
+        }
     }
+}
+
+/// What [`Gpu::assemble`] builds a [`Gpu`] from.
+pub(crate) struct Parts {
+    pub(crate) instance: Instance,
+    pub(crate) physical: vk::PhysicalDevice,
+    pub(crate) raw: ash::Device,
+    pub(crate) queue: vk::Queue,
+    pub(crate) family: u32,
+    pub(crate) timestamps: bool,
+    pub(crate) info: DeviceInfo,
+    pub(crate) queue_lock: Option<QueueLock>,
+    pub(crate) owns_device: bool,
 }
 
 /// An open Vulkan device: cheap to clone, shareable between threads.
@@ -186,6 +254,34 @@ impl Gpu {
         // SAFETY: family/queue index 0 were requested above.
         let queue = unsafe { raw.get_device_queue(family as u32, 0) };
 
+        Gpu::assemble(Parts {
+            instance,
+            physical,
+            raw,
+            queue,
+            family: family as u32,
+            timestamps,
+            info,
+            queue_lock: None,
+            owns_device: true,
+        })
+    }
+
+    /// Finishes opening a device (own or an engine's): the allocator, debug names and the shared state. On
+    /// failure stdgen's own device is destroyed; an engine's is left alone.
+    pub(crate) fn assemble(p: Parts) -> Result<Gpu> {
+        let Parts {
+            instance,
+            physical,
+            raw,
+            queue,
+            family,
+            timestamps,
+            info,
+            queue_lock,
+            owns_device,
+        } = p;
+        let validation = instance.validation_enabled;
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.raw.clone(),
             device: raw.clone(),
@@ -197,29 +293,41 @@ impl Gpu {
         let allocator = match allocator {
             Ok(a) => a,
             Err(e) => {
-                // SAFETY: nothing was created from the device yet.
-                unsafe { raw.destroy_device(None) };
+                if owns_device {
+                    // SAFETY: nothing was created from the device yet.
+                    unsafe { raw.destroy_device(None) };
+                }
                 return Err(Error::Vulkan(format!("gpu-allocator: {e}")));
             }
         };
         let names = DebugNames::new(&instance.raw, instance.debug_utils.as_ref(), &raw);
         let shared = DeviceShared {
             raw,
+            physical,
             queue: Mutex::new(queue),
-            queue_family: family as u32,
+            queue_family: family,
             timestamps,
             allocator: Mutex::new(Some(allocator)),
             pipelines: Mutex::new(HashMap::new()),
             names,
             info,
             memory: MemoryStats::default(),
+            queue_lock,
+            owns_device,
             instance,
         };
-        shared.set_name(shared.raw.handle(), "stdgen device");
-        shared.set_name(queue, "stdgen compute queue");
+        if owns_device {
+            shared.set_name(shared.raw.handle(), "stdgen device");
+            shared.set_name(queue, "stdgen compute queue");
+        }
         crate::log!(
             Info,
-            "using device {} '{}' ({}, Vulkan {}){}",
+            "using {} device {} '{}' ({}, Vulkan {}){}",
+            if owns_device {
+                "its own"
+            } else {
+                "the engine's"
+            },
             shared.info.index,
             shared.info.name,
             shared.info.device_type,
@@ -239,6 +347,11 @@ impl Gpu {
     /// Device-memory accounting of buffers made by this device.
     pub fn memory(&self) -> &MemoryStats {
         &self.shared.memory
+    }
+
+    /// Whether stdgen created this device (false for an engine's device from [`Gpu::from_external`]).
+    pub fn owns_device(&self) -> bool {
+        self.shared.owns_device
     }
 
     /// Whether the validation layer is on.

@@ -76,6 +76,26 @@ pub struct Instance {
     messenger: vk::DebugUtilsMessengerEXT,
     pub(crate) validation: Arc<ValidationCounter>,
     pub(crate) validation_enabled: bool,
+    /// Whether stdgen created the instance (false: an engine's, never destroyed here).
+    owned: bool,
+}
+
+/// The messenger settings stdgen counts validation messages with.
+fn messenger_info(
+    counter: &Arc<ValidationCounter>,
+) -> vk::DebugUtilsMessengerCreateInfoEXT<'static> {
+    vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
+        .pfn_user_callback(Some(debug_callback))
+        .user_data(Arc::as_ptr(counter) as *mut c_void)
 }
 
 impl Instance {
@@ -123,18 +143,7 @@ impl Instance {
         };
 
         let validation_counter = Arc::new(ValidationCounter::default());
-        let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(
-                vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
-                    | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
-            )
-            .message_type(
-                vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                    | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                    | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-            )
-            .pfn_user_callback(Some(debug_callback))
-            .user_data(Arc::as_ptr(&validation_counter) as *mut c_void);
+        let mut messenger_info = messenger_info(&validation_counter);
         let mut info = vk::InstanceCreateInfo::default()
             .application_info(&app)
             .enabled_layer_names(&layer_names)
@@ -169,6 +178,62 @@ impl Instance {
             messenger,
             validation: validation_counter,
             validation_enabled: validation,
+            owned: true,
+        })
+    }
+
+    /// Wraps an engine's instance, loading its functions through `get_instance_proc_addr` (the loader's
+    /// when `None`). With `debug_utils` (the engine enabled `VK_EXT_debug_utils`) stdgen names its objects
+    /// and, with `validation`, registers its counting messenger on the instance (destroyed with the
+    /// context; it counts every message of the instance, the engine's own included). Without
+    /// `debug_utils` nothing can be counted: the engine's own messenger sees stdgen's messages.
+    ///
+    /// # Safety
+    /// `raw` is a live instance that outlives the returned value, created with `VK_EXT_debug_utils` when
+    /// `debug_utils` is set; `get_instance_proc_addr` is that instance's loader entry point.
+    pub(crate) unsafe fn external(
+        raw: vk::Instance,
+        get_instance_proc_addr: Option<vk::PFN_vkGetInstanceProcAddr>,
+        debug_utils: bool,
+        validation: bool,
+    ) -> Result<Instance> {
+        let entry = match get_instance_proc_addr {
+            // SAFETY: the engine's entry point, per the caller.
+            Some(f) => unsafe {
+                ash::Entry::from_static_fn(ash::StaticFn {
+                    get_instance_proc_addr: f,
+                })
+            },
+            // SAFETY: loading the system Vulkan loader; failure is reported, not assumed.
+            None => unsafe { ash::Entry::load() }.map_err(|e| {
+                Error::NoDevice(format!(
+                    "vulkan_device.get_instance_proc_addr is NULL and the Vulkan loader (libvulkan.so.1) cannot be loaded: {e}"
+                ))
+            })?,
+        };
+        // SAFETY: `raw` is live and belongs to this entry point (per the caller).
+        let instance = unsafe { ash::Instance::load(entry.static_fn(), raw) };
+        let debug_utils =
+            debug_utils.then(|| ash::ext::debug_utils::Instance::new(&entry, &instance));
+        let counter = Arc::new(ValidationCounter::default());
+        let mut messenger = vk::DebugUtilsMessengerEXT::null();
+        if validation {
+            if let Some(du) = &debug_utils {
+                // SAFETY: valid instance with the extension enabled (per the caller); the counter outlives
+                // the messenger (both owned by the returned value).
+                messenger =
+                    unsafe { du.create_debug_utils_messenger(&messenger_info(&counter), None) }
+                        .vk("vkCreateDebugUtilsMessengerEXT (on the engine's instance)")?;
+            }
+        }
+        Ok(Instance {
+            _entry: entry,
+            raw: instance,
+            validation_enabled: validation && debug_utils.is_some(),
+            debug_utils,
+            messenger,
+            validation: counter,
+            owned: false,
         })
     }
 
@@ -184,7 +249,7 @@ impl Instance {
         Ok(out)
     }
 
-    fn describe(&self, index: u32, pd: vk::PhysicalDevice) -> DeviceInfo {
+    pub(crate) fn describe(&self, index: u32, pd: vk::PhysicalDevice) -> DeviceInfo {
         // SAFETY: `pd` comes from this instance.
         let props = unsafe { self.raw.get_physical_device_properties(pd) };
         // SAFETY: as above.
@@ -245,8 +310,10 @@ impl Drop for Instance {
                 unsafe { du.destroy_debug_utils_messenger(self.messenger, None) };
             }
         }
-        // SAFETY: every object derived from the instance (devices, messenger) is gone.
-        unsafe { self.raw.destroy_instance(None) };
+        if self.owned {
+            // SAFETY: every object derived from the instance (devices, messenger) is gone.
+            unsafe { self.raw.destroy_instance(None) };
+        }
     }
 }
 

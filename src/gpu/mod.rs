@@ -11,6 +11,8 @@ mod command;
 pub mod conv;
 mod debug;
 mod device;
+mod external;
+mod handout;
 mod instance;
 mod pipeline;
 mod tensor;
@@ -25,7 +27,9 @@ pub mod shaders {
 
 pub use buffer::{Budget, Buffer, BufferSlice};
 pub use command::{Recorder, Timings};
-pub use device::{Gpu, GpuOptions, MemoryStats};
+pub use device::{Gpu, GpuOptions, MemoryStats, QueueLock};
+pub use external::{check_device, DeviceFacts, ExternalDevice, REQUIRED_SUBGROUP_OPS};
+pub use handout::{HandedBuffer, HandedImage};
 pub use instance::{DeviceChoice, DeviceInfo, DeviceLimits, ValidationCounter};
 pub use pipeline::{KernelDef, Pipeline};
 pub use tensor::Tensor;
