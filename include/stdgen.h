@@ -295,6 +295,23 @@
 // on the body's UVs), the texture of the `STDGEN_FACE_PRIMITIVE_BROW_LASH` overlay.
 #define STDGEN_TEXTURE_BROW_LASH 4
 
+// Minimum (first) layout size of `stdgen_vulkan_device`; see `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_VULKAN_DEVICE_SIZE_V2 80
+
+// Minimum (first) layout size of `stdgen_vk_layer_buffer`; see `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_VK_LAYER_BUFFER_SIZE_V2 88
+
+// Minimum (first) layout size of `stdgen_vk_image`; see `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_VK_IMAGE_SIZE_V2 40
+
+// `stdgen_vulkan_device.flags`: the engine enabled `VK_EXT_debug_utils` on its instance. stdgen then gives
+// its Vulkan objects debug names and, on a context created with `STDGEN_CONTEXT_VALIDATION` (or
+// `STDGEN_VALIDATION=1`), registers a messenger of its own on the instance that counts validation
+// warnings and errors (every message of the instance, the engine's own included) into stdgen's log; it
+// is destroyed with the context. Without this flag stdgen adds nothing to the engine's instance (it cannot
+// add layers to an instance it did not create): the engine's own messenger sees stdgen's messages.
+#define STDGEN_VULKAN_DEBUG_UTILS (1 << 0)
+
 // A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
 
@@ -328,6 +345,55 @@ typedef struct {
     // `STDGEN_CONTEXT_*` flags.
     uint32_t flags;
 } stdgen_context_desc;
+
+// `PFN_vkGetInstanceProcAddr` (VKAPI_CALL is the C calling convention on every platform but 32-bit
+// Windows, which stdgen does not support).
+typedef void (*(*stdgen_vk_get_instance_proc_addr)(void *instance, const char *name))(void);
+
+// The engine's queue lock or unlock callback, called with `queue_lock_user_data`.
+typedef void (*stdgen_queue_lock_fn)(void *user_data);
+
+// The engine's Vulkan device, for `stdgen_context_create_vulkan`. Zero-initialise, set
+// `struct_size = sizeof(stdgen_vulkan_device)`, then the handles.
+//
+// stdgen needs Vulkan 1.1 (instance as created and device), a queue family with compute, and subgroup
+// operations (basic, arithmetic, ballot) in compute shaders; it needs no device feature and no device
+// extension. The context allocates its memory, pipelines and per-call command pools on the device and
+// destroys them when the context (and every model and job made from it) is destroyed; it never destroys
+// the engine's instance or device, which must outlive the context. It submits to the one queue given,
+// and waits for each of its submissions with a fence of its own before the call returns.
+typedef struct {
+    // `sizeof(stdgen_vulkan_device)`; at least `STDGEN_VULKAN_DEVICE_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_VULKAN_*` flags.
+    uint32_t flags;
+    // `VkInstance`.
+    void *instance;
+    // `VkPhysicalDevice` the device was created from.
+    void *physical_device;
+    // `VkDevice`.
+    void *device;
+    // The instance's `vkGetInstanceProcAddr` (an engine that loads Vulkan itself passes its own); NULL =
+    // the system loader's (libvulkan.so.1).
+    stdgen_vk_get_instance_proc_addr get_instance_proc_addr;
+    // `VkApplicationInfo.apiVersion` the instance was created with (`VK_MAKE_API_VERSION`; 0 means 1.0 and
+    // is refused, like 1.0).
+    uint32_t api_version;
+    // A queue family of the device with `VK_QUEUE_COMPUTE_BIT`.
+    uint32_t queue_family_index;
+    // A queue of that family the device was created with (`VkDeviceQueueCreateInfo.queueCount` > index).
+    uint32_t queue_index;
+    // Zero.
+    uint32_t reserved;
+    // Optional: called before every `vkQueueSubmit` stdgen makes on the queue (Vulkan requires queue
+    // access to be externally synchronised: pass the engine's queue mutex). Set both or neither. Called
+    // from whichever thread runs the stdgen call or job; never held while stdgen waits for a fence.
+    stdgen_queue_lock_fn queue_lock;
+    // Optional: called after every such submit, once per `queue_lock`, also when the submit failed.
+    stdgen_queue_lock_fn queue_unlock;
+    // Passed to `queue_lock` and `queue_unlock`.
+    void *queue_lock_user_data;
+} stdgen_vulkan_device;
 
 // One Vulkan device as `stdgen_device_list` reports it.
 typedef struct {
@@ -646,6 +712,66 @@ typedef struct {
     const uint8_t *pixels;
 } stdgen_texture_view;
 
+// A layer handed out as one `VkBuffer` (usage VERTEX_BUFFER | INDEX_BUFFER | STORAGE_BUFFER |
+// TRANSFER_SRC | TRANSFER_DST) with one dedicated `VkDeviceMemory`, holding the arrays of
+// `stdgen_layer_view` (same values, same tightly packed formats) at the offsets below (each a multiple of
+// 256). The caller owns both handles: destroy with `vkDestroyBuffer(device, buffer)` then
+// `vkFreeMemory(device, memory)`, before or after destroying the context, but before destroying the
+// device.
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_vk_layer_buffer)` (at least `STDGEN_VK_LAYER_BUFFER_SIZE_V2`);
+    // stdgen sets it to the number of bytes it filled.
+    uint32_t struct_size;
+    // Vertex count.
+    uint32_t vertex_count;
+    // Index count (3 per triangle, counter-clockwise front faces).
+    uint32_t index_count;
+    // Zero.
+    uint32_t reserved;
+    // `VkBuffer`.
+    uint64_t buffer;
+    // `VkDeviceMemory` bound to it at offset 0.
+    uint64_t memory;
+    // Buffer size in bytes.
+    uint64_t size;
+    // `vertex_count * 3` floats (`VK_FORMAT_R32G32B32_SFLOAT`, stride 12).
+    uint64_t positions_offset;
+    // `vertex_count * 3` floats.
+    uint64_t normals_offset;
+    // `vertex_count * 4` floats (RGBA in [0,1]).
+    uint64_t colors_offset;
+    // `vertex_count * 2` floats, or 0 when the layer has no UVs (only `positions` start at 0).
+    uint64_t uvs_offset;
+    // `vertex_count * 4` floats, or 0 when the layer has no baked textures.
+    uint64_t tangents_offset;
+    // `index_count` `uint32_t` (`VK_INDEX_TYPE_UINT32`).
+    uint64_t indices_offset;
+} stdgen_vk_layer_buffer;
+
+// A texture handed out as a `VkImage` (2-D, one mip level and layer, optimal tiling, usage SAMPLED |
+// TRANSFER_SRC | TRANSFER_DST) with one dedicated `VkDeviceMemory`. The caller owns both handles: destroy
+// with `vkDestroyImage` then `vkFreeMemory` (before destroying the device).
+typedef struct {
+    // Set by the caller to `sizeof(stdgen_vk_image)` (at least `STDGEN_VK_IMAGE_SIZE_V2`); stdgen sets it
+    // to the number of bytes it filled.
+    uint32_t struct_size;
+    // Width in texels.
+    uint32_t width;
+    // Height in texels.
+    uint32_t height;
+    // `VkFormat`: `VK_FORMAT_R8G8B8A8_SRGB` (43) for sRGB colour, `VK_FORMAT_R8G8B8A8_UNORM` (37) for
+    // linear data such as normal maps, `VK_FORMAT_R8_UNORM` (9) for one-channel textures.
+    uint32_t format;
+    // `VkImage`.
+    uint64_t image;
+    // `VkDeviceMemory` bound to it at offset 0.
+    uint64_t memory;
+    // `VkImageLayout` the image is in: `VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL` (5).
+    uint32_t layout;
+    // Zero.
+    uint32_t reserved;
+} stdgen_vk_image;
+
 // Success.
 #define STDGEN_STATUS_OK 0
 
@@ -736,12 +862,30 @@ STDGEN_API const char *stdgen_last_error_message(void);
 // Thread-safe; the callback may be called concurrently from several threads.
 STDGEN_API stdgen_status stdgen_set_log_callback(stdgen_log_fn callback, void *user_data, uint32_t max_level);
 
-// Creates a context. Writes `*out` only on success.
+// Creates a context on stdgen's own Vulkan device. Writes `*out` only on success.
 //
 // Statuses: OK, NULL_POINTER, STRUCT_SIZE, ABI_MISMATCH (`abi_version` is not this library's, e.g. an
 // ABI 1 caller), INVALID_ARGUMENT, NO_DEVICE, DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
 // Thread-safe. The context may be shared between threads afterwards.
 STDGEN_API stdgen_status stdgen_context_create(const stdgen_context_desc *desc, stdgen_context **out);
+
+// Creates a context on the engine's Vulkan device `vulkan` (see `stdgen_vulkan_device`: stdgen allocates
+// on it, never destroys it, and destroys what it made on it with the context); `desc` as for
+// `stdgen_context_create`, with `device_index = -1`. Writes `*out` only on success. A function of its
+// own rather than a field appended to `stdgen_context_desc`, so that no caller's positional initializer
+// of that descriptor gains a missing field (`-Wmissing-field-initializers`), and the Vulkan part grows by
+// its own `struct_size`.
+//
+// Statuses: OK, NULL_POINTER (also a NULL handle in `vulkan`), STRUCT_SIZE, ABI_MISMATCH,
+// INVALID_ARGUMENT (a device index other than -1; a queue family or queue index out of range; one queue
+// callback without the other; unknown flags), NO_DEVICE (the engine's device lacks what stdgen needs,
+// named: a queue family without compute, Vulkan below 1.1 on the instance or device, subgroup
+// operations in compute shaders), DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
+// Thread-safe. The context may be shared between threads afterwards.
+STDGEN_API
+stdgen_status stdgen_context_create_vulkan(const stdgen_context_desc *desc,
+                                           const stdgen_vulkan_device *vulkan,
+                                           stdgen_context **out);
 
 // Releases the caller's reference to a context; NULL does nothing. Models and jobs made from it keep the
 // device alive until they are destroyed too; results hold no device memory and stay valid.
@@ -981,6 +1125,38 @@ STDGEN_API stdgen_status stdgen_result_save_glb(const stdgen_result *result, con
 //
 // Returns no status. The handle is invalid afterwards: no other thread may be using it.
 STDGEN_API void stdgen_result_destroy(stdgen_result *result);
+
+// Hands layer `index` of `result` out as a new `VkBuffer` on the context's device (the engine's), filled
+// and ready: stdgen waited for its upload; its writes are made visible to every later command submitted
+// to the context's queue (a memory barrier to `VK_PIPELINE_STAGE_ALL_COMMANDS_BIT` ends the upload). The
+// buffer is `VK_SHARING_MODE_EXCLUSIVE`, last used on the context's queue family: an engine using it on
+// another family does the acquire half of a queue family ownership transfer first. Writes `*out` only on
+// success (see `stdgen_vk_layer_buffer` for who frees what).
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range; an empty layer; a context
+// on stdgen's own device), OUT_OF_MEMORY, DEVICE_ERROR, DEVICE_LOST, INTERNAL.
+// Thread-safe (the queue lock serialises the submission with the engine's).
+STDGEN_API
+stdgen_status stdgen_result_layer_vk_buffer(const stdgen_context *ctx,
+                                            const stdgen_result *result,
+                                            uint32_t index,
+                                            stdgen_vk_layer_buffer *out);
+
+// Hands texture `index` of `result` (as `stdgen_result_texture` numbers them) out as a new `VkImage` on
+// the context's device (the engine's), in `VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL`, with the format its
+// colour space asks for (see `stdgen_vk_image.format`). Ready and synchronised as in
+// `stdgen_result_layer_vk_buffer` (the layout transition is part of the upload stdgen waited for;
+// exclusive to the context's queue family). Writes `*out` only on success.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT (index out of range; a format the device
+// cannot sample with optimal tiling; a context on stdgen's own device), OVER_BUDGET (larger than the
+// device's maxImageDimension2D), OUT_OF_MEMORY, DEVICE_ERROR, DEVICE_LOST, INTERNAL.
+// Thread-safe (the queue lock serialises the submission with the engine's).
+STDGEN_API
+stdgen_status stdgen_result_texture_vk_image(const stdgen_context *ctx,
+                                             const stdgen_result *result,
+                                             uint32_t index,
+                                             stdgen_vk_image *out);
 
 #ifdef __cplusplus
 }  // extern "C"

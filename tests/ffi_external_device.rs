@@ -1,7 +1,7 @@
 //! stdgen on the engine's own Vulkan device, through the C ABI (lavapipe). The test plays the engine: it
 //! creates its instance (Khronos validation layer and VK_EXT_debug_utils on, its own messenger counting
 //! every warning and error: a message fails the test) and device (one queue of a compute family) with ash,
-//! and passes them in `stdgen_context_desc.vulkan_device`:
+//! and passes them to `stdgen_context_create_vulkan`:
 //! - with the queue-lock callbacks and its own vkGetInstanceProcAddr: a reference character is generated,
 //!   layer 0 handed out as a VkBuffer and its two textures as VkImages; the test reads them back through
 //!   its own command buffer into host-visible memory and compares every byte with `stdgen_result_layer`
@@ -9,9 +9,9 @@
 //!   (SRGB / UNORM), the layout is SHADER_READ_ONLY_OPTIMAL; the lock was called, balanced and never nested;
 //! - without callbacks and with a NULL vkGetInstanceProcAddr (the loader's): one more hand-out, compared;
 //! - refusals, each with its status and a message naming the value: queue family and queue index out of
-//!   range, an instance API version of 1.0, one queue callback without the other, NULL handles, a
-//!   device index together with a vulkan_device; an old-size (`STDGEN_CONTEXT_DESC_SIZE_V2`) descriptor
-//!   ignores the appended pointer and gets stdgen's own device, on which hand-outs are refused by name;
+//!   range, an instance API version of 1.0, one queue callback without the other, NULL handles, unknown
+//!   flags, a too-small `struct_size`, a device index together with an engine device; a context on
+//!   stdgen's own device refuses hand-outs by name;
 //! - after every context is gone the engine's device still works (the test fills and reads a buffer),
 //!   and the validation layer said nothing throughout, including at the device's destruction (so stdgen
 //!   destroyed everything it made on it, and the test everything it was handed).
@@ -449,20 +449,22 @@ impl Drop for Engine {
     }
 }
 
-fn context_desc(v: *const stdgen_vulkan_device) -> stdgen_context_desc {
+fn context_desc() -> stdgen_context_desc {
     stdgen_context_desc {
         struct_size: std::mem::size_of::<stdgen_context_desc>() as u32,
         abi_version: STDGEN_ABI_VERSION,
         device_index: -1,
         flags: STDGEN_CONTEXT_VALIDATION,
-        vulkan_device: v,
     }
 }
 
-fn create(d: &stdgen_context_desc) -> Result<*mut stdgen_context, (u32, String)> {
+fn create_with(
+    d: &stdgen_context_desc,
+    v: &stdgen_vulkan_device,
+) -> Result<*mut stdgen_context, (u32, String)> {
     let mut ctx = std::ptr::null_mut();
-    // SAFETY: valid descriptor and out pointer.
-    match unsafe { stdgen_context_create(d, &mut ctx) } {
+    // SAFETY: valid descriptors and out pointer.
+    match unsafe { stdgen_context_create_vulkan(d, v, &mut ctx) } {
         0 => Ok(ctx),
         s => {
             assert!(ctx.is_null(), "written on failure");
@@ -471,8 +473,12 @@ fn create(d: &stdgen_context_desc) -> Result<*mut stdgen_context, (u32, String)>
     }
 }
 
+fn create(v: &stdgen_vulkan_device) -> Result<*mut stdgen_context, (u32, String)> {
+    create_with(&context_desc(), v)
+}
+
 fn refused(v: &stdgen_vulkan_device, status: u32, needle: &str) {
-    match create(&context_desc(v)) {
+    match create(v) {
         Ok(ctx) => {
             // SAFETY: a live context.
             unsafe { stdgen_context_destroy(ctx) };
@@ -633,7 +639,7 @@ fn ffi_external_device_runs_on_the_engines_device_and_hands_out_buffers_and_imag
             ..good
         },
         STDGEN_STATUS_NULL_POINTER,
-        "vulkan_device->device is NULL",
+        "vulkan->device is NULL",
     );
     refused(
         &stdgen_vulkan_device { flags: 6, ..good },
@@ -648,14 +654,24 @@ fn ffi_external_device_runs_on_the_engines_device_and_hands_out_buffers_and_imag
         STDGEN_STATUS_STRUCT_SIZE,
         "STDGEN_VULKAN_DEVICE_SIZE_V2",
     );
-    let mut d = context_desc(&good);
-    d.device_index = 0;
-    let (s, m) = create(&d).map(|_| ()).unwrap_err();
+    let d = stdgen_context_desc {
+        device_index: 0,
+        ..context_desc()
+    };
+    let (s, m) = create_with(&d, &good).map(|_| ()).unwrap_err();
     assert_eq!(s, STDGEN_STATUS_INVALID_ARGUMENT, "{m}");
-    assert!(m.contains("device_index 0 with vulkan_device"), "{m}");
+    assert!(m.contains("device_index 0 with a vulkan device"), "{m}");
+    let mut ctx = std::ptr::null_mut();
+    // SAFETY: a valid descriptor, a NULL device description, a writable out pointer.
+    let st = unsafe { stdgen_context_create_vulkan(&context_desc(), std::ptr::null(), &mut ctx) };
+    assert_eq!(
+        (st, message().as_str()),
+        (STDGEN_STATUS_NULL_POINTER, "null pointer: vulkan is NULL")
+    );
+    assert!(ctx.is_null());
 
     // With the lock callbacks and the engine's vkGetInstanceProcAddr.
-    let ctx = create(&context_desc(&good)).unwrap_or_else(|(s, m)| panic!("refused ({s}): {m}"));
+    let ctx = create(&good).unwrap_or_else(|(s, m)| panic!("refused ({s}): {m}"));
     let r = generate(ctx);
     assert!(
         LOCK.locks.load(Ordering::Relaxed) > 0,
@@ -742,7 +758,7 @@ fn ffi_external_device_runs_on_the_engines_device_and_hands_out_buffers_and_imag
         ..e.desc(false)
     };
     let before = LOCK.locks.load(Ordering::Relaxed);
-    let ctx2 = create(&context_desc(&bare)).unwrap_or_else(|(s, m)| panic!("refused ({s}): {m}"));
+    let ctx2 = create(&bare).unwrap_or_else(|(s, m)| panic!("refused ({s}): {m}"));
     // The result (made on the first context) holds no device memory: any context can hand it out.
     check_layer_buffer(&e, ctx2, r);
     // check_layer_buffer's own read-back takes the lock once (one submission); stdgen took none.
@@ -754,12 +770,11 @@ fn ffi_external_device_runs_on_the_engines_device_and_hands_out_buffers_and_imag
     // SAFETY: live handle, destroyed once.
     unsafe { stdgen_context_destroy(ctx2) };
 
-    // An old-size descriptor: the appended pointer is not read, stdgen opens its own device, and hands
-    // nothing out on it.
-    let mut old = context_desc(&good);
-    old.struct_size = STDGEN_CONTEXT_DESC_SIZE_V2;
-    let own =
-        create(&old).unwrap_or_else(|(s, m)| panic!("old-size descriptor refused ({s}): {m}"));
+    // A context on stdgen's own device hands nothing out (the caller has no handle of that device).
+    let mut own = std::ptr::null_mut();
+    // SAFETY: a valid descriptor and out pointer.
+    let st = unsafe { stdgen_context_create(&context_desc(), &mut own) };
+    assert_eq!(st, 0, "{}", message());
     let (s, m) = hand_out_buffer(own, r).unwrap_err();
     assert_eq!(s, STDGEN_STATUS_INVALID_ARGUMENT, "{m}");
     assert!(m.contains("stdgen's own Vulkan device"), "{m}");

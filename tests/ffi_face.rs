@@ -20,7 +20,6 @@ fn context() -> *mut stdgen_context {
         abi_version: STDGEN_ABI_VERSION,
         device_index: -1,
         flags: STDGEN_CONTEXT_VALIDATION,
-        vulkan_device: std::ptr::null(),
     };
     let mut ctx = std::ptr::null_mut();
     // SAFETY: valid descriptor and out pointer.

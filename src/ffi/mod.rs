@@ -509,13 +509,8 @@ pub struct stdgen_context_desc {
     pub device_index: i32,
     /// `STDGEN_CONTEXT_*` flags.
     pub flags: u32,
-    // ---- Appended after the first ABI 2 layout: a caller whose struct_size is STDGEN_CONTEXT_DESC_SIZE_V2 gets stdgen's own device ----
-    /// The engine's Vulkan device to run on (read during the call only), or NULL: stdgen creates its own.
-    /// With it, `device_index` must be -1. A pointer to a struct of its own rather than fields here, so
-    /// the Vulkan part grows by its own `struct_size` and callers without Vulkan see one NULL pointer.
-    pub vulkan_device: *const stdgen_vulkan_device,
 }
-abi_struct!(stdgen_context_desc, STDGEN_CONTEXT_DESC_SIZE_V2, vulkan_device: *const stdgen_vulkan_device);
+abi_struct!(stdgen_context_desc, STDGEN_CONTEXT_DESC_SIZE_V2, flags: u32);
 
 /// A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 pub struct stdgen_context {
@@ -562,14 +557,10 @@ pub(crate) unsafe fn release<T>(p: *const T) {
     }
 }
 
-/// Creates a context, on stdgen's own Vulkan device or (with `desc->vulkan_device`) on the engine's.
-/// Writes `*out` only on success.
+/// Creates a context on stdgen's own Vulkan device. Writes `*out` only on success.
 ///
 /// Statuses: OK, NULL_POINTER, STRUCT_SIZE, ABI_MISMATCH (`abi_version` is not this library's, e.g. an
-/// ABI 1 caller), INVALID_ARGUMENT (also: an engine queue family or queue index out of range, one queue
-/// callback without the other), NO_DEVICE (also: the engine's device lacks what stdgen needs, named: a
-/// queue family without compute, Vulkan below 1.1, subgroup operations), DEVICE_ERROR, OUT_OF_MEMORY,
-/// INTERNAL.
+/// ABI 1 caller), INVALID_ARGUMENT, NO_DEVICE, DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
 /// Thread-safe. The context may be shared between threads afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn stdgen_context_create(
@@ -577,60 +568,101 @@ pub unsafe extern "C" fn stdgen_context_create(
     out: *mut *mut stdgen_context,
 ) -> stdgen_status {
     boundary(|| {
-        if desc.is_null() {
-            return Err(null("desc"));
+        // SAFETY: per the header.
+        unsafe { create_context(desc, std::ptr::null(), out) }
+    })
+}
+
+/// Creates a context on the engine's Vulkan device `vulkan` (see `stdgen_vulkan_device`: stdgen allocates
+/// on it, never destroys it, and destroys what it made on it with the context); `desc` as for
+/// `stdgen_context_create`, with `device_index = -1`. Writes `*out` only on success. A function of its
+/// own rather than a field appended to `stdgen_context_desc`, so that no caller's positional initializer
+/// of that descriptor gains a missing field (`-Wmissing-field-initializers`), and the Vulkan part grows by
+/// its own `struct_size`.
+///
+/// Statuses: OK, NULL_POINTER (also a NULL handle in `vulkan`), STRUCT_SIZE, ABI_MISMATCH,
+/// INVALID_ARGUMENT (a device index other than -1; a queue family or queue index out of range; one queue
+/// callback without the other; unknown flags), NO_DEVICE (the engine's device lacks what stdgen needs,
+/// named: a queue family without compute, Vulkan below 1.1 on the instance or device, subgroup
+/// operations in compute shaders), DEVICE_ERROR, OUT_OF_MEMORY, INTERNAL.
+/// Thread-safe. The context may be shared between threads afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn stdgen_context_create_vulkan(
+    desc: *const stdgen_context_desc,
+    vulkan: *const stdgen_vulkan_device,
+    out: *mut *mut stdgen_context,
+) -> stdgen_status {
+    boundary(|| {
+        if vulkan.is_null() {
+            return Err(null("vulkan"));
         }
-        // Every ABI's context descriptor starts with struct_size, abi_version: a caller of another ABI is
-        // refused by its version before its size is judged by this ABI's rules.
-        // SAFETY: non-NULL; struct_size is the first field.
-        let size = unsafe { (desc as *const u32).read_unaligned() };
-        if size < 8 {
-            known_size::<stdgen_context_desc>(size, "desc")?;
-        }
-        // SAFETY: the caller's descriptor holds at least 8 bytes.
-        let abi = unsafe { (desc as *const u32).add(1).read_unaligned() };
-        if out.is_null() {
-            return Err(null("out"));
-        }
-        if abi != STDGEN_ABI_VERSION {
-            return Err(Failure(
+        // SAFETY: per the header.
+        unsafe { create_context(desc, vulkan, out) }
+    })
+}
+
+/// Both context constructors: stdgen's own device when `vulkan` is NULL, else the engine's.
+///
+/// # Safety
+/// The pointers are NULL or valid as the header describes.
+unsafe fn create_context(
+    desc: *const stdgen_context_desc,
+    vulkan: *const stdgen_vulkan_device,
+    out: *mut *mut stdgen_context,
+) -> Result<(), Failure> {
+    if desc.is_null() {
+        return Err(null("desc"));
+    }
+    // Every ABI's context descriptor starts with struct_size, abi_version: a caller of another ABI is
+    // refused by its version before its size is judged by this ABI's rules.
+    // SAFETY: non-NULL; struct_size is the first field.
+    let size = unsafe { (desc as *const u32).read_unaligned() };
+    if size < 8 {
+        known_size::<stdgen_context_desc>(size, "desc")?;
+    }
+    // SAFETY: the caller's descriptor holds at least 8 bytes.
+    let abi = unsafe { (desc as *const u32).add(1).read_unaligned() };
+    if out.is_null() {
+        return Err(null("out"));
+    }
+    if abi != STDGEN_ABI_VERSION {
+        return Err(Failure(
                 STDGEN_STATUS_ABI_MISMATCH,
                 format!("caller was compiled against ABI version {abi}, this library implements {STDGEN_ABI_VERSION}"),
             ));
+    }
+    // SAFETY: per the header, desc points to a descriptor of struct_size bytes.
+    let d = unsafe { read_desc(desc, "desc") }?;
+    let device = match d.device_index {
+        -1 => DeviceChoice::Auto,
+        i if i >= 0 => DeviceChoice::Index(i as u32),
+        i => {
+            return Err(Error::invalid(format!(
+                "device_index {i} is neither -1 nor a device index"
+            ))
+            .into())
         }
-        // SAFETY: per the header, desc points to a descriptor of struct_size bytes.
-        let d = unsafe { read_desc(desc, "desc") }?;
-        let device = match d.device_index {
-            -1 => DeviceChoice::Auto,
-            i if i >= 0 => DeviceChoice::Index(i as u32),
-            i => {
-                return Err(Error::invalid(format!(
-                    "device_index {i} is neither -1 nor a device index"
-                ))
-                .into())
-            }
-        };
-        let validation = (d.flags & STDGEN_CONTEXT_VALIDATION != 0).then_some(true);
-        let gpu = if d.vulkan_device.is_null() {
-            Gpu::new(&GpuOptions { device, validation })?
-        } else {
-            if device != DeviceChoice::Auto {
-                return Err(Error::invalid(format!(
-                    "device_index {} with vulkan_device: the device is the engine's, pass -1",
-                    d.device_index
-                ))
-                .into());
-            }
-            // SAFETY: per the header, vulkan_device points to a struct of its struct_size bytes.
-            let v = unsafe { read_desc(d.vulkan_device, "desc->vulkan_device") }?;
-            // SAFETY: per the header, the handles are live and outlive the context.
-            unsafe { vulkan::open(&v, validation) }?
-        };
-        let ctx = Arc::new(stdgen_context { gpu });
-        // SAFETY: out is non-null and writable per the header.
-        unsafe { *out = Arc::into_raw(ctx) as *mut stdgen_context };
-        Ok(())
-    })
+    };
+    let validation = (d.flags & STDGEN_CONTEXT_VALIDATION != 0).then_some(true);
+    let gpu = if vulkan.is_null() {
+        Gpu::new(&GpuOptions { device, validation })?
+    } else {
+        if device != DeviceChoice::Auto {
+            return Err(Error::invalid(format!(
+                "device_index {} with a vulkan device: the device is the engine's, pass -1",
+                d.device_index
+            ))
+            .into());
+        }
+        // SAFETY: per the header, vulkan points to a struct of its struct_size bytes.
+        let v = unsafe { read_desc(vulkan, "vulkan") }?;
+        // SAFETY: per the header, the handles are live and outlive the context.
+        unsafe { vulkan::open(&v, validation) }?
+    };
+    let ctx = Arc::new(stdgen_context { gpu });
+    // SAFETY: out is non-null and writable per the header.
+    unsafe { *out = Arc::into_raw(ctx) as *mut stdgen_context };
+    Ok(())
 }
 
 /// Releases the caller's reference to a context; NULL does nothing. Models and jobs made from it keep the

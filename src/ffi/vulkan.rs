@@ -1,4 +1,4 @@
-//! The engine's own Vulkan device (`stdgen_vulkan_device`, pointed to by `stdgen_context_desc.vulkan_device`)
+//! The engine's own Vulkan device (`stdgen_vulkan_device`, passed to `stdgen_context_create_vulkan`)
 //! and results handed out as `VkBuffer` / `VkImage` on it.
 //!
 //! The Vulkan objects go through the header as `void *` (dispatchable handles) and `uint64_t`
@@ -42,7 +42,7 @@ pub type stdgen_vk_get_instance_proc_addr = Option<
 /// The engine's queue lock or unlock callback, called with `queue_lock_user_data`.
 pub type stdgen_queue_lock_fn = Option<unsafe extern "C" fn(user_data: *mut c_void)>;
 
-/// The engine's Vulkan device, for `stdgen_context_desc.vulkan_device`. Zero-initialise, set
+/// The engine's Vulkan device, for `stdgen_context_create_vulkan`. Zero-initialise, set
 /// `struct_size = sizeof(stdgen_vulkan_device)`, then the handles.
 ///
 /// stdgen needs Vulkan 1.1 (instance as created and device), a queue family with compute, and subgroup
@@ -96,18 +96,18 @@ pub(crate) unsafe fn open(
     validation: Option<bool>,
 ) -> Result<Gpu, Failure> {
     if d.instance.is_null() {
-        return Err(null("vulkan_device->instance"));
+        return Err(null("vulkan->instance"));
     }
     if d.physical_device.is_null() {
-        return Err(null("vulkan_device->physical_device"));
+        return Err(null("vulkan->physical_device"));
     }
     if d.device.is_null() {
-        return Err(null("vulkan_device->device"));
+        return Err(null("vulkan->device"));
     }
     let unknown = d.flags & !STDGEN_VULKAN_DEBUG_UTILS;
     if unknown != 0 {
         return Err(Error::invalid(format!(
-            "vulkan_device->flags has unknown bits {unknown:#x} (known: STDGEN_VULKAN_DEBUG_UTILS)"
+            "vulkan->flags has unknown bits {unknown:#x} (known: STDGEN_VULKAN_DEBUG_UTILS)"
         ))
         .into());
     }
@@ -120,7 +120,7 @@ pub(crate) unsafe fn open(
         (None, None) => None,
         (l, _) => {
             return Err(Error::invalid(format!(
-                "vulkan_device->{} is set but {} is NULL: set both queue callbacks or neither",
+                "vulkan->{} is set but {} is NULL: set both queue callbacks or neither",
                 if l.is_some() {
                     "queue_lock"
                 } else {
@@ -227,7 +227,7 @@ fn engine_gpu(ctx: &stdgen_context) -> Result<&Gpu, Failure> {
     if ctx.gpu.owns_device() {
         return Err(Failure(
             STDGEN_STATUS_INVALID_ARGUMENT,
-            "the context runs on stdgen's own Vulkan device, of which the caller has no handle: create it with stdgen_context_desc.vulkan_device to get VkBuffer / VkImage handles".into(),
+            "the context runs on stdgen's own Vulkan device, of which the caller has no handle: create it with stdgen_context_create_vulkan to get VkBuffer / VkImage handles".into(),
         ));
     }
     Ok(&ctx.gpu)

@@ -71,7 +71,7 @@ pub fn check_device(f: &DeviceFacts, family: u32, queue_index: u32) -> Result<()
     };
     if instance_api < vk::API_VERSION_1_1 {
         return Err(Error::NoDevice(format!(
-            "vulkan_device.api_version {} is below Vulkan 1.1, which stdgen needs (vkGetPhysicalDeviceProperties2, SPIR-V 1.3 subgroup operations): create the instance with VK_API_VERSION_1_1 or later",
+            "vulkan->api_version {} is below Vulkan 1.1, which stdgen needs (vkGetPhysicalDeviceProperties2, SPIR-V 1.3 subgroup operations): create the instance with VK_API_VERSION_1_1 or later",
             conv::version_string(instance_api)
         )));
     }
@@ -83,7 +83,7 @@ pub fn check_device(f: &DeviceFacts, family: u32, queue_index: u32) -> Result<()
     }
     let Some(&(flags, count)) = f.families.get(family as usize) else {
         return Err(Error::invalid(format!(
-            "vulkan_device.queue_family_index {family} is out of range (the device has {} queue families)",
+            "vulkan->queue_family_index {family} is out of range (the device has {} queue families)",
             f.families.len()
         )));
     };
@@ -96,13 +96,13 @@ pub fn check_device(f: &DeviceFacts, family: u32, queue_index: u32) -> Result<()
             .map(|(i, _)| i.to_string())
             .collect();
         return Err(Error::NoDevice(format!(
-            "vulkan_device.queue_family_index {family} has no VK_QUEUE_COMPUTE_BIT (flags {flags:?}); families with compute: [{}]",
+            "vulkan->queue_family_index {family} has no VK_QUEUE_COMPUTE_BIT (flags {flags:?}); families with compute: [{}]",
             with.join(", ")
         )));
     }
     if queue_index >= count {
         return Err(Error::invalid(format!(
-            "vulkan_device.queue_index {queue_index} is out of range (queue family {family} has {count} queues)"
+            "vulkan->queue_index {queue_index} is out of range (queue family {family} has {count} queues)"
         )));
     }
     if !f.subgroup_stages.contains(vk::ShaderStageFlags::COMPUTE) {
@@ -131,13 +131,13 @@ impl Gpu {
     /// returned `Gpu` and everything made from it; `get_instance_proc_addr` belongs to the instance.
     pub unsafe fn from_external(ext: &ExternalDevice, validation: Option<bool>) -> Result<Gpu> {
         if ext.instance == vk::Instance::null() {
-            return Err(Error::invalid("vulkan_device.instance is NULL"));
+            return Err(Error::invalid("vulkan->instance is NULL"));
         }
         if ext.physical_device == vk::PhysicalDevice::null() {
-            return Err(Error::invalid("vulkan_device.physical_device is NULL"));
+            return Err(Error::invalid("vulkan->physical_device is NULL"));
         }
         if ext.device == vk::Device::null() {
-            return Err(Error::invalid("vulkan_device.device is NULL"));
+            return Err(Error::invalid("vulkan->device is NULL"));
         }
         let validation = validation.unwrap_or_else(|| {
             std::env::var("STDGEN_VALIDATION")

@@ -88,7 +88,7 @@ static class Test
                 seen.Add(key + ".size");
             }
         }
-        Check(structs == 11, "C# declares " + structs + " structs, expected 11");
+        Check(structs == 14, "C# declares " + structs + " structs, expected 14");
         foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
         {
             if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;

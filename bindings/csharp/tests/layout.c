@@ -71,14 +71,37 @@ int main(void) {
     F(stdgen_texture_view, row_stride); F(stdgen_texture_view, format); F(stdgen_texture_view, color_space);
     F(stdgen_texture_view, kind); F(stdgen_texture_view, layer); F(stdgen_texture_view, pixels);
 
+    S(stdgen_vulkan_device);
+    F(stdgen_vulkan_device, struct_size); F(stdgen_vulkan_device, flags); F(stdgen_vulkan_device, instance);
+    F(stdgen_vulkan_device, physical_device); F(stdgen_vulkan_device, device);
+    F(stdgen_vulkan_device, get_instance_proc_addr); F(stdgen_vulkan_device, api_version);
+    F(stdgen_vulkan_device, queue_family_index); F(stdgen_vulkan_device, queue_index);
+    F(stdgen_vulkan_device, reserved); F(stdgen_vulkan_device, queue_lock); F(stdgen_vulkan_device, queue_unlock);
+    F(stdgen_vulkan_device, queue_lock_user_data);
+
+    S(stdgen_vk_layer_buffer);
+    F(stdgen_vk_layer_buffer, struct_size); F(stdgen_vk_layer_buffer, vertex_count);
+    F(stdgen_vk_layer_buffer, index_count); F(stdgen_vk_layer_buffer, reserved); F(stdgen_vk_layer_buffer, buffer);
+    F(stdgen_vk_layer_buffer, memory); F(stdgen_vk_layer_buffer, size); F(stdgen_vk_layer_buffer, positions_offset);
+    F(stdgen_vk_layer_buffer, normals_offset); F(stdgen_vk_layer_buffer, colors_offset);
+    F(stdgen_vk_layer_buffer, uvs_offset); F(stdgen_vk_layer_buffer, tangents_offset);
+    F(stdgen_vk_layer_buffer, indices_offset);
+
+    S(stdgen_vk_image);
+    F(stdgen_vk_image, struct_size); F(stdgen_vk_image, width); F(stdgen_vk_image, height);
+    F(stdgen_vk_image, format); F(stdgen_vk_image, image); F(stdgen_vk_image, memory);
+    F(stdgen_vk_image, layout); F(stdgen_vk_image, reserved);
+
     /* The minimum sizes the C# side declares as constants. */
     printf("STDGEN_CONTEXT_DESC_SIZE_V2 %d\nSTDGEN_DEVICE_INFO_SIZE_V2 %d\nSTDGEN_GENERATE_DESC_SIZE_V2 %d\n"
            "STDGEN_MODEL_DESC_SIZE_V2 %d\nSTDGEN_IMAGE_SIZE_V2 %d\nSTDGEN_LAYER_VIEW_SIZE_V2 %d\n"
            "STDGEN_JOB_PROGRESS_SIZE_V2 %d\nSTDGEN_COPY_DESC_SIZE_V2 %d\nSTDGEN_COPY_SIZES_SIZE_V2 %d\n"
-           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
+           "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_VULKAN_DEVICE_SIZE_V2 %d\nSTDGEN_VK_LAYER_BUFFER_SIZE_V2 %d\n"
+           "STDGEN_VK_IMAGE_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
            STDGEN_CONTEXT_DESC_SIZE_V2, STDGEN_DEVICE_INFO_SIZE_V2, STDGEN_GENERATE_DESC_SIZE_V2,
            STDGEN_MODEL_DESC_SIZE_V2, STDGEN_IMAGE_SIZE_V2, STDGEN_LAYER_VIEW_SIZE_V2,
            STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2,
-           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_ABI_VERSION);
+           STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_VULKAN_DEVICE_SIZE_V2, STDGEN_VK_LAYER_BUFFER_SIZE_V2,
+           STDGEN_VK_IMAGE_SIZE_V2, STDGEN_ABI_VERSION);
     return 0;
 }
