@@ -322,16 +322,12 @@ impl Gpu {
         }
         crate::log!(
             Info,
-            "using {} device {} '{}' ({}, Vulkan {}){}",
-            if owns_device {
-                "its own"
-            } else {
-                "the engine's"
-            },
+            "using device {} '{}' ({}, Vulkan {}){}{}",
             shared.info.index,
             shared.info.name,
             shared.info.device_type,
             shared.info.api_version,
+            if owns_device { "" } else { ", the engine's" },
             if validation { " with validation" } else { "" }
         );
         Ok(Gpu {

@@ -39,6 +39,10 @@ namespace Stdgen
         public const uint STDGEN_LAYER_CLOTH = 1 << 3;
         public const uint STDGEN_LAYER_HAIR = 1 << 4;
         public const uint STDGEN_TEXTURE_VIEW_SIZE_V2 = 40;
+        public const uint STDGEN_VULKAN_DEVICE_SIZE_V2 = 80;
+        public const uint STDGEN_VK_LAYER_BUFFER_SIZE_V2 = 88;
+        public const uint STDGEN_VK_IMAGE_SIZE_V2 = 40;
+        public const uint STDGEN_VULKAN_DEBUG_UTILS = 1;
         public const uint STDGEN_NO_TEXTURE = 0xFFFFFFFF;
         public const uint STDGEN_TEXTURE_FORMAT_RGBA8 = 1;
         public const uint STDGEN_TEXTURE_FORMAT_R8 = 2;
@@ -224,6 +228,56 @@ namespace Stdgen
             public IntPtr pixels;
         }
 
+        // The engine's Vulkan device (see stdgen.h): dispatchable handles and function pointers as IntPtr.
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_vulkan_device
+        {
+            public uint struct_size;
+            public uint flags;
+            public IntPtr instance;
+            public IntPtr physical_device;
+            public IntPtr device;
+            public IntPtr get_instance_proc_addr;
+            public uint api_version;
+            public uint queue_family_index;
+            public uint queue_index;
+            public uint reserved;
+            public IntPtr queue_lock;
+            public IntPtr queue_unlock;
+            public IntPtr queue_lock_user_data;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_vk_layer_buffer
+        {
+            public uint struct_size;
+            public uint vertex_count;
+            public uint index_count;
+            public uint reserved;
+            public ulong buffer;
+            public ulong memory;
+            public ulong size;
+            public ulong positions_offset;
+            public ulong normals_offset;
+            public ulong colors_offset;
+            public ulong uvs_offset;
+            public ulong tangents_offset;
+            public ulong indices_offset;
+        }
+
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_vk_image
+        {
+            public uint struct_size;
+            public uint width;
+            public uint height;
+            public uint format;
+            public ulong image;
+            public ulong memory;
+            public uint layout;
+            public uint reserved;
+        }
+
         [DllImport(Library)] public static extern uint stdgen_version();
         [DllImport(Library)] public static extern uint stdgen_abi_version();
         [DllImport(Library)] public static extern IntPtr stdgen_status_string(uint status);
@@ -232,6 +286,9 @@ namespace Stdgen
 
         [DllImport(Library)] public static extern uint stdgen_context_create(ref stdgen_context_desc desc, out ContextHandle ctx);
         [DllImport(Library)] public static extern void stdgen_context_destroy(IntPtr ctx);
+        [DllImport(Library)] public static extern uint stdgen_context_create_vulkan(ref stdgen_context_desc desc, ref stdgen_vulkan_device vulkan, out ContextHandle ctx);
+        [DllImport(Library)] public static extern uint stdgen_result_layer_vk_buffer(ContextHandle ctx, ResultHandle result, uint index, ref stdgen_vk_layer_buffer out_buffer);
+        [DllImport(Library)] public static extern uint stdgen_result_texture_vk_image(ContextHandle ctx, ResultHandle result, uint index, ref stdgen_vk_image out_image);
         [DllImport(Library)] public static extern uint stdgen_device_list([In, Out] stdgen_device_info[] infos, uint capacity, out uint count);
 
         [DllImport(Library)] public static extern uint stdgen_generate_reference(ContextHandle ctx, ref stdgen_generate_desc desc, out ResultHandle result);
