@@ -68,7 +68,8 @@ def test_copy_layer_applies_frame_winding_and_formats(ctx):
 
 
 def test_levels_of_detail_share_the_vertices_and_copy_in_the_engines_winding(ctx):
-    with ctx.generate_reference(grid=(33, 31, 49), lods=[0.5, 0.25]) as result:
+    # A grid where every layer (the hair too) still simplifies to a quarter within the 1 % error cap.
+    with ctx.generate_reference(grid=(64, 64, 96), lods=[0.5, 0.25]) as result:
         for i, layer in enumerate(result.layers()):
             assert result.lod_count(i) == 3
             l0 = result.lod(i, 0)
