@@ -199,7 +199,10 @@ static class Test
                     for (int k = 1; k < 3; k++)
                     {
                         Native.stdgen_lod_view lv = result.Lod(i, k);
-                        Check(lv.triangle_count > 0 && lv.triangle_count < prevTris, info.Name + " LOD" + k + ": " + lv.triangle_count + " triangles after " + prevTris);
+                        // Never more triangles; fewer for the body. At this tiny grid the hair's few hundred triangles
+                        // can reach the 1 % error cap, and a level then repeats the previous one.
+                        bool fewer = info.Name == "body" ? lv.triangle_count < prevTris : lv.triangle_count <= prevTris;
+                        Check(lv.triangle_count > 0 && fewer, info.Name + " LOD" + k + ": " + lv.triangle_count + " triangles after " + prevTris);
                         prevTris = lv.triangle_count;
                         MeshData c = result.CopyLayer(i, Frame.Gltf, Winding.Ccw, IndexFormat.U32, k);
                         Check(c.VertexCount == n && c.IndexCount == (int)lv.index_count, info.Name + " LOD" + k + ": copied " + c.IndexCount + " indices, view has " + lv.index_count);
