@@ -28,6 +28,8 @@ fn brick_points(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 }
 
 // Samples of slots base..base+count into vertex storage; vertices past the lattice edge are marked outside.
+// `vsem` and `vdef` are bound as a window starting at storage index `aux0` (the driver binds each batch's
+// range, so a lattice larger than one binding still scatters; 0 = the whole array).
 @compute @workgroup_size(64)
 fn scatter_samples(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = thread_index(gid, nwg, 64u);
@@ -38,11 +40,11 @@ fn scatter_samples(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     let smp = samples[t];
     if in_lattice(slot_vertex(s)) {
         vsdf[s] = smp.sdf;
-        vsem[s] = vec4<f32>(smp.sem[0], smp.sem[1], smp.sem[2], smp.sem[3]);
-        vdef[s] = vec4<f32>(smp.def[0], smp.def[1], smp.def[2], 0.0);
+        vsem[s - params.aux0] = vec4<f32>(smp.sem[0], smp.sem[1], smp.sem[2], smp.sem[3]);
+        vdef[s - params.aux0] = vec4<f32>(smp.def[0], smp.def[1], smp.def[2], 0.0);
     } else {
         vsdf[s] = 1.0;
-        vsem[s] = vec4<f32>(0.0);
-        vdef[s] = vec4<f32>(0.0);
+        vsem[s - params.aux0] = vec4<f32>(0.0);
+        vdef[s - params.aux0] = vec4<f32>(0.0);
     }
 }

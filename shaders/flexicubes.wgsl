@@ -14,6 +14,8 @@
 @group(0) @binding(1) var<storage, read> brick_slot: array<u32>;
 @group(0) @binding(2) var<storage, read> axes: array<f32>;
 @group(0) @binding(3) var<storage, read> lsdf: array<f32>;
+// In `dual_vertices`: a window of the deformation starting at storage index `params.aux0`, covering the
+// corners of surface cubes base..base+count (the driver splits a lattice larger than one binding this way).
 @group(0) @binding(4) var<storage, read> vdef: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> dmc: array<u32>;
 @group(0) @binding(6) var<storage, read_write> surf_flags: array<u32>;
@@ -154,10 +156,11 @@ fn tanh_w(x: f32) -> f32 {
 
 @compute @workgroup_size(64)
 fn dual_vertices(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let k = thread_index(gid, nwg, 64u);
-    if k >= params.count {
+    let t = thread_index(gid, nwg, 64u);
+    if t >= params.count {
         return;
     }
+    let k = params.base + t;
     let c = slot_vertex(surf_cubes[k]);
     let fc = surf_case[k];
     let base = vd_scan[k];
@@ -172,7 +175,7 @@ fn dual_vertices(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         var d = vec3<f32>(0.0);
         var sd = 1.0;
         if slot != NONE {
-            d = vdef[slot].xyz;
+            d = vdef[slot - params.aux0].xyz;
             sd = lsdf[slot];
         }
         x[j] = grid_position(v) + d;

@@ -7,6 +7,8 @@
 @group(0) @binding(0) var<storage, read> bricks: array<u32>;
 @group(0) @binding(1) var<storage, read> brick_slot: array<u32>;
 @group(0) @binding(2) var<storage, read> vsdf: array<f32>;
+// A window of the semantics starting at storage index `params.aux0` (in `layer_sdf`): it must cover the slots
+// dispatched and their 6-neighbours (the driver splits a lattice larger than one binding this way).
 @group(0) @binding(3) var<storage, read> vsem: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> lsdf: array<f32>;
 @group(0) @binding(5) var<storage, read_write> counters: array<atomic<u32>>;
@@ -39,7 +41,7 @@ fn is_class(v: vec3<i32>, cls: u32) -> bool {
     if s == NONE {
         return false;
     }
-    return argmax4(vsem[s]) == cls;
+    return argmax4(vsem[s - params.aux0]) == cls;
 }
 
 fn order_key(f: f32) -> u32 {
@@ -61,7 +63,7 @@ fn level_value(s: u32) -> f32 {
         return 1.0;
     }
     let f = vsdf[s];
-    let p = vsem[s];
+    let p = vsem[s - params.aux0];
     var l = f;
     let level = params.level;
     if level != 0u {

@@ -224,8 +224,16 @@ fn brick_samples_matches_cpu_reference_exactly() {
             let vsem = gpu.buffer_from("vsem", &vec![[5.0f32; 4]; total]).unwrap();
             let vdef = gpu.buffer_from("vdef", &vec![[5.0f32; 4]; total]).unwrap();
             let mut rec = gpu.record("scatter_samples test");
-            brick_samples::record_scatter_samples(&mut rec, &p, &lb, &sb, &vsdf, &vsem, &vdef)
-                .unwrap();
+            brick_samples::record_scatter_samples(
+                &mut rec,
+                &p,
+                &lb,
+                &sb,
+                &vsdf,
+                vsem.all(),
+                vdef.all(),
+            )
+            .unwrap();
             rec.submit().unwrap();
             let (mut ws, mut wm, mut wd) = (
                 vec![5.0f32; total],

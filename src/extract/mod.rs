@@ -6,6 +6,7 @@ pub mod dmc_table;
 pub mod options;
 pub mod pipeline;
 pub mod rules;
+pub mod split;
 
 pub use options::{
     ExtractOptions, ExtractStats, Extraction, LayerMesh, Progress, Stage, StageTime,

@@ -85,6 +85,9 @@ pub struct ExtractStats {
     pub kernels: Timings,
     /// Peak device memory of this extraction (bytes).
     pub peak_device_bytes: u64,
+    /// Chunks the lattice's 16-byte vertex arrays were split into to fit the device's storage binding (1
+    /// when they fit one binding; see [`super::split`]).
+    pub lattice_chunks: u64,
 }
 
 impl ExtractStats {

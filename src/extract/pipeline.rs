@@ -24,6 +24,20 @@ use std::time::Instant;
 /// Points evaluated per field submission (bounded so point and sample buffers stay small).
 const BATCH_POINTS: u64 = 1 << 20;
 
+/// Points per field submission on `gpu`: [`BATCH_POINTS`], or fewer whole bricks where the device binds
+/// less than a full batch of samples.
+fn batch_points(max_binding: u64) -> Result<u64> {
+    let per_point = (std::mem::size_of::<FieldSample>() as u64).max(16);
+    let batch = (max_binding / per_point / BRICK_VERTS * BRICK_VERTS).min(BATCH_POINTS);
+    if batch == 0 {
+        return Err(Error::OverBudget(format!(
+            "one brick's {BRICK_VERTS} field samples need {} bytes in one binding; the device binds at most {max_binding} bytes",
+            BRICK_VERTS * per_point
+        )));
+    }
+    Ok(batch)
+}
+
 struct Lattice {
     n_bricks: u64,
     params: LatticeParams,
@@ -64,14 +78,46 @@ fn cancelled(progress: &mut Progress<'_>, stage: Stage, f: f32) -> Result<()> {
 pub fn preflight(gpu: &Gpu, opts: &ExtractOptions) -> Result<()> {
     validate(opts)?;
     super::rules::check_dense_budget(opts)?;
+    let max_binding = gpu.max_binding_bytes();
+    let batch = batch_points(max_binding)?;
+    // What the proposal allocates whatever the field: per-brick and per-coarse-vertex arrays (each one
+    // binding) and the point batch.
+    let grid = &opts.grid;
+    let total_bricks: u64 = brick_dims(grid.res).iter().map(|&n| n as u64).product();
+    let n_coarse: u64 = if opts.coarse_to_fine {
+        coarse_dims(grid.res).iter().map(|&n| n as u64).product()
+    } else {
+        0
+    };
+    let arrays = [
+        ("brick scan", (total_bricks + 1) * 4),
+        ("coarse flags", n_coarse * 4),
+    ];
+    for (name, bytes) in arrays {
+        if bytes > max_binding {
+            return Err(Error::OverBudget(format!(
+                "grid {}x{}x{} needs {bytes} bytes in one binding ({name}); the device binds at most {max_binding} bytes",
+                grid.res[0], grid.res[1], grid.res[2]
+            )));
+        }
+    }
+    let fixed = (grid.res.iter().map(|&r| r as u64 + 1).sum::<u64>()) * 4
+        + total_bricks * 4 * 3
+        + 4
+        + n_coarse * 4
+        + batch * (16 + std::mem::size_of::<FieldSample>() as u64);
+    if fixed > opts.memory_budget {
+        return Err(Error::OverBudget(format!(
+            "the proposal on grid {}x{}x{} needs at least {fixed} bytes of device memory, over the budget of {} bytes",
+            grid.res[0], grid.res[1], grid.res[2], opts.memory_budget
+        )));
+    }
     if !opts.coarse_to_fine {
-        let grid = &opts.grid;
-        let total_bricks: u64 = brick_dims(grid.res).iter().map(|&n| n as u64).product();
-        let per_binding = total_bricks * BRICK_VERTS * 16;
-        let max_binding = gpu.max_binding_bytes();
+        // The 16-byte vertex arrays are split across bindings (see `split`); the 4-byte ones are not.
+        let per_binding = total_bricks * BRICK_VERTS * 4;
         if per_binding > max_binding {
             return Err(Error::OverBudget(format!(
-                "dense extraction of grid {}x{}x{} needs {per_binding} bytes in one binding (vertex semantics); the device binds at most {max_binding} bytes (use coarse-to-fine)",
+                "dense extraction of grid {}x{}x{} needs {per_binding} bytes in one binding (level sdf); the device binds at most {max_binding} bytes (use coarse-to-fine)",
                 grid.res[0], grid.res[1], grid.res[2]
             )));
         }
@@ -90,6 +136,7 @@ pub fn extract(
     let grid = &opts.grid;
     let budget = Budget::new(opts.memory_budget);
     let max_binding = gpu.max_binding_bytes();
+    let batch = batch_points(max_binding)?;
     let mut stats = ExtractStats::default();
     let nb = brick_dims(grid.res);
     stats.total_bricks = nb.iter().map(|&n| n as u64).product();
@@ -101,11 +148,11 @@ pub fn extract(
     let brick_flags = gpu.buffer_in(&budget, "brick flags", stats.total_bricks * 4)?;
     let brick_scan = gpu.buffer_in(&budget, "brick scan", (stats.total_bricks + 1) * 4)?;
     let brick_slot = gpu.buffer_in(&budget, "brick slot", stats.total_bricks * 4)?;
-    let points = gpu.buffer_in(&budget, "field points", BATCH_POINTS * 16)?;
+    let points = gpu.buffer_in(&budget, "field points", batch * 16)?;
     let samples = gpu.buffer_in(
         &budget,
         "field samples",
-        BATCH_POINTS * std::mem::size_of::<FieldSample>() as u64,
+        batch * std::mem::size_of::<FieldSample>() as u64,
     )?;
 
     // Proposal: coarse field, inside flags, dilation + upsampling to bricks.
@@ -121,7 +168,7 @@ pub fn extract(
         let coarse_flags = gpu.buffer_in(&budget, "coarse flags", n_coarse * 4)?;
         let mut done = 0u64;
         while done < n_coarse {
-            let n = (n_coarse - done).min(BATCH_POINTS);
+            let n = (n_coarse - done).min(batch);
             let p = params.items(done, n);
             let mut rec = gpu.record("coarse field");
             proposal::record_coarse_points(&mut rec, &p, &axes, &points)?;
@@ -177,12 +224,15 @@ pub fn extract(
         brick_slot,
     };
     let slots = lat.slots();
-    if slots * 16 > max_binding {
+    if slots * 4 > max_binding {
         return Err(Error::OverBudget(format!(
-            "{n_active} active bricks need {} bytes in one binding (vertex semantics); the device binds at most {max_binding} bytes",
-            slots * 16
+            "{n_active} active bricks need {} bytes in one binding (level sdf); the device binds at most {max_binding} bytes",
+            slots * 4
         )));
     }
+    let active: Vec<u32> = lat.bricks.read(0, n_active as usize)?;
+    let chunks = super::split::plan(&active, nb, max_binding)?;
+    stats.lattice_chunks = chunks.len() as u64;
     let need = slots * BYTES_PER_SLOT;
     if budget.used() + need > budget.limit() {
         return Err(Error::OverBudget(format!(
@@ -199,8 +249,9 @@ pub fn extract(
     let vdef = gpu.buffer_in(&budget, "vertex deformation", slots.max(1) * 16)?;
     let mut done = 0u64;
     while done < slots {
-        let n = (slots - done).min(BATCH_POINTS);
-        let p = lat.params.items(done, n);
+        let n = (slots - done).min(batch);
+        let mut p = lat.params.items(done, n);
+        p.aux0 = done as u32;
         let mut rec = gpu.record("fine field");
         brick_samples::record_brick_points(&mut rec, &p, &lat.buffers(), &points)?;
         dev_field.record_points(&mut rec, points.all(), samples.all(), n as u32)?;
@@ -210,8 +261,8 @@ pub fn extract(
             &lat.buffers(),
             &samples,
             &vsdf,
-            &vsem,
-            &vdef,
+            vsem.slice(done * 16, n * 16)?,
+            vdef.slice(done * 16, n * 16)?,
         )?;
         timings.merge(&rec.submit()?);
         done += n;
@@ -252,6 +303,8 @@ pub fn extract(
         points: &points,
         samples: &samples,
         field: dev_field,
+        chunks: &chunks,
+        batch,
     };
     let mut layers = Vec::new();
     for (i, &layer) in opts.layers.iter().enumerate() {
@@ -285,6 +338,19 @@ struct Resident<'r> {
     points: &'r Buffer,
     samples: &'r Buffer,
     field: &'r dyn DeviceField,
+    chunks: &'r [super::split::Chunk],
+    batch: u64,
+}
+
+/// The window of `chunk` in a per-vertex array of `bytes` per vertex, and its first storage index.
+fn window<'b>(
+    buf: &'b Buffer,
+    chunk: &super::split::Chunk,
+    bytes: u64,
+) -> Result<(crate::gpu::BufferSlice<'b>, u32)> {
+    let first = chunk.win_first * BRICK_VERTS;
+    let n = chunk.window_bricks() * BRICK_VERTS;
+    Ok((buf.slice(first * bytes, n.max(1) * bytes)?, first as u32))
 }
 
 impl Resident<'_> {
@@ -305,15 +371,24 @@ impl Resident<'_> {
         p.level = layer.level();
         self.counters.write(0, &[0u32, 0, u32::MAX, 0])?;
         let mut rec = gpu.record("layer sdf");
-        layer_sdf::record_layer_sdf(
-            &mut rec,
-            &p,
-            &lb,
-            self.vsdf,
-            self.vsem,
-            self.lsdf,
-            self.counters,
-        )?;
+        for chunk in self.chunks {
+            let (vsem, w) = window(self.vsem, chunk, 16)?;
+            let mut cp = lat.params.items(
+                chunk.first * BRICK_VERTS,
+                (chunk.end - chunk.first) * BRICK_VERTS,
+            );
+            cp.level = p.level;
+            cp.aux0 = w;
+            layer_sdf::record_layer_sdf(
+                &mut rec,
+                &cp,
+                &lb,
+                self.vsdf,
+                vsem,
+                self.lsdf,
+                self.counters,
+            )?;
+        }
         timings.merge(&rec.submit()?);
         let c: Vec<u32> = self.counters.read(0, 4)?;
         let (pos, neg) = (c[0], c[1]);
@@ -393,21 +468,41 @@ impl Resident<'_> {
         let n_vd = read_u32(&vd_scan, n_surf)? as u64;
         let vd_pos = gpu.buffer_in(b, "dual vertices", n_vd.max(1) * 16)?;
         let vd_cube = gpu.buffer_in(b, "dual vertex cube", n_vd.max(1) * 4)?;
+        // Surface cubes are in slot order: a chunk's cubes are those between the scan at its bounds.
+        let surf_at = |brick: u64| -> Result<u64> {
+            match brick {
+                0 => Ok(0),
+                b if b == lat.n_bricks => Ok(n_surf),
+                b => Ok(read_u32(self.surf_scan, b * BRICK_VERTS)? as u64),
+            }
+        };
+        let mut bounds = Vec::with_capacity(self.chunks.len());
+        for chunk in self.chunks {
+            bounds.push((surf_at(chunk.first)?, surf_at(chunk.end)?));
+        }
         let mut rec = gpu.record("dual vertices");
-        flexicubes::record_dual_vertices(
-            &mut rec,
-            &ps,
-            &lb,
-            self.lsdf,
-            self.vdef,
-            self.dmc,
-            &surf_cubes,
-            &weights,
-            &surf_case,
-            &vd_scan,
-            &vd_pos,
-            &vd_cube,
-        )?;
+        for (chunk, &(k0, k1)) in self.chunks.iter().zip(&bounds) {
+            if k1 == k0 {
+                continue;
+            }
+            let (vdef, w) = window(self.vdef, chunk, 16)?;
+            let mut cp = lat.params.items(k0, k1 - k0);
+            cp.aux0 = w;
+            flexicubes::record_dual_vertices(
+                &mut rec,
+                &cp,
+                &lb,
+                self.lsdf,
+                vdef,
+                self.dmc,
+                &surf_cubes,
+                &weights,
+                &surf_case,
+                &vd_scan,
+                &vd_pos,
+                &vd_cube,
+            )?;
+        }
         flexicubes::record_count_quads(&mut rec, &ps, &lb, self.lsdf, &surf_cubes, &counts)?;
         self.scan.record(&mut rec, &counts, &quad_scan, n_surf)?;
         timings.merge(&rec.submit()?);
@@ -452,7 +547,7 @@ impl Resident<'_> {
         let mut colors = Vec::with_capacity(n_vd as usize);
         let mut done = 0u64;
         while done < n_vd {
-            let n = (n_vd - done).min(BATCH_POINTS);
+            let n = (n_vd - done).min(self.batch);
             let mut rec = gpu.record("vertex colours");
             rec.copy(&vd_pos, done * 16, self.points, 0, n * 16)?;
             self.field

@@ -124,8 +124,27 @@ impl Gpu {
             .collect())
     }
 
-    /// Opens a device.
+    /// Opens a device. `STDGEN_MAX_BINDING_BYTES=N` caps the storage-binding range at `N` bytes (see
+    /// [`Gpu::new_with_binding_cap`]).
     pub fn new(opts: &GpuOptions) -> Result<Gpu> {
+        let cap =
+            match std::env::var("STDGEN_MAX_BINDING_BYTES") {
+                Ok(v) => Some(v.trim().parse::<u64>().ok().filter(|&n| n > 0).ok_or_else(
+                    || {
+                        Error::invalid(format!(
+                            "STDGEN_MAX_BINDING_BYTES={v:?} is not a positive number of bytes"
+                        ))
+                    },
+                )?),
+                Err(_) => None,
+            };
+        Gpu::new_with_binding_cap(opts, cap)
+    }
+
+    /// Opens a device whose storage bindings cover at most `cap` bytes (when smaller than the device's
+    /// own `maxStorageBufferRange`): emulates an integrated or mobile GPU's binding limit, and lets tests force
+    /// the extraction to split its lattice on small cases. `None` leaves the device's limit.
+    pub fn new_with_binding_cap(opts: &GpuOptions, cap: Option<u64>) -> Result<Gpu> {
         let validation = opts
             .validation
             .unwrap_or_else(|| env_flag("STDGEN_VALIDATION"));
@@ -171,6 +190,12 @@ impl Gpu {
                 .get_physical_device_properties2(physical, &mut p2)
         };
         info.limits.max_memory_allocation_size = maint3.max_memory_allocation_size;
+        if let Some(cap) = cap {
+            if cap == 0 {
+                return Err(Error::invalid("storage-binding cap of 0 bytes"));
+            }
+            info.limits.max_storage_buffer_range = info.limits.max_storage_buffer_range.min(cap);
+        }
 
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default()

@@ -5,7 +5,7 @@
 #![allow(clippy::too_many_arguments)]
 
 use super::lattice::{LatticeBuffers, LatticeParams};
-use crate::gpu::{Buffer, Recorder};
+use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Result};
 
 check_params!(
@@ -22,7 +22,7 @@ check_params!(
 );
 check_params!(
     brick_samples::scatter_samples,
-    LatticeParams { count, base }
+    LatticeParams { count, base, aux0 }
 );
 
 /// Records `brick_points`: the positions of slots `base..base+count`.
@@ -41,25 +41,20 @@ pub fn record_brick_points<'a>(
 }
 
 /// Records `scatter_samples`: sample i into slot `base + i` of the per-vertex sdf, semantics
-/// and deformation.
+/// and deformation. `vsem` and `vdef` are windows starting at storage index `aux0` (bind the whole arrays
+/// with `aux0 = 0`, or a slice of them whose first element is slot `aux0`).
 pub fn record_scatter_samples<'a>(
     rec: &mut Recorder<'a>,
     params: &LatticeParams,
     lat: &LatticeBuffers<'a>,
     samples: &'a Buffer,
     vsdf: &'a Buffer,
-    vsem: &'a Buffer,
-    vdef: &'a Buffer,
+    vsem: BufferSlice<'a>,
+    vdef: BufferSlice<'a>,
 ) -> Result<()> {
     rec.dispatch(
         &kernel_def!(brick_samples::scatter_samples),
-        &[
-            lat.bricks.all(),
-            samples.all(),
-            vsdf.all(),
-            vsem.all(),
-            vdef.all(),
-        ],
+        &[lat.bricks.all(), samples.all(), vsdf.all(), vsem, vdef],
         params,
         u64::from(params.count),
     )

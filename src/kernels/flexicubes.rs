@@ -5,7 +5,7 @@
 #![allow(clippy::too_many_arguments)]
 
 use super::lattice::{LatticeBuffers, LatticeParams};
-use crate::gpu::{Buffer, Recorder};
+use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Result};
 
 check_params!(
@@ -17,7 +17,10 @@ check_params!(
         count
     }
 );
-check_params!(flexicubes::dual_vertices, LatticeParams { count });
+check_params!(
+    flexicubes::dual_vertices,
+    LatticeParams { count, base, aux0 }
+);
 check_params!(flexicubes::vertex_normals, LatticeParams { count });
 
 /// Records `surface_cubes`: `surf_flags[slot] = 1` for cubes whose corners change sign.
@@ -95,14 +98,15 @@ pub fn record_count_vd<'a>(
     )
 }
 
-/// Records `dual_vertices`: the dual vertices (beta-weighted means of alpha-weighted edge
-/// crossings) at their scanned positions, and the surface cube of each.
+/// Records `dual_vertices`: the dual vertices of surface cubes `base..base+count` (beta-weighted means
+/// of alpha-weighted edge crossings) at their scanned positions, and the surface cube of each. `vdef` is a
+/// window starting at storage index `aux0` covering those cubes' corners (the whole array with `aux0 = 0`).
 pub fn record_dual_vertices<'a>(
     rec: &mut Recorder<'a>,
     params: &LatticeParams,
     lat: &LatticeBuffers<'a>,
     lsdf: &'a Buffer,
-    vdef: &'a Buffer,
+    vdef: BufferSlice<'a>,
     dmc: &'a Buffer,
     surf_cubes: &'a Buffer,
     weights: &'a Buffer,
@@ -118,7 +122,7 @@ pub fn record_dual_vertices<'a>(
             lat.brick_slot.all(),
             lat.axes.all(),
             lsdf.all(),
-            vdef.all(),
+            vdef,
             dmc.all(),
             surf_cubes.all(),
             weights.all(),

@@ -2,7 +2,7 @@
 //! [`super::cpu::layer_sdf`]). Every entry point runs over `params.count` items from `params.base`.
 
 use super::lattice::{LatticeBuffers, LatticeParams};
-use crate::gpu::{Buffer, Recorder};
+use crate::gpu::{Buffer, BufferSlice, Recorder};
 use crate::{check_params, kernel_def, Result};
 
 check_params!(
@@ -15,7 +15,8 @@ check_params!(
         nb_y,
         nb_z,
         base,
-        level
+        level,
+        aux0
     }
 );
 check_params!(
@@ -29,13 +30,15 @@ check_params!(
 );
 
 /// Records `layer_sdf`: level `params.level`'s sdf of the slots, with `counters` = [#interior >
-/// 0, #interior < 0, order-key min, order-key max] updated atomically.
+/// 0, #interior < 0, order-key min, order-key max] updated atomically. `vsem` is a window starting at
+/// storage index `aux0` covering the dispatched slots and their 6-neighbours (the whole array with
+/// `aux0 = 0`).
 pub fn record_layer_sdf<'a>(
     rec: &mut Recorder<'a>,
     params: &LatticeParams,
     lat: &LatticeBuffers<'a>,
     vsdf: &'a Buffer,
-    vsem: &'a Buffer,
+    vsem: BufferSlice<'a>,
     lsdf: &'a Buffer,
     counters: &'a Buffer,
 ) -> Result<()> {
@@ -45,7 +48,7 @@ pub fn record_layer_sdf<'a>(
             lat.bricks.all(),
             lat.brick_slot.all(),
             vsdf.all(),
-            vsem.all(),
+            vsem,
             lsdf.all(),
             counters.all(),
         ],

@@ -14,7 +14,8 @@ pub fn brick_points(lat: &Lattice<'_>, points: &mut [[f32; 4]]) {
 }
 
 /// `scatter_samples`: samples of slots `base..base+count` into vertex storage; vertices past the lattice
-/// edge are marked outside.
+/// edge are marked outside. `vsem` and `vdef` are windows starting at storage index `aux0` (0: the whole
+/// arrays).
 pub fn scatter_samples(
     lat: &Lattice<'_>,
     samples: &[FieldSample],
@@ -26,10 +27,11 @@ pub fn scatter_samples(
     for t in 0..params.count {
         let s = (params.base + t) as usize;
         let smp = &samples[t as usize];
+        let w = s - params.aux0 as usize;
         if lat.in_lattice(lat.slot_vertex(s as u32)) {
             vsdf[s] = smp.sdf;
-            vsem[s] = smp.semantics;
-            vdef[s] = [
+            vsem[w] = smp.semantics;
+            vdef[w] = [
                 smp.deformation[0],
                 smp.deformation[1],
                 smp.deformation[2],
@@ -37,8 +39,8 @@ pub fn scatter_samples(
             ];
         } else {
             vsdf[s] = 1.0;
-            vsem[s] = [0.0; 4];
-            vdef[s] = [0.0; 4];
+            vsem[w] = [0.0; 4];
+            vdef[w] = [0.0; 4];
         }
     }
 }

@@ -271,9 +271,10 @@ pub fn count_vd(surf: &Surface<'_>, surf_cubes: &[u32], surf_case: &mut [u32], c
     }
 }
 
-/// `dual_vertices`: the dual vertices of surface cubes `0..count` (beta-weighted means of their edges'
-/// alpha-weighted crossings, gamma in w) and the cube each belongs to. `weights` holds 21 raw weights per
-/// surface cube (12 beta, 8 alpha, gamma).
+/// `dual_vertices`: the dual vertices of surface cubes `base..base+count` (beta-weighted means of their
+/// edges' alpha-weighted crossings, gamma in w) and the cube each belongs to. `weights` holds 21 raw weights
+/// per surface cube (12 beta, 8 alpha, gamma). `vdef` is a window of the deformation starting at storage
+/// index `aux0` (0: the whole array).
 #[allow(clippy::too_many_arguments)] // One parameter per WGSL binding, as the kernel reads them.
 pub fn dual_vertices(
     surf: &Surface<'_>,
@@ -286,7 +287,8 @@ pub fn dual_vertices(
     vd_cube: &mut [u32],
 ) {
     let lat = &surf.lat;
-    for k in 0..lat.params.count {
+    let window = lat.params.aux0 as usize;
+    for k in lat.params.base..lat.params.base + lat.params.count {
         let ku = k as usize;
         let c = lat.slot_vertex(surf_cubes[ku]);
         let fc = surf_case[ku];
@@ -303,7 +305,7 @@ pub fn dual_vertices(
             let mut d = Vec3::ZERO;
             let mut sd = 1.0;
             if slot != NONE {
-                d = xyz(vdef[slot as usize]);
+                d = xyz(vdef[slot as usize - window]);
                 sd = surf.lsdf[slot as usize];
             }
             x[ju] = lat.grid_position(v) + d;

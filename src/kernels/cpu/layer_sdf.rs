@@ -61,12 +61,13 @@ pub fn restore_class(level: u32) -> Option<usize> {
 }
 
 /// `is_class`: whether lattice vertex `v` is stored and its argmax class is `cls`.
+/// `vsem` is the window from storage index `params.aux0`.
 fn is_class(lat: &Lattice<'_>, vsem: &[[f32; 4]], v: IVec3, cls: usize) -> bool {
     let s = lat.vertex_slot(v);
     if s == super::lattice::NONE {
         return false;
     }
-    argmax(&vsem[s as usize]) == cls
+    argmax(&vsem[(s - lat.params.aux0) as usize]) == cls
 }
 
 /// `order_key`: a u32 whose unsigned order is the float order (for atomic min/max of floats).
@@ -89,6 +90,8 @@ fn is_interior(lat: &Lattice<'_>, v: IVec3) -> bool {
 
 /// `layer_sdf`: level `params.level`'s sdf of slots `base..base+count`, with the counters
 /// `[#interior > 0, #interior < 0, order_key min, order_key max]` updated as the WGSL's atomics do.
+/// `vsem` is a window of the semantics starting at storage index `params.aux0` (0: the whole array); it
+/// covers the dispatched slots and their 6-neighbours.
 pub fn layer_sdf(
     lat: &Lattice<'_>,
     vsdf: &[f32],
@@ -105,7 +108,7 @@ pub fn layer_sdf(
             continue;
         }
         let f = vsdf[s];
-        let p = vsem[s];
+        let p = vsem[s - params.aux0 as usize];
         let mut l = f;
         if params.level != 0 {
             l = equivalent_sdf(params.level, f, &p);

@@ -1,0 +1,316 @@
+//! The sparse lattice split across storage bindings (`extract::split`): the split plan covers every
+//! neighbour a kernel reads, a device that binds less than the lattice (a binding cap, as on lavapipe and
+//! mobile GPUs) gives the bit-identical mesh in several chunks, and caps too small for one brick are refused
+//! with a message naming the sizes.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use stdgen::extract::split::{neighbour_reach, plan, Chunk};
+use stdgen::extract::Stage;
+use stdgen::extract::{extract, ExtractOptions, Extraction};
+use stdgen::field::reference::ReferenceCharacter;
+use stdgen::field::{GridSpec, Layer};
+use stdgen::gpu::{Gpu, GpuOptions};
+use stdgen::pipeline::{self, GenerateOptions};
+use stdgen::Error;
+use support::golden_path;
+use support::gpu::{test_gpu, with_gpu, Rng};
+
+const BRICK_BYTES: u64 = 512 * 16;
+
+/// Active neighbours (26-neighbourhood) of brick `b` on a lattice of `nb` bricks, as slots.
+fn neighbour_slots(b: u32, nb: [u32; 3], slot_of: &[u32]) -> Vec<u64> {
+    let (bx, by, bz) = (b / (nb[1] * nb[2]), (b / nb[2]) % nb[1], b % nb[2]);
+    let mut out = Vec::new();
+    for dx in -1i64..=1 {
+        for dy in -1i64..=1 {
+            for dz in -1i64..=1 {
+                let (x, y, z) = (bx as i64 + dx, by as i64 + dy, bz as i64 + dz);
+                if x < 0
+                    || y < 0
+                    || z < 0
+                    || x >= nb[0] as i64
+                    || y >= nb[1] as i64
+                    || z >= nb[2] as i64
+                {
+                    continue;
+                }
+                let n = ((x * nb[1] as i64 + y) * nb[2] as i64 + z) as usize;
+                if slot_of[n] != u32::MAX {
+                    out.push(u64::from(slot_of[n]));
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn split_plan_windows_cover_every_neighbour_and_fit_the_binding() {
+    let mut rng = Rng(0x5b1);
+    for nb in [[5u32, 6, 7], [9, 4, 13], [3, 3, 3]] {
+        let total = nb.iter().product::<u32>();
+        for density in [0.3f32, 0.71, 1.0] {
+            let active: Vec<u32> = (0..total)
+                .filter(|_| rng.uniform(0.0, 1.0) < density)
+                .collect();
+            let mut slot_of = vec![u32::MAX; total as usize];
+            for (s, &b) in active.iter().enumerate() {
+                slot_of[b as usize] = s as u32;
+            }
+            let n = active.len() as u64;
+            // Everything fits: one chunk, the whole array.
+            let one = plan(&active, nb, n * BRICK_BYTES).unwrap();
+            assert_eq!(
+                one,
+                vec![Chunk {
+                    first: 0,
+                    end: n,
+                    win_first: 0,
+                    win_end: n
+                }]
+            );
+            let reach = neighbour_reach(nb);
+            let min_window = active
+                .iter()
+                .map(|&b| {
+                    active
+                        .iter()
+                        .filter(|&&o| u64::from(o.abs_diff(b)) <= reach)
+                        .count() as u64
+                })
+                .max()
+                .unwrap_or(0);
+            for max_bricks in [min_window, min_window + 3, n.saturating_sub(1)] {
+                if max_bricks < min_window || max_bricks >= n {
+                    continue;
+                }
+                // An odd byte count: the window must round down to whole bricks.
+                let cap = max_bricks * BRICK_BYTES + 4095;
+                let chunks = plan(&active, nb, cap).unwrap();
+                assert!(chunks.len() >= 2, "{nb:?} {density}: {chunks:?}");
+                let mut next = 0;
+                for c in &chunks {
+                    assert_eq!(c.first, next, "chunks partition the bricks: {chunks:?}");
+                    assert!(c.end > c.first);
+                    next = c.end;
+                    assert!(c.window_bricks() <= max_bricks, "{c:?} over {max_bricks}");
+                    assert!(c.win_first <= c.first && c.win_end >= c.end, "{c:?}");
+                    for s in c.first..c.end {
+                        for ns in neighbour_slots(active[s as usize], nb, &slot_of) {
+                            assert!(
+                                (c.win_first..c.win_end).contains(&ns),
+                                "{nb:?}: neighbour slot {ns} of slot {s} outside {c:?}"
+                            );
+                        }
+                    }
+                }
+                assert_eq!(next, n);
+            }
+            if n > 0 && min_window > 1 {
+                let e = plan(&active, nb, (min_window - 1) * BRICK_BYTES).unwrap_err();
+                assert!(matches!(e, Error::OverBudget(_)), "{e}");
+                assert!(e.message().contains("binds at most"), "{e}");
+            }
+        }
+    }
+}
+
+fn options(res: [u32; 3]) -> ExtractOptions {
+    let mut o = ExtractOptions::new(GridSpec::stdgen(res));
+    o.layers = Layer::ALL.to_vec();
+    o
+}
+
+fn run(gpu: &Gpu, opts: &ExtractOptions) -> stdgen::Result<Extraction> {
+    extract(gpu, &ReferenceCharacter::default(), opts, &mut |_, _| true)
+}
+
+fn capped(cap: u64) -> Gpu {
+    Gpu::new_with_binding_cap(
+        &GpuOptions {
+            validation: Some(true),
+            ..Default::default()
+        },
+        Some(cap),
+    )
+    .unwrap()
+}
+
+fn bits<const N: usize>(a: &[[f32; N]]) -> Vec<[u32; N]> {
+    a.iter().map(|v| v.map(f32::to_bits)).collect()
+}
+
+/// Asserts two extractions are bit-identical, layer by layer; returns the triangle count.
+fn assert_bit_identical(a: &Extraction, b: &Extraction) -> usize {
+    assert_eq!(a.layers.len(), b.layers.len());
+    let mut tris = 0;
+    for (x, y) in a.layers.iter().zip(&b.layers) {
+        let name = format!("{:?}", x.layer);
+        assert_eq!(x.layer, y.layer);
+        assert_eq!(x.empty, y.empty, "{name}");
+        assert_eq!(x.mesh.indices, y.mesh.indices, "{name} indices");
+        assert_eq!(
+            bits(&x.mesh.positions),
+            bits(&y.mesh.positions),
+            "{name} positions"
+        );
+        assert_eq!(
+            bits(&x.mesh.normals),
+            bits(&y.mesh.normals),
+            "{name} normals"
+        );
+        assert_eq!(bits(&x.mesh.colors), bits(&y.mesh.colors), "{name} colours");
+        tris += x.mesh.indices.len() / 3;
+    }
+    tris
+}
+
+/// Extracts with `opts` uncapped and with a cap of `percent` % of the active bricks' 16-byte vertex
+/// arrays (plus an odd byte count); asserts one chunk, then at least three, and a bit-identical mesh.
+fn assert_split_identical(gpu: &Gpu, opts: &ExtractOptions, percent: u64) {
+    let whole = run(gpu, opts).unwrap();
+    gpu.check_validation().unwrap();
+    assert_eq!(whole.stats.lattice_chunks, 1);
+    let n = whole.stats.active_bricks;
+    let cap = n * BRICK_BYTES * percent / 100 + 1000;
+    let gpu_c = capped(cap);
+    assert_eq!(gpu_c.max_binding_bytes(), cap);
+    let split = run(&gpu_c, opts).unwrap();
+    gpu_c.check_validation().unwrap();
+    let chunks = split.stats.lattice_chunks;
+    eprintln!(
+        "{:?} coarse-to-fine {}: {n} active bricks, cap {cap} bytes: {chunks} chunks",
+        opts.grid.res, opts.coarse_to_fine
+    );
+    assert!(
+        chunks >= 3,
+        "cap {cap} for {n} active bricks gave {chunks} chunks"
+    );
+    assert_eq!(split.stats.active_bricks, n);
+    let tris = assert_bit_identical(&whole, &split);
+    assert!(tris > 1000, "{tris} triangles: the comparison says little");
+}
+
+#[test]
+fn extract_split_across_capped_bindings_is_bit_identical() {
+    let Some(gpu) = test_gpu() else { return };
+    // Coarse-to-fine: 208 active bricks; each window carries about two x-slabs of neighbours, so 75 % per
+    // binding makes 4 chunks.
+    assert_split_identical(&gpu, &options([63, 61, 95]), 75);
+    // Dense (every brick active) runs the same split.
+    let mut dense = options([47, 45, 71]);
+    dense.coarse_to_fine = false;
+    assert_split_identical(&gpu, &dense, 50);
+}
+
+#[test]
+fn extract_split_refuses_caps_below_one_brick_with_named_sizes() {
+    let opts = options([15, 15, 23]);
+    let Some(gpu) = test_gpu() else { return };
+    let n = run(&gpu, &opts).unwrap().stats.active_bricks;
+    drop(gpu);
+    // The level sdf of every active brick fits, but no brick's window of vertex semantics does.
+    let cap = n * 512 * 4;
+    let gpu_c = capped(cap);
+    let e = run(&gpu_c, &opts).unwrap_err();
+    assert!(matches!(e, Error::OverBudget(_)), "{e}");
+    let m = e.message();
+    assert!(
+        m.contains("vertex semantics") && m.contains(&format!("binds at most {cap} bytes")),
+        "{m}"
+    );
+    // Not even one brick's field samples: refused by the preflight, before any field work.
+    let e = stdgen::extract::preflight(&capped(4096), &opts).unwrap_err();
+    assert!(matches!(e, Error::OverBudget(_)), "{e}");
+    assert!(
+        e.message().contains("field samples") && e.message().contains("binds at most 4096 bytes"),
+        "{e}"
+    );
+    gpu_c.check_validation().unwrap();
+}
+
+fn converted_tiny(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let weights = dir.join("tiny.safetensors");
+    let cfg = stdgen::nn::config::ModelConfig::from_config_file(
+        golden_path("slrm_tiny/config.json").as_ref(),
+    )
+    .unwrap();
+    stdgen::nn::convert::convert(
+        golden_path("slrm_tiny/weights.pth").as_ref(),
+        &weights,
+        &stdgen::nn::convert::ConvertOptions {
+            config: Some(cfg),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    weights
+}
+
+/// Runs the tiny model on grey views with `opts`, counting the network's progress reports.
+fn generate_tiny(tag: &str, opts: &GenerateOptions) -> (stdgen::Result<pipeline::Character>, u32) {
+    let dir = std::env::temp_dir().join(format!("stdgen-split-{tag}-{}", std::process::id()));
+    let weights = converted_tiny(&dir);
+    let mut out = None;
+    with_gpu(|gpu| {
+        let model = pipeline::load_model(gpu, &weights, None).unwrap();
+        let s = model.config().input_image_size;
+        let views = vec![0.5f32; 6 * 3 * s * s];
+        let mut network_steps = 0;
+        let r = pipeline::generate_from_views(gpu, &model, &views, opts, &mut |stage, _| {
+            network_steps += u32::from(stage == Stage::Network);
+            true
+        });
+        out = Some((r, network_steps));
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    out.unwrap()
+}
+
+#[test]
+fn extract_split_budget_below_the_proposal_is_refused_before_the_network_runs() {
+    // Coarse-to-fine: what the proposal needs is known from the grid alone.
+    let opts = GenerateOptions {
+        grid: [128, 128, 192],
+        memory_budget: 1 << 20,
+        ..Default::default()
+    };
+    let (r, network_steps) = generate_tiny("budget", &opts);
+    let e = r.err().expect("a 1 MiB budget cannot hold the proposal");
+    assert!(matches!(e, Error::OverBudget(_)), "{e}");
+    assert!(
+        e.message().contains("proposal") && e.message().contains("128x128x192"),
+        "{e}"
+    );
+    assert_eq!(network_steps, 0, "the network ran before the refusal");
+}
+
+/// The case: the tiny random-weight model at the default 256x256x384 grid on a device binding 128 MiB
+/// (lavapipe) needs its 16-byte vertex arrays split. Minutes on lavapipe on 2 cores, so not in the suite:
+/// `cargo test --release --test extract_split -- --ignored`.
+#[test]
+#[ignore]
+fn extract_split_tiny_model_at_the_default_grid_runs_on_a_128_mib_binding() {
+    let opts = GenerateOptions::default();
+    assert_eq!(opts.grid, [256, 256, 384]);
+    let t0 = std::time::Instant::now();
+    let (r, _) = generate_tiny("full", &opts);
+    let c = r.unwrap();
+    let st = &c.stats;
+    eprintln!(
+        "{} of {} bricks active, {} chunks, {:.1} s: {:?}",
+        st.active_bricks,
+        st.total_bricks,
+        st.lattice_chunks,
+        t0.elapsed().as_secs_f64(),
+        st.stages
+            .iter()
+            .map(|s| format!("{} {:.1}s", s.name, s.wall_s))
+            .collect::<Vec<_>>()
+    );
+    assert!(st.active_bricks * 512 * 16 > 128 << 20, "{st:?}");
+    assert!(st.lattice_chunks >= 2, "{st:?}");
+}
