@@ -314,3 +314,39 @@ fn extract_split_tiny_model_at_the_default_grid_runs_on_a_128_mib_binding() {
     assert!(st.active_bricks * 512 * 16 > 128 << 20, "{st:?}");
     assert!(st.lattice_chunks >= 2, "{st:?}");
 }
+
+/// `STDGEN_MAX_BINDING_BYTES` from the command line: a cap splits a small generation (the stats line says
+/// into how many chunks) and writes the GLB; a cap that is no number is refused, naming it.
+#[test]
+fn extract_split_cli_binding_cap_from_the_environment() {
+    let dir = std::env::temp_dir().join(format!("stdgen-split-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("split.glb");
+    let generate = |cap: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
+            .args(["generate", "--grid", "63x61x95", "--out"])
+            .arg(&out)
+            .env("STDGEN_MAX_BINDING_BYTES", cap)
+            .output()
+            .unwrap()
+    };
+    let r = generate("12x");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("STDGEN_MAX_BINDING_BYTES=\"12x\""), "{err}");
+    assert!(!out.exists());
+    // 208 active bricks at this grid (see extract_split_across_capped_bindings_is_bit_identical): 75 %.
+    let r = generate(&(208 * BRICK_BYTES * 3 / 4 + 1000).to_string());
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    let chunks: u64 = err
+        .lines()
+        .find_map(|l| l.strip_prefix("lattice binding chunks "))
+        .unwrap_or_else(|| panic!("no chunk count in:\n{err}"))
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(chunks >= 3, "{err}");
+    assert!(std::fs::metadata(&out).unwrap().len() > 1000);
+    let _ = std::fs::remove_dir_all(&dir);
+}

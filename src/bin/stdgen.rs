@@ -245,6 +245,8 @@ fn print_stats(stats: &stdgen::extract::options::ExtractStats, wall: f64) {
         "field evaluations {}  cube weights {}  active bricks {}/{}",
         stats.field_evals, stats.cube_weight_evals, stats.active_bricks, stats.total_bricks
     );
+    // Over 1 when the device binds less than the lattice's vertex arrays (`STDGEN_MAX_BINDING_BYTES`).
+    eprintln!("lattice binding chunks {}", stats.lattice_chunks);
     eprintln!(
         "peak device memory {:.1} MiB  peak host RSS {}",
         mib(stats.peak_device_bytes),
