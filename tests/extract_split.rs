@@ -279,7 +279,9 @@ fn extract_split_budget_below_the_proposal_is_refused_before_the_network_runs() 
         ..Default::default()
     };
     let (r, network_steps) = generate_tiny("budget", &opts);
-    let e = r.err().expect("a 1 MiB budget cannot hold the proposal");
+    let Err(e) = r else {
+        panic!("a 1 MiB budget cannot hold the proposal, yet the generation succeeded")
+    };
     assert!(matches!(e, Error::OverBudget(_)), "{e}");
     assert!(
         e.message().contains("proposal") && e.message().contains("128x128x192"),
@@ -324,7 +326,7 @@ fn extract_split_cli_binding_cap_from_the_environment() {
     let out = dir.join("split.glb");
     let generate = |cap: &str| {
         std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
-            .args(["generate", "--grid", "63x61x95", "--out"])
+            .args(["generate", "--dense", "--grid", "79x77x119", "--out"])
             .arg(&out)
             .env("STDGEN_MAX_BINDING_BYTES", cap)
             .output()
@@ -335,8 +337,9 @@ fn extract_split_cli_binding_cap_from_the_environment() {
     assert_eq!(r.status.code(), Some(2), "{err}");
     assert!(err.contains("STDGEN_MAX_BINDING_BYTES=\"12x\""), "{err}");
     assert!(!out.exists());
-    // 208 active bricks at this grid (see extract_split_across_capped_bindings_is_bit_identical): 75 %.
-    let r = generate(&(208 * BRICK_BYTES * 3 / 4 + 1000).to_string());
+    // Dense: 1500 bricks, 12.3 MB of semantics; 3.5 MB holds the 4-byte arrays (3.1 MB), the generation's
+    // other bindings and a window of about 430 bricks (each brick's neighbours span 333).
+    let r = generate("3500000");
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     let chunks: u64 = err
