@@ -10,7 +10,7 @@ use stdgen::extract::split::{neighbour_reach, plan, Chunk};
 use stdgen::extract::Stage;
 use stdgen::extract::{extract, ExtractOptions, Extraction};
 use stdgen::field::reference::ReferenceCharacter;
-use stdgen::field::{GridSpec, Layer};
+use stdgen::field::{FieldSample, GridSpec, Layer};
 use stdgen::gpu::{Gpu, GpuOptions};
 use stdgen::pipeline::{self, GenerateOptions};
 use stdgen::Error;
@@ -352,4 +352,130 @@ fn extract_split_cli_binding_cap_from_the_environment() {
     assert!(chunks >= 3, "{err}");
     assert!(std::fs::metadata(&out).unwrap().len() > 1000);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The window words of the split kernels against their CPU references on an odd lattice: `scatter_samples`
+/// into a window of `vsem`/`vdef`, and `layer_sdf` (level 3, which reads the 6-neighbours' classes) over a
+/// middle chunk of bricks with `vsem` bound as the split plan's window. Bit-exact.
+#[test]
+fn extract_split_windows_of_layer_sdf_and_brick_samples_match_cpu_references() {
+    use stdgen::kernels::cpu::lattice::Lattice;
+    use stdgen::kernels::lattice::{brick_dims, LatticeBuffers, LatticeParams};
+    use stdgen::kernels::{brick_samples, cpu, layer_sdf};
+    with_gpu(|gpu| {
+        let mut rng = Rng(0x3a1);
+        let res = [37u32, 21, 45];
+        let grid = GridSpec::stdgen(res);
+        let nb = brick_dims(res);
+        let n_bricks = nb.iter().product::<u32>();
+        let active: Vec<u32> = (0..n_bricks).filter(|b| b % 3 != 1).collect();
+        let mut slot_of = vec![u32::MAX; n_bricks as usize];
+        for (s, &b) in active.iter().enumerate() {
+            slot_of[b as usize] = s as u32;
+        }
+        let n = active.len() as u64;
+        let slots = (n * 512) as usize;
+        let axes_host = grid.axis_table();
+        let axes = gpu.buffer_from("axes", &axes_host).unwrap();
+        let bricks = gpu.buffer_from("bricks", &active).unwrap();
+        let brick_slot = gpu.buffer_from("brick slot", &slot_of).unwrap();
+        let lb = LatticeBuffers {
+            axes: &axes,
+            bricks: &bricks,
+            brick_slot: &brick_slot,
+        };
+        let lat = Lattice {
+            params: LatticeParams::new(res, nb),
+            bricks: &active,
+            brick_slot: &slot_of,
+            axes: &axes_host,
+        };
+        // A chunk in the middle of a plan with at least three chunks.
+        let chunks = plan(&active, nb, n * BRICK_BYTES * 3 / 4).unwrap();
+        assert!(chunks.len() >= 3, "{chunks:?}");
+        let c = chunks[1];
+        let (w0, wn) = (c.win_first as usize * 512, c.window_bricks() as usize * 512);
+
+        // scatter_samples: the chunk's slots into the window.
+        let count = ((c.end - c.first) * 512) as usize;
+        let first = c.first as usize * 512;
+        let smp: Vec<FieldSample> = (0..count)
+            .map(|_| FieldSample {
+                sdf: rng.uniform(-0.05, 0.05),
+                semantics: [0; 4].map(|_| rng.uniform(0.0, 1.0)),
+                rgb: [0.5; 3],
+                deformation: [0; 3].map(|_| rng.uniform(-0.01, 0.01)),
+                pad: 0.0,
+            })
+            .collect();
+        let mut p = lat.params.items(first as u64, count as u64);
+        p.aux0 = w0 as u32;
+        let sb = gpu.buffer_from("samples", &smp).unwrap();
+        let vsdf = gpu.buffer_from("vsdf", &vec![5.0f32; slots]).unwrap();
+        let vsem = gpu.buffer_from("vsem", &vec![[5.0f32; 4]; slots]).unwrap();
+        let vdef = gpu.buffer_from("vdef", &vec![[5.0f32; 4]; slots]).unwrap();
+        let mut rec = gpu.record("windowed scatter");
+        brick_samples::record_scatter_samples(
+            &mut rec,
+            &p,
+            &lb,
+            &sb,
+            &vsdf,
+            vsem.slice(w0 as u64 * 16, wn as u64 * 16).unwrap(),
+            vdef.slice(w0 as u64 * 16, wn as u64 * 16).unwrap(),
+        )
+        .unwrap();
+        rec.submit().unwrap();
+        let mut ws = vec![5.0f32; slots];
+        let mut wm = vec![[5.0f32; 4]; slots];
+        let mut wd = vec![[5.0f32; 4]; slots];
+        cpu::brick_samples::scatter_samples(
+            &lat.with(p),
+            &smp,
+            &mut ws,
+            &mut wm[w0..w0 + wn],
+            &mut wd[w0..w0 + wn],
+        );
+        assert_eq!(vsdf.read::<f32>(0, slots).unwrap(), ws, "scatter sdf");
+        assert_eq!(vsem.read::<[f32; 4]>(0, slots).unwrap(), wm, "scatter sem");
+        assert_eq!(vdef.read::<[f32; 4]>(0, slots).unwrap(), wd, "scatter def");
+
+        // layer_sdf over the chunk, semantics bound as its window.
+        let sdf_h: Vec<f32> = (0..slots).map(|_| rng.uniform(-0.05, 0.05)).collect();
+        let sem_h: Vec<[f32; 4]> = (0..slots)
+            .map(|_| [0; 4].map(|_| rng.uniform(0.0, 1.0)))
+            .collect();
+        vsdf.write(0, &sdf_h).unwrap();
+        vsem.write(0, &sem_h).unwrap();
+        let lsdf = gpu.buffer_from("lsdf", &vec![7.0f32; slots]).unwrap();
+        let counters = gpu
+            .buffer_from("counters", &[0u32, 0, u32::MAX, 0])
+            .unwrap();
+        let mut p = lat.params.items(first as u64, count as u64);
+        p.level = 3;
+        p.aux0 = w0 as u32;
+        let mut rec = gpu.record("windowed layer_sdf");
+        layer_sdf::record_layer_sdf(
+            &mut rec,
+            &p,
+            &lb,
+            &vsdf,
+            vsem.slice(w0 as u64 * 16, wn as u64 * 16).unwrap(),
+            &lsdf,
+            &counters,
+        )
+        .unwrap();
+        rec.submit().unwrap();
+        let mut want = vec![7.0f32; slots];
+        let mut wc = [0u32, 0, u32::MAX, 0];
+        cpu::layer_sdf::layer_sdf(
+            &lat.with(p),
+            &sdf_h,
+            &sem_h[w0..w0 + wn],
+            &mut want,
+            &mut wc,
+        );
+        assert_eq!(lsdf.read::<f32>(0, slots).unwrap(), want, "layer_sdf");
+        assert_eq!(counters.read::<u32>(0, 4).unwrap(), wc.to_vec(), "counters");
+    });
 }
