@@ -291,7 +291,8 @@ fn extract_split_budget_below_the_proposal_is_refused_before_the_network_runs() 
 }
 
 /// The case: the tiny random-weight model at the default 256x256x384 grid on a device binding 128 MiB
-/// (lavapipe) needs its 16-byte vertex arrays split. Minutes on lavapipe on 2 cores, so not in the suite:
+/// (lavapipe) needs its 16-byte vertex arrays split (37549 active bricks, 3 chunks). 39 minutes on lavapipe on
+/// the shared 2-core machine with validation (BENCHMARKS.md), so not in the suite:
 /// `cargo test --release --test extract_split -- --ignored`.
 #[test]
 #[ignore]
