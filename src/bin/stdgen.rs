@@ -143,6 +143,20 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Render the six input views of the analytic reference character on the GPU through the model's input
+    /// cameras (sphere tracing, white background): writes 0.png ... 5.png (usable as `generate --views`)
+    /// and classes_0.png ... classes_5.png (0 hair, 1 face skin, 2 body skin, 3 cloth, 255 background).
+    RenderViews {
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Side of each view, pixels (the model reads 320).
+        #[arg(long, default_value_t = 320)]
+        size: u32,
+        /// Device index or name substring (see `stdgen devices`).
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Print a diffusers DDIM `scheduler_config.json` as stdgen reads it, the timesteps for --steps, and per
     /// step the alpha products the sampler uses (check a checkpoint's scheduler with it).
     Scheduler {
@@ -601,6 +615,37 @@ fn vae(
     Ok(())
 }
 
+fn render_views(out: PathBuf, size: u32, device: Option<String>) -> Result<()> {
+    use stdgen::face::files;
+    use stdgen::field::render;
+    let cams = stdgen::nn::cameras::INPUT_CAMERAS
+        .iter()
+        .map(|row| render::PinholeCamera::from_input_camera(row, size, size, render::INPUT_REACH))
+        .collect::<Result<Vec<_>>>()?;
+    let gpu = open_gpu(&device)?;
+    let t0 = Instant::now();
+    let mut files_out = Vec::new();
+    for (v, cam) in cams.iter().enumerate() {
+        let r = render::render_reference_gpu(&gpu, cam, &render::TraceOptions::default())?;
+        files_out.push((format!("{v}.png"), files::png_rgba8(size, size, &r.rgba)?));
+        files_out.push((
+            format!("classes_{v}.png"),
+            files::png_l8(size, size, &r.classes)?,
+        ));
+    }
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(out.display(), e))?;
+    for (name, bytes) in &files_out {
+        stdgen::io::write_atomic(&out.join(name), bytes)?;
+    }
+    println!(
+        "rendered {} views of {size}x{size} to {} in {:.2} s",
+        cams.len(),
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn face(
     image: Option<PathBuf>,
     classes: Option<PathBuf>,
@@ -790,6 +835,7 @@ fn main() -> ExitCode {
             size,
             out,
         } => face(image, classes, reference, size, out),
+        Command::RenderViews { out, size, device } => render_views(out, size, device),
         Command::Scheduler { config, steps, eta } => scheduler(config, steps, eta),
         Command::Vae {
             model,

@@ -1,16 +1,23 @@
-//! A CPU orthographic renderer for any [`Field`]: sphere tracing of the holistic SDF with
-//! [`Field::eval_points_cpu`] in batches, one ray per pixel through the pixel centre.
+//! A CPU renderer for any [`Field`]: sphere tracing of the holistic SDF with [`Field::eval_points_cpu`] in
+//! batches, one ray per pixel through the pixel centre, through an orthographic camera ([`OrthoCamera`]) or
+//! a pinhole camera ([`PinholeCamera`], e.g. one of the model's six input cameras).
 //!
 //! Output per pixel: RGBA8 colour (sRGB-encoded, from the field's colour in its [`super::ColourSpace`], alpha 255 on the character
 //! and 0 on the background), the semantic class (argmax of the probabilities, [`BACKGROUND`] where the ray
-//! misses), the depth (distance along the view direction from the camera plane) and the camera, whose
-//! [`OrthoCamera::model_point`] is the pixel -> model-frame transform. It is written as the CPU reference of
+//! misses), the depth (the ray parameter of the hit: distance from the camera plane for an orthographic camera,
+//! from the camera centre for a pinhole one) and the camera, whose [`Camera::model_point`] is the pixel ->
+//! model-frame transform. It is written as the CPU reference of
 //! a GPU six-view renderer: every ray is independent, marched in lock-step batches with a fixed step
 //! budget, so a kernel can reproduce it step by step.
 //!
 //! The model frame is z up, the character faces +x (DESIGN.md); the front camera looks along -x with
 //! image right = +y (the character's left) and image down = -z. Orbit cameras turn that about z by an
 //! azimuth (0 is the front, 90 looks at the character's left side), like the six input views.
+//!
+//! The input cameras' world frame (`nn::cameras::INPUT_CAMERAS`, OpenGL camera-to-world: camera x
+//! is image right, camera y image up, the camera looks along its -z) is the model frame itself, unscaled:
+//! view 0 sits at +x (4.48 units out) with camera x = model +y and camera y = model +z, so its image is
+//! the front camera's, in perspective (`tests/field_render.rs` checks it on the reference character).
 
 use super::{Field, FieldSample};
 use crate::{Error, Result};
@@ -145,6 +152,206 @@ impl OrthoCamera {
     }
 }
 
+/// How far past the world origin the rays of an input view reach (the character lies within 1 unit of it).
+pub const INPUT_REACH: f32 = 1.6;
+
+/// A pinhole camera: pixel `(x, y)` (column, row from the top; pixel centres at `i + 0.5`) is the ray from
+/// `position` along the unit vector through `forward + ((x - cx) / fx) * right + ((y - cy) / fy) * down`;
+/// depth is the distance along that ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PinholeCamera {
+    /// Camera centre, model frame.
+    pub position: [f32; 3],
+    /// Unit vector of image right.
+    pub right: [f32; 3],
+    /// Unit vector of image down.
+    pub down: [f32; 3],
+    /// Unit view direction (the optical axis).
+    pub forward: [f32; 3],
+    /// Focal lengths in pixels (x, y).
+    pub focal: [f32; 2],
+    /// Principal point in pixels (x, y).
+    pub principal: [f32; 2],
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Largest ray distance before a ray counts as a miss.
+    pub max_depth: f32,
+}
+
+fn normalised(v: [f32; 3]) -> [f32; 3] {
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / n, v[1] / n, v[2] / n]
+}
+
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+impl PinholeCamera {
+    /// The camera of one row of `nn::cameras::INPUT_CAMERAS` (OpenGL camera-to-world 3x4, row-major,
+    /// then fx, fy, cx, cy normalised by the image size) for a `width` x `height` image. The axes are
+    /// renormalised (the float16 rows are unit to 1e-4); rays travel up to `reach` past the distance of the
+    /// world origin.
+    pub fn from_input_camera(row: &[f32; 16], width: u32, height: u32, reach: f32) -> Result<Self> {
+        if width == 0 || height == 0 || width > 8192 || height > 8192 {
+            return Err(Error::invalid(format!(
+                "render size {width}x{height}: each side must be 1..=8192 pixels"
+            )));
+        }
+        if let Some(v) = row.iter().find(|v| !v.is_finite()) {
+            return Err(Error::invalid(format!(
+                "pinhole camera: value {v} is not finite"
+            )));
+        }
+        if !(row[12] > 0.0 && row[13] > 0.0) {
+            return Err(Error::invalid(format!(
+                "pinhole camera: focal lengths fx {} fy {} must be > 0",
+                row[12], row[13]
+            )));
+        }
+        if !(reach.is_finite() && reach > 0.0) {
+            return Err(Error::invalid(format!(
+                "pinhole camera: reach {reach} must be finite and > 0"
+            )));
+        }
+        let col = |k: usize| [row[k], row[4 + k], row[8 + k]];
+        let (x, y, z) = (col(0), col(1), col(2));
+        for (name, v) in [("x", x), ("y", y), ("z", z)] {
+            let n = dot3(v, v).sqrt();
+            if !(0.5..=2.0).contains(&n) {
+                return Err(Error::invalid(format!(
+                    "pinhole camera: axis {name} has length {n}; the 3x4 must hold a rotation"
+                )));
+            }
+        }
+        let position = [row[3], row[7], row[11]];
+        let (w, h) = (width as f32, height as f32);
+        Ok(PinholeCamera {
+            position,
+            right: normalised(x),
+            down: normalised(y.map(|v| -v)),
+            forward: normalised(z.map(|v| -v)),
+            focal: [row[12] * w, row[13] * h],
+            principal: [row[14] * w, row[15] * h],
+            width,
+            height,
+            max_depth: dot3(position, position).sqrt() + reach,
+        })
+    }
+
+    /// The unit ray direction through image position `(x, y)` (pixels).
+    pub fn ray_dir(&self, x: f32, y: f32) -> [f32; 3] {
+        let a = (x - self.principal[0]) / self.focal[0];
+        let b = (y - self.principal[1]) / self.focal[1];
+        let mut d = [0.0f32; 3];
+        for (k, dk) in d.iter_mut().enumerate() {
+            *dk = self.forward[k] + a * self.right[k] + b * self.down[k];
+        }
+        normalised(d)
+    }
+
+    /// The model point of image position `(x, y)` at ray distance `t`.
+    pub fn model_point(&self, x: f32, y: f32, t: f32) -> [f32; 3] {
+        let d = self.ray_dir(x, y);
+        [0, 1, 2].map(|k| self.position[k] + t * d[k])
+    }
+
+    /// The image position (pixels) of a model point and its ray distance; points at or behind the camera
+    /// plane get non-finite positions.
+    pub fn project(&self, p: [f32; 3]) -> ([f32; 2], f32) {
+        let d = [0, 1, 2].map(|k| p[k] - self.position[k]);
+        let z = dot3(d, self.forward);
+        let pos = if z > 0.0 {
+            [
+                self.principal[0] + self.focal[0] * dot3(d, self.right) / z,
+                self.principal[1] + self.focal[1] * dot3(d, self.down) / z,
+            ]
+        } else {
+            [f32::NAN; 2]
+        };
+        (pos, dot3(d, d).sqrt())
+    }
+}
+
+/// Either camera; the renderer works through this.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Camera {
+    /// Parallel rays.
+    Ortho(OrthoCamera),
+    /// Rays from one centre.
+    Pinhole(PinholeCamera),
+}
+
+impl From<&OrthoCamera> for Camera {
+    fn from(c: &OrthoCamera) -> Self {
+        Camera::Ortho(*c)
+    }
+}
+
+impl From<&PinholeCamera> for Camera {
+    fn from(c: &PinholeCamera) -> Self {
+        Camera::Pinhole(*c)
+    }
+}
+
+impl From<&Camera> for Camera {
+    fn from(c: &Camera) -> Self {
+        *c
+    }
+}
+
+impl Camera {
+    /// Image width in pixels.
+    pub fn width(&self) -> u32 {
+        match self {
+            Camera::Ortho(c) => c.width,
+            Camera::Pinhole(c) => c.width,
+        }
+    }
+
+    /// Image height in pixels.
+    pub fn height(&self) -> u32 {
+        match self {
+            Camera::Ortho(c) => c.height,
+            Camera::Pinhole(c) => c.height,
+        }
+    }
+
+    /// Largest ray parameter before a miss.
+    pub fn max_depth(&self) -> f32 {
+        match self {
+            Camera::Ortho(c) => c.max_depth,
+            Camera::Pinhole(c) => c.max_depth,
+        }
+    }
+
+    /// The model point of image position `(x, y)` (pixels) at ray parameter `t`.
+    pub fn model_point(&self, x: f32, y: f32, t: f32) -> [f32; 3] {
+        match self {
+            Camera::Ortho(c) => c.model_point(x, y, t),
+            Camera::Pinhole(c) => c.model_point(x, y, t),
+        }
+    }
+
+    /// The image position (pixels) of a model point and its ray parameter.
+    pub fn project(&self, p: [f32; 3]) -> ([f32; 2], f32) {
+        match self {
+            Camera::Ortho(c) => c.project(p),
+            Camera::Pinhole(c) => c.project(p),
+        }
+    }
+
+    /// The unit direction from model point `p` towards the camera.
+    pub fn towards_camera(&self, p: [f32; 3]) -> [f32; 3] {
+        match self {
+            Camera::Ortho(c) => c.forward.map(|v| -v),
+            Camera::Pinhole(c) => normalised([0, 1, 2].map(|k| c.position[k] - p[k])),
+        }
+    }
+}
+
 /// Sphere-tracing settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TraceOptions {
@@ -170,7 +377,7 @@ impl Default for TraceOptions {
 #[derive(Debug, Clone)]
 pub struct Render {
     /// The camera (the pixel -> model transform).
-    pub camera: OrthoCamera,
+    pub camera: Camera,
     /// RGBA8, row-major, row 0 at the top; sRGB colour, straight alpha.
     pub rgba: Vec<u8>,
     /// Semantic class per pixel (0 hair, 1 face skin, 2 body skin, 3 cloth), [`BACKGROUND`] on misses.
@@ -182,17 +389,20 @@ pub struct Render {
 impl Render {
     /// Width in pixels.
     pub fn width(&self) -> u32 {
-        self.camera.width
+        self.camera.width()
     }
 
     /// Height in pixels.
     pub fn height(&self) -> u32 {
-        self.camera.height
+        self.camera.height()
     }
 
     /// The model-frame hit point of pixel `(i, j)`, `None` on a miss.
     pub fn hit_point(&self, i: u32, j: u32) -> Option<[f32; 3]> {
-        let t = *self.depth.get((j * self.camera.width + i) as usize)?;
+        if i >= self.width() {
+            return None;
+        }
+        let t = *self.depth.get((j * self.width() + i) as usize)?;
         t.is_finite()
             .then(|| self.camera.model_point(i as f32 + 0.5, j as f32 + 0.5, t))
     }
@@ -213,7 +423,8 @@ pub fn sample_class(s: &FieldSample) -> u8 {
 
 /// Renders `field` through `camera`: sphere tracing in lock-step batches, then one evaluation at each hit
 /// point for colour and class.
-pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> Result<Render> {
+pub fn render(field: &dyn Field, camera: impl Into<Camera>, opts: &TraceOptions) -> Result<Render> {
+    let camera: Camera = camera.into();
     if !(opts.hit_epsilon.is_finite() && opts.hit_epsilon > 0.0) || opts.batch == 0 {
         return Err(Error::invalid(format!(
             "trace options: hit epsilon {} must be > 0 and batch {} >= 1",
@@ -221,8 +432,8 @@ pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> R
         )));
     }
     let space = field.colour_space();
-    let w = camera.width as usize;
-    let n = w * camera.height as usize;
+    let w = camera.width() as usize;
+    let n = w * camera.height() as usize;
     let mut t = vec![0.0f32; n];
     let mut depth = vec![f32::INFINITY; n];
     // Rays still marching.
@@ -251,7 +462,7 @@ pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> R
                     continue;
                 }
                 t[r] += s.sdf;
-                if t[r] <= camera.max_depth {
+                if t[r] <= camera.max_depth() {
                     next.push(r as u32);
                 }
             }
@@ -283,7 +494,7 @@ pub fn render(field: &dyn Field, camera: &OrthoCamera, opts: &TraceOptions) -> R
         }
     }
     Ok(Render {
-        camera: *camera,
+        camera,
         rgba,
         classes,
         depth,
@@ -299,4 +510,93 @@ pub fn reference_face_camera(size: u32) -> Result<OrthoCamera> {
         )));
     }
     OrthoCamera::front([0.0, 0.0, 0.64], 0.36 / size as f32, size, size)
+}
+
+impl PinholeCamera {
+    /// The `view_render` kernel's parameters for this camera (all pixels, `opts`' epsilon and step budget).
+    pub fn view_params(
+        &self,
+        opts: &TraceOptions,
+    ) -> crate::kernels::view_render::ViewRenderParams {
+        let [pos_x, pos_y, pos_z] = self.position;
+        let [right_x, right_y, right_z] = self.right;
+        let [down_x, down_y, down_z] = self.down;
+        let [fwd_x, fwd_y, fwd_z] = self.forward;
+        crate::kernels::view_render::ViewRenderParams {
+            pos_x,
+            pos_y,
+            pos_z,
+            right_x,
+            right_y,
+            right_z,
+            down_x,
+            down_y,
+            down_z,
+            fwd_x,
+            fwd_y,
+            fwd_z,
+            fx: self.focal[0],
+            fy: self.focal[1],
+            cx: self.principal[0],
+            cy: self.principal[1],
+            width: self.width,
+            count: self.width * self.height,
+            base: 0,
+            max_steps: opts.max_steps,
+            hit_eps: opts.hit_epsilon,
+            max_depth: self.max_depth,
+            _p0: 0,
+            _p1: 0,
+        }
+    }
+}
+
+/// Renders the analytic reference character ([`super::ReferenceCharacter::new`]) through `camera` on the
+/// GPU (`view_render`), in one submission per up to 2^20 pixels. Unlike [`render`], missed pixels are white
+/// (alpha 0), the way the model's input views show the background; class and depth follow [`render`].
+pub fn render_reference_gpu(
+    gpu: &crate::gpu::Gpu,
+    camera: &PinholeCamera,
+    opts: &TraceOptions,
+) -> Result<Render> {
+    use crate::kernels::cpu::view_render::Pixel;
+    use crate::kernels::view_render;
+    if !(opts.hit_epsilon.is_finite() && opts.hit_epsilon > 0.0) {
+        return Err(Error::invalid(format!(
+            "trace options: hit epsilon {} must be > 0",
+            opts.hit_epsilon
+        )));
+    }
+    let n = camera.width * camera.height;
+    let buf = gpu.buffer(
+        "view_render pixels",
+        u64::from(n) * view_render::PIXEL_BYTES,
+    )?;
+    let mut params = camera.view_params(opts);
+    let chunk = 1u32 << 20;
+    let mut base = 0u32;
+    while base < n {
+        params.base = base;
+        params.count = chunk.min(n - base);
+        let mut rec = gpu.record("view_render");
+        view_render::record(&mut rec, &params, camera.height, &buf)?;
+        rec.submit()?;
+        base += params.count;
+    }
+    let words: Vec<[u32; 4]> = buf.read(0, n as usize)?;
+    let mut rgba = Vec::with_capacity(n as usize * 4);
+    let mut classes = Vec::with_capacity(n as usize);
+    let mut depth = Vec::with_capacity(n as usize);
+    for w in words {
+        let p = Pixel::from_words(w);
+        rgba.extend(p.bytes());
+        classes.push(p.class.min(u32::from(BACKGROUND)) as u8);
+        depth.push(p.depth);
+    }
+    Ok(Render {
+        camera: Camera::Pinhole(*camera),
+        rgba,
+        classes,
+        depth,
+    })
 }
