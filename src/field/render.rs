@@ -17,7 +17,8 @@
 //! The input cameras' world frame (`nn::cameras::INPUT_CAMERAS`, OpenGL camera-to-world: camera x
 //! is image right, camera y image up, the camera looks along its -z) is the model frame itself, unscaled:
 //! view 0 sits at +x (4.48 units out) with camera x = model +y and camera y = model +z, so its image is
-//! the front camera's, in perspective (`tests/field_render.rs` checks it on the reference character).
+//! the front camera's, in perspective (`tests/field_render_pinhole.rs` checks it on the reference
+//! character).
 
 use super::{Field, FieldSample};
 use crate::{Error, Result};
