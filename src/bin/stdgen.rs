@@ -60,6 +60,10 @@ enum Command {
         /// With --texture-size: no face chart and no face layers (no iris or brow/lash primitives).
         #[arg(long)]
         no_face: bool,
+        /// With --model, --views and textures: bake the base colour from the field alone, without taking
+        /// colour from the input views where they see the surface (back-projection, on by default).
+        #[arg(long)]
+        no_back_projection: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -275,6 +279,7 @@ struct MeshOptions {
     texture_size: Option<u32>,
     no_textures: bool,
     no_face: bool,
+    no_back_projection: bool,
 }
 
 /// The model inputs of `generate`.
@@ -378,7 +383,14 @@ fn generate(
                 mib(model.weight_bytes())
             );
             let views = pipeline::read_views(&view_paths, model.config().input_image_size)?;
-            pipeline::generate_from_views(&gpu, &model, &views, &opts, &mut progress)?
+            pipeline::generate_from_views_with(
+                &gpu,
+                &model,
+                &views,
+                &opts,
+                !mesh.no_back_projection,
+                &mut progress,
+            )?
         }
     };
     // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
@@ -402,13 +414,14 @@ fn generate(
         if let Some(t) = &l.textures {
             let s = &t.stats;
             eprintln!(
-                "      bake {}x{}: {} covered, {} gutter, {} push-pull texels, {:.1}% projected to |sdf| < 0.01 voxel, {:.2} s",
+                "      bake {}x{}: {} covered, {} gutter, {} push-pull texels, {:.1}% projected to |sdf| < 0.01 voxel, {} texels from the input views, {:.2} s",
                 t.base_color.width,
                 t.base_color.height,
                 s.covered,
                 s.gutter,
                 s.filled,
                 100.0 * s.converged as f64 / (s.covered + s.gutter).max(1) as f64,
+                s.from_views,
                 s.time_s
             );
         }
@@ -788,6 +801,7 @@ fn main() -> ExitCode {
             texture_size,
             no_textures,
             no_face,
+            no_back_projection,
             model,
             face_model,
             views,
@@ -803,6 +817,7 @@ fn main() -> ExitCode {
                 texture_size,
                 no_textures,
                 no_face,
+                no_back_projection,
             },
             Inputs {
                 device,

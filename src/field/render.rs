@@ -552,6 +552,45 @@ impl PinholeCamera {
     }
 }
 
+impl PinholeCamera {
+    /// The `view_depth` kernel's parameters for this camera (triangles `base..base + count`; triangles with a
+    /// corner nearer than `near` along the view direction are skipped).
+    pub fn depth_params(
+        &self,
+        base: u32,
+        count: u32,
+        near: f32,
+    ) -> crate::kernels::view_depth::ViewDepthParams {
+        let v = self.view_params(&TraceOptions::default());
+        crate::kernels::view_depth::ViewDepthParams {
+            pos_x: v.pos_x,
+            pos_y: v.pos_y,
+            pos_z: v.pos_z,
+            right_x: v.right_x,
+            right_y: v.right_y,
+            right_z: v.right_z,
+            down_x: v.down_x,
+            down_y: v.down_y,
+            down_z: v.down_z,
+            fwd_x: v.fwd_x,
+            fwd_y: v.fwd_y,
+            fwd_z: v.fwd_z,
+            fx: v.fx,
+            fy: v.fy,
+            cx: v.cx,
+            cy: v.cy,
+            width: self.width,
+            height: self.height,
+            base,
+            count,
+            near,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        }
+    }
+}
+
 /// Renders the analytic reference character ([`super::ReferenceCharacter::new`]) through `camera` on the
 /// GPU (`view_render`), in one submission per up to 2^20 pixels. Unlike [`render`], missed pixels are white
 /// (alpha 0), the way the model's input views show the background; class and depth follow [`render`].

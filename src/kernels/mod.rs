@@ -34,6 +34,7 @@ pub mod triplane_sample;
 pub mod unary;
 pub mod upsample_nearest;
 pub mod variants;
+pub mod view_depth;
 pub mod view_render;
 
 /// Number of semantic classes.

@@ -122,6 +122,8 @@ pub struct BakeStats {
     pub field_evals: u64,
     /// Triangle corners whose MikkTSpace tangent differs from the one their vertex keeps (see [`tangents`]).
     pub tangent_conflicts: usize,
+    /// Covered and gutter texels whose colour came from the input views (back-projection).
+    pub from_views: usize,
     /// Wall time in seconds.
     pub time_s: f64,
 }
@@ -381,6 +383,23 @@ pub fn bake_layer(
     voxel: f32,
     opts: &TextureOptions,
 ) -> Result<LayerTextures> {
+    bake_layer_with_views(gpu, field, colour, layer, mesh, voxel, opts, None)
+}
+
+/// [`bake_layer`], with the base colour taken from the input `views` where they see the surface
+/// ([`super::backproject`]; their depth buffers must hold every layer's mesh, this one's tagged with the
+/// `u8`).
+#[allow(clippy::too_many_arguments)]
+pub fn bake_layer_with_views(
+    gpu: &Gpu,
+    field: &dyn DeviceField,
+    colour: ColourSpace,
+    layer: Layer,
+    mesh: &Mesh,
+    voxel: f32,
+    opts: &TextureOptions,
+    views: Option<(&super::backproject::Views, u8)>,
+) -> Result<LayerTextures> {
     opts.validate()?;
     let t0 = std::time::Instant::now();
     if mesh.uvs.len() != mesh.positions.len() || mesh.normals.len() != mesh.positions.len() {
@@ -505,12 +524,27 @@ pub fn bake_layer(
     let mut coverage = vec![0u8; n_texels];
     let mut classes = vec![255u8; n_texels];
     let pack = |c: [u8; 3]| u32::from_le_bytes([c[0], c[1], c[2], 255]);
+    let mut from_views = 0;
     for (i, &k) in live.iter().enumerate() {
         let tx = &texels[k];
         coverage[k] = tx.kind as u8;
         let c = &s[i * 7];
         classes[k] = argmax(&c.semantics) as u8;
-        color[k] = pack(c.rgb.map(|v| colour.to_srgb8(v)));
+        let field_rgb = c.rgb.map(|v| colour.to_srgb8(v));
+        // Only where the field's class at the point is the layer's own: a body point under tight cloth can
+        // be the nearest mesh in a view whose picture shows the cloth.
+        let own = layer.keeps(classes[k] as usize);
+        let seen = views.filter(|_| own).and_then(|(v, tag)| {
+            let f = field_rgb.map(|b| f32::from(b) / 255.0);
+            v.colour(at(i, best[i].0), dir[i], tag, f, voxel)
+        });
+        color[k] = match seen {
+            Some(rgb) => {
+                from_views += 1;
+                pack(rgb.map(|x| (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
+            }
+            None => pack(field_rgb),
+        };
         let g_model = [0, 1, 2]
             .map(|a| (lsdf(&s[i * 7 + 1 + 2 * a]) - lsdf(&s[i * 7 + 2 + 2 * a])) / (2.0 * h));
         let n = tx.normal;
@@ -548,6 +582,7 @@ pub fn bake_layer(
         mean_step_voxels: mean_step,
         field_evals: ev.evals,
         tangent_conflicts,
+        from_views,
         time_s: t0.elapsed().as_secs_f64(),
     };
     Ok(LayerTextures {

@@ -1,6 +1,7 @@
 //! The pipeline that joins the network and the extraction: a field (the analytic reference character, or
 //! the network's triplanes from six views) in, a layered character out, meshes in the output frame.
 
+pub mod backproject;
 pub mod bake;
 pub mod face;
 pub mod trace;
@@ -300,6 +301,19 @@ pub fn generate(
     opts: &GenerateOptions,
     progress: Progress<'_>,
 ) -> Result<Character> {
+    generate_with_views(gpu, field, opts, None, progress)
+}
+
+/// [`generate`], with the base colour textures taken from the input `views` where they see the surface
+/// ([`backproject`]; only with [`GenerateOptions::textures`]). The bake runs after every layer's mesh is
+/// made, so each view's visibility holds all the layers.
+pub fn generate_with_views(
+    gpu: &Gpu,
+    field: &dyn Field,
+    opts: &GenerateOptions,
+    mut views: Option<backproject::Views>,
+    progress: Progress<'_>,
+) -> Result<Character> {
     opts.validate()?;
     let eo = opts.extract_options();
     let ex = extract::extract(gpu, field, &eo, progress)?;
@@ -367,16 +381,7 @@ pub fn generate(
         } else {
             mesh.weld.iter().map(|&w| classes[w as usize]).collect()
         };
-        let textures = match &opts.textures {
-            Some(t) => {
-                let tex =
-                    bake::bake_layer(gpu, dev_field.as_ref(), colour, l.layer, &mesh, voxel, t)?;
-                bake_s += tex.stats.time_s;
-                stats.field_evals += tex.stats.field_evals;
-                Some(tex)
-            }
-            _ => None,
-        };
+        let textures = None;
         let bounds = mesh.bounds();
         layers.push(CharacterLayer {
             layer: l.layer,
@@ -390,6 +395,37 @@ pub fn generate(
             classes,
             face_chart,
         });
+    }
+    if let Some(t) = &opts.textures {
+        let mut backproject_s = 0.0;
+        if let Some(v) = &mut views {
+            let t0 = std::time::Instant::now();
+            let meshes: Vec<&Mesh> = layers.iter().map(|l| &l.mesh).collect();
+            v.set_depth(gpu, &meshes)?;
+            backproject_s = t0.elapsed().as_secs_f64();
+        }
+        for (k, l) in layers.iter_mut().enumerate() {
+            let tex = bake::bake_layer_with_views(
+                gpu,
+                dev_field.as_ref(),
+                colour,
+                l.layer,
+                &l.mesh,
+                voxel,
+                t,
+                views.as_ref().map(|v| (v, k as u8)),
+            )?;
+            bake_s += tex.stats.time_s;
+            stats.field_evals += tex.stats.field_evals;
+            l.textures = Some(tex);
+        }
+        if views.is_some() {
+            stats.stages.push(extract::StageTime {
+                name: "visibility",
+                wall_s: backproject_s,
+                gpu_s: 0.0,
+            });
+        }
     }
     let mut mesh_stages = vec![("clean-up", clean_s), ("simplify", simplify_s)];
     if atlas_opts.is_some() {
@@ -555,6 +591,19 @@ pub fn generate_from_views(
     opts: &GenerateOptions,
     progress: Progress<'_>,
 ) -> Result<Character> {
+    generate_from_views_with(gpu, model, views, opts, true, progress)
+}
+
+/// [`generate_from_views`]; with `back_projection` (and textures) the bake takes colour from the views where
+/// they see the surface ([`backproject`]), without it from the field alone.
+pub fn generate_from_views_with(
+    gpu: &Gpu,
+    model: &crate::nn::model::Model,
+    views: &[f32],
+    opts: &GenerateOptions,
+    back_projection: bool,
+    progress: Progress<'_>,
+) -> Result<Character> {
     opts.validate()?;
     // Refuse what the extraction would refuse before spending the forward pass on it.
     extract::preflight(gpu, &opts.extract_options())?;
@@ -571,7 +620,12 @@ pub fn generate_from_views(
     )?;
     let network_s = t0.elapsed().as_secs_f64();
     let field = model.field(planes)?;
-    let mut c = generate(gpu, &field, opts, progress)?;
+    let seen = if back_projection && opts.textures.is_some() {
+        Some(backproject::Views::from_prepared(views)?)
+    } else {
+        None
+    };
+    let mut c = generate_with_views(gpu, &field, opts, seen, progress)?;
     let gpu_s = fs
         .stages
         .iter()

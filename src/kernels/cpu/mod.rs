@@ -41,4 +41,5 @@ pub mod timestep_embedding;
 pub mod triplane_sample;
 pub mod unary;
 pub mod upsample_nearest;
+pub mod view_depth;
 pub mod view_render;
