@@ -192,7 +192,8 @@ fn colour_error(rc: &ReferenceCharacter, l: &CharacterLayer) -> f32 {
 /// the blurry field's bake without and with back-projection of the six rendered input views: with the
 /// views it is lower on every layer and the sum over the layers at least 5% lower; the two bakes share the
 /// meshes; without views no texel is taken from them, with views each layer takes at least 10% of its
-/// covered texels' count from them.
+/// covered texels' count from them, and adding the holistic layer (whose mesh lies on the parts' in every
+/// depth buffer) leaves each part layer at least 90% of its texels from the views.
 /// Measured on lavapipe (grid 64 x 64 x 96, 8000 triangles per layer, 256² textures, 320 px views, blur
 /// 5 x 5 x 5): body 14.46 -> 13.73, cloth 53.22 -> 49.74, hair 11.77 -> 8.33 (18114 / 3590 / 33318 texels
 /// from the views). The body gains little: most of its error sits under the cloth, which no view sees,
@@ -257,6 +258,40 @@ fn back_projection_lowers_texture_error_on_the_reference_character() {
             sum0 += e0;
             sum1 += e1;
         }
+        // With the holistic layer too (its surface is the parts', so its mesh lies on theirs in every
+        // depth buffer), each part layer still takes at least 90% as many texels from the views.
+        let mut with_whole = options();
+        with_whole.layers.push(Layer::Whole);
+        let views = Views::from_renders(&renders).unwrap();
+        let all =
+            pipeline::generate_with_views(gpu, &field, &with_whole, Some(views), &mut |_, _| true)
+                .unwrap();
+        for (a, b) in seen.layers.iter().zip(&all.layers) {
+            let (na, nb) = (
+                a.textures.as_ref().unwrap().stats.from_views,
+                b.textures.as_ref().unwrap().stats.from_views,
+            );
+            eprintln!(
+                "{}: {na} texels from the views, {nb} with the holistic layer",
+                a.layer.name()
+            );
+            assert!(
+                nb * 10 >= na * 9,
+                "{}: {nb} of {na} texels with the holistic layer",
+                a.layer.name()
+            );
+        }
+        let whole = all.layers[3].textures.as_ref().unwrap().stats;
+        eprintln!(
+            "whole: {} of {} texels from the views",
+            whole.from_views,
+            whole.covered + whole.gutter
+        );
+        assert!(
+            whole.from_views * 10 >= whole.covered,
+            "whole: {} texels from the views",
+            whole.from_views
+        );
         let vis = seen
             .stats
             .stages

@@ -8,8 +8,9 @@
 //!    layer keeps, see `bake::bake_layer_with_views`): for each view, the texel's projected surface point `p`
 //!    (model frame) is visible when it projects at least one pixel inside the image, the 3 x 3 pixels around
 //!    it are all covered by the meshes (an erosion of the view's coverage by one pixel, so a silhouette
-//!    never mixes in the white background), the nearest surface at its pixel is its own layer's (a body
-//!    point under the cloth is hidden however thin the cloth), and its ray distance is at most the depth
+//!    never mixes in the white background), the nearest surface at its pixel is its own layer's or one
+//!    sharing classes with it (the holistic layer's surface is the parts'; a body point under the cloth is
+//!    hidden however thin the cloth), and its ray distance is at most the depth
 //!    buffer's there plus [`BackProjectOptions::depth_tolerance_voxels`] fine voxels (the layer's own
 //!    parts in front: an arm before the torso). A visible view has weight
 //!    `max(0, cos(n, towards camera))^k` (`n` the mesh's interpolated normal; views under
@@ -135,14 +136,14 @@ impl Views {
         Ok(())
     }
 
-    /// The blended colour of the views that see model point `p` with unit normal `n` on the mesh tagged
-    /// `tag` and agree with the field's colour `field` (sRGB in [0, 1]); `None` where none does. `voxel` is
+    /// The blended colour of the views that see model point `p` with unit normal `n` on a mesh whose
+    /// nearest surface may be any with a tag in the bit mask `accept` (bit k: mesh k) and agree with the field's colour `field` (sRGB in [0, 1]); `None` where none does. `voxel` is
     /// the fine voxel edge.
     pub fn colour(
         &self,
         p: [f32; 3],
         n: [f32; 3],
-        tag: u8,
+        accept: u8,
         field: [f32; 3],
         voxel: f32,
     ) -> Option<[f32; 3]> {
@@ -168,7 +169,7 @@ impl Views {
             let covered =
                 (j - 1..=j + 1).all(|jj| (i - 1..=i + 1).all(|ii| depth[jj * wi + ii] < EMPTY));
             let (front, front_tag) = unpack(depth[j * wi + i]);
-            if !covered || front_tag != tag || t > front + tol {
+            if !covered || (accept >> front_tag) & 1 == 0 || t > front + tol {
                 continue;
             }
             let c = bilinear(&self.rgb[v], cam.width, cam.height, x, y);

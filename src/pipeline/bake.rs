@@ -387,8 +387,8 @@ pub fn bake_layer(
 }
 
 /// [`bake_layer`], with the base colour taken from the input `views` where they see the surface
-/// ([`super::backproject`]; their depth buffers must hold every layer's mesh, this one's tagged with the
-/// `u8`).
+/// ([`super::backproject`]; their depth buffers must hold every layer's mesh; the `u8` is the bit mask of
+/// the meshes whose surface may be this layer's, see [`super::backproject::Views::colour`]).
 #[allow(clippy::too_many_arguments)]
 pub fn bake_layer_with_views(
     gpu: &Gpu,
@@ -534,9 +534,9 @@ pub fn bake_layer_with_views(
         // Only where the field's class at the point is the layer's own: a body point under tight cloth can
         // be the nearest mesh in a view whose picture shows the cloth.
         let own = layer.keeps(classes[k] as usize);
-        let seen = views.filter(|_| own).and_then(|(v, tag)| {
+        let seen = views.filter(|_| own).and_then(|(v, accept)| {
             let f = field_rgb.map(|b| f32::from(b) / 255.0);
-            v.colour(at(i, best[i].0), dir[i], tag, f, voxel)
+            v.colour(at(i, best[i].0), dir[i], accept, f, voxel)
         });
         color[k] = match seen {
             Some(rgb) => {

@@ -404,6 +404,20 @@ pub fn generate_with_views(
             v.set_depth(gpu, &meshes)?;
             backproject_s = t0.elapsed().as_secs_f64();
         }
+        // The meshes whose surface may be layer k's: those sharing a class with it (the holistic layers'
+        // surfaces are the parts'), as a bit mask over the depth buffers' mesh tags.
+        let kinds: Vec<Layer> = layers.iter().map(|l| l.layer).collect();
+        let accept = |k: usize| {
+            (0..kinds.len()).fold(0u8, |m, j| {
+                let shared =
+                    (0..crate::field::N_CLASSES).any(|c| kinds[k].keeps(c) && kinds[j].keeps(c));
+                if shared {
+                    m | (1 << j)
+                } else {
+                    m
+                }
+            })
+        };
         for (k, l) in layers.iter_mut().enumerate() {
             let tex = bake::bake_layer_with_views(
                 gpu,
@@ -413,7 +427,7 @@ pub fn generate_with_views(
                 &l.mesh,
                 voxel,
                 t,
-                views.as_ref().map(|v| (v, k as u8)),
+                views.as_ref().map(|v| (v, accept(k))),
             )?;
             bake_s += tex.stats.time_s;
             stats.field_evals += tex.stats.field_evals;
