@@ -327,7 +327,15 @@ fn extract_split_cli_binding_cap_from_the_environment() {
     let out = dir.join("split.glb");
     let generate = |cap: &str| {
         std::process::Command::new(env!("CARGO_BIN_EXE_stdgen"))
-            .args(["generate", "--dense", "--grid", "79x77x119", "--out"])
+            // Vertex colours: the default bake's own 4 MiB bindings would not fit the small cap.
+            .args([
+                "generate",
+                "--no-textures",
+                "--dense",
+                "--grid",
+                "79x77x119",
+                "--out",
+            ])
             .arg(&out)
             .env("STDGEN_MAX_BINDING_BYTES", cap)
             .output()

@@ -68,6 +68,10 @@ enum Command {
         /// (brow_lash.png, base_skin.png, iris.png, RGBA8 at the crop's size), before writing the GLB.
         #[arg(long, value_name = "DIR")]
         face_layers: Option<PathBuf>,
+        /// With --model, --views and textures: bake the base colour from the field alone, without taking
+        /// colour from the input views where they see the surface (back-projection, on by default).
+        #[arg(long)]
+        no_back_projection: bool,
         /// Keep every connected component (by default components under 2 voxels across, or enclosed in
         /// another one of their layer, are removed).
         #[arg(long)]
@@ -155,6 +159,20 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Render the six input views of the analytic reference character on the GPU through the model's input
+    /// cameras (sphere tracing, white background): writes 0.png ... 5.png (usable as `generate --views`)
+    /// and classes_0.png ... classes_5.png (0 hair, 1 face skin, 2 body skin, 3 cloth, 255 background).
+    RenderViews {
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Side of each view, pixels (the model reads 320).
+        #[arg(long, default_value_t = 320)]
+        size: u32,
+        /// Device index or name substring (see `stdgen devices`).
+        #[arg(long)]
+        device: Option<String>,
     },
     /// Print a diffusers DDIM `scheduler_config.json` as stdgen reads it, the timesteps for --steps, and per
     /// step the alpha products the sampler uses (check a checkpoint's scheduler with it).
@@ -279,6 +297,7 @@ struct MeshOptions {
     no_face: bool,
     face_input_out: Option<PathBuf>,
     face_layers: Option<PathBuf>,
+    no_back_projection: bool,
 }
 
 /// The model inputs of `generate`.
@@ -394,7 +413,14 @@ fn generate(
                 mib(model.weight_bytes())
             );
             let views = pipeline::read_views(&view_paths, model.config().input_image_size)?;
-            pipeline::generate_from_views(&gpu, &model, &views, &opts, &mut progress)?
+            pipeline::generate_from_views_with(
+                &gpu,
+                &model,
+                &views,
+                &opts,
+                !mesh.no_back_projection,
+                &mut progress,
+            )?
         }
     };
     // With STDGEN_VALIDATION=1 a validation message is a failure, and nothing is written.
@@ -430,13 +456,14 @@ fn generate(
         if let Some(t) = &l.textures {
             let s = &t.stats;
             eprintln!(
-                "      bake {}x{}: {} covered, {} gutter, {} push-pull texels, {:.1}% projected to |sdf| < 0.01 voxel, {:.2} s",
+                "      bake {}x{}: {} covered, {} gutter, {} push-pull texels, {:.1}% projected to |sdf| < 0.01 voxel, {} texels from the input views, {:.2} s",
                 t.base_color.width,
                 t.base_color.height,
                 s.covered,
                 s.gutter,
                 s.filled,
                 100.0 * s.converged as f64 / (s.covered + s.gutter).max(1) as f64,
+                s.from_views,
                 s.time_s
             );
         }
@@ -686,6 +713,37 @@ fn vae(
     Ok(())
 }
 
+fn render_views(out: PathBuf, size: u32, device: Option<String>) -> Result<()> {
+    use stdgen::face::files;
+    use stdgen::field::render;
+    let cams = stdgen::nn::cameras::INPUT_CAMERAS
+        .iter()
+        .map(|row| render::PinholeCamera::from_input_camera(row, size, size, render::INPUT_REACH))
+        .collect::<Result<Vec<_>>>()?;
+    let gpu = open_gpu(&device)?;
+    let t0 = Instant::now();
+    let mut files_out = Vec::new();
+    for (v, cam) in cams.iter().enumerate() {
+        let r = render::render_reference_gpu(&gpu, cam, &render::TraceOptions::default())?;
+        files_out.push((format!("{v}.png"), files::png_rgba8(size, size, &r.rgba)?));
+        files_out.push((
+            format!("classes_{v}.png"),
+            files::png_l8(size, size, &r.classes)?,
+        ));
+    }
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(out.display(), e))?;
+    for (name, bytes) in &files_out {
+        stdgen::io::write_atomic(&out.join(name), bytes)?;
+    }
+    println!(
+        "rendered {} views of {size}x{size} to {} in {:.2} s",
+        cams.len(),
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn face(
     image: Option<PathBuf>,
     classes: Option<PathBuf>,
@@ -831,6 +889,7 @@ fn main() -> ExitCode {
             no_face,
             face_input_out,
             face_layers,
+            no_back_projection,
             model,
             face_model,
             views,
@@ -849,6 +908,7 @@ fn main() -> ExitCode {
                 no_face,
                 face_input_out,
                 face_layers,
+                no_back_projection,
             },
             Inputs {
                 device,
@@ -881,6 +941,7 @@ fn main() -> ExitCode {
             size,
             out,
         } => face(image, classes, reference, size, out),
+        Command::RenderViews { out, size, device } => render_views(out, size, device),
         Command::Scheduler { config, steps, eta } => scheduler(config, steps, eta),
         Command::Vae {
             model,
