@@ -270,7 +270,9 @@ static void check_baked(stdgen_context *ctx, const uint32_t grid[3]) {
             }
         }
         CHECK(bad == 0, "texture %u (kind %u): %zu texels differ from the view", i, t.kind, bad);
-        const bool colour = t.kind != STDGEN_TEXTURE_NORMAL;
+        // Colour (sRGB): base colour, iris, brow/lash; data (linear): the normal map, the R8 eye mask.
+        const bool colour = t.kind == STDGEN_TEXTURE_BASE_COLOR || t.kind == STDGEN_TEXTURE_IRIS ||
+                            t.kind == STDGEN_TEXTURE_BROW_LASH;
         CHECK(rgba.srgb == (t.color_space == STDGEN_COLOR_SPACE_SRGB) && (!colour || rgba.srgb) &&
                   (colour || !rgba.srgb),
               "texture %u (kind %u): srgb %d", i, t.kind, rgba.srgb ? 1 : 0);
