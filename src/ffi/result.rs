@@ -17,8 +17,8 @@ use std::sync::Arc;
 pub struct stdgen_result {
     pub(crate) character: Character,
     names: Vec<CString>,
-    /// Every face state the result has had, the current one last (append-only; see the type's docs).
-    face_states: parking_lot::Mutex<Vec<Arc<FaceState>>>,
+    /// The current face state, and every earlier one kept alive (see the type's docs).
+    face_states: parking_lot::Mutex<FaceStates>,
     /// Held while a new face state is computed, so two replacements do not interleave.
     pub(crate) face_writer: parking_lot::Mutex<()>,
     /// Names of the face primitives ("iris", "brow_lash").
@@ -93,6 +93,12 @@ impl FaceState {
     }
 }
 
+/// The current face state and the superseded ones, which stay alive until the result is destroyed.
+pub(crate) struct FaceStates {
+    current: Arc<FaceState>,
+    retired: Vec<Arc<FaceState>>,
+}
+
 impl stdgen_result {
     pub(crate) fn new(character: Character) -> Self {
         let names = character
@@ -104,7 +110,10 @@ impl stdgen_result {
         stdgen_result {
             character,
             names,
-            face_states: parking_lot::Mutex::new(vec![state]),
+            face_states: parking_lot::Mutex::new(FaceStates {
+                current: state,
+                retired: Vec::new(),
+            }),
             face_writer: parking_lot::Mutex::new(()),
             face_names: [c"iris".to_owned(), c"brow_lash".to_owned()],
         }
@@ -118,13 +127,14 @@ impl stdgen_result {
     /// The current face state (hold the `Arc` while reading; pointers into it stay valid until the
     /// result is destroyed).
     pub(crate) fn face_state(&self) -> Arc<FaceState> {
-        let states = self.face_states.lock();
-        Arc::clone(states.last().expect("a result has a face state"))
+        Arc::clone(&self.face_states.lock().current)
     }
 
     /// Makes `state` current, keeping every earlier one alive (views into them stay valid).
     pub(crate) fn push_face_state(&self, state: FaceState) {
-        self.face_states.lock().push(Arc::new(state));
+        let mut states = self.face_states.lock();
+        let old = std::mem::replace(&mut states.current, Arc::new(state));
+        states.retired.push(old);
     }
 
     /// The face of `state`: its replacement, or the character's own.
