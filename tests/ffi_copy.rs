@@ -4,11 +4,13 @@
 //! lacks, a stride below the element size, unknown enums) named, with nothing written.
 //! tests/c/copy.c does the same through C on a generated character.
 
-use std::ffi::CStr;
+mod support;
+
 use stdgen::ffi::*;
 use stdgen::field::Layer;
 use stdgen::mesh::Mesh;
 use stdgen::pipeline::{Character, CharacterLayer};
+use support::ffi::message;
 
 const PAD: u8 = 0xCD;
 
@@ -62,13 +64,6 @@ fn result_of(meshes: Vec<(Layer, Mesh)>) -> *mut stdgen_result {
         colour_space: Default::default(),
         face: None,
     })
-}
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
 }
 
 fn desc() -> stdgen_copy_desc {

@@ -19,17 +19,13 @@
 //! What a device lacks that stdgen needs (no compute in a family, Vulkan below 1.1, subgroup arithmetic)
 //! cannot be made on lavapipe: tests/gpu_external.rs checks those refusals on device descriptions.
 
+mod support;
+
 use ash::vk::{self, Handle};
 use std::ffi::{c_void, CStr};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use stdgen::ffi::*;
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
-}
+use support::ffi::message;
 
 static MESSAGES: AtomicU64 = AtomicU64::new(0);
 

@@ -4,58 +4,11 @@
 //! and brow/lash primitives and their textures; and the refusals: a result without textures says why,
 //! unknown primitives, out-of-range eyes and non-finite angles are named errors with nothing written.
 
+mod support;
+
 use std::ffi::CStr;
 use stdgen::ffi::*;
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn context() -> *mut stdgen_context {
-    let cd = stdgen_context_desc {
-        struct_size: std::mem::size_of::<stdgen_context_desc>() as u32,
-        abi_version: STDGEN_ABI_VERSION,
-        device_index: -1,
-        flags: STDGEN_CONTEXT_VALIDATION,
-    };
-    let mut ctx = std::ptr::null_mut();
-    // SAFETY: valid descriptor and out pointer.
-    let st = unsafe { stdgen_context_create(&cd, &mut ctx) };
-    assert_eq!(st, 0, "{}", message());
-    ctx
-}
-
-fn generate(ctx: *mut stdgen_context, texture_size: u32) -> *mut stdgen_result {
-    // SAFETY: all-zero is a valid generate descriptor (defaults).
-    let zero: stdgen_generate_desc = unsafe { std::mem::zeroed() };
-    let d = stdgen_generate_desc {
-        struct_size: std::mem::size_of::<stdgen_generate_desc>() as u32,
-        grid_x: 64,
-        grid_y: 64,
-        grid_z: 96,
-        layers: STDGEN_LAYER_BODY,
-        texture_size,
-        triangles: [8000; 5],
-        ..zero
-    };
-    let mut out = std::ptr::null_mut();
-    // SAFETY: live context, valid descriptor and out pointer.
-    let st = unsafe { stdgen_generate_reference(ctx, &d, &mut out) };
-    assert_eq!(st, 0, "{}", message());
-    out
-}
-
-fn gaze(r: *const stdgen_result) -> stdgen_gaze_view {
-    // SAFETY: all-zero is valid for the view; the library fills it.
-    let mut g: stdgen_gaze_view = unsafe { std::mem::zeroed() };
-    g.struct_size = std::mem::size_of::<stdgen_gaze_view>() as u32;
-    // SAFETY: live result, writable view.
-    assert_eq!(unsafe { stdgen_result_gaze(r, &mut g) }, 0, "{}", message());
-    g
-}
+use support::ffi::{context, gaze, generate_face_character, message};
 
 fn eye(r: *const stdgen_result, i: u32) -> Result<stdgen_eye_view, u32> {
     // SAFETY: as above.
@@ -83,7 +36,7 @@ fn offset(r: *const stdgen_result, yaw: f32, pitch: f32) -> Result<[f32; 2], u32
 #[test]
 fn gaze_contract_and_face_primitives_through_the_c_abi() {
     let ctx = context();
-    let r = generate(ctx, 512);
+    let r = generate_face_character(ctx, 512);
     let g = gaze(r);
     // SAFETY: NUL-terminated, lives with the result.
     let reason = unsafe { CStr::from_ptr(g.reason) }.to_string_lossy();
@@ -255,7 +208,7 @@ fn gaze_contract_and_face_primitives_through_the_c_abi() {
     unsafe { stdgen_result_destroy(r) };
 
     // Without textures: no gaze contract, and the reason says why.
-    let r = generate(ctx, 0);
+    let r = generate_face_character(ctx, 0);
     let g = gaze(r);
     // SAFETY: NUL-terminated, lives with the result.
     let reason = unsafe { CStr::from_ptr(g.reason) }

@@ -19,56 +19,7 @@ mod support;
 
 use std::ffi::CStr;
 use stdgen::ffi::*;
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn context() -> *mut stdgen_context {
-    let cd = stdgen_context_desc {
-        struct_size: std::mem::size_of::<stdgen_context_desc>() as u32,
-        abi_version: STDGEN_ABI_VERSION,
-        device_index: -1,
-        flags: STDGEN_CONTEXT_VALIDATION,
-    };
-    let mut ctx = std::ptr::null_mut();
-    // SAFETY: valid descriptor and out pointer.
-    let st = unsafe { stdgen_context_create(&cd, &mut ctx) };
-    assert_eq!(st, 0, "{}", message());
-    ctx
-}
-
-fn generate(ctx: *mut stdgen_context, texture_size: u32) -> *mut stdgen_result {
-    // SAFETY: all-zero is a valid generate descriptor (defaults).
-    let zero: stdgen_generate_desc = unsafe { std::mem::zeroed() };
-    let d = stdgen_generate_desc {
-        struct_size: std::mem::size_of::<stdgen_generate_desc>() as u32,
-        grid_x: 64,
-        grid_y: 64,
-        grid_z: 96,
-        layers: STDGEN_LAYER_BODY,
-        texture_size,
-        triangles: [8000; 5],
-        ..zero
-    };
-    let mut out = std::ptr::null_mut();
-    // SAFETY: live context, valid descriptor and out pointer.
-    let st = unsafe { stdgen_generate_reference(ctx, &d, &mut out) };
-    assert_eq!(st, 0, "{}", message());
-    out
-}
-
-fn gaze(r: *const stdgen_result) -> stdgen_gaze_view {
-    // SAFETY: all-zero is valid for the view; the library fills it.
-    let mut g: stdgen_gaze_view = unsafe { std::mem::zeroed() };
-    g.struct_size = std::mem::size_of::<stdgen_gaze_view>() as u32;
-    // SAFETY: live result, writable view.
-    assert_eq!(unsafe { stdgen_result_gaze(r, &mut g) }, 0, "{}", message());
-    g
-}
+use support::ffi::{context, gaze, generate_face_character, message};
 
 fn eyes(r: *const stdgen_result) -> Vec<stdgen_eye_view> {
     let g = gaze(r);
@@ -217,7 +168,7 @@ fn same_eyes(a: &[stdgen_eye_view], b: &[stdgen_eye_view], tol: f32) {
 #[test]
 fn ffi_face_slot_eye_mask_face_input_and_set_face_layers() {
     let ctx = context();
-    let r = generate(ctx, 512);
+    let r = generate_face_character(ctx, 512);
     let g = gaze(r);
     assert_eq!(g.available, 1);
     let before_eyes = eyes(r);
@@ -446,7 +397,7 @@ fn ffi_face_slot_eye_mask_face_input_and_set_face_layers() {
     unsafe { stdgen_result_destroy(r) };
 
     // Without textures: no face input, and the message says why.
-    let r = generate(ctx, 0);
+    let r = generate_face_character(ctx, 0);
     assert_eq!(face_input(r).unwrap_err(), STDGEN_STATUS_INVALID_ARGUMENT);
     assert!(message().contains("no textures"), "{}", message());
     // SAFETY: made above, destroyed once each.

@@ -5,29 +5,10 @@
 //! refusals: out-of-range levels and layers and bad descriptor fields are named errors with nothing
 //! written; a generate descriptor of the old size gets no levels.
 
-use std::ffi::CStr;
+mod support;
+
 use stdgen::ffi::*;
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn context() -> *mut stdgen_context {
-    let cd = stdgen_context_desc {
-        struct_size: std::mem::size_of::<stdgen_context_desc>() as u32,
-        abi_version: STDGEN_ABI_VERSION,
-        device_index: -1,
-        flags: STDGEN_CONTEXT_VALIDATION,
-    };
-    let mut ctx = std::ptr::null_mut();
-    // SAFETY: valid descriptor and out pointer.
-    let st = unsafe { stdgen_context_create(&cd, &mut ctx) };
-    assert_eq!(st, 0, "{}", message());
-    ctx
-}
+use support::ffi::{context, message};
 
 fn desc(grid: [u32; 3]) -> stdgen_generate_desc {
     // SAFETY: all-zero is a valid generate descriptor (defaults).

@@ -6,21 +6,16 @@
 //! (no generation runs: they are refused before). tests/c/textures.c does the same from C on a generated
 //! character.
 
-use std::ffi::CStr;
+mod support;
+
 use stdgen::ffi::*;
 use stdgen::field::Layer;
 use stdgen::mesh::Mesh;
 use stdgen::pipeline::bake::{Image, LayerTextures};
 use stdgen::pipeline::{Character, CharacterLayer};
+use support::ffi::{context, message};
 
 const PAD: u8 = 0xCD;
-
-fn message() -> String {
-    // SAFETY: a NUL-terminated string valid until the next failing call on this thread.
-    unsafe { CStr::from_ptr(stdgen_last_error_message()) }
-        .to_string_lossy()
-        .into_owned()
-}
 
 fn image(w: u32, h: u32, seed: u8) -> Image {
     Image {
@@ -352,24 +347,6 @@ fn tangents_copy_in_both_frames_and_keep_the_bitangent() {
     assert!(message().contains("copy.tangents: layer 'cloth' has no tangents"));
     // SAFETY: made above, destroyed once.
     unsafe { stdgen_result_destroy(r) };
-}
-
-fn context() -> *mut stdgen_context {
-    let cd = stdgen_context_desc {
-        struct_size: std::mem::size_of::<stdgen_context_desc>() as u32,
-        abi_version: STDGEN_ABI_VERSION,
-        device_index: -1,
-        flags: STDGEN_CONTEXT_VALIDATION,
-    };
-    let mut ctx = std::ptr::null_mut();
-    // SAFETY: valid descriptor and out pointer.
-    assert_eq!(
-        unsafe { stdgen_context_create(&cd, &mut ctx) },
-        0,
-        "{}",
-        message()
-    );
-    ctx
 }
 
 #[test]

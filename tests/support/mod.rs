@@ -1,6 +1,7 @@
 //! Shared test helpers: reading golden safetensors files.
 #![allow(dead_code)]
 
+pub mod ffi;
 pub mod gpu;
 pub mod meshcmp;
 pub mod ops;
