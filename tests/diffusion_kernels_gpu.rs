@@ -582,3 +582,79 @@ fn quick_gelu_act_matches_cpu_reference_in_unary_and_matmul() {
         report("quick_gelu matmul", &errs);
     });
 }
+
+#[test]
+fn strided_copy_matches_cpu_reference_exactly() {
+    use stdgen::kernels::cpu::strided_copy::CopyLayout;
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(91);
+        // The UNet's uses at the tiny sizes (joint pairs [2, 12, hw*3C] -> [12, 2, ..], row-wise groups
+        // [4, 6, h, w*C] -> [4, h, 6, w*C] and back, skip concatenation on channels), odd extents, single
+        // values, and one over 65535 * 256 values (a 2-D grid).
+        let mut cases = vec![
+            CopyLayout::swap_middle(1, 2, 12, 32 * 48),
+            CopyLayout::swap_middle(1, 12, 2, 32 * 16),
+            CopyLayout::swap_middle(4, 6, 8, 4 * 48),
+            CopyLayout::swap_middle(4, 8, 6, 4 * 16),
+            CopyLayout::swap_middle(3, 5, 7, 1),
+            CopyLayout::swap_middle(1, 1, 1, 1),
+            CopyLayout::swap_middle(2, 3, 4099, 5),
+            CopyLayout::into_columns(37, 5, 13, 7),
+            CopyLayout::into_columns(1, 1, 1, 0),
+            CopyLayout::swap_middle(1, 3, 2, 2_900_000),
+        ];
+        // A window at offsets on both sides with gaps (concatenation of NCHW skips on channels).
+        cases.push(CopyLayout {
+            extent: [3, 5, 1, 7 * 9],
+            src_stride: [5 * 63 + 11, 63, 0],
+            src_off: 3,
+            dst_stride: [(5 + 4) * 63, 63, 0],
+            dst_off: 4 * 63,
+        });
+        for l in cases {
+            let what = format!("strided_copy {l:?}");
+            let x = random(&mut rng, l.src_span(), -10.0, 10.0);
+            let xt = input(gpu, &b, "copy x", &[x.len()], &x);
+            let out = output(gpu, &b, "copy out", &[l.dst_span()]);
+            let mut rec = gpu.record("strided_copy test");
+            kernels::strided_copy::strided_copy(&mut rec, &xt, &out, &l).unwrap();
+            rec.submit().unwrap();
+            let got = read(&out, &what);
+            // Values the copy does not address keep the guard pattern the output was filled with.
+            let mut want = vec![f32::from_bits(support::ops::GUARD_WORD); l.dst_span()];
+            cpu::strided_copy::strided_copy(&x, &mut want, &l);
+            if let Some(i) = (0..got.len()).find(|&i| got[i].to_bits() != want[i].to_bits()) {
+                panic!("{what}: value {i} is {} want {}", got[i], want[i]);
+            }
+        }
+        // The reference itself: swapping the middle axes of [a, b, c, d] moves (i, j, k, l) to (i, k, j, l).
+        let (a, bb, c, d) = (2, 3, 5, 2);
+        let x: Vec<f32> = (0..a * bb * c * d).map(|i| i as f32).collect();
+        let mut y = vec![0.0; x.len()];
+        cpu::strided_copy::strided_copy(&x, &mut y, &CopyLayout::swap_middle(a, bb, c, d));
+        for (i, j, k, l) in [(1, 2, 4, 1), (0, 1, 3, 0), (1, 0, 0, 1)] {
+            assert_eq!(
+                y[((i * c + k) * bb + j) * d + l],
+                x[((i * bb + j) * c + k) * d + l]
+            );
+        }
+        // Out-of-range windows are refused, naming the layout and the shapes.
+        let xt = input(gpu, &b, "x", &[10], &[0.0; 10]);
+        let out = output(gpu, &b, "out", &[10]);
+        let mut rec = gpu.record("strided_copy range");
+        let err = kernels::strided_copy::strided_copy(
+            &mut rec,
+            &xt,
+            &out,
+            &CopyLayout::into_columns(2, 5, 6, 2),
+        )
+        .unwrap_err();
+        assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+        assert!(
+            err.message().contains("12 of out [10]"),
+            "{}",
+            err.message()
+        );
+    });
+}

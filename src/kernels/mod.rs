@@ -28,6 +28,7 @@ pub mod proposal;
 pub mod push_pull;
 pub mod reference_character;
 pub mod scan;
+pub mod strided_copy;
 pub mod texture_bake;
 pub mod timestep_embedding;
 pub mod triplane_sample;

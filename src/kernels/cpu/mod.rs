@@ -35,6 +35,7 @@ pub mod proposal;
 pub mod push_pull;
 pub mod reference_character;
 pub mod scan;
+pub mod strided_copy;
 #[allow(clippy::needless_range_loop)]
 pub mod texture_bake;
 pub mod timestep_embedding;
