@@ -344,6 +344,14 @@ impl TensorFile {
             .collect()
     }
 
+    /// The shape of tensor `name`; a missing tensor is a named error.
+    pub fn shape(&self, name: &str) -> Result<&[usize]> {
+        let info = self.metadata.info(name).ok_or_else(|| {
+            Error::WeightMismatch(format!("{}: tensor {name} is not in the file", self.path))
+        })?;
+        Ok(&info.shape)
+    }
+
     /// Tensor `name` as f32 (converted from f16/bf16); a missing tensor is a named error.
     pub fn f32(&self, name: &str) -> Result<Cow<'_, [f32]>> {
         let info = self.metadata.info(name).ok_or_else(|| {

@@ -32,6 +32,13 @@ impl Golden {
         SafeTensors::deserialize(&self.bytes).expect("valid safetensors")
     }
 
+    /// Names of every tensor, sorted.
+    pub fn names(&self) -> Vec<String> {
+        let mut n: Vec<String> = self.st().names().into_iter().map(String::from).collect();
+        n.sort();
+        n
+    }
+
     /// Shape of tensor `name`.
     pub fn shape(&self, name: &str) -> Vec<usize> {
         self.st()

@@ -10,10 +10,14 @@ pub mod ddim;
 pub mod latents;
 pub mod noise;
 pub mod preprocess;
+pub mod unet;
+pub mod unet_config;
 pub mod vae;
 pub mod vae_reference;
 
 pub use clip::{ClipConfig, ClipOutput, ClipVision};
 pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
 pub use noise::GaussianNoise;
+pub use unet::{RefMode, UNet, UNetInput, UNetOutput, UNetRole};
+pub use unet_config::{UNetConfig, UNetKind};
 pub use vae::{Vae, VaeConfig};
