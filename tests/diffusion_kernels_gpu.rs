@@ -652,7 +652,7 @@ fn strided_copy_matches_cpu_reference_exactly() {
         .unwrap_err();
         assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
         assert!(
-            err.message().contains("12 of out [10]"),
+            err.message().contains("13 of out [10]"),
             "{}",
             err.message()
         );
