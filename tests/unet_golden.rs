@@ -16,10 +16,11 @@ use stdgen::nn::Trace;
 use support::gpu::with_gpu;
 use support::{golden_path, rel_err, Golden};
 
-/// Relative L2 bound per intermediate (the issue asks for 1e-4). Measured on lavapipe: see the
-/// `--nocapture` output; the worst is printed last.
+/// Relative L2 bound per intermediate, an order under the 1e-4 issue 7 asks for. Measured on lavapipe
+/// (`--nocapture`): worst 1.3e-6 (multi-view, `unet_focal_pred_per_view`), 1.6e-6 (canonicalization,
+/// `step0_ref_dict_11`).
 const REL_TOL: f64 = 1e-5;
-/// Largest absolute difference over the tensor's largest magnitude.
+/// Largest absolute difference over the tensor's largest magnitude. Measured: worst 3.3e-6.
 const MAX_ABS_TOL: f32 = 2e-5;
 
 fn dir(rel: &str) -> PathBuf {
@@ -56,7 +57,8 @@ fn check_one(g: &Golden, name: &str, shape: &[usize], got: &[f32]) -> f64 {
 }
 
 /// Every golden tensor whose name starts with `prefix`, except `skip`, must be in the trace and match.
-fn check_all(trace: &Trace, g: &Golden, prefix: &str, skip: &[&str]) -> f64 {
+/// `min` guards against a prefix that silently matches little.
+fn check_all(trace: &Trace, g: &Golden, prefix: &str, skip: &[&str], min: usize) -> f64 {
     let mut worst = (0.0f64, String::new());
     let mut count = 0;
     for name in g.names() {
@@ -76,7 +78,7 @@ fn check_all(trace: &Trace, g: &Golden, prefix: &str, skip: &[&str]) -> f64 {
         "{count} {prefix}* tensors; worst rel {:.2e} ({})",
         worst.0, worst.1
     );
-    assert!(count > 20, "only {count} {prefix}* tensors compared");
+    assert!(count >= min, "only {count} {prefix}* tensors compared");
     worst.0
 }
 
@@ -115,6 +117,7 @@ fn multiview_unet_matches_every_golden_intermediate() {
             &g,
             "unet_",
             &["unet_timestep", "unet_conv_in_input", "unet_tr_proj_out"],
+            43,
         );
         check_one(
             &g,
@@ -129,4 +132,203 @@ fn multiview_unet_matches_every_golden_intermediate() {
 
 fn shape_of(g: &Golden, name: &str) -> Vec<usize> {
     g.shape(name)
+}
+
+#[test]
+fn canonicalization_reference_and_main_unets_match_the_golden_run() {
+    with_gpu(|gpu| {
+        let g = Golden::open("canon_tiny/case.safetensors");
+        let reference = UNet::load(gpu, &dir("canon_tiny/ref_unet"), UNetRole::Reference).unwrap();
+        let main = UNet::load(gpu, &dir("canon_tiny/unet"), UNetRole::Full).unwrap();
+        let t = g.i64("unet_timestep")[0] as f32;
+        // [2, 4, 1, h, w] -> (b f) c h w with f = 1: the same values as [2, 4, h, w].
+        let s5 = g.shape("step0_ref_input");
+        let shape = [s5[0], s5[1], s5[3], s5[4]];
+        let ref_in = g.f32("step0_ref_input");
+        let text = g.f32("text_embeddings_cfg");
+        let mut trace = Trace::default();
+        let stored = reference
+            .forward(
+                &UNetInput {
+                    sample: &ref_in,
+                    shape,
+                    timestep: t,
+                    context: &text,
+                    context_len: 77,
+                    class_labels: None,
+                },
+                &RefMode::Write,
+                Some(&mut trace),
+            )
+            .unwrap();
+        assert!(stored.sample.is_empty(), "the reference UNet has no output");
+        check_all(&trace, &g, "ref_", &[], 19);
+        assert_eq!(stored.reference.len(), 16, "ref_dict entries");
+        for (i, r) in stored.reference.iter().enumerate() {
+            let name = format!("step0_ref_dict_{i:02}");
+            check_one(&g, &name, &r.shape, &r.to_vec().unwrap());
+        }
+        let sample = g.f32("step0_unet_input");
+        let image = g.f32("image_embeddings_cfg");
+        let mut trace = Trace::default();
+        let out = main
+            .forward(
+                &UNetInput {
+                    sample: &sample,
+                    shape,
+                    timestep: t,
+                    context: &image,
+                    context_len: 1,
+                    class_labels: None,
+                },
+                &RefMode::Read(&stored.reference),
+                Some(&mut trace),
+            )
+            .unwrap();
+        check_all(&trace, &g, "unet_", &["unet_timestep"], 30);
+        check_one(&g, "step0_unet_out", &[2, 4, 16, 8], &out.sample);
+        assert!(out.pose.is_empty());
+        // Without the reference tokens the main UNet is a different function: the stored tensors matter.
+        let mut empty_ref = Vec::new();
+        for r in &stored.reference {
+            let z = stdgen::gpu::Tensor::from_slice(
+                gpu,
+                &stdgen::gpu::Budget::new(u64::MAX),
+                "zero ref",
+                &r.shape,
+                &vec![0.0; r.numel()],
+            )
+            .unwrap();
+            empty_ref.push(z);
+        }
+        let other = main
+            .forward(
+                &UNetInput {
+                    sample: &sample,
+                    shape,
+                    timestep: t,
+                    context: &image,
+                    context_len: 1,
+                    class_labels: None,
+                },
+                &RefMode::Read(&empty_ref),
+                None,
+            )
+            .unwrap();
+        let e = rel_err("zero reference", &other.sample, &g.f32("step0_unet_out"));
+        assert!(
+            e > 1e-3,
+            "zeroed reference tokens changed the output by only {e:.2e}"
+        );
+        support::gpu::assert_no_validation_messages(gpu);
+    });
+}
+
+#[test]
+fn unet_refusals_name_the_problem() {
+    with_gpu(|gpu| {
+        let tmp = std::env::temp_dir().join(format!("stdgen-unet-refusals-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).unwrap();
+        // Missing folder, missing weights, a config of another class, a multi-view UNet as reference.
+        let err = UNet::load(gpu, &tmp.join("nope"), UNetRole::Full)
+            .err()
+            .unwrap();
+        assert!(
+            err.message().contains("does not exist"),
+            "{}",
+            err.message()
+        );
+        let src = dir("mv_tiny/unet");
+        std::fs::copy(src.join("config.json"), tmp.join("config.json")).unwrap();
+        let err = UNet::load(gpu, &tmp, UNetRole::Full).err().unwrap();
+        assert!(
+            err.message()
+                .contains("no diffusion_pytorch_model.safetensors"),
+            "{}",
+            err.message()
+        );
+        let err = UNet::load(gpu, &src, UNetRole::Reference).err().unwrap();
+        assert!(
+            err.message().contains("reference UNet"),
+            "{}",
+            err.message()
+        );
+        let cfg = std::fs::read_to_string(src.join("config.json")).unwrap();
+        std::fs::write(
+            tmp.join("config.json"),
+            cfg.replace(
+                "\"use_linear_projection\": true",
+                "\"use_linear_projection\": false",
+            ),
+        )
+        .unwrap();
+        let err = UNet::load(gpu, &tmp, UNetRole::Full).err().unwrap();
+        assert!(
+            err.message().contains("use_linear_projection"),
+            "{}",
+            err.message()
+        );
+        // The canonical weights under the multi-view config: the layout check names what differs.
+        std::fs::write(tmp.join("config.json"), &cfg).unwrap();
+        std::fs::copy(
+            dir("canon_tiny/unet").join("diffusion_pytorch_model.safetensors"),
+            tmp.join("diffusion_pytorch_model.safetensors"),
+        )
+        .unwrap();
+        let err = UNet::load(gpu, &tmp, UNetRole::Full).err().unwrap();
+        let m = err.message();
+        assert!(matches!(err, stdgen::Error::WeightMismatch(_)), "{err:?}");
+        assert!(m.contains("missing") && m.contains("attn_mv"), "{m}");
+        assert!(m.contains("mis-shaped conv_in.weight"), "{m}");
+        // Bad inputs: wrong channel count, a batch that is not 2 x views, missing class labels.
+        let unet = UNet::load(gpu, &src, UNetRole::Full).unwrap();
+        let ctx = vec![0.0; 12 * 77 * 24];
+        let labels = vec![0.0; 12 * 1040];
+        let sample = vec![0.0; 12 * 8 * 16 * 8];
+        let run = |shape: [usize; 4], s: &[f32], labels: Option<&[f32]>, t: f32| {
+            let n = shape[0];
+            unet.forward(
+                &UNetInput {
+                    sample: s,
+                    shape,
+                    timestep: t,
+                    context: &ctx[..n * 77 * 24],
+                    context_len: 77,
+                    class_labels: labels,
+                },
+                &RefMode::None,
+                None,
+            )
+            .err()
+            .unwrap()
+            .message()
+            .to_string()
+        };
+        let m = run([12, 4, 16, 8], &sample[..12 * 4 * 128], Some(&labels), 1.0);
+        assert!(m.contains("[12, 4, 16, 8]") && m.contains("8"), "{m}");
+        let m = run(
+            [12, 8, 15, 8],
+            &sample[..12 * 8 * 15 * 8],
+            Some(&labels),
+            1.0,
+        );
+        assert!(m.contains("multiples of 8"), "{m}");
+        let m = run(
+            [6, 8, 16, 8],
+            &sample[..6 * 8 * 128],
+            Some(&labels[..6 * 1040]),
+            1.0,
+        );
+        assert!(m.contains("multiple of 12"), "{m}");
+        let m = run([12, 8, 16, 8], &sample, None, 1.0);
+        assert!(m.contains("class labels"), "{m}");
+        let m = run([12, 8, 16, 8], &sample, Some(&labels), f32::NAN);
+        assert!(m.contains("timestep NaN"), "{m}");
+        let mut bad = sample.clone();
+        bad[77] = f32::INFINITY;
+        let m = run([12, 8, 16, 8], &bad, Some(&labels), 1.0);
+        assert!(m.contains("index 77"), "{m}");
+        let _ = std::fs::remove_dir_all(&tmp);
+    });
 }
