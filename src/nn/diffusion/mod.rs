@@ -5,19 +5,25 @@
 //! and its image and latents files ([`latents`]); the CLIP vision tower with projection ([`clip`]) and its
 //! image preprocessing ([`preprocess`]).
 
+pub mod canonicalize;
 pub mod clip;
 pub mod ddim;
 pub mod latents;
+pub mod multiview;
 pub mod noise;
 pub mod preprocess;
+pub mod sampling;
 pub mod unet;
 pub mod unet_config;
 pub mod vae;
 pub mod vae_reference;
 
+pub use canonicalize::CanonicalizePipeline;
 pub use clip::{ClipConfig, ClipOutput, ClipVision};
 pub use ddim::{BetaSchedule, Ddim, DdimConfig, TimestepSpacing};
+pub use multiview::MultiviewPipeline;
 pub use noise::GaussianNoise;
+pub use sampling::{Draws, SamplerOptions};
 pub use unet::{RefMode, UNet, UNetInput, UNetOutput, UNetRole};
 pub use unet_config::{UNetConfig, UNetKind};
 pub use vae::{Vae, VaeConfig};
