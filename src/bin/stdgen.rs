@@ -110,10 +110,21 @@ enum Command {
     },
     /// Run the model on a safetensors input (`images` [1,6,3,S,S], `cameras` [1,6,16], optional `points`
     /// [1,M,3]) and write the intermediates under the reference run's names (diff against any reference).
+    /// With --stage multiview|canonicalize, run that diffusion pipeline (--model: its folder) on a case's
+    /// inputs and noise draws (the golden mv_tiny / canon_tiny names) instead.
     Trace {
-        /// Weights (safetensors from `stdgen convert`).
+        /// Weights (safetensors from `stdgen convert`), or the diffusion pipeline's folder.
         #[arg(long)]
         model: PathBuf,
+        /// slrm (the S-LRM, default), multiview or canonicalize.
+        #[arg(long, default_value = "slrm")]
+        stage: String,
+        /// Diffusion stages: guidance scale (default: the released 3 for multiview, 5 for canonicalize).
+        #[arg(long)]
+        guidance: Option<f32>,
+        /// Diffusion stages: DDIM eta (default: the released 1 for multiview, 0 for canonicalize).
+        #[arg(long)]
+        eta: Option<f32>,
         /// Face adapter, for `--branch face`.
         #[arg(long)]
         face_model: Option<PathBuf>,
@@ -926,13 +937,19 @@ fn main() -> ExitCode {
         } => convert(input, output, config, half, merge_lora),
         Command::Trace {
             model,
+            stage,
+            guidance,
+            eta,
             face_model,
             branch,
             input,
             out,
             grid,
             device,
-        } => trace(model, face_model, branch, input, out, grid, device),
+        } => match stage.as_str() {
+            "slrm" => trace(model, face_model, branch, input, out, grid, device),
+            other => diffusion_cli::trace(other, model, input, out, guidance, eta, device),
+        },
         Command::Devices => devices(),
         Command::Face {
             image,

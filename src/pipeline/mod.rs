@@ -4,6 +4,7 @@
 pub mod backproject;
 pub mod bake;
 pub mod face;
+pub mod picture;
 pub mod trace;
 
 use crate::extract::{self, ExtractOptions, ExtractStats, Progress};

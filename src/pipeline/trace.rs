@@ -199,3 +199,118 @@ pub fn trace(
     crate::io::write_atomic(output, &data)?;
     Ok(outs.into_iter().map(|o| o.0).collect())
 }
+
+/// Which diffusion pipeline `stdgen trace --stage` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DiffusionStage {
+    /// The multi-view pipeline (`golden/mv_tiny` names).
+    Multiview,
+    /// The canonicalization pipeline (`golden/canon_tiny` names).
+    Canonicalize,
+}
+
+/// The sampler settings of a diffusion trace: the step count is the case's number of timesteps, guidance
+/// and eta are given (the case does not record them).
+pub struct DiffusionTraceOptions {
+    /// Guidance scale.
+    pub guidance: f32,
+    /// DDIM eta.
+    pub eta: f32,
+}
+
+/// Runs a diffusion pipeline (`model`: its folder) on a case's inputs and noise draws (`input`, a
+/// safetensors file with the golden names: `cond_image`, `pipe_prompt_embeds`, `pipe_timesteps` and the
+/// noises for the multi-view pipeline; `image`, `timesteps`, `init_noise` for canonicalization) and writes
+/// every intermediate under the same names to `out`. `text_context` is the canonicalization reference
+/// UNet's context `[2, tokens, D]`. Returns the written names; nothing is written on error.
+pub fn trace_diffusion(
+    gpu: &Gpu,
+    stage: DiffusionStage,
+    model: &Path,
+    input: &Path,
+    out: &Path,
+    opts: &DiffusionTraceOptions,
+    text_context: Option<Vec<f32>>,
+) -> Result<Vec<String>> {
+    use crate::nn::diffusion::{Draws, SamplerOptions};
+    let case = crate::nn::weights::TensorFile::open(input)?;
+    let layout = case.layout();
+    let get = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
+        let shape = case.shape(name)?.to_vec();
+        Ok((case.f32(name)?.into_owned(), shape))
+    };
+    let steps_key = match stage {
+        DiffusionStage::Multiview => "pipe_timesteps",
+        DiffusionStage::Canonicalize => "timesteps",
+    };
+    let steps = *case
+        .shape(steps_key)
+        .map_err(|_| {
+            Error::invalid(format!(
+                "{}: no {steps_key} (the case's timesteps give the step count)",
+                input.display()
+            ))
+        })?
+        .first()
+        .unwrap_or(&0);
+    let sampler = SamplerOptions {
+        steps,
+        guidance: opts.guidance,
+        eta: opts.eta,
+    };
+    let lookup = |name: &str| -> Option<Vec<f32>> {
+        layout
+            .contains_key(name)
+            .then(|| case.f32(name).ok().map(|c| c.into_owned()))
+            .flatten()
+    };
+    let mut draws = Draws::Named(&lookup);
+    let mut trace = Trace::default();
+    let mut progress = |_: usize, _: usize| true;
+    let image_shape = |name: &str, shape: &[usize]| -> Result<[usize; 4]> {
+        shape.try_into().map_err(|_| {
+            Error::invalid(format!(
+                "{}: {name} is {shape:?}, expected [1, 3, H, W]",
+                input.display()
+            ))
+        })
+    };
+    match stage {
+        DiffusionStage::Multiview => {
+            let pipe = crate::nn::diffusion::MultiviewPipeline::load(gpu, model)?;
+            let (image, shape) = get("cond_image")?;
+            let (prompts, _) = get("pipe_prompt_embeds")?;
+            let levels: Vec<usize> = (0..crate::nn::diffusion::multiview::LEVEL_CLASSES)
+                .filter(|l| layout.contains_key(&format!("pipe_level{l}_image_embeds_noise")))
+                .collect();
+            pipe.run(
+                &image,
+                image_shape("cond_image", &shape)?,
+                Some(&prompts),
+                &levels,
+                &sampler,
+                &mut draws,
+                &mut progress,
+                Some(&mut trace),
+            )?;
+        }
+        DiffusionStage::Canonicalize => {
+            let text = text_context.ok_or_else(|| {
+                Error::invalid("canonicalization trace: no text context for the reference UNet")
+            })?;
+            let pipe = crate::nn::diffusion::CanonicalizePipeline::with_text_context(gpu, model, text)?;
+            let (image, shape) = get("image")?;
+            pipe.run(
+                &image,
+                image_shape("image", &shape)?,
+                &sampler,
+                &mut draws,
+                &mut progress,
+                Some(&mut trace),
+            )?;
+        }
+    }
+    gpu.check_validation()?;
+    crate::nn::diffusion::clip::write_trace(out, &trace)?;
+    Ok(trace.names().map(String::from).collect())
+}

@@ -53,7 +53,23 @@ pub struct CanonicalizePipeline {
     text_tokens: usize,
 }
 
+/// The reference UNet's context of a canonicalization folder: the text embeddings `[2, 77, D]` of `""` and
+/// [`PROMPT`] from its `text_encoder/` and `tokenizer/` (computed once; the text encoder is freed after).
+pub fn text_context(gpu: &Gpu, dir: &Path) -> Result<Vec<f32>> {
+    check_components(dir, "canonicalization pipeline", &["text_encoder", "tokenizer"])?;
+    let tok = super::tokenizer::Tokenizer::load(&dir.join("tokenizer"))?;
+    let enc = super::clip_text::ClipText::load(gpu, &dir.join("text_encoder"))?;
+    enc.encode_prompts(&tok, &["", PROMPT])
+}
+
 impl CanonicalizePipeline {
+    /// Loads a canonicalization folder (see [`CanonicalizePipeline::with_text_context`]), computing the
+    /// reference UNet's text context with its `text_encoder/` and `tokenizer/` ([`text_context`]).
+    pub fn load(gpu: &Gpu, dir: &Path) -> Result<CanonicalizePipeline> {
+        let text = text_context(gpu, dir)?;
+        CanonicalizePipeline::with_text_context(gpu, dir, text)
+    }
+
     /// Loads a canonicalization folder (the layout of `StdGEN-canonicalize-1024`: `ref_unet/`, `unet/`,
     /// `vae/`, `image_encoder/`, `scheduler-zerosnr/`) with the reference UNet's context given: `text`
     /// `[2, tokens, D]` (the text embeddings of "" and [`PROMPT`]). Every component checks its keys and
