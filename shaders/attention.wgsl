@@ -10,6 +10,8 @@
 // memory 32 at a time; every thread then reads the same key, which is a broadcast on GPUs and a uniform
 // (fast) load on lavapipe. Per tile: all 32 scores first, one rescale of the accumulator by
 // exp(old max - new max), then the weighted sum of the tile's values.
+// With params.causal, scores of keys j > i are set to NEG (probability exactly 0 once a real key has set the
+// running max, which key 0 does in the first tile) and keys past the tile's last query are not visited.
 // Elements: q(b, i, h, d) = q[q_off + (b*lq + i)*q_stride + h*head_dim + d]; k and v likewise with k_off/v_off
 // and kv_stride; out(b, i, h, d) = out[o_off + (b*lq + i)*o_stride + h*head_dim + d].
 
@@ -86,8 +88,9 @@ fn main(@builtin(local_invocation_index) t: u32, @builtin(workgroup_id) wid: vec
     let nd4 = (cw + 3u) / 4u;
     var m_run = NEG;
     var l_run = 0.0;
+    let kend = key_end(wid.x, BQ);
 
-    for (var j0 = 0u; j0 < params.lk; j0 += BKV) {
+    for (var j0 = 0u; j0 < kend; j0 += BKV) {
         let nk = min(BKV, params.lk - j0);
         var s: array<f32, 32>; // zero-initialised, as every WGSL var
         for (var sc = 0u; sc < chunks; sc++) {
@@ -125,6 +128,13 @@ fn main(@builtin(local_invocation_index) t: u32, @builtin(workgroup_id) wid: vec
             }
         }
 
+        if params.causal != 0u {
+            for (var jj = 0u; jj < nk; jj++) {
+                if j0 + jj > i {
+                    s[jj] = NEG;
+                }
+            }
+        }
         var tmax = NEG;
         for (var jj = 0u; jj < nk; jj++) {
             tmax = max(tmax, s[jj]);

@@ -6,8 +6,8 @@ mod support;
 
 use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
-use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel, AttnOffsets};
-use stdgen::kernels::cpu::attention::{attention, AttnShape};
+use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel_masked, AttnOffsets};
+use stdgen::kernels::cpu::attention::{attention, attention_masked, AttnMask, AttnShape};
 use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
 use stdgen::kernels::matmul::{record_matmul, record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::Act;
@@ -358,12 +358,16 @@ fn check_attention(
     [q, k, v]: [&Tensor; 3],
     s: &AttnShape,
     o: &AttnOffsets,
+    mask: AttnMask,
     want: &[f32],
     what: &str,
 ) -> (f64, f64) {
     let ot = guarded_output(gpu, budget, "out", &[s.batch, s.lq, s.heads * s.head_dim]);
     let mut rec = gpu.record("attention test");
-    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &ot.buf, s, o).unwrap();
+    record_attention_kernel_masked(
+        &mut rec, family, &q.buf, &k.buf, &v.buf, &ot.buf, s, o, mask,
+    )
+    .unwrap();
     rec.submit().unwrap();
     let got = read_guarded(&ot, what);
     let (nmse, maxabs) = errors(&got, want, what);
@@ -417,12 +421,107 @@ fn attention_matches_cpu_reference_on_odd_shapes() {
             let o = dense_offsets(0, 0, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                let (nmse, maxabs) =
-                    check_attention(gpu, &budget, family, [&qt, &kt, &vt], &s, &o, &want, &what);
+                let (nmse, maxabs) = check_attention(
+                    gpu,
+                    &budget,
+                    family,
+                    [&qt, &kt, &vt],
+                    &s,
+                    &o,
+                    AttnMask::None,
+                    &want,
+                    &what,
+                );
                 worst = (worst.0.max(nmse), worst.1.max(maxabs));
             }
         }
         eprintln!("attention worst: nmse {:e}, max abs {:e}", worst.0, worst.1);
+    });
+}
+
+/// Causal (CLIP text) shapes `(batch, heads, l, head_dim)`, lq = lk = l: the text encoder's 77, one token,
+/// one past a tiled workgroup (65) and past two (130, where the causal key loop stops early per workgroup);
+/// head_dim 24 (canon_tiny), 64 (full-size CLIP ViT-H text tower) and 80 (tiled only, two dim chunks).
+const CAUSAL_SHAPES: &[(usize, usize, usize, usize)] = &[
+    (2, 2, 77, 24),
+    (1, 3, 1, 64),
+    (1, 2, 65, 80),
+    (2, 1, 130, 24),
+    (1, 4, 130, 64),
+    (1, 1, 77, 80),
+    (3, 2, 65, 64),
+    (1, 5, 1, 24),
+];
+
+#[test]
+fn attention_causal_matches_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(77);
+        let mut worst = (0.0f64, 0.0f64);
+        for &(batch, heads, l, dh) in CAUSAL_SHAPES {
+            let e = heads * dh;
+            let q = rand_vec(&mut rng, batch * l * e, -3.0, 3.0);
+            let k = rand_vec(&mut rng, batch * l * e, -3.0, 3.0);
+            let v = rand_vec(&mut rng, batch * l * e, -1.0, 1.0);
+            let s = AttnShape {
+                batch,
+                heads,
+                lq: l,
+                lk: l,
+                head_dim: dh,
+                q_stride: e,
+                kv_stride: e,
+            };
+            let want = attention_masked(&q, &k, &v, &s, AttnMask::Causal);
+            // The reference itself: query 0 sees only key 0 (its output is v row 0), the last query sees every
+            // key (as without a mask), and any other row differs from the unmasked result by far more than
+            // the bound below, so a kernel that ignored the flag fails.
+            let full = attention(&q, &k, &v, &s);
+            for b in 0..batch {
+                let first = b * l * e;
+                for c in 0..e {
+                    let r = (want[first + c] - v[first + c]).abs();
+                    assert!(
+                        r <= 1e-6,
+                        "causal reference {s:?}: row 0 col {c} off v by {r:e}"
+                    );
+                    let last = (b * l + l - 1) * e + c;
+                    assert_eq!(want[last], full[last], "causal reference {s:?}: last row");
+                }
+            }
+            if l > 1 {
+                let (nmse, _) = errors(&full, &want, "unmasked vs causal");
+                assert!(
+                    nmse > 1e-4,
+                    "{s:?}: the mask changes nothing (nmse {nmse:e})"
+                );
+            }
+            let what = format!("causal attention {s:?}");
+            let qt = Tensor::from_slice(gpu, &budget, "q", &[batch, l, e], &q).unwrap();
+            let kt = Tensor::from_slice(gpu, &budget, "k", &[batch, l, e], &k).unwrap();
+            let vt = Tensor::from_slice(gpu, &budget, "v", &[batch, l, e], &v).unwrap();
+            let o = dense_offsets(0, 0, e);
+            for family in attn_families(gpu, &s, &o) {
+                let what = format!("{what} {family:?}");
+                let (nmse, maxabs) = check_attention(
+                    gpu,
+                    &budget,
+                    family,
+                    [&qt, &kt, &vt],
+                    &s,
+                    &o,
+                    AttnMask::Causal,
+                    &want,
+                    &what,
+                );
+                worst = (worst.0.max(nmse), worst.1.max(maxabs));
+            }
+        }
+        eprintln!(
+            "causal attention worst: nmse {:e}, max abs {:e}",
+            worst.0, worst.1
+        );
     });
 }
 
@@ -450,7 +549,17 @@ fn attention_reads_packed_qkv_columns() {
             let o = dense_offsets(e, 2 * e, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                check_attention(gpu, &budget, family, [&t, &t, &t], &s, &o, &want, &what);
+                check_attention(
+                    gpu,
+                    &budget,
+                    family,
+                    [&t, &t, &t],
+                    &s,
+                    &o,
+                    AttnMask::None,
+                    &want,
+                    &what,
+                );
             }
         }
     });
@@ -495,7 +604,18 @@ fn attention_strided_output_stays_in_its_columns() {
                 .buffer_from("out", &vec![GUARD; batch * lq * ostride + GUARDS])
                 .unwrap();
             let mut rec = gpu.record("attention strided test");
-            record_attention_kernel(&mut rec, family, &qb, &kb, &vb, &ob, &s, &o).unwrap();
+            record_attention_kernel_masked(
+                &mut rec,
+                family,
+                &qb,
+                &kb,
+                &vb,
+                &ob,
+                &s,
+                &o,
+                AttnMask::None,
+            )
+            .unwrap();
             rec.submit().unwrap();
             let got: Vec<f32> = ob.read(0, batch * lq * ostride + GUARDS).unwrap();
             let mut inside = Vec::new();

@@ -13,7 +13,8 @@ struct Params {
     v_off: u32,
     o_off: u32,
     scale: f32,
-    _p0: u32,
+    // 1: causal mask, key j > query i gets no weight (CLIP's text encoder); 0: every key.
+    causal: u32,
 }
 
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
@@ -22,3 +23,12 @@ var<immediate> params: Params;
 
 // A large finite value instead of -inf: exp(NEG - m) is exactly 0 and no inf/NaN arithmetic is involved.
 const NEG: f32 = -1.0e30;
+
+// Keys this workgroup's queries (wid_x*bq .. wid_x*bq+bq-1) can see: all, or with the causal mask none past the
+// last one. Uniform over the workgroup, so the key loop's barriers and broadcasts stay in uniform control flow.
+fn key_end(wid_x: u32, bq: u32) -> u32 {
+    if params.causal != 0u {
+        return min(params.lk, (wid_x + 1u) * bq);
+    }
+    return params.lk;
+}

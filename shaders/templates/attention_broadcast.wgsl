@@ -10,6 +10,8 @@
 // j + l % 8 and value j + l % 8 (16 vec4 each), and key kk of the step reaches every lane by
 // subgroupBroadcast(.., kk). Needs subgroups of at least 8 lanes, and head_dim, strides and offsets that
 // are multiples of 4 (q, k and v are read as vec4); the host uses attention.wgsl otherwise.
+// With params.causal, a key j > i scores NEG (weight exactly 0: key 0, in the first step, sets a real running
+// max) and keys past the workgroup's last query are not visited.
 // Template shaders/templates/attention_broadcast.wgsl, expanded by build.rs with THREADS ${THREADS}, QUERIES ${QUERIES}
 // (src/kernels/variants.rs; constant broadcast lanes, hence the unrolled code).
 
@@ -69,7 +71,8 @@ fn main(
     var m${n} = NEG;
     var l${n} = 0.0;
 #end
-    for (var j0 = 0u; j0 < params.lk; j0 += 8u) {
+    let kend = key_end(wid.x, BQ);
+    for (var j0 = 0u; j0 < kend; j0 += 8u) {
         let j = j0 + (lane & 7u);
         let valid = j < params.lk;
         let row = (batch * params.lk + j) * params.kv_stride + hd;
@@ -96,7 +99,7 @@ fn main(
 #unroll c in 0..16
             d${n} = d${n} + q${n}_${c} * kc${c};
 #end
-            s${n}_${kk} = hsum(d${n});
+            s${n}_${kk} = select(hsum(d${n}), NEG, params.causal != 0u && j0 + ${kk}u > i${n});
 #end
         }
 #end

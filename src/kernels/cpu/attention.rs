@@ -1,6 +1,7 @@
 //! CPU reference of `shaders/attention.wgsl`: multi-head scaled dot-product attention,
 //! `softmax(q kᵀ / sqrt(head_dim)) v` per (batch, head), reading q/k/v as strided column slices.
 //! Scores, softmax and the weighted sum are in f64, so GPU errors are measured against the true value.
+//! [`attention_masked`] adds the causal mask of CLIP's text encoder (query i sees keys 0..=i).
 
 /// Shapes and layout of one attention call. q of batch b, token i, head h, dim d is at
 /// `(b*lq + i)*q_stride + h*head_dim + d`; k and v likewise with `lk` and `kv_stride`. The caller passes
@@ -23,8 +24,45 @@ pub struct AttnShape {
     pub kv_stride: usize,
 }
 
+/// Which keys a query may attend to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AttnMask {
+    /// Every key (self- and cross-attention of the vision models and UNets).
+    #[default]
+    None,
+    /// Key j is masked for query i when `j > i` (CLIP's text encoder). Query i always sees key 0, so no
+    /// row is empty.
+    Causal,
+}
+
+impl AttnMask {
+    /// The push-constant word the kernels read (`causal`: 0 or 1).
+    pub fn flag(self) -> u32 {
+        match self {
+            AttnMask::None => 0,
+            AttnMask::Causal => 1,
+        }
+    }
+
+    /// Whether key `j` is masked for query `i`.
+    pub fn masks(self, i: usize, j: usize) -> bool {
+        self == AttnMask::Causal && j > i
+    }
+}
+
 /// Attention output, contiguous `[batch, lq, heads*head_dim]`.
 pub fn attention(q: &[f32], k: &[f32], v: &[f32], s: &AttnShape) -> Vec<f32> {
+    attention_masked(q, k, v, s, AttnMask::None)
+}
+
+/// [`attention`] with a mask: masked keys get probability exactly 0, as the kernels' `NEG` score gives.
+pub fn attention_masked(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    s: &AttnShape,
+    mask: AttnMask,
+) -> Vec<f32> {
     let e = s.heads * s.head_dim;
     let scale = 1.0 / (s.head_dim as f64).sqrt();
     let mut out = vec![0.0f32; s.batch * s.lq * e];
@@ -41,7 +79,12 @@ pub fn attention(q: &[f32], k: &[f32], v: &[f32], s: &AttnShape) -> Vec<f32> {
                     let ko = (b * s.lk + j) * s.kv_stride + h * s.head_dim;
                     let kr = &k[ko..ko + s.head_dim];
                     let dot: f64 = qr.iter().zip(kr).map(|(&a, &b)| a as f64 * b as f64).sum();
-                    *sc = dot * scale;
+                    // exp(-inf - max) is exactly 0; key 0 is never masked, so max stays finite.
+                    *sc = if mask.masks(i, j) {
+                        f64::NEG_INFINITY
+                    } else {
+                        dot * scale
+                    };
                     max = max.max(*sc);
                 }
                 let mut sum = 0.0f64;
