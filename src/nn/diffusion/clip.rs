@@ -13,11 +13,11 @@
 //! and shape is checked against the layout the config implies before anything is uploaded.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Budget, Gpu, Tensor};
+use crate::gpu::{Budget, Gpu, Recorder, Tensor};
 use crate::kernels::add::add;
-use crate::kernels::attention::{record_attention, MAX_HEAD_DIM};
+use crate::kernels::attention::{record_attention_masked, MAX_HEAD_DIM};
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
-use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
 use crate::nn::device::{DevLinear, DevNorm, Run};
@@ -62,43 +62,10 @@ impl ClipConfig {
     /// Parses a transformers `CLIPVisionConfig` as an `image_encoder/` folder stores it (`model_type`
     /// `clip_vision_model`; absent sizes take transformers' defaults); `shown` names the file in errors.
     pub fn from_json(text: &str, shown: &str) -> Result<ClipConfig> {
-        let v: Value = serde_json::from_str(text)
-            .map_err(|e| Error::format(format!("{shown}: not valid JSON: {e}")))?;
-        let bad = |key: &str, what: &str| {
-            Error::format(format!(
-                "{shown}: {key} = {}: {what}",
-                v.get(key).unwrap_or(&Value::Null)
-            ))
-        };
-        // transformers writes model_type into every saved config; without it this is some other folder.
-        if v.get("model_type").and_then(Value::as_str) != Some("clip_vision_model") {
-            return Err(bad(
-                "model_type",
-                "expected clip_vision_model (a transformers CLIPVisionConfig)",
-            ));
-        }
+        let f = ConfigFields::parse(text, shown, "clip_vision_model", "CLIPVisionConfig")?;
         // transformers' CLIPVisionConfig defaults (ViT-B/32) where a key is absent.
-        let uint = |key: &str, default: usize| -> Result<usize> {
-            match v.get(key) {
-                None | Some(Value::Null) => Ok(default),
-                Some(x) => match x.as_u64() {
-                    Some(n) if n > 0 && n <= 1 << 16 => Ok(n as usize),
-                    _ => Err(bad(key, "expected a positive integer up to 65536")),
-                },
-            }
-        };
-        let act = match v.get("hidden_act").map(|a| a.as_str()) {
-            None | Some(Some("quick_gelu")) => Act::QuickGelu,
-            Some(Some("gelu")) => Act::Gelu,
-            Some(_) => return Err(bad("hidden_act", "only gelu and quick_gelu are supported")),
-        };
-        let layer_norm_eps = match v.get("layer_norm_eps") {
-            None | Some(Value::Null) => 1e-5,
-            Some(x) => match x.as_f64() {
-                Some(f) if f.is_finite() && f > 0.0 && f < 1.0 => f as f32,
-                _ => return Err(bad("layer_norm_eps", "expected a number in (0, 1)")),
-            },
-        };
+        let uint = |key: &str, default: usize| f.uint(key, default);
+        let (act, layer_norm_eps) = (f.act()?, f.eps()?);
         let c = ClipConfig {
             hidden_size: uint("hidden_size", 768)?,
             intermediate_size: uint("intermediate_size", 3072)?,
@@ -111,23 +78,9 @@ impl ClipConfig {
             layer_norm_eps,
             act,
         };
-        if c.hidden_size % c.num_attention_heads != 0 {
-            return Err(bad(
-                "num_attention_heads",
-                &format!("does not divide hidden_size {}", c.hidden_size),
-            ));
-        }
-        if c.head_dim() > MAX_HEAD_DIM {
-            return Err(bad(
-                "num_attention_heads",
-                &format!(
-                    "gives head_dim {} past the attention kernel's {MAX_HEAD_DIM}",
-                    c.head_dim()
-                ),
-            ));
-        }
+        f.check_heads(c.hidden_size, c.num_attention_heads)?;
         if c.patch_size > c.image_size {
-            return Err(bad(
+            return Err(f.bad(
                 "patch_size",
                 &format!("larger than image_size {}", c.image_size),
             ));
@@ -137,9 +90,7 @@ impl ClipConfig {
 
     /// Reads `<dir>/config.json`.
     pub fn from_dir(dir: &Path) -> Result<ClipConfig> {
-        let path = dir.join("config.json");
-        let shown = path.display().to_string();
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&shown, e))?;
+        let (text, shown) = read_config(dir)?;
         ClipConfig::from_json(&text, &shown)
     }
 
@@ -182,24 +133,130 @@ impl ClipConfig {
                 l.push((format!("vision_model.{n}.{s}"), vec![d]));
             }
         }
-        for i in 0..self.num_hidden_layers {
-            let k = format!("vision_model.encoder.layers.{i}");
-            for n in ["layer_norm1", "layer_norm2"] {
-                for s in ["weight", "bias"] {
-                    l.push((format!("{k}.{n}.{s}"), vec![d]));
-                }
-            }
-            for n in ["q_proj", "k_proj", "v_proj", "out_proj"] {
-                l.push((format!("{k}.self_attn.{n}.weight"), vec![d, d]));
-                l.push((format!("{k}.self_attn.{n}.bias"), vec![d]));
-            }
-            l.push((format!("{k}.mlp.fc1.weight"), vec![m, d]));
-            l.push((format!("{k}.mlp.fc1.bias"), vec![m]));
-            l.push((format!("{k}.mlp.fc2.weight"), vec![d, m]));
-            l.push((format!("{k}.mlp.fc2.bias"), vec![d]));
-        }
+        l.extend(encoder_layout("vision_model", self.num_hidden_layers, d, m));
         l
     }
+}
+
+/// Reads `<dir>/config.json`, giving its text and its path for messages.
+pub(crate) fn read_config(dir: &Path) -> Result<(String, String)> {
+    let path = dir.join("config.json");
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&shown, e))?;
+    Ok((text, shown))
+}
+
+/// The fields the CLIP vision and text configs share, read with named errors (`shown` names the file).
+pub(crate) struct ConfigFields {
+    pub(crate) v: Value,
+    pub(crate) shown: String,
+}
+
+impl ConfigFields {
+    /// Parses `text` and checks `model_type` (transformers writes it into every saved config; without it this
+    /// is some other folder); `class` names the transformers config class in the message.
+    pub(crate) fn parse(text: &str, shown: &str, model_type: &str, class: &str) -> Result<Self> {
+        let v: Value = serde_json::from_str(text)
+            .map_err(|e| Error::format(format!("{shown}: not valid JSON: {e}")))?;
+        let f = ConfigFields {
+            v,
+            shown: shown.to_string(),
+        };
+        if f.v.get("model_type").and_then(Value::as_str) != Some(model_type) {
+            return Err(f.bad(
+                "model_type",
+                &format!("expected {model_type} (a transformers {class})"),
+            ));
+        }
+        Ok(f)
+    }
+
+    /// A format error naming the file, the key and its value.
+    pub(crate) fn bad(&self, key: &str, what: &str) -> Error {
+        Error::format(format!(
+            "{}: {key} = {}: {what}",
+            self.shown,
+            self.v.get(key).unwrap_or(&Value::Null)
+        ))
+    }
+
+    /// A positive integer up to 65536, `default` when absent.
+    pub(crate) fn uint(&self, key: &str, default: usize) -> Result<usize> {
+        match self.v.get(key) {
+            None | Some(Value::Null) => Ok(default),
+            Some(x) => match x.as_u64() {
+                Some(n) if n > 0 && n <= 1 << 16 => Ok(n as usize),
+                _ => Err(self.bad(key, "expected a positive integer up to 65536")),
+            },
+        }
+    }
+
+    /// `hidden_act`: `quick_gelu` (transformers' default for CLIP) or exact `gelu`.
+    pub(crate) fn act(&self) -> Result<Act> {
+        match self.v.get("hidden_act").map(|a| a.as_str()) {
+            None | Some(Some("quick_gelu")) => Ok(Act::QuickGelu),
+            Some(Some("gelu")) => Ok(Act::Gelu),
+            Some(_) => Err(self.bad("hidden_act", "only gelu and quick_gelu are supported")),
+        }
+    }
+
+    /// `layer_norm_eps`, 1e-5 when absent.
+    pub(crate) fn eps(&self) -> Result<f32> {
+        match self.v.get("layer_norm_eps") {
+            None | Some(Value::Null) => Ok(1e-5),
+            Some(x) => match x.as_f64() {
+                Some(f) if f.is_finite() && f > 0.0 && f < 1.0 => Ok(f as f32),
+                _ => Err(self.bad("layer_norm_eps", "expected a number in (0, 1)")),
+            },
+        }
+    }
+
+    /// The heads must divide the width into heads the attention kernel can run.
+    pub(crate) fn check_heads(&self, hidden: usize, heads: usize) -> Result<()> {
+        if hidden % heads != 0 {
+            return Err(self.bad(
+                "num_attention_heads",
+                &format!("does not divide hidden_size {hidden}"),
+            ));
+        }
+        if hidden / heads > MAX_HEAD_DIM {
+            return Err(self.bad(
+                "num_attention_heads",
+                &format!(
+                    "gives head_dim {} past the attention kernel's {MAX_HEAD_DIM}",
+                    hidden / heads
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Every tensor of the `layers` CLIP encoder layers under `<model>.encoder.layers.<i>`, width `d`, MLP `m`.
+pub(crate) fn encoder_layout(
+    model: &str,
+    layers: usize,
+    d: usize,
+    m: usize,
+) -> Vec<(String, Vec<usize>)> {
+    let mut l = Vec::new();
+    for i in 0..layers {
+        let k = format!("{model}.encoder.layers.{i}");
+        for n in ["layer_norm1", "layer_norm2"] {
+            for s in ["weight", "bias"] {
+                l.push((format!("{k}.{n}.{s}"), vec![d]));
+            }
+        }
+        for n in ["q_proj", "k_proj", "v_proj", "out_proj"] {
+            l.push((format!("{k}.self_attn.{n}.weight"), vec![d, d]));
+            l.push((format!("{k}.self_attn.{n}.bias"), vec![d]));
+        }
+        l.push((format!("{k}.mlp.fc1.weight"), vec![m, d]));
+        l.push((format!("{k}.mlp.fc1.bias"), vec![m]));
+        l.push((format!("{k}.mlp.fc2.weight"), vec![d, m]));
+        l.push((format!("{k}.mlp.fc2.bias"), vec![d]));
+    }
+    l
 }
 
 /// The outputs of one forward pass, `n` images.
@@ -211,13 +268,154 @@ pub struct ClipOutput {
     pub pooled: Vec<f32>,
 }
 
-struct ClipLayer {
+/// One pre-LN CLIP encoder layer on the device (shared by the vision and text towers).
+pub(crate) struct ClipLayer {
     ln1: DevNorm,
     qkv: DevLinear,
     out: DevLinear,
     ln2: DevNorm,
     fc1: DevLinear,
     fc2: DevLinear,
+}
+
+/// Work tensors of [`ClipLayer::record`] for `rows` tokens, allocated once per forward pass.
+pub(crate) struct LayerScratch {
+    ln: Tensor,
+    qkv: Tensor,
+    att: Tensor,
+    ao: Tensor,
+    mh: Tensor,
+}
+
+impl LayerScratch {
+    /// Tensors for `rows` tokens of width `d` and MLP width `m`; `label` prefixes their debug names.
+    pub(crate) fn new(
+        gpu: &Gpu,
+        b: &Arc<Budget>,
+        label: &str,
+        rows: usize,
+        d: usize,
+        m: usize,
+    ) -> Result<LayerScratch> {
+        let ten =
+            |name: &str, shape: &[usize]| Tensor::new(gpu, b, &format!("{label} {name}"), shape);
+        Ok(LayerScratch {
+            ln: ten("ln", &[rows, d])?,
+            qkv: ten("qkv", &[rows, 3 * d])?,
+            att: ten("attention", &[rows, d])?,
+            ao: ten("attention out", &[rows, d])?,
+            mh: ten("mlp hidden", &[rows, m])?,
+        })
+    }
+}
+
+impl ClipLayer {
+    /// Uploads layer `<key>` (`...encoder.layers.<i>`, already layout-checked) of width `d`, MLP `m`;
+    /// q, k and v are packed into one `[3D, D]` projection. `label` prefixes the debug names.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn upload(
+        gpu: &Gpu,
+        b: &Arc<Budget>,
+        r: &Reader<'_>,
+        key: &str,
+        label: &str,
+        d: usize,
+        m: usize,
+        eps: f32,
+    ) -> Result<ClipLayer> {
+        let k = key;
+        let n = |s: &str| format!("{label} {s}");
+        let (mut w, mut bias) = (Vec::with_capacity(3 * d * d), Vec::with_capacity(3 * d));
+        for pr in ["q_proj", "k_proj", "v_proj"] {
+            w.extend(r.vec(&format!("{k}.self_attn.{pr}.weight"))?);
+            bias.extend(r.vec(&format!("{k}.self_attn.{pr}.bias"))?);
+        }
+        let qkv = Linear {
+            w,
+            b: Some(bias),
+            inp: d,
+            out: 3 * d,
+        };
+        Ok(ClipLayer {
+            ln1: DevNorm::upload(
+                gpu,
+                b,
+                &n("layer_norm1"),
+                &r.norm(&format!("{k}.layer_norm1"), eps)?,
+            )?,
+            qkv: DevLinear::upload(gpu, b, &n("qkv"), &qkv)?,
+            out: DevLinear::upload(
+                gpu,
+                b,
+                &n("out_proj"),
+                &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
+            )?,
+            ln2: DevNorm::upload(
+                gpu,
+                b,
+                &n("layer_norm2"),
+                &r.norm(&format!("{k}.layer_norm2"), eps)?,
+            )?,
+            fc1: DevLinear::upload(
+                gpu,
+                b,
+                &n("fc1"),
+                &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
+            )?,
+            fc2: DevLinear::upload(
+                gpu,
+                b,
+                &n("fc2"),
+                &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
+            )?,
+        })
+    }
+
+    /// Records `x += out_proj(attn(layer_norm1 x))`, `x += fc2(act(fc1(layer_norm2 x)))` on the residual
+    /// stream `x` `[n*t, d]` (n sequences of t tokens), with `heads` heads and the given mask.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn record<'a>(
+        &'a self,
+        rec: &mut Recorder<'a>,
+        x: &'a Tensor,
+        s: &'a LayerScratch,
+        n: usize,
+        t: usize,
+        heads: usize,
+        act: Act,
+        mask: AttnMask,
+    ) -> Result<()> {
+        let d = self.out.out;
+        self.ln1.record(rec, x, None, &s.ln)?;
+        self.qkv.record(rec, &s.ln, Act::None, &s.qkv)?;
+        let shape = AttnShape {
+            batch: n,
+            heads,
+            lq: t,
+            lk: t,
+            head_dim: d / heads,
+            q_stride: 3 * d,
+            kv_stride: 3 * d,
+        };
+        record_attention_masked(
+            rec,
+            &s.qkv,
+            &s.qkv,
+            &s.qkv,
+            &shape,
+            0,
+            d,
+            2 * d,
+            mask,
+            &s.att,
+        )?;
+        self.out.record(rec, &s.att, Act::None, &s.ao)?;
+        add(rec, x, &s.ao, x)?;
+        self.ln2.record(rec, x, None, &s.ln)?;
+        self.fc1.record(rec, &s.ln, act, &s.mh)?;
+        self.fc2.record(rec, &s.mh, Act::None, &s.ao)?;
+        add(rec, x, &s.ao, x)
+    }
 }
 
 /// The CLIP vision tower with projection, weights on the device.
@@ -234,12 +432,13 @@ pub struct ClipVision {
 }
 
 /// Reads tensors by key from the checked file, refusing non-finite values by name.
-struct Reader<'f> {
-    file: &'f TensorFile,
+pub(crate) struct Reader<'f> {
+    pub(crate) file: &'f TensorFile,
 }
 
 impl Reader<'_> {
-    fn vec(&self, key: &str) -> Result<Vec<f32>> {
+    /// Tensor `key` as f32, every value finite.
+    pub(crate) fn vec(&self, key: &str) -> Result<Vec<f32>> {
         let data = self.file.f32(key)?;
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(Error::WeightMismatch(format!(
@@ -251,7 +450,8 @@ impl Reader<'_> {
         Ok(data.into_owned())
     }
 
-    fn linear(&self, key: &str, out: usize, inp: usize, bias: bool) -> Result<Linear> {
+    /// `<key>.weight` `[out, inp]` and, with `bias`, `<key>.bias`.
+    pub(crate) fn linear(&self, key: &str, out: usize, inp: usize, bias: bool) -> Result<Linear> {
         Ok(Linear {
             w: self.vec(&format!("{key}.weight"))?,
             b: if bias {
@@ -264,7 +464,8 @@ impl Reader<'_> {
         })
     }
 
-    fn norm(&self, key: &str, eps: f32) -> Result<Norm> {
+    /// LayerNorm `<key>.weight` / `<key>.bias` with `eps`.
+    pub(crate) fn norm(&self, key: &str, eps: f32) -> Result<Norm> {
         Ok(Norm {
             gamma: self.vec(&format!("{key}.weight"))?,
             beta: self.vec(&format!("{key}.bias"))?,
@@ -340,51 +541,8 @@ impl ClipVision {
         let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
         for i in 0..cfg.num_hidden_layers {
             let k = format!("vision_model.encoder.layers.{i}");
-            let n = |s: &str| format!("clip layer {i} {s}");
-            let (mut w, mut bias) = (Vec::with_capacity(3 * d * d), Vec::with_capacity(3 * d));
-            for pr in ["q_proj", "k_proj", "v_proj"] {
-                w.extend(r.vec(&format!("{k}.self_attn.{pr}.weight"))?);
-                bias.extend(r.vec(&format!("{k}.self_attn.{pr}.bias"))?);
-            }
-            let qkv = Linear {
-                w,
-                b: Some(bias),
-                inp: d,
-                out: 3 * d,
-            };
-            layers.push(ClipLayer {
-                ln1: DevNorm::upload(
-                    gpu,
-                    &b,
-                    &n("layer_norm1"),
-                    &r.norm(&format!("{k}.layer_norm1"), eps)?,
-                )?,
-                qkv: DevLinear::upload(gpu, &b, &n("qkv"), &qkv)?,
-                out: DevLinear::upload(
-                    gpu,
-                    &b,
-                    &n("out_proj"),
-                    &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
-                )?,
-                ln2: DevNorm::upload(
-                    gpu,
-                    &b,
-                    &n("layer_norm2"),
-                    &r.norm(&format!("{k}.layer_norm2"), eps)?,
-                )?,
-                fc1: DevLinear::upload(
-                    gpu,
-                    &b,
-                    &n("fc1"),
-                    &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
-                )?,
-                fc2: DevLinear::upload(
-                    gpu,
-                    &b,
-                    &n("fc2"),
-                    &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
-                )?,
-            });
+            let label = format!("clip layer {i}");
+            layers.push(ClipLayer::upload(gpu, &b, &r, &k, &label, d, m, eps)?);
         }
         Ok(ClipVision {
             gpu: gpu.clone(),
@@ -506,36 +664,15 @@ impl ClipVision {
 
         // x is the residual stream from here on.
         let heads = c.num_attention_heads;
-        let ln = ten("clip ln", &[rows, d])?;
-        let qkv = ten("clip qkv", &[rows, 3 * d])?;
-        let att = ten("clip attention", &[rows, d])?;
-        let ao = ten("clip attention out", &[rows, d])?;
-        let mh = ten("clip mlp hidden", &[rows, c.intermediate_size])?;
+        let scratch = LayerScratch::new(gpu, &b, "clip", rows, d, c.intermediate_size)?;
         for (i, l) in self.layers.iter().enumerate() {
             let mut rec = gpu.record("clip layer");
-            l.ln1.record(&mut rec, &x, None, &ln)?;
-            l.qkv.record(&mut rec, &ln, Act::None, &qkv)?;
-            let shape = AttnShape {
-                batch: n,
-                heads,
-                lq: t,
-                lk: t,
-                head_dim: c.head_dim(),
-                q_stride: 3 * d,
-                kv_stride: 3 * d,
-            };
-            record_attention(&mut rec, &qkv, &qkv, &qkv, &shape, 0, d, 2 * d, &att)?;
-            l.out.record(&mut rec, &att, Act::None, &ao)?;
-            add(&mut rec, &x, &ao, &x)?;
-            l.ln2.record(&mut rec, &x, None, &ln)?;
-            l.fc1.record(&mut rec, &ln, c.act, &mh)?;
-            l.fc2.record(&mut rec, &mh, Act::None, &ao)?;
-            add(&mut rec, &x, &ao, &x)?;
+            l.record(&mut rec, &x, &scratch, n, t, heads, c.act, AttnMask::None)?;
             run.submit(STAGE, rec)?;
             run.trace(&format!("clip_layer{i}_out"), &[n, t, d], &x)?;
         }
         run.trace("clip_last_hidden_state", &[n, t, d], &x)?;
-        drop((ln, qkv, att, ao, mh));
+        drop(scratch);
         let cls = ten("clip class tokens", &[n, d])?;
         let pooled = ten("clip pooled", &[n, d])?;
         let embeds = ten("clip image embeds", &[n, c.projection_dim])?;
