@@ -232,6 +232,9 @@ enum Command {
         #[arg(long)]
         device: Option<String>,
     },
+    /// Encode prompts with a CLIP text encoder (a pipeline folder holding `text_encoder/` and `tokenizer/`):
+    /// prints the shape and L2 norm and writes `[n, 77, D]` (safetensors tensor `text_embeddings`).
+    TextEmbed(TextEmbedArgs),
 }
 
 fn init_log() {
@@ -870,6 +873,46 @@ fn clip(
     Ok(())
 }
 
+// `stdgen text-embed`: the CLIP text encoder of the canonicalisation pipeline.
+#[derive(clap::Args)]
+struct TextEmbedArgs {
+    /// Pipeline folder holding `text_encoder/` (config.json, model.safetensors) and `tokenizer/`.
+    #[arg(long)]
+    model: PathBuf,
+    /// A prompt (repeat for several; "" is the unconditional one).
+    #[arg(long, required = true)]
+    prompt: Vec<String>,
+    /// Output embeddings file (safetensors).
+    #[arg(long)]
+    out: PathBuf,
+    /// Device index or name substring.
+    #[arg(long)]
+    device: Option<String>,
+}
+
+fn text_embed(a: TextEmbedArgs) -> Result<()> {
+    use stdgen::nn::diffusion::clip_text::write_text_embeds;
+    use stdgen::nn::diffusion::{ClipText, Tokenizer};
+    // The tokenizer first: a bad folder is refused before the device is touched.
+    let tok = Tokenizer::load(&a.model.join("tokenizer"))?;
+    let gpu = open_gpu(&a.device)?;
+    let t0 = Instant::now();
+    let enc = ClipText::load(&gpu, &a.model.join("text_encoder"))?;
+    let prompts: Vec<&str> = a.prompt.iter().map(String::as_str).collect();
+    let e = enc.encode_prompts(&tok, &prompts)?;
+    let shape = [prompts.len(), tok.max_len(), enc.config().hidden_size];
+    let norm = e.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt();
+    println!("text_embeddings {shape:?} norm {norm:.6}");
+    write_text_embeds(&a.out, &e, shape)?;
+    eprintln!(
+        "encoded {} prompt(s) in {:.2} s -> {}",
+        prompts.len(),
+        t0.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_log();
@@ -958,6 +1001,7 @@ fn main() -> ExitCode {
             trace,
             device,
         } => clip(model, image, out, preprocess, trace, device),
+        Command::TextEmbed(a) => text_embed(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
