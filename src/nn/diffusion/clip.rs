@@ -138,6 +138,46 @@ impl ClipConfig {
     }
 }
 
+/// Refuses a `dir` that is not a folder; `what` names the component.
+pub(crate) fn component_dir(dir: &Path, what: &str) -> Result<()> {
+    if dir.is_dir() {
+        return Ok(());
+    }
+    Err(Error::invalid(format!(
+        "{what} folder {} does not exist or is not a folder",
+        dir.display()
+    )))
+}
+
+/// Maps `<dir>/`[`WEIGHTS_FILE`] and checks every key and shape against `want` (missing, unexpected and
+/// mis-shaped tensors are named); each `optional` entry is expected only when its key is in the file (a
+/// buffer some checkpoints carry), and then with its shape.
+pub(crate) fn open_checked(
+    dir: &Path,
+    what: &str,
+    mut want: Vec<(String, Vec<usize>)>,
+    optional: &[(String, Vec<usize>)],
+) -> Result<TensorFile> {
+    let path = dir.join(WEIGHTS_FILE);
+    if !path.is_file() {
+        return Err(Error::invalid(format!(
+            "{what} folder {}: no {WEIGHTS_FILE}",
+            dir.display()
+        )));
+    }
+    let file = TensorFile::open(&path)?;
+    let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
+    want.extend(
+        optional
+            .iter()
+            .filter(|(k, _)| have.iter().any(|(h, _)| h == k))
+            .cloned(),
+    );
+    check_layout_lists(&want, &have)
+        .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+    Ok(file)
+}
+
 /// Reads `<dir>/config.json`, giving its text and its path for messages.
 pub(crate) fn read_config(dir: &Path) -> Result<(String, String)> {
     let path = dir.join("config.json");
@@ -479,24 +519,9 @@ impl ClipVision {
     /// and shape checked (missing, unexpected and mis-shaped tensors are named), then the weights uploaded
     /// (q, k and v packed into one `[3D, D]` projection).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipVision> {
-        if !dir.is_dir() {
-            return Err(Error::invalid(format!(
-                "image encoder folder {} does not exist or is not a folder",
-                dir.display()
-            )));
-        }
+        component_dir(dir, "image encoder")?;
         let cfg = ClipConfig::from_dir(dir)?;
-        let path = dir.join(WEIGHTS_FILE);
-        if !path.is_file() {
-            return Err(Error::invalid(format!(
-                "image encoder folder {}: no {WEIGHTS_FILE}",
-                dir.display()
-            )));
-        }
-        let file = TensorFile::open(&path)?;
-        let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
-        check_layout_lists(&cfg.expected_layout(), &have)
-            .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+        let file = open_checked(dir, "image encoder", cfg.expected_layout(), &[])?;
         let r = Reader { file: &file };
         let b = Budget::new(u64::MAX);
         let (d, m, p, eps) = (

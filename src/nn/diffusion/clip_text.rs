@@ -13,7 +13,8 @@
 //! `text_model.embeddings.position_ids` buffer some checkpoints carry is accepted with its shape `[1, P]`.
 
 use super::clip::{
-    encoder_layout, read_config, ClipLayer, ConfigFields, LayerScratch, Reader, WEIGHTS_FILE,
+    component_dir, encoder_layout, open_checked, read_config, ClipLayer, ConfigFields,
+    LayerScratch, Reader,
 };
 use super::tokenizer::Tokenizer;
 use crate::error::{Error, Result};
@@ -23,7 +24,6 @@ use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
 use crate::nn::device::{DevNorm, Run};
 use crate::nn::trace::Trace;
-use crate::nn::weights::{check_layout_lists, TensorFile};
 use std::path::Path;
 
 /// GPU time of the text encoder is reported under this stage name.
@@ -122,32 +122,14 @@ impl ClipText {
     /// and shape checked (missing, unexpected and mis-shaped tensors are named; `position_ids` is allowed
     /// only as the `[1, max_position_embeddings]` buffer), then the weights uploaded.
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipText> {
-        if !dir.is_dir() {
-            return Err(Error::invalid(format!(
-                "text encoder folder {} does not exist or is not a folder",
-                dir.display()
-            )));
-        }
+        component_dir(dir, "text encoder")?;
         let cfg = ClipTextConfig::from_dir(dir)?;
-        let path = dir.join(WEIGHTS_FILE);
-        if !path.is_file() {
-            return Err(Error::invalid(format!(
-                "text encoder folder {}: no {WEIGHTS_FILE}",
-                dir.display()
-            )));
-        }
-        let file = TensorFile::open(&path)?;
-        let have: Vec<(String, Vec<usize>)> = file.layout().into_iter().collect();
-        let mut want = cfg.expected_layout();
-        if have.iter().any(|(k, _)| k == POSITION_IDS_KEY) {
-            // Checked like a parameter, so a mis-shaped buffer is named; never read.
-            want.push((
-                POSITION_IDS_KEY.to_string(),
-                vec![1, cfg.max_position_embeddings],
-            ));
-        }
-        check_layout_lists(&want, &have)
-            .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+        // The position-id buffer is checked like a parameter, so a mis-shaped one is named; never read.
+        let buffer = [(
+            POSITION_IDS_KEY.to_string(),
+            vec![1, cfg.max_position_embeddings],
+        )];
+        let file = open_checked(dir, "text encoder", cfg.expected_layout(), &buffer)?;
         let r = Reader { file: &file };
         let b = Budget::new(u64::MAX);
         let (d, m, eps) = (cfg.hidden_size, cfg.intermediate_size, cfg.layer_norm_eps);
