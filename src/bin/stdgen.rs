@@ -1,6 +1,8 @@
 //! `stdgen`: the headless command line of the SDK (the same operations as the C ABI).
 
 use clap::{Parser, Subcommand};
+#[path = "stdgen_cli/diffusion.rs"]
+mod diffusion_cli;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -90,6 +92,57 @@ enum Command {
         /// The six input views: one folder holding 0.png ... 5.png, or six image paths in camera order.
         #[arg(long, num_args = 1..)]
         views: Vec<PathBuf>,
+        /// One picture instead of --views (the diffusion front end).
+        #[command(flatten)]
+        picture: diffusion_cli::PictureArgs,
+    },
+    /// Turn a picture of a character in any pose into the A-pose front image (StdGEN's canonicalization
+    /// diffusion: reference UNet + main UNet, DDIM), written as PNG.
+    Canonicalize {
+        /// The canonicalization pipeline folder (StdGEN-canonicalize layout: ref_unet/, unet/, vae/,
+        /// image_encoder/, text_encoder/, tokenizer/, scheduler-zerosnr/).
+        #[arg(long)]
+        model: PathBuf,
+        /// The picture (PNG/JPEG; alpha is the matte).
+        #[arg(long)]
+        image: PathBuf,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        /// Image size HxW (multiples of the pipeline's 64; released 1024x640).
+        #[arg(long, default_value = "1024x640")]
+        size: String,
+        /// Sampler settings.
+        #[command(flatten)]
+        sampler: diffusion_cli::Sampler,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
+    },
+    /// Generate the six views (normal and colour) of an A-pose front image with StdGEN's multi-view
+    /// diffusion: writes OUT/level{L}/normal_{j}.png and color_{j}.png per level.
+    Multiview {
+        /// The multi-view pipeline folder (StdGEN-multiview layout plus prompt_embeds.safetensors).
+        #[arg(long)]
+        model: PathBuf,
+        /// The A-pose front image (PNG/JPEG; alpha composited on white).
+        #[arg(long)]
+        image: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Image size HxW (multiples of the pipeline's 64; released 1024x576).
+        #[arg(long, default_value = "1024x576")]
+        size: String,
+        /// Levels to sample (0 = the whole character; the released run samples 0,1,2).
+        #[arg(long, default_value = "0,1,2")]
+        levels: String,
+        /// Sampler settings.
+        #[command(flatten)]
+        sampler: diffusion_cli::Sampler,
+        /// Device index or name substring.
+        #[arg(long)]
+        device: Option<String>,
     },
     /// Convert a PyTorch checkpoint (.pth state_dict) to stdgen's safetensors weights, checking every tensor
     /// against the model layout. No Python needed.
@@ -320,6 +373,7 @@ struct Inputs {
     model: Option<PathBuf>,
     face_model: Option<PathBuf>,
     views: Vec<PathBuf>,
+    picture: diffusion_cli::PictureArgs,
 }
 
 fn generate(
@@ -398,9 +452,18 @@ fn generate(
     if inputs.model.is_none() && (!view_paths.is_empty() || inputs.face_model.is_some()) {
         return Err(Error::invalid("--views and --face-model need --model"));
     }
-    if inputs.model.is_some() && view_paths.is_empty() {
+    let picture = inputs.picture.picture.clone();
+    if picture.is_some() && !view_paths.is_empty() {
+        return Err(Error::invalid("--picture and --views exclude each other"));
+    }
+    if picture.is_some() && inputs.model.is_none() {
         return Err(Error::invalid(
-            "--model needs --views (a folder with 0.png ... 5.png, or six images)",
+            "--picture needs --model (the S-LRM weights the six generated views feed)",
+        ));
+    }
+    if inputs.model.is_some() && view_paths.is_empty() && picture.is_none() {
+        return Err(Error::invalid(
+            "--model needs --views (a folder with 0.png ... 5.png, or six images) or --picture",
         ));
     }
     if inputs.model.is_none() {
@@ -426,7 +489,11 @@ fn generate(
                 m.display(),
                 mib(model.weight_bytes())
             );
-            let views = pipeline::read_views(&view_paths, model.config().input_image_size)?;
+            let size = model.config().input_image_size;
+            let views = match &picture {
+                Some(p) => diffusion_cli::picture_views(&gpu, &inputs.picture, p, size)?,
+                None => pipeline::read_views(&view_paths, size)?,
+            };
             pipeline::generate_from_views_with(
                 &gpu,
                 &model,
@@ -947,6 +1014,7 @@ fn main() -> ExitCode {
             model,
             face_model,
             views,
+            picture,
         } => generate(
             out,
             grid,
@@ -969,6 +1037,7 @@ fn main() -> ExitCode {
                 model,
                 face_model,
                 views,
+                picture,
             },
         ),
         Command::Convert {
@@ -994,6 +1063,23 @@ fn main() -> ExitCode {
             other => diffusion_cli::trace(other, model, input, out, guidance, eta, device),
         },
         Command::Devices => devices(),
+        Command::Canonicalize {
+            model,
+            image,
+            out,
+            size,
+            sampler,
+            device,
+        } => diffusion_cli::canonicalize(model, image, out, size, sampler, device),
+        Command::Multiview {
+            model,
+            image,
+            out,
+            size,
+            levels,
+            sampler,
+            device,
+        } => diffusion_cli::multiview(model, image, out, size, levels, sampler, device),
         Command::Face {
             image,
             classes,

@@ -55,6 +55,10 @@ pub enum Stage {
     Colors = 4,
     /// The reconstruction network (encoder + transformer), before extraction.
     Network = 5,
+    /// The canonicalization diffusion (picture -> A-pose), before the network.
+    Canonicalize = 6,
+    /// The multi-view diffusion (A-pose -> six views), before the network.
+    Multiview = 7,
 }
 
 /// Per-stage wall and GPU time.

@@ -9,6 +9,7 @@
 #![allow(clippy::missing_safety_doc)]
 
 mod copy;
+mod diffusion;
 mod face;
 mod job;
 mod lod;
@@ -17,6 +18,7 @@ mod result;
 mod vulkan;
 
 pub use copy::*;
+pub use diffusion::*;
 pub use face::*;
 pub use job::*;
 pub use lod::*;
@@ -125,6 +127,12 @@ pub const STDGEN_STAGE_FIELD: u32 = 3;
 /// Per layer: the layer's SDF, FlexiCubes extraction and vertex colours (the fraction counts finished
 /// layers). The last stage: a job's last report before it is done is this stage at fraction 1.
 pub const STDGEN_STAGE_EXTRACT: u32 = 4;
+/// Generations from a picture: the canonicalization diffusion, before the network (the fraction counts
+/// denoising steps; the callback may cancel between steps).
+pub const STDGEN_STAGE_CANONICALIZE: u32 = 5;
+/// Generations from a picture: the multi-view diffusion, after canonicalization (the fraction counts
+/// denoising steps).
+pub const STDGEN_STAGE_MULTIVIEW: u32 = 6;
 
 /// The header's number of a pipeline stage.
 pub(crate) fn stage_code(s: crate::extract::options::Stage) -> u32 {
@@ -135,6 +143,8 @@ pub(crate) fn stage_code(s: crate::extract::options::Stage) -> u32 {
         Stage::Field => STDGEN_STAGE_FIELD,
         // Colours are computed inside each layer's extraction step and reported with it.
         Stage::Extract | Stage::Colors => STDGEN_STAGE_EXTRACT,
+        Stage::Canonicalize => STDGEN_STAGE_CANONICALIZE,
+        Stage::Multiview => STDGEN_STAGE_MULTIVIEW,
     }
 }
 
@@ -174,6 +184,10 @@ pub const STDGEN_GENERATE_DESC_SIZE_V2: u32 = 48;
 pub const STDGEN_MODEL_DESC_SIZE_V2: u32 = 24;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 pub const STDGEN_IMAGE_SIZE_V2: u32 = 32;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_DIFFUSION_DESC_SIZE_V2: u32 = 16;
+/// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+pub const STDGEN_PICTURE_DESC_SIZE_V2: u32 = 40;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 pub const STDGEN_LAYER_VIEW_SIZE_V2: u32 = 96;
 /// See `STDGEN_CONTEXT_DESC_SIZE_V2`.

@@ -59,7 +59,7 @@ pub struct stdgen_image {
 }
 abi_struct!(stdgen_image, STDGEN_IMAGE_SIZE_V2, reserved: u32);
 
-unsafe fn path_arg(p: *const c_char, what: &str) -> Result<PathBuf, Failure> {
+pub(crate) unsafe fn path_arg(p: *const c_char, what: &str) -> Result<PathBuf, Failure> {
     if p.is_null() {
         return Err(null(what));
     }

@@ -23,6 +23,8 @@ pub struct stdgen_result {
     pub(crate) face_writer: parking_lot::Mutex<()>,
     /// Names of the face primitives ("iris", "brow_lash").
     pub(crate) face_names: [CString; 2],
+    /// A generation from a picture: its A-pose image and views.
+    pub(crate) pictures: Option<super::diffusion::PictureImages>,
 }
 
 /// The face part of a result that `stdgen_result_set_face_layers` replaces.
@@ -116,6 +118,7 @@ impl stdgen_result {
             }),
             face_writer: parking_lot::Mutex::new(()),
             face_names: [c"iris".to_owned(), c"brow_lash".to_owned()],
+            pictures: None,
         }
     }
 
@@ -193,6 +196,16 @@ impl stdgen_result {
     #[doc(hidden)]
     pub fn new_handle(character: Character) -> *mut stdgen_result {
         Arc::into_raw(Arc::new(stdgen_result::new(character))) as *mut stdgen_result
+    }
+
+    /// [`stdgen_result::new_handle`] for a generation from a picture, keeping its intermediate images.
+    pub(crate) fn new_handle_with_pictures(
+        character: Character,
+        pictures: super::diffusion::PictureImages,
+    ) -> *mut stdgen_result {
+        let mut r = stdgen_result::new(character);
+        r.pictures = Some(pictures);
+        Arc::into_raw(Arc::new(r)) as *mut stdgen_result
     }
 
     /// Layer `index`, or an error naming it and the layer count.

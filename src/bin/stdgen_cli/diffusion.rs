@@ -316,6 +316,7 @@ pub fn picture_views(gpu: &Gpu, p: &PictureArgs, path: &Path, size: usize) -> Re
     let mv = MultiviewPipeline::load(gpu, mv_dir)?;
     let stages = picture::multiview_only(&mv, apose, &pv, &opts, &mut progress)?;
     if let Some(dir) = &p.stages_out {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
         picture::write_png(&dir.join("apose.png"), &stages.apose, stages.apose_size)?;
         let level = multiview::LevelOutput {
             level: 0,
