@@ -16,11 +16,15 @@
 //! compiles like any other kernel, as module `<name>`. A template is WGSL plus two forms:
 //! - a line `#unroll v in a..b`, up to the matching line `#end`, repeats the lines between for v = a..b-1
 //!   (blocks nest; the directive lines themselves are not copied);
+//! - a line `#if expr`, up to an optional line `#else` and the matching `#end`, keeps the lines of the first
+//!   part where `expr` is not 0 and those of the second part otherwise (the weight element type of the
+//!   matmul and conv2d variants);
 //! - `${expr}` in a line is replaced by the value of `expr`: a sum (`+`) of products (`*`) of integers,
 //!   the variant's parameters and the enclosing loop variables, e.g. `${ROWS}`, `${4*THREADS}`, `${THREADS*n}`.
 //!
 //! Everything else, `#include` lines included, is copied as it is. A parameter the template never uses, a
-//! name it does not know and an unmatched `#unroll`/`#end` fail the build with the template's line.
+//! name it does not know and an unmatched `#unroll`/`#if`/`#else`/`#end` fail the build with the template's
+//! line.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -163,8 +167,22 @@ fn expand_lines(
                 vars.pop();
             }
             i = end + 1;
+        } else if let Some(cond) = t.strip_prefix("#if ") {
+            let end = matching_end(lines, i, hi).map_err(at)?;
+            let split = matching_else(lines, i, end);
+            let keep = eval(cond, vars, used).map_err(at)? != 0;
+            let (a, b) = match (keep, split) {
+                (true, Some(e)) => (i + 1, e),
+                (true, None) => (i + 1, end),
+                (false, Some(e)) => (e + 1, end),
+                (false, None) => (end, end),
+            };
+            expand_lines(lines, a, b, vars, used, out)?;
+            i = end + 1;
+        } else if t == "#else" {
+            return Err(at("`#else` without `#if`".into()));
         } else if t == "#end" {
-            return Err(at("`#end` without `#unroll`".into()));
+            return Err(at("`#end` without `#unroll` or `#if`".into()));
         } else {
             let mut rest = lines[i];
             while let Some(start) = rest.find("${") {
@@ -184,12 +202,33 @@ fn expand_lines(
     Ok(())
 }
 
-/// The index of the `#end` closing the `#unroll` at `lines[open]`.
+/// Whether a template line opens a block that `#end` closes.
+fn opens_block(t: &str) -> bool {
+    t.starts_with("#unroll ") || t.starts_with("#if ")
+}
+
+/// The index of the `#else` of the `#if` at `lines[open]` whose `#end` is `lines[end]`, if it has one.
+fn matching_else(lines: &[&str], open: usize, end: usize) -> Option<usize> {
+    let mut depth = 0;
+    for (i, line) in lines.iter().enumerate().take(end).skip(open) {
+        let t = line.trim();
+        if opens_block(t) {
+            depth += 1;
+        } else if t == "#end" {
+            depth -= 1;
+        } else if t == "#else" && depth == 1 {
+            return Some(i);
+        }
+    }
+    None
+}
+
+/// The index of the `#end` closing the `#unroll` or `#if` at `lines[open]`.
 fn matching_end(lines: &[&str], open: usize, hi: usize) -> Result<usize, String> {
     let mut depth = 0;
     for (i, line) in lines.iter().enumerate().take(hi).skip(open) {
         let t = line.trim();
-        if t.starts_with("#unroll ") {
+        if opens_block(t) {
             depth += 1;
         } else if t == "#end" {
             depth -= 1;
@@ -198,7 +237,7 @@ fn matching_end(lines: &[&str], open: usize, hi: usize) -> Result<usize, String>
             }
         }
     }
-    Err("`#unroll` without `#end`".into())
+    Err("`#unroll` or `#if` without `#end`".into())
 }
 
 /// Evaluates a sum of products of integers and names (innermost binding first).

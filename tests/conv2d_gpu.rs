@@ -214,3 +214,99 @@ fn conv2d_refuses_shapes_that_do_not_agree() {
         );
     });
 }
+
+/// f16 weights (`Tensor::from_slice_f16`, kernel variant `conv2d_f16`): 3x3 stride 1 and 2 and 1x1, odd
+/// channel counts (3, 5, 17, 33), so weight rows of odd length start in the high half of a word. The
+/// reference is the f32 one on the f16-rounded weights, within the f32 bound (weights widen exactly, sums
+/// stay f32); the unrounded weights must be measurably farther away.
+#[test]
+fn conv2d_f16_weights_match_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let b = budget();
+        let mut rng = Rng(93);
+        let mut errs = Vec::new();
+        let mut nearest_unrounded = f64::INFINITY;
+        let nchw = (false, false);
+        let cases: Vec<(Conv2dShape, bool, bool)> = vec![
+            (shape([2, 3, 13, 7, 5], 3, 1, [1; 4], nchw), true, false),
+            (
+                shape([1, 5, 9, 11, 17], 3, 2, [0, 1, 0, 1], nchw),
+                true,
+                true,
+            ),
+            (shape([2, 17, 7, 5, 33], 1, 1, [0; 4], nchw), false, true),
+            (shape([1, 33, 6, 5, 65], 3, 1, [1; 4], nchw), true, false),
+            (
+                shape([1, 33, 9, 9, 3], 3, 2, [1; 4], (true, true)),
+                true,
+                true,
+            ),
+            (shape([1, 1, 1, 1, 1], 1, 1, [0; 4], nchw), false, false),
+        ];
+        for (s, with_bias, with_res) in cases {
+            let (oh, ow) = s.out_size().unwrap();
+            let n_out = s.n * s.cout * oh * ow;
+            let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
+            let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
+            let bias = random(&mut rng, s.cout, -1.0, 1.0);
+            let res = random(&mut rng, n_out, -1.0, 1.0);
+            let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
+            let wt = stdgen::gpu::Tensor::from_slice_f16(
+                gpu,
+                &b,
+                "conv w f16",
+                &[s.cout, s.cin, s.kh, s.kw],
+                &w,
+            )
+            .unwrap();
+            let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
+            let rt = input(gpu, &b, "conv residual", &[n_out], &res);
+            let out = output(gpu, &b, "conv out", &[n_out]);
+            let mut rec = gpu.record("conv2d f16 test");
+            conv2d(
+                &mut rec,
+                &xt,
+                &wt,
+                with_bias.then_some(&bt),
+                with_res.then_some(&rt),
+                &s,
+                &out,
+            )
+            .unwrap();
+            rec.submit().unwrap();
+            let what = format!("conv2d f16 {s:?} bias {with_bias} residual {with_res}");
+            let got = read(&out, &what);
+            let reference = |w: &[f32]| {
+                cpu::conv2d::conv2d(
+                    &x,
+                    w,
+                    with_bias.then_some(&bias[..]),
+                    with_res.then_some(&res[..]),
+                    &s,
+                )
+            };
+            let want = reference(&cpu::matmul::f16_rounded(&w));
+            errs.push(compare(&what, &got, &want, BOUND));
+            if s.cin * s.kh * s.kw > 1 {
+                let far = compare(
+                    &what,
+                    &got,
+                    &reference(&w),
+                    Bound {
+                        nse: 1.0,
+                        max_abs: 1.0,
+                    },
+                );
+                nearest_unrounded = nearest_unrounded.min(far.0);
+            }
+        }
+        report("conv2d f16 weights", &errs);
+        println!(
+            "conv2d f16 weights: nse against unrounded weights at least {nearest_unrounded:.3e}"
+        );
+        assert!(
+            nearest_unrounded > 100.0 * BOUND.nse,
+            "the f16 kernel looks like it reads unrounded weights (nse {nearest_unrounded:e})"
+        );
+    });
+}

@@ -517,3 +517,227 @@ fn attention_strided_output_stays_in_its_columns() {
         }
     });
 }
+
+/// f16-weight matmul shapes (m, k, n): 1, the tile sizes +-1 and 130 in every position, odd k (so rows of W
+/// start in the high half of a word), and n past 192 for the wide broadcast kernel.
+const MATMUL_F16_SHAPES: &[(usize, usize, usize)] = &[
+    (1, 1, 1),
+    (1, 63, 65),
+    (63, 65, 127),
+    (65, 127, 130),
+    (127, 130, 63),
+    (130, 1, 1),
+    (65, 127, 257),
+    (33, 130, 300),
+];
+
+/// f16 weights (`Tensor::from_slice_f16`) on both kernel families: the reference is the f32 one on the
+/// f16-rounded weights, within the f32 bounds (the kernels widen each weight exactly and sum in f32). The
+/// unrounded reference must be measurably farther away, or the test would not notice f32 weights being read.
+#[test]
+fn matmul_f16_weights_match_cpu_reference_on_odd_shapes() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(17);
+        let mut worst = (0.0f64, 0.0f64);
+        let mut nearest_unrounded = f64::INFINITY;
+        for (si, &(m, k, n)) in MATMUL_F16_SHAPES.iter().enumerate() {
+            let x = rand_vec(&mut rng, m * k, -1.0, 1.0);
+            let s = 1.0 / (k as f32).sqrt();
+            let w = rand_vec(&mut rng, n * k, -s, s);
+            let b = rand_vec(&mut rng, n, -0.5, 0.5);
+            let r = rand_vec(&mut rng, m * n, -1.0, 1.0);
+            let w16 = stdgen::kernels::cpu::matmul::f16_rounded(&w);
+            let xt = Tensor::from_slice(gpu, &budget, "x", &[m, k], &x).unwrap();
+            let wt = Tensor::from_slice_f16(gpu, &budget, "w f16", &[n, k], &w).unwrap();
+            assert_eq!(wt.dtype(), stdgen::gpu::DType::F16);
+            let bt = Tensor::from_slice(gpu, &budget, "b", &[n], &b).unwrap();
+            let rt = Tensor::from_slice(gpu, &budget, "r", &[m, n], &r).unwrap();
+            let (bias, res, act) = [
+                (true, false, Act::None),
+                (true, true, Act::Gelu),
+                (false, true, Act::Silu),
+                (false, false, Act::QuickGelu),
+            ][si % 4];
+            let bref = bias.then_some(&b[..]);
+            let reference = |w: &[f32]| {
+                if res {
+                    matmul_residual(&x, w, bref, &r, m, k, n, act)
+                } else {
+                    matmul(&x, w, bref, m, k, n, act)
+                }
+            };
+            let want = reference(&w16);
+            let unrounded = reference(&w);
+            for kernel in matmul_kernels(gpu) {
+                let what = format!(
+                    "matmul f16 {kernel:?} m={m} k={k} n={n} bias={bias} residual={res} act={act:?}"
+                );
+                let yt = guarded_output(gpu, &budget, "y", &[m, n]);
+                let rb = if res {
+                    Residual::Buffer(&rt.buf)
+                } else {
+                    Residual::None
+                };
+                run_matmul(
+                    gpu,
+                    kernel,
+                    &xt,
+                    &wt,
+                    bias.then_some(&bt),
+                    rb,
+                    act,
+                    &yt,
+                    (m, k, n),
+                );
+                let got = read_guarded(&yt, &what);
+                let (nmse, maxabs) = errors(&got, &want, &what);
+                assert!(
+                    nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                    "{what}: nmse {nmse:e}, max abs {maxabs:e}"
+                );
+                worst = (worst.0.max(nmse), worst.1.max(maxabs));
+                if k >= 63 {
+                    nearest_unrounded = nearest_unrounded.min(errors(&got, &unrounded, &what).0);
+                }
+            }
+        }
+        eprintln!(
+            "matmul f16 weights worst: nmse {:e}, max abs {:e}; nmse against unrounded weights at least {:e}",
+            worst.0, worst.1, nearest_unrounded
+        );
+        // f16 rounding is up to 2^-11 relative per weight: NMSE ~1e-8 against the unrounded weights where
+        // the product dominates the output (measured at least 2.9e-9 here, where bias or residual dominate).
+        assert!(
+            nearest_unrounded > 10.0 * MATMUL_NMSE,
+            "the f16 kernels look like they read unrounded weights (nmse {nearest_unrounded:e})"
+        );
+    });
+}
+
+/// The strided form with an f16 weight buffer (the dtype travels with the `&Buffer`): a column slice of y.
+#[test]
+fn matmul_strided_reads_f16_weights_from_the_buffer() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let mut rng = Rng(19);
+        for (m, k, n) in [(67, 37, 29), (35, 21, 200)] {
+            let (ldx, ldy) = (k + 13, n + 32);
+            let big_x = rand_vec(&mut rng, m * ldx, -1.0, 1.0);
+            let w = rand_vec(&mut rng, n * k, -0.2, 0.2);
+            let xb = gpu.buffer_from("x", &big_x).unwrap();
+            let wt = Tensor::from_slice_f16(gpu, &budget, "w f16", &[n, k], &w).unwrap();
+            let x: Vec<f32> = (0..m)
+                .flat_map(|i| big_x[i * ldx + 3..i * ldx + 3 + k].to_vec())
+                .collect();
+            let w16 = stdgen::kernels::cpu::matmul::f16_rounded(&w);
+            let want = matmul(&x, &w16, None, m, k, n, Act::Relu);
+            for kernel in matmul_kernels(gpu) {
+                let yb = gpu
+                    .buffer_from("y", &vec![GUARD; m * ldy + GUARDS])
+                    .unwrap();
+                let l = MatmulLayout {
+                    x_off: 3,
+                    ldx,
+                    y_off: 7,
+                    ldy,
+                    ..MatmulLayout::dense(m, k, n)
+                };
+                let mut rec = gpu.record("matmul strided f16 test");
+                record_matmul_kernel(
+                    &mut rec,
+                    kernel,
+                    &xb,
+                    &wt.buf,
+                    None,
+                    Residual::None,
+                    Act::Relu,
+                    &yb,
+                    &l,
+                )
+                .unwrap();
+                rec.submit().unwrap();
+                let got: Vec<f32> = yb.read(0, m * ldy + GUARDS).unwrap();
+                let mut inside = Vec::new();
+                for (idx, &g) in got.iter().enumerate() {
+                    let (i, c) = (idx / ldy, idx % ldy);
+                    if i < m && (7..7 + n).contains(&c) {
+                        inside.push(g);
+                    } else {
+                        assert_eq!(g, GUARD, "wrote element {idx} outside its slice");
+                    }
+                }
+                let (nmse, maxabs) = errors(&inside, &want, "strided f16 matmul");
+                assert!(
+                    nmse <= MATMUL_NMSE && maxabs <= 1e-4,
+                    "strided f16 matmul {kernel:?}: nmse {nmse:e}, max {maxabs:e}"
+                );
+            }
+        }
+    });
+}
+
+/// Only the weight may be f16: an f16 x is refused with an error naming the buffer, before recording.
+#[test]
+fn matmul_rejects_f16_activations() {
+    with_gpu(|gpu| {
+        let budget = Budget::new(u64::MAX);
+        let x = Tensor::from_slice_f16(gpu, &budget, "x half", &[4, 8], &[0.5; 32]).unwrap();
+        let w = Tensor::from_slice_f16(gpu, &budget, "w half", &[5, 8], &[0.5; 40]).unwrap();
+        let y = Tensor::new(gpu, &budget, "y", &[4, 5]).unwrap();
+        let mut rec = gpu.record("matmul f16 x");
+        let e = record_matmul(&mut rec, &x, &w, None, None, Act::None, &y).unwrap_err();
+        assert!(e.message().contains("'x half'"), "{}", e.message());
+        assert!(rec.is_empty());
+    });
+}
+
+/// An f16 weight tensor occupies half the bytes of its f32 twin in the budget (odd counts pad to a word,
+/// then buffers round to 16 bytes), reads back as the f16-rounded values, and refuses values past 65504
+/// with an error naming the tensor and index.
+#[test]
+fn f16_tensor_stores_half_the_bytes_and_round_trips() {
+    with_gpu(|gpu| {
+        let mut rng = Rng(23);
+        for n in [4096usize, 1001, 1] {
+            let v = rand_vec(&mut rng, n, -3.0, 3.0);
+            let b32 = Budget::new(u64::MAX);
+            let t32 = Tensor::from_slice(gpu, &b32, "w f32", &[n], &v).unwrap();
+            let b16 = Budget::new(u64::MAX);
+            let t16 = Tensor::from_slice_f16(gpu, &b16, "w f16", &[n], &v).unwrap();
+            let words = n.div_ceil(2) as u64;
+            assert_eq!(b16.used(), (words * 4).div_ceil(16) * 16, "n = {n}");
+            assert_eq!(b32.used(), (n as u64 * 4).div_ceil(16) * 16, "n = {n}");
+            if n % 8 == 0 {
+                assert_eq!(2 * b16.used(), b32.used(), "n = {n}");
+            }
+            assert_eq!(t32.dtype(), stdgen::gpu::DType::F32);
+            assert_eq!(
+                t16.to_vec().unwrap(),
+                stdgen::kernels::cpu::matmul::f16_rounded(&v),
+                "n = {n}"
+            );
+            // Raw bits as an F16 file stores them.
+            let bits: Vec<u16> = v
+                .iter()
+                .map(|&x| half::f16::from_f32(x).to_bits())
+                .collect();
+            let tb = Tensor::from_f16_bits(gpu, &b16, "w bits", &[n], &bits).unwrap();
+            assert_eq!(tb.to_vec().unwrap(), t16.to_vec().unwrap(), "n = {n}");
+        }
+        let b = Budget::new(u64::MAX);
+        // Round to nearest even: 1 + 2^-11 is halfway between 1 and 1 + 2^-10 and goes to 1.
+        let t =
+            Tensor::from_slice_f16(gpu, &b, "ties", &[2], &[1.0 + 1.0 / 2048.0, 65504.0]).unwrap();
+        assert_eq!(t.to_vec().unwrap(), [1.0, 65504.0]);
+        let e = Tensor::from_slice_f16(gpu, &b, "big", &[3], &[0.0, 1.0, -70000.0]).unwrap_err();
+        assert!(matches!(e, stdgen::Error::Format(_)), "{e:?}");
+        assert!(
+            e.message().contains("'big'") && e.message().contains("index 2"),
+            "{}",
+            e.message()
+        );
+        let e = Tensor::from_f16_bits(gpu, &b, "short", &[3], &[0, 0]).unwrap_err();
+        assert!(e.message().contains("'short'"), "{}", e.message());
+    });
+}

@@ -1,6 +1,7 @@
-// Parameters, bindings and epilogue shared by the two matmul kernels (matmul.wgsl and
+// Parameters, bindings and epilogue shared by the two matmul kernels (templates/matmul.wgsl and
 // templates/matmul_broadcast.wgsl).
-// Needs shared/activation.wgsl; each kernel declares x (binding 0) and w (binding 1) with its own element type.
+// Needs shared/activation.wgsl; each kernel declares x (binding 0), and w (binding 1) comes from
+// shared/weight_f32.wgsl or shared/weight_f16.wgsl.
 
 struct Params {
     m: u32,

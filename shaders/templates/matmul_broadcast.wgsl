@@ -11,12 +11,17 @@
 // Sums are f32 in k order per output (fma is not guaranteed fused).
 // Template shaders/templates/matmul_broadcast.wgsl, expanded by build.rs with ROWS ${ROWS}, THREADS ${THREADS}
 // (src/kernels/variants.rs): the broadcast lane must be a constant expression, hence the eight unrolled steps.
+// W16 ${W16} picks the weight element type (0: f32, 1: f16 widened to f32 on load, shared/weight_f16.wgsl).
 
 #include "shared/activation.wgsl"
 #include "shared/matmul_params.wgsl"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
-@group(0) @binding(1) var<storage, read> w: array<f32>;
+#if W16
+#include "shared/weight_f16.wgsl"
+#else
+#include "shared/weight_f32.wgsl"
+#end
 
 const ROWS: u32 = ${ROWS}u;
 const COLS: u32 = ${4*THREADS}u;
@@ -50,7 +55,7 @@ fn main(
 #end
 #unroll kk in 0..8
         {
-            let b = vec4<f32>(w[wb.x + k + ${kk}u], w[wb.y + k + ${kk}u], w[wb.z + k + ${kk}u], w[wb.w + k + ${kk}u]);
+            let b = vec4<f32>(wload(wb.x + k + ${kk}u), wload(wb.y + k + ${kk}u), wload(wb.z + k + ${kk}u), wload(wb.w + k + ${kk}u));
 #unroll r in 0..ROWS
             acc${r} = acc${r} + subgroupBroadcast(xa${r}, ${kk}u) * b;
 #end
@@ -64,7 +69,7 @@ fn main(
 #end
 #unroll kk in 0..8
         if k + ${kk}u < params.k {
-            let b = vec4<f32>(w[wb.x + k + ${kk}u], w[wb.y + k + ${kk}u], w[wb.z + k + ${kk}u], w[wb.w + k + ${kk}u]);
+            let b = vec4<f32>(wload(wb.x + k + ${kk}u), wload(wb.y + k + ${kk}u), wload(wb.z + k + ${kk}u), wload(wb.w + k + ${kk}u));
 #unroll r in 0..ROWS
             acc${r} = acc${r} + subgroupBroadcast(xa${r}, ${kk}u) * b;
 #end

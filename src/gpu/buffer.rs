@@ -71,6 +71,28 @@ impl Budget {
     }
 }
 
+/// How the elements of a buffer are stored, so a kernel reading it as a matmul or conv2d weight knows how to
+/// unpack it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DType {
+    /// One IEEE float32 per 4 bytes.
+    #[default]
+    F32,
+    /// Two IEEE float16 per u32, the element with the lower index in the low half (little-endian order);
+    /// an odd count leaves the last high half as padding.
+    F16,
+}
+
+impl DType {
+    /// Bytes `count` elements occupy (f16 padded to whole u32 words).
+    pub fn bytes(self, count: usize) -> u64 {
+        match self {
+            DType::F32 => count as u64 * 4,
+            DType::F16 => count.div_ceil(2) as u64 * 4,
+        }
+    }
+}
+
 /// A storage buffer in device memory. Freed on drop.
 pub struct Buffer {
     pub(crate) shared: Arc<DeviceShared>,
@@ -79,11 +101,16 @@ pub struct Buffer {
     size: u64,
     name: String,
     budget: Option<Arc<Budget>>,
+    dtype: DType,
 }
 
 impl std::fmt::Debug for Buffer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Buffer('{}', {} bytes)", self.name, self.size)
+        write!(
+            f,
+            "Buffer('{}', {} bytes, {:?})",
+            self.name, self.size, self.dtype
+        )
     }
 }
 
@@ -104,6 +131,17 @@ impl Buffer {
     /// Debug name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// How the elements are stored ([`DType::F32`] unless the buffer was made by
+    /// [`Tensor::from_slice_f16`](super::Tensor::from_slice_f16) or
+    /// [`Tensor::from_f16_bits`](super::Tensor::from_f16_bits)).
+    pub fn dtype(&self) -> DType {
+        self.dtype
+    }
+
+    pub(crate) fn set_dtype(&mut self, dtype: DType) {
+        self.dtype = dtype;
     }
 
     /// Whether the buffer belongs to `gpu`'s device.
@@ -341,6 +379,7 @@ impl Gpu {
             size,
             name: name.to_string(),
             budget: budget.cloned(),
+            dtype: DType::F32,
         })
     }
 }

@@ -25,7 +25,7 @@ pub mod shaders {
     include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
 }
 
-pub use buffer::{Budget, Buffer, BufferSlice};
+pub use buffer::{Budget, Buffer, BufferSlice, DType};
 pub use command::{Recorder, Timings};
 pub use device::{Gpu, GpuOptions, MemoryStats, QueueLock};
 pub use external::{check_device, DeviceFacts, ExternalDevice, REQUIRED_SUBGROUP_OPS};

@@ -1,9 +1,10 @@
-//! 2-D convolution on the GPU (`shaders/conv2d.wgsl`) as an implicit GEMM tiled like the matmul kernel:
-//! the VAE's 3x3 and 1x1 convolutions, stride 1 and 2 with asymmetric padding (Downsample2D), bias and a
-//! fused residual add, NCHW or channels-last input and output (so a 1x1 convolution also turns a feature
-//! map into attention tokens and back). The geometry type is shared with the CPU reference.
+//! 2-D convolution on the GPU (`shaders/templates/conv2d.wgsl`) as an implicit GEMM tiled like the matmul
+//! kernel: the VAE's 3x3 and 1x1 convolutions, stride 1 and 2 with asymmetric padding (Downsample2D), bias
+//! and a fused residual add, NCHW or channels-last input and output (so a 1x1 convolution also turns a
+//! feature map into attention tokens and back). The geometry type is shared with the CPU reference.
+//! The weight may be f32 or f16 ([`Tensor::dtype`]): variant `conv2d_f16` widens it to f32 on load.
 
-use crate::gpu::{Recorder, Tensor};
+use crate::gpu::{DType, Recorder, Tensor};
 use crate::{check_params, kernel_def, Error, Result};
 
 pub use crate::kernels::cpu::conv2d::Conv2dShape;
@@ -20,7 +21,7 @@ pub const FLAG_IN_NHWC: u32 = 4;
 /// The output (and residual) are channels-last `[n, oh*ow, cout]`.
 pub const FLAG_OUT_NHWC: u32 = 8;
 
-/// Push constants of `conv2d.wgsl`.
+/// Push constants of `conv2d.wgsl` (both variants).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Conv2dParams {
@@ -58,7 +59,7 @@ pub struct Conv2dParams {
     pub _p2: u32,
 }
 check_params!(
-    conv2d::main,
+    [conv2d::main, conv2d_f16::main],
     Conv2dParams {
         n,
         cin,
@@ -80,15 +81,18 @@ check_params!(
 );
 
 const _: () = {
-    use crate::gpu::shaders::conv2d as k;
+    use crate::gpu::shaders::{conv2d as k, conv2d_f16 as k16};
     assert!(k::consts::BM as u64 == TILE && k::consts::BN as u64 == TILE);
     assert!(k::main::WORKGROUP_SIZE[0] == 16 && k::main::WORKGROUP_SIZE[1] == 16);
+    assert!(k16::consts::BM as u64 == TILE && k16::consts::BN as u64 == TILE);
+    assert!(k16::main::WORKGROUP_SIZE[0] == 16 && k16::main::WORKGROUP_SIZE[1] == 16);
 };
 
 /// Records `out = conv2d(x, weight) + bias (+ residual)` (PyTorch `Conv2d`, cross-correlation) for the
 /// geometry `s`: `x` holds `n*cin*h*w` values (NCHW, or `[n, h*w, cin]` with `s.in_nhwc`), `weight` is
 /// `[cout, cin, kh, kw]`, `bias` `[cout]`, `out` and `residual` hold `n*cout*oh*ow` values (NCHW, or
-/// `[n, oh*ow, cout]` with `s.out_nhwc`). Every disagreement is an error naming the shapes.
+/// `[n, oh*ow, cout]` with `s.out_nhwc`). `weight` may be f16 ([`Tensor::from_slice_f16`]); the other
+/// operands are f32. Every disagreement is an error naming the shapes.
 pub fn conv2d<'a>(
     rec: &mut Recorder<'a>,
     x: &'a Tensor,
@@ -122,6 +126,18 @@ pub fn conv2d<'a>(
     let n_out = s.n * s.cout * oh * ow;
     if out.numel() != n_out {
         return Err(bad("out does not hold n*cout*oh*ow values"));
+    }
+    for (what, t) in [
+        ("x", Some(x)),
+        ("bias", bias),
+        ("residual", residual),
+        ("out", Some(out)),
+    ] {
+        if t.is_some_and(|t| t.dtype() != DType::F32) {
+            return Err(bad(&format!(
+                "{what} is not f32; only the weight may be f16"
+            )));
+        }
     }
     if bias.is_some_and(|b| b.numel() != s.cout) {
         return Err(bad("bias is not [cout]"));
@@ -181,8 +197,12 @@ pub fn conv2d<'a>(
     // Absent optional operands bind x: it is read-only and always a valid binding.
     let b = bias.unwrap_or(x);
     let r = residual.unwrap_or(x);
+    let def = match weight.dtype() {
+        DType::F32 => kernel_def!(conv2d::main),
+        DType::F16 => kernel_def!(conv2d_f16::main),
+    };
     rec.dispatch_groups(
-        &kernel_def!(conv2d::main),
+        &def,
         &[
             x.buf.all(),
             weight.buf.all(),

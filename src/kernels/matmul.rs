@@ -1,13 +1,19 @@
-//! `y = act(x · Wᵀ + b) (+ r)` on the GPU (`shaders/matmul.wgsl`), W in PyTorch Linear layout `[out, in]`:
-//! every linear layer of the encoder and the transformer. Bias, activation and a residual add are epilogue
-//! flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
+//! `y = act(x · Wᵀ + b) (+ r)` on the GPU (`shaders/templates/matmul.wgsl`), W in PyTorch Linear layout
+//! `[out, in]`: every linear layer of the encoder and the transformer. Bias, activation and a residual add
+//! are epilogue flags, so `x += proj(h)` and `act(fc(h))` are one dispatch each.
+//!
+//! W may be stored as f32 or f16 ([`Buffer::dtype`]); each kernel has a variant per weight type (`*_f16`,
+//! expanded from the same template), which widens the weights to f32 on load, so sums stay f32 either way.
 
 use crate::gpu::Tensor;
-use crate::gpu::{Buffer, KernelDef, Recorder};
+use crate::gpu::{Buffer, DType, KernelDef, Recorder};
 use crate::kernels::{Act, KernelFamily};
 use crate::{check_params, kernel_def, Error, Result};
 
-use crate::kernels::variants::{MatmulBroadcast, MATMUL_BROADCAST, MATMUL_BROADCAST_NARROW};
+use crate::kernels::variants::{
+    MatmulBroadcast, MATMUL_BROADCAST, MATMUL_BROADCAST_F16, MATMUL_BROADCAST_NARROW,
+    MATMUL_BROADCAST_NARROW_F16,
+};
 
 /// Rows and columns of y computed by one workgroup.
 pub const TILE: u64 = 64;
@@ -44,8 +50,11 @@ pub struct MatmulParams {
 check_params!(
     [
         matmul::main,
+        matmul_f16::main,
         matmul_broadcast::main,
-        matmul_broadcast_narrow::main
+        matmul_broadcast_narrow::main,
+        matmul_broadcast_f16::main,
+        matmul_broadcast_narrow_f16::main
     ],
     MatmulParams {
         m,
@@ -143,6 +152,9 @@ const _: () = {
         assert!(rows == v.rows && cols == v.cols());
     }
     use crate::gpu::shaders::{self, matmul_broadcast as wide, matmul_broadcast_narrow as narrow};
+    use crate::gpu::shaders::{
+        matmul_broadcast_f16 as wide16, matmul_broadcast_narrow_f16 as narrow16,
+    };
     check(
         MATMUL_BROADCAST,
         wide::main::WORKGROUP_SIZE,
@@ -155,8 +167,31 @@ const _: () = {
         narrow::consts::ROWS,
         narrow::consts::COLS,
     );
+    check(
+        MATMUL_BROADCAST_F16,
+        wide16::main::WORKGROUP_SIZE,
+        wide16::consts::ROWS,
+        wide16::consts::COLS,
+    );
+    check(
+        MATMUL_BROADCAST_NARROW_F16,
+        narrow16::main::WORKGROUP_SIZE,
+        narrow16::consts::ROWS,
+        narrow16::consts::COLS,
+    );
+    // The f16 variants share the f32 ones' tiles, so `entry` picks the width before the weight type.
+    assert!(
+        MATMUL_BROADCAST_F16.rows == MATMUL_BROADCAST.rows
+            && MATMUL_BROADCAST_F16.threads == MATMUL_BROADCAST.threads
+            && MATMUL_BROADCAST_NARROW_F16.rows == MATMUL_BROADCAST_NARROW.rows
+            && MATMUL_BROADCAST_NARROW_F16.threads == MATMUL_BROADCAST_NARROW.threads
+    );
     assert!(
         shaders::matmul::consts::BM as u64 == TILE && shaders::matmul::consts::BN as u64 == TILE
+    );
+    assert!(
+        shaders::matmul_f16::consts::BM as u64 == TILE
+            && shaders::matmul_f16::consts::BN as u64 == TILE
     );
 };
 
@@ -164,27 +199,39 @@ const _: () = {
 /// (the decoder's 64-wide layers) the narrow one runs.
 const BROADCAST_WIDE_MIN_N: usize = 3 * MATMUL_BROADCAST.cols() as usize / 4;
 
-/// The entry point for `n` output columns and the rows and columns of y one of its workgroups computes.
-/// The broadcast kernel comes in two widths: [`MATMUL_BROADCAST`] (64x256 tiles from 64 threads) and, below
-/// [`BROADCAST_WIDE_MIN_N`] (192) columns, [`MATMUL_BROADCAST_NARROW`] (64x64 tiles from 16 threads); both
-/// give each thread 4 columns of 64 rows.
-fn entry(family: KernelFamily, n: usize) -> (KernelDef, u64, u64) {
+/// The entry point for `n` output columns and weights stored as `w`, and the rows and columns of y one of
+/// its workgroups computes. The broadcast kernel comes in two widths: [`MATMUL_BROADCAST`] (64x256 tiles
+/// from 64 threads) and, below [`BROADCAST_WIDE_MIN_N`] (192) columns, [`MATMUL_BROADCAST_NARROW`] (64x64
+/// tiles from 16 threads); both give each thread 4 columns of 64 rows. Every kernel has an f16-weight twin.
+fn entry(family: KernelFamily, n: usize, w: DType) -> (KernelDef, u64, u64) {
     let tile = |v: MatmulBroadcast| (v.rows as u64, v.cols() as u64);
-    match family {
-        KernelFamily::Tiled => (kernel_def!(matmul::main), TILE, TILE),
-        KernelFamily::Broadcast if n >= BROADCAST_WIDE_MIN_N => {
+    let wide = n >= BROADCAST_WIDE_MIN_N;
+    match (family, w) {
+        (KernelFamily::Tiled, DType::F32) => (kernel_def!(matmul::main), TILE, TILE),
+        (KernelFamily::Tiled, DType::F16) => (kernel_def!(matmul_f16::main), TILE, TILE),
+        (KernelFamily::Broadcast, DType::F32) if wide => {
             let (tm, tn) = tile(MATMUL_BROADCAST);
             (kernel_def!(matmul_broadcast::main), tm, tn)
         }
-        KernelFamily::Broadcast => {
+        (KernelFamily::Broadcast, DType::F16) if wide => {
+            let (tm, tn) = tile(MATMUL_BROADCAST_F16);
+            (kernel_def!(matmul_broadcast_f16::main), tm, tn)
+        }
+        (KernelFamily::Broadcast, DType::F32) => {
             let (tm, tn) = tile(MATMUL_BROADCAST_NARROW);
             (kernel_def!(matmul_broadcast_narrow::main), tm, tn)
+        }
+        (KernelFamily::Broadcast, DType::F16) => {
+            let (tm, tn) = tile(MATMUL_BROADCAST_NARROW_F16);
+            (kernel_def!(matmul_broadcast_narrow_f16::main), tm, tn)
         }
     }
 }
 
-/// Records a matmul over raw buffers with an explicit layout. `w` is `[n, k]` contiguous, `bias` `[n]`.
-/// Checks every operand's extent against its buffer and returns `Error::internal` naming the layout.
+/// Records a matmul over raw buffers with an explicit layout. `w` is `[n, k]` contiguous from the start of
+/// its buffer, f32 or f16 as [`Buffer::dtype`] says, `bias` `[n]`; x, y and the residual are f32.
+/// Checks every operand's extent and element type against its buffer and returns `Error::internal` naming
+/// the layout.
 /// Runs the device's [`KernelFamily::for_device`].
 #[allow(clippy::too_many_arguments)]
 pub fn record_matmul_strided<'a>(
@@ -223,7 +270,16 @@ pub fn record_matmul_kernel<'a>(
     if l.ldx < l.k || l.ldy < l.n {
         return Err(bad("row stride smaller than the row"));
     }
-    let fits = |b: &Buffer, elems: usize| (elems as u64) * 4 <= b.size();
+    let fits = |b: &Buffer, elems: usize| b.dtype().bytes(elems) <= b.size();
+    for (what, b) in [("x", Some(x)), ("y", Some(out)), ("bias", bias)] {
+        if let Some(b) = b.filter(|b| b.dtype() != DType::F32) {
+            return Err(bad(&format!(
+                "{what} buffer '{}' holds {:?} values; only w may be f16",
+                b.name(),
+                b.dtype()
+            )));
+        }
+    }
     if !fits(x, span(l.m, l.k, l.ldx, l.x_off)) {
         return Err(bad(&format!(
             "x buffer '{}' of {} bytes is too small",
@@ -264,6 +320,13 @@ pub fn record_matmul_kernel<'a>(
             x
         }
         Residual::Buffer(r) => {
+            if r.dtype() != DType::F32 {
+                return Err(bad(&format!(
+                    "residual buffer '{}' holds {:?} values; only w may be f16",
+                    r.name(),
+                    r.dtype()
+                )));
+            }
             if l.ldr < l.n || !fits(r, span(l.m, l.n, l.ldr, l.r_off)) {
                 return Err(bad(&format!(
                     "residual buffer '{}' of {} bytes does not fit",
@@ -294,7 +357,7 @@ pub fn record_matmul_kernel<'a>(
     };
     // y columns on x, y rows on y: both stay far below the 65535 limit for every layer of the model.
     let max = rec.gpu().info().limits.max_compute_work_group_count;
-    let (def, tm, tn) = entry(kernel, l.n);
+    let (def, tm, tn) = entry(kernel, l.n, w.dtype());
     let gx = (l.n as u64).div_ceil(tn);
     let gy = (l.m as u64).div_ceil(tm);
     if gx > max[0] as u64 || gy > max[1] as u64 {

@@ -1,5 +1,6 @@
 //! The kernels build.rs expands from templates (`shaders/templates/<template>.wgsl`) and their parameters: the
-//! broadcast family, whose subgroup lanes must be constant expressions, hence unrolled code.
+//! broadcast family, whose subgroup lanes must be constant expressions, hence unrolled code, and one variant
+//! per weight element type (`W16`: f32 or f16 weights) of every matmul kernel and of conv2d.
 //!
 //! build.rs includes this file (`#[path]`) to expand the templates, and the host code takes its tile sizes
 //! from the same constants, so a kernel and the dispatch that covers it cannot drift. Plain constants and
@@ -14,6 +15,8 @@ pub struct MatmulBroadcast {
     pub rows: u32,
     /// Threads per workgroup, a multiple of the 8 broadcast lanes (`THREADS` in the template).
     pub threads: u32,
+    /// 1: the weights are f16 pairs packed in u32, 0: f32 (`W16` in the template).
+    pub w16: u32,
 }
 
 impl MatmulBroadcast {
@@ -31,6 +34,7 @@ pub const MATMUL_BROADCAST: MatmulBroadcast = MatmulBroadcast {
     name: "matmul_broadcast",
     rows: 64,
     threads: 64,
+    w16: 0,
 };
 
 /// 64 x 64 tiles, for the decoder's 64-wide layers.
@@ -38,6 +42,21 @@ pub const MATMUL_BROADCAST_NARROW: MatmulBroadcast = MatmulBroadcast {
     name: "matmul_broadcast_narrow",
     rows: 64,
     threads: 16,
+    w16: 0,
+};
+
+/// [`MATMUL_BROADCAST`] reading f16 weights.
+pub const MATMUL_BROADCAST_F16: MatmulBroadcast = MatmulBroadcast {
+    name: "matmul_broadcast_f16",
+    w16: 1,
+    ..MATMUL_BROADCAST
+};
+
+/// [`MATMUL_BROADCAST_NARROW`] reading f16 weights.
+pub const MATMUL_BROADCAST_NARROW_F16: MatmulBroadcast = MatmulBroadcast {
+    name: "matmul_broadcast_narrow_f16",
+    w16: 1,
+    ..MATMUL_BROADCAST_NARROW
 };
 
 /// A broadcast attention kernel: `threads` threads with `queries_per_thread` queries each.
@@ -70,6 +89,8 @@ pub const ATTENTION_BROADCAST: AttentionBroadcast = AttentionBroadcast {
 const _: () = assert!(
     MATMUL_BROADCAST.threads % 8 == 0
         && MATMUL_BROADCAST_NARROW.threads % 8 == 0
+        && MATMUL_BROADCAST_F16.threads % 8 == 0
+        && MATMUL_BROADCAST_NARROW_F16.threads % 8 == 0
         && ATTENTION_BROADCAST.threads % 8 == 0
 );
 
@@ -84,23 +105,52 @@ pub struct Variant {
     pub params: &'static [(&'static str, u32)],
 }
 
+/// The template parameters of a broadcast matmul variant.
+const fn broadcast_params(v: MatmulBroadcast) -> [(&'static str, u32); 3] {
+    [("ROWS", v.rows), ("THREADS", v.threads), ("W16", v.w16)]
+}
+
 /// Every kernel build.rs expands (the permutation list).
 pub const VARIANTS: &[Variant] = &[
     Variant {
+        name: "matmul",
+        template: "matmul",
+        params: &[("W16", 0)],
+    },
+    Variant {
+        name: "matmul_f16",
+        template: "matmul",
+        params: &[("W16", 1)],
+    },
+    Variant {
+        name: "conv2d",
+        template: "conv2d",
+        params: &[("W16", 0)],
+    },
+    Variant {
+        name: "conv2d_f16",
+        template: "conv2d",
+        params: &[("W16", 1)],
+    },
+    Variant {
         name: MATMUL_BROADCAST.name,
         template: "matmul_broadcast",
-        params: &[
-            ("ROWS", MATMUL_BROADCAST.rows),
-            ("THREADS", MATMUL_BROADCAST.threads),
-        ],
+        params: &broadcast_params(MATMUL_BROADCAST),
     },
     Variant {
         name: MATMUL_BROADCAST_NARROW.name,
         template: "matmul_broadcast",
-        params: &[
-            ("ROWS", MATMUL_BROADCAST_NARROW.rows),
-            ("THREADS", MATMUL_BROADCAST_NARROW.threads),
-        ],
+        params: &broadcast_params(MATMUL_BROADCAST_NARROW),
+    },
+    Variant {
+        name: MATMUL_BROADCAST_F16.name,
+        template: "matmul_broadcast",
+        params: &broadcast_params(MATMUL_BROADCAST_F16),
+    },
+    Variant {
+        name: MATMUL_BROADCAST_NARROW_F16.name,
+        template: "matmul_broadcast",
+        params: &broadcast_params(MATMUL_BROADCAST_NARROW_F16),
     },
     Variant {
         name: ATTENTION_BROADCAST.name,

@@ -1,7 +1,8 @@
-//! CPU reference of `shaders/conv2d.wgsl`: 2-D convolution (PyTorch `Conv2d` semantics, cross-correlation)
-//! with any kernel size, one stride, asymmetric zero padding, optional bias and residual, and NCHW or
-//! channels-last (`[n, h*w, c]` token) layouts. Sums in f64 in the kernel's k order `(ci, ky, kx)`, so it
-//! is a reference to measure the GPU's f32 sums against.
+//! CPU reference of `shaders/templates/conv2d.wgsl`: 2-D convolution (PyTorch `Conv2d` semantics,
+//! cross-correlation) with any kernel size, one stride, asymmetric zero padding, optional bias and residual,
+//! and NCHW or channels-last (`[n, h*w, c]` token) layouts. Sums in f64 in the kernel's k order
+//! `(ci, ky, kx)`, so it is a reference to measure the GPU's f32 sums against. The `conv2d_f16` variant's
+//! reference is this one on [`f16_rounded`](super::matmul::f16_rounded) weights.
 
 /// Geometry and layouts of one convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,5 +1,6 @@
-//! CPU reference of `shaders/matmul.wgsl`: `y = act(x · Wᵀ + b) (+ r)` with W in PyTorch Linear layout
-//! `[out, in]`. Accumulates in f64 in k order, so it is a reference to measure the GPU's f32 sums against.
+//! CPU reference of `shaders/templates/matmul.wgsl` and `matmul_broadcast.wgsl`: `y = act(x · Wᵀ + b) (+ r)`
+//! with W in PyTorch Linear layout `[out, in]`. Accumulates in f64 in k order, so it is a reference to
+//! measure the GPU's f32 sums against; with f16 weights, apply it to [`f16_rounded`] weights.
 
 use super::activation;
 use crate::kernels::Act;
@@ -56,4 +57,12 @@ pub fn matmul_residual(
         *y += r;
     }
     y
+}
+
+/// `w` rounded to float16 (nearest, ties to even) and widened back, as
+/// [`Tensor::from_slice_f16`](crate::gpu::Tensor::from_slice_f16) stores a weight. The reference of a matmul
+/// or conv2d with f16 weights is the f32 reference on these values: the kernels widen each weight to f32
+/// exactly and sum in f32, so the f32 bounds hold unchanged.
+pub fn f16_rounded(w: &[f32]) -> Vec<f32> {
+    w.iter().map(|&v| half::f16::from_f32(v).to_f32()).collect()
 }

@@ -7,12 +7,18 @@
 // Rows of x and y have their own strides and element offsets (ldx/x_off, ldy/y_off), so y can be a column
 // slice of a wider tensor and x a column slice of a packed one.
 // Sums are f32 in k order per thread (fma is not guaranteed fused).
+// Template expanded by build.rs (src/kernels/variants.rs): W16 ${W16} picks the weight element type
+// (0: f32, 1: f16 widened to f32 on load, shared/weight_f16.wgsl); module `matmul` is the f32 variant.
 
 #include "shared/activation.wgsl"
 #include "shared/matmul_params.wgsl"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
-@group(0) @binding(1) var<storage, read> w: array<f32>;
+#if W16
+#include "shared/weight_f16.wgsl"
+#else
+#include "shared/weight_f32.wgsl"
+#end
 
 const BM: u32 = 64u;
 const BN: u32 = 64u;
@@ -52,7 +58,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             xs[kk * PITCH + lr] = xv;
             var wv = 0.0;
             if wrow < params.n && gk < params.k {
-                wv = w[wrow * params.k + gk];
+                wv = wload(wrow * params.k + gk);
             }
             ws[kk * PITCH + lr] = wv;
         }

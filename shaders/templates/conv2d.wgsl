@@ -12,6 +12,8 @@
 // read 0), which is how diffusers' Downsample2D pad (0, 1, 0, 1) is expressed.
 // Layouts: x is NCHW, or NHWC tokens [n, h*w, cin] (flag 4); out (and res) NCHW, or NHWC (flag 8).
 // Sums are f32 in k order per thread.
+// Template expanded by build.rs (src/kernels/variants.rs): W16 ${W16} picks the weight element type
+// (0: f32, 1: f16 widened to f32 on load, shared/weight_f16.wgsl); module `conv2d` is the f32 variant.
 
 struct Params {
     n: u32,
@@ -34,7 +36,11 @@ struct Params {
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
-@group(0) @binding(1) var<storage, read> weight: array<f32>;
+#if W16
+#include "shared/weight_f16.wgsl"
+#else
+#include "shared/weight_f32.wgsl"
+#end
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read> res: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
@@ -86,7 +92,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             let gk = k0 + kk;
             var wv = 0.0;
             if wrow < params.cout && gk < kdim {
-                wv = weight[wrow * kdim + gk];
+                wv = wload(wrow * kdim + gk);
             }
             ws[kk * PITCH + lr] = wv;
 
