@@ -8,6 +8,7 @@ mod support;
 use safetensors::tensor::TensorView;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use stdgen::nn::diffusion::clip::WeightPrecision;
 use stdgen::nn::diffusion::preprocess::{
     clip_preprocess_canonicalize, clip_preprocess_multiview, resize_bicubic_align_corners,
 };
@@ -46,8 +47,18 @@ fn encoder_dir(case: &str) -> PathBuf {
 /// Runs the tower on the case's `clip_pixel_values` and checks every `clip_*` tensor the case holds;
 /// returns the worst relative error, per name.
 fn check_case(gpu: &stdgen::gpu::Gpu, case: &str, dir: &Path) -> Vec<(String, f64)> {
+    check_case_with(gpu, case, dir, WeightPrecision::F32)
+}
+
+/// [`check_case`] with the weights loaded in `precision`.
+fn check_case_with(
+    gpu: &stdgen::gpu::Gpu,
+    case: &str,
+    dir: &Path,
+    precision: WeightPrecision,
+) -> Vec<(String, f64)> {
     let g = Golden::open(&format!("{case}/case.safetensors"));
-    let clip = ClipVision::load(gpu, dir).unwrap();
+    let clip = ClipVision::load_with(gpu, dir, precision).unwrap();
     let cfg = clip.config().clone();
     let pixels = g.f32("clip_pixel_values");
     let mut tr = Trace::default();
@@ -102,6 +113,50 @@ fn clip_tower_matches_golden_mv_tiny_and_canon_tiny() {
             }
             let want = if case == "mv_tiny" { 8 } else { 6 };
             assert_eq!(res.len(), want, "{case}: tensors checked");
+        }
+    });
+}
+
+/// Bound on every CLIP intermediate with f16 weights (relative L2 against the f32 golden run). f16 rounding
+/// is up to 2^-11 (4.9e-4) relative per weight; measured on lavapipe worst 4.5e-4 (mv_tiny
+/// clip_layer1_out / clip_last_hidden_state; image_embeds 3.2e-4 mv_tiny, 2.2e-4 canon_tiny). Too loose to
+/// see a 1e-2 error in one bias (~1e-3): the f32 test above does that.
+const CLIP_F16_REL: f64 = 2e-3;
+
+/// f16 weights (`load_with(.., F16)`): every intermediate within [`CLIP_F16_REL`] of the golden run, the
+/// weights in about half the device memory; F32 through `load_with` is `load` exactly.
+#[test]
+fn clip_tower_with_f16_weights_stays_near_golden() {
+    with_gpu(|gpu| {
+        for case in ["mv_tiny", "canon_tiny"] {
+            let res = check_case_with(gpu, case, &encoder_dir(case), WeightPrecision::F16);
+            let worst = res.iter().map(|r| r.1).fold(0.0, f64::max);
+            for (name, r) in &res {
+                eprintln!("{case} f16 {name}: rel L2 {r:e}");
+                assert!(
+                    *r <= CLIP_F16_REL,
+                    "{case} f16 weights {name}: rel L2 {r:e} > {CLIP_F16_REL:e}"
+                );
+            }
+            // f16 weights must make a difference, or the test would not notice f32 weights being used.
+            assert!(worst > 10.0 * CLIP_REL, "{case}: f16 worst {worst:e}");
+            let dir = encoder_dir(case);
+            let f32w = ClipVision::load(gpu, &dir).unwrap();
+            let f16w = ClipVision::load_with(gpu, &dir, WeightPrecision::F16).unwrap();
+            let (a, b) = (f32w.weight_bytes(), f16w.weight_bytes());
+            eprintln!(
+                "{case}: weights {a} bytes f32, {b} bytes f16 ({:.3})",
+                b as f64 / a as f64
+            );
+            assert!(b * 10 < a * 6, "{case}: f16 weights {b} bytes vs f32 {a}");
+            let g = Golden::open(&format!("{case}/case.safetensors"));
+            let pixels = g.f32("clip_pixel_values");
+            let same = ClipVision::load_with(gpu, &dir, WeightPrecision::F32).unwrap();
+            assert_eq!(
+                same.forward(&pixels, 1, None).unwrap(),
+                f32w.forward(&pixels, 1, None).unwrap(),
+                "{case}: load_with(F32) differs from load"
+            );
         }
     });
 }

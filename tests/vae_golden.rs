@@ -11,7 +11,7 @@ mod support;
 
 use std::path::{Path, PathBuf};
 use stdgen::gpu::Gpu;
-use stdgen::nn::diffusion::vae::{Vae, WEIGHTS_FILE};
+use stdgen::nn::diffusion::vae::{Vae, WeightPrecision, WEIGHTS_FILE};
 use stdgen::nn::diffusion::vae_reference::CpuVae;
 use stdgen::nn::Trace;
 use support::gpu::with_gpu;
@@ -38,6 +38,11 @@ fn max_abs(a: &[f32], b: &[f32]) -> f32 {
 
 /// Compares every `names` tensor of `trace` with the golden one (shape and values); returns the worst.
 fn check(trace: &Trace, g: &Golden, names: &[String]) -> f64 {
+    check_within(trace, g, names, REL_TOL, MAX_ABS_TOL)
+}
+
+/// [`check`] with explicit bounds (relative L2, max abs over peak).
+fn check_within(trace: &Trace, g: &Golden, names: &[String], rel_tol: f64, abs_tol: f32) -> f64 {
     let mut worst = 0.0f64;
     for name in names {
         let got = trace
@@ -53,12 +58,12 @@ fn check(trace: &Trace, g: &Golden, names: &[String]) -> f64 {
             abs / peak
         );
         assert!(
-            e <= REL_TOL,
-            "{name}: relative error {e:.3e} > {REL_TOL:.0e}"
+            e <= rel_tol,
+            "{name}: relative error {e:.3e} > {rel_tol:.0e}"
         );
         assert!(
-            abs <= MAX_ABS_TOL * peak,
-            "{name}: max abs difference {abs:.3e} > {MAX_ABS_TOL:.0e} x peak {peak:.3e}"
+            abs <= abs_tol * peak,
+            "{name}: max abs difference {abs:.3e} > {abs_tol:.0e} x peak {peak:.3e}"
         );
         worst = worst.max(e);
     }
@@ -237,6 +242,53 @@ fn edited_copy(tag: &str, edit: impl Fn(&mut Vec<(String, Vec<usize>, Vec<f32>)>
         .collect();
     safetensors::serialize_to_file(views, None, &dir.join(WEIGHTS_FILE)).unwrap();
     dir
+}
+
+/// Relative L2 bound with f16 conv weights against the f32 golden run. f16 rounding is up to 2^-11 (4.9e-4)
+/// relative per weight; measured on lavapipe worst 1.28e-3 (`vae_enc_conv_out`), decoder 7.2e-4
+/// (`vae_decoded`). Too loose to see one layer 1% off (2.0e-3): the f32 tests do that.
+const F16_REL_TOL: f64 = 3e-3;
+/// Max abs over peak with f16 conv weights; measured worst 1.53e-3 (`vae_enc_conv_out`).
+const F16_MAX_ABS_TOL: f32 = 3e-3;
+
+/// f16 conv weights (`load_with(.., F16)`): every encoder and decoder intermediate of mv_tiny within the
+/// f16 bounds of the golden run, measurably off the f32 result (so f16 weights really are read), the
+/// weights in about half the device memory; F32 through `load_with` is `load` exactly.
+#[test]
+fn vae_with_f16_weights_stays_near_golden() {
+    with_gpu(|gpu| {
+        let g = Golden::open("mv_tiny/case.safetensors");
+        let dir = vae_dir("mv_tiny");
+        let vae = Vae::load_with(gpu, &dir, WeightPrecision::F16).unwrap();
+        let f32w = Vae::load(gpu, &dir).unwrap();
+        let (a, b) = (f32w.weight_bytes(), vae.weight_bytes());
+        println!(
+            "weights: {a} bytes f32, {b} bytes f16 ({:.3})",
+            b as f64 / a as f64
+        );
+        assert!(b * 10 < a * 6, "f16 weights {b} bytes vs f32 {a}");
+        let img = g.f32("cond_image");
+        let mut trace = Trace::default();
+        vae.encode(&img, shape4(&g, "cond_image"), Some(&mut trace))
+            .unwrap();
+        let enc = check_within(&trace, &g, &encoder_names(), F16_REL_TOL, F16_MAX_ABS_TOL);
+        let z = g.f32("vae_latents_scaled");
+        let mut trace = Trace::default();
+        let out = vae
+            .decode(&z, shape4(&g, "vae_latents_scaled"), Some(&mut trace))
+            .unwrap();
+        let dec = check_within(&trace, &g, &decoder_names(), F16_REL_TOL, F16_MAX_ABS_TOL);
+        println!("f16 weights: encoder worst {enc:.2e}, decoder worst {dec:.2e}");
+        assert!(enc.max(dec) > 10.0 * REL_TOL, "f16 weights changed nothing");
+        let same = Vae::load_with(gpu, &dir, WeightPrecision::F32).unwrap();
+        let shape = shape4(&g, "vae_latents_scaled");
+        assert_eq!(
+            same.decode(&z, shape, None).unwrap(),
+            f32w.decode(&z, shape, None).unwrap(),
+            "load_with(F32) differs from load"
+        );
+        assert_ne!(out, f32w.decode(&z, shape, None).unwrap());
+    });
 }
 
 /// One layer 1% off (the last up block's last conv) moves the decoded image far past the bound.

@@ -21,7 +21,36 @@ pub(crate) fn upload(
     Tensor::from_slice(gpu, b, name, shape, data)
 }
 
-/// A Linear layer on the device: `w [out, in]`, optional `b [out]`.
+/// How a model's matmul and conv weights are stored on the device. Biases, norms and embeddings stay f32
+/// either way; every sum is f32 (the kernels widen f16 weights on load).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WeightPrecision {
+    /// float32 weights, as the checkpoint's values (the default).
+    #[default]
+    F32,
+    /// float16 weights (nearest-even rounding), half the device memory; a weight beyond the f16 range is
+    /// refused with an error naming it.
+    F16,
+}
+
+impl WeightPrecision {
+    /// Uploads a matmul/conv weight of `shape` in this precision.
+    pub(crate) fn upload(
+        self,
+        gpu: &Gpu,
+        b: &Arc<Budget>,
+        name: &str,
+        shape: &[usize],
+        data: &[f32],
+    ) -> Result<Tensor> {
+        match self {
+            WeightPrecision::F32 => Tensor::from_slice(gpu, b, name, shape, data),
+            WeightPrecision::F16 => Tensor::from_slice_f16(gpu, b, name, shape, data),
+        }
+    }
+}
+
+/// A Linear layer on the device: `w [out, in]` (f32 or f16), optional `b [out]` (f32).
 pub(crate) struct DevLinear {
     pub(crate) w: Tensor,
     pub(crate) b: Option<Tensor>,
@@ -31,8 +60,19 @@ pub(crate) struct DevLinear {
 
 impl DevLinear {
     pub(crate) fn upload(gpu: &Gpu, budget: &Arc<Budget>, name: &str, l: &Linear) -> Result<Self> {
+        DevLinear::upload_with(gpu, budget, name, l, WeightPrecision::F32)
+    }
+
+    /// [`DevLinear::upload`] with the weight matrix stored in `precision` (the bias stays f32).
+    pub(crate) fn upload_with(
+        gpu: &Gpu,
+        budget: &Arc<Budget>,
+        name: &str,
+        l: &Linear,
+        precision: WeightPrecision,
+    ) -> Result<Self> {
         Ok(DevLinear {
-            w: Tensor::from_slice(gpu, budget, name, &[l.out, l.inp], &l.w)?,
+            w: precision.upload(gpu, budget, name, &[l.out, l.inp], &l.w)?,
             b: match &l.b {
                 Some(b) => Some(Tensor::from_slice(
                     gpu,

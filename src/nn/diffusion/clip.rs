@@ -20,6 +20,7 @@ use crate::kernels::conv2d::{conv2d, Conv2dShape};
 use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
+pub use crate::nn::device::WeightPrecision;
 use crate::nn::device::{DevLinear, DevNorm, Run};
 use crate::nn::load::{Linear, Norm};
 use crate::nn::trace::Trace;
@@ -231,6 +232,7 @@ pub struct ClipVision {
     layers: Vec<ClipLayer>,
     post: DevNorm,
     proj: DevLinear,
+    weights: Arc<Budget>,
 }
 
 /// Reads tensors by key from the checked file, refusing non-finite values by name.
@@ -276,8 +278,14 @@ impl Reader<'_> {
 impl ClipVision {
     /// Loads an `image_encoder/` folder (`config.json`, `model.safetensors`): the config is parsed, every key
     /// and shape checked (missing, unexpected and mis-shaped tensors are named), then the weights uploaded
-    /// (q, k and v packed into one `[3D, D]` projection).
+    /// as f32 (q, k and v packed into one `[3D, D]` projection).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipVision> {
+        ClipVision::load_with(gpu, dir, WeightPrecision::F32)
+    }
+
+    /// [`ClipVision::load`] with the patch convolution and every Linear weight (q|k|v, out, fc1, fc2, the
+    /// projection) stored in `precision`; biases, LayerNorms, the class and position embeddings stay f32.
+    pub fn load_with(gpu: &Gpu, dir: &Path, precision: WeightPrecision) -> Result<ClipVision> {
         if !dir.is_dir() {
             return Err(Error::invalid(format!(
                 "image encoder folder {} does not exist or is not a folder",
@@ -308,7 +316,9 @@ impl ClipVision {
             Tensor::from_slice(gpu, &b, name, shape, data)
         };
         let e = "vision_model.embeddings";
-        let patch_w = up(
+        let patch_w = precision.upload(
+            gpu,
+            &b,
             "clip patch w",
             &[d, cfg.num_channels, p, p],
             &r.vec(&format!("{e}.patch_embedding.weight"))?,
@@ -331,11 +341,12 @@ impl ClipVision {
             "clip post_layernorm",
             &r.norm("vision_model.post_layernorm", eps)?,
         )?;
-        let proj = DevLinear::upload(
+        let proj = DevLinear::upload_with(
             gpu,
             &b,
             "clip visual_projection",
             &r.linear("visual_projection", cfg.projection_dim, d, false)?,
+            precision,
         )?;
         let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
         for i in 0..cfg.num_hidden_layers {
@@ -359,12 +370,13 @@ impl ClipVision {
                     &n("layer_norm1"),
                     &r.norm(&format!("{k}.layer_norm1"), eps)?,
                 )?,
-                qkv: DevLinear::upload(gpu, &b, &n("qkv"), &qkv)?,
-                out: DevLinear::upload(
+                qkv: DevLinear::upload_with(gpu, &b, &n("qkv"), &qkv, precision)?,
+                out: DevLinear::upload_with(
                     gpu,
                     &b,
                     &n("out_proj"),
                     &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
+                    precision,
                 )?,
                 ln2: DevNorm::upload(
                     gpu,
@@ -372,17 +384,19 @@ impl ClipVision {
                     &n("layer_norm2"),
                     &r.norm(&format!("{k}.layer_norm2"), eps)?,
                 )?,
-                fc1: DevLinear::upload(
+                fc1: DevLinear::upload_with(
                     gpu,
                     &b,
                     &n("fc1"),
                     &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
+                    precision,
                 )?,
-                fc2: DevLinear::upload(
+                fc2: DevLinear::upload_with(
                     gpu,
                     &b,
                     &n("fc2"),
                     &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
+                    precision,
                 )?,
             });
         }
@@ -396,7 +410,13 @@ impl ClipVision {
             layers,
             post,
             proj,
+            weights: b,
         })
+    }
+
+    /// Device memory the weights occupy, in bytes.
+    pub fn weight_bytes(&self) -> u64 {
+        self.weights.used()
     }
 
     /// The configuration.

@@ -29,6 +29,7 @@ use crate::kernels::group_norm::group_norm;
 use crate::kernels::upsample_nearest::upsample_nearest;
 pub use crate::nn::device::ForwardStats;
 use crate::nn::device::Run;
+pub use crate::nn::device::WeightPrecision;
 use crate::nn::trace::Trace;
 use crate::nn::weights::{check_layout_lists, TensorFile};
 use serde_json::Value;
@@ -600,6 +601,7 @@ pub struct Vae {
     gpu: Gpu,
     cfg: VaeConfig,
     net: Layers<Tensor>,
+    weights: Arc<Budget>,
 }
 
 /// The size of a feature map as it flows through the network.
@@ -613,8 +615,14 @@ struct Size {
 impl Vae {
     /// Loads a diffusers VAE folder (`config.json`, `diffusion_pytorch_model.safetensors`): the config is
     /// parsed, every key and shape of the weights checked (missing, unexpected and mis-shaped tensors are
-    /// named), then the weights are uploaded.
+    /// named), then the weights are uploaded as f32.
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<Vae> {
+        Vae::load_with(gpu, dir, WeightPrecision::F32)
+    }
+
+    /// [`Vae::load`] with the convolution weights (attention q/k/v and out projections included) stored in
+    /// `precision`; biases and GroupNorm parameters stay f32.
+    pub fn load_with(gpu: &Gpu, dir: &Path, precision: WeightPrecision) -> Result<Vae> {
         // The mid block's single head (block_out_channels.last(), 512 at full size) fits the attention
         // kernel's head_dim limit; check it from the config alone, before any weight is read.
         let cfg = VaeConfig::from_dir(dir).map_err(|e| match dir.is_dir() {
@@ -633,15 +641,24 @@ impl Vae {
             )));
         }
         let budget = Budget::new(u64::MAX);
-        let make = |name: &str, shape: &[usize], data: &[f32]| {
-            Tensor::from_slice(gpu, &budget, name, shape, data)
+        // Every tensor of more than one dimension is a conv weight `[cout, cin, k, k]`; the rest are biases
+        // and norm parameters.
+        let make = |name: &str, shape: &[usize], data: &[f32]| match shape.len() {
+            1 => Tensor::from_slice(gpu, &budget, name, shape, data),
+            _ => precision.upload(gpu, &budget, name, shape, data),
         };
         let (cfg, net) = load_layers(dir, &make)?;
         Ok(Vae {
             gpu: gpu.clone(),
             cfg,
             net,
+            weights: budget,
         })
+    }
+
+    /// Device memory the weights occupy, in bytes.
+    pub fn weight_bytes(&self) -> u64 {
+        self.weights.used()
     }
 
     /// The configuration.
