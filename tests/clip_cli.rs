@@ -241,3 +241,47 @@ fn clip_cli_refuses_bad_inputs_by_name() {
         "lanczos",
     );
 }
+
+/// `--half`: the embeddings of `ClipVision::load_with(.., F16)` bit for bit, within the f16-weight bound of
+/// tests/clip_golden.rs (2e-3 relative L2) of the f32 run yet not equal to it, and the load line reports
+/// the f16 weights' device memory.
+#[test]
+fn clip_cli_half_stores_f16_weights_within_the_bound() {
+    use stdgen::nn::diffusion::clip::WeightPrecision;
+    with_gpu(|gpu| {
+        let g = Golden::open("mv_tiny/case.safetensors");
+        let [_, _, h, w]: [usize; 4] = g.shape("cond_image").try_into().unwrap();
+        let png = tmp("half.png");
+        write_png(&png, &g.f32("cond_image"), h, w, -1.0, 2.0);
+        let out = tmp("half-embeds.safetensors");
+        let _ = std::fs::remove_file(&out);
+        let model = golden_path("mv_tiny/image_encoder");
+        let r = stdgen()
+            .args(["clip", "--half", "--model", &model, "--image"])
+            .arg(&png)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{:?}\n{stderr}", r.status);
+        let (_, got) = read_embeds(&out);
+        let (px, s) = read_image(&png, 1).unwrap();
+        let half = ClipVision::load_with(gpu, Path::new(&model), WeightPrecision::F16).unwrap();
+        let lib = half
+            .encode_image(&px, s, Preprocess::Multiview, None)
+            .unwrap();
+        assert_eq!(got, lib.image_embeds, "CLI --half and library F16 differ");
+        let want = format!("({} bytes of weights on the device)", half.weight_bytes());
+        assert!(stderr.contains(&want), "stderr {stderr:?}, want {want:?}");
+        let full = ClipVision::load(gpu, Path::new(&model)).unwrap();
+        let f32_embeds = full
+            .encode_image(&px, s, Preprocess::Multiview, None)
+            .unwrap()
+            .image_embeds;
+        let r = rel_l2(&got, &f32_embeds);
+        eprintln!("--half vs f32 embeds: rel L2 {r:e}");
+        assert!(r <= 2e-3 && r > 0.0, "--half vs f32: rel L2 {r:e}");
+        let _ = std::fs::remove_file(&out);
+    });
+}

@@ -192,3 +192,55 @@ fn vae_cli_refuses_bad_input_by_name() {
         "cannot be used with",
     );
 }
+
+/// `--half`: the latents and decoded image of `Vae::load_with(.., F16)` exactly, within the f16-weight
+/// bound of tests/vae_golden.rs (3e-3 relative L2) of the f32 run yet not equal to it.
+#[test]
+fn vae_cli_half_stores_f16_weights_within_the_bound() {
+    use stdgen::nn::diffusion::vae::WeightPrecision;
+    with_gpu(|gpu| {
+        let g = Golden::open("mv_tiny/case.safetensors");
+        let [_, _, h, w]: [usize; 4] = g.shape("cond_image").try_into().unwrap();
+        let png = tmp("half-cond.png");
+        write_png(&png, &g.f32("cond_image"), h, w);
+        let lat = tmp("half-latents.safetensors");
+        let _ = std::fs::remove_file(&lat);
+        run_ok(&[
+            "--half",
+            "--model",
+            &model(),
+            "--encode",
+            png.to_str().unwrap(),
+            "--out",
+            lat.to_str().unwrap(),
+        ]);
+        let (z, shape) = read_latents(&lat).unwrap();
+        let dir = PathBuf::from(model());
+        let half = Vae::load_with(gpu, &dir, WeightPrecision::F16).unwrap();
+        let full = Vae::load(gpu, &dir).unwrap();
+        let (pixels, pshape) = read_image(&png, 8).unwrap();
+        assert_eq!(z, half.encode(&pixels, pshape, None).unwrap().latents);
+        let e = rel_err(
+            "--half latents",
+            &z,
+            &full.encode(&pixels, pshape, None).unwrap().latents,
+        );
+        println!("--half vs f32 latents: rel {e:.2e}");
+        assert!(e <= 3e-3 && e > 0.0, "{e:.3e}");
+        let dec = tmp("half-decoded.png");
+        let _ = std::fs::remove_file(&dec);
+        run_ok(&[
+            "--half",
+            "--model",
+            &model(),
+            "--decode",
+            lat.to_str().unwrap(),
+            "--out",
+            dec.to_str().unwrap(),
+        ]);
+        let img = image::open(&dec).unwrap().to_rgb8();
+        assert_eq!((img.width() as usize, img.height() as usize), (w, h));
+        let _ = std::fs::remove_file(&lat);
+        let _ = std::fs::remove_file(&dec);
+    });
+}

@@ -206,6 +206,9 @@ enum Command {
         /// Device index or name substring.
         #[arg(long)]
         device: Option<String>,
+        /// Store the convolution and Linear weights as float16 (half the device memory; sums stay f32).
+        #[arg(long)]
+        half: bool,
     },
     /// Encode a picture with a CLIP vision tower with projection (a diffusers pipeline's `image_encoder/`
     /// folder): prints the `image_embeds` shape and L2 norm, and writes them (safetensors tensor
@@ -231,6 +234,9 @@ enum Command {
         /// Device index or name substring.
         #[arg(long)]
         device: Option<String>,
+        /// Store the convolution and Linear weights as float16 (half the device memory; sums stay f32).
+        #[arg(long)]
+        half: bool,
     },
 }
 
@@ -667,16 +673,18 @@ fn vae(
     decode: Option<PathBuf>,
     out: PathBuf,
     device: Option<String>,
+    half: bool,
 ) -> Result<()> {
     use stdgen::nn::diffusion::latents;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let vae = stdgen::nn::diffusion::Vae::load(&gpu, &model)?;
+    let vae = stdgen::nn::diffusion::Vae::load_with(&gpu, &model, precision(half))?;
     let cfg = vae.config().clone();
     eprintln!(
-        "loaded {} in {:.2} s",
+        "loaded {} in {:.2} s ({} bytes of weights on the device)",
         model.display(),
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        vae.weight_bytes()
     );
     let t1 = Instant::now();
     match (encode, decode) {
@@ -814,6 +822,14 @@ fn face(
     }
 }
 
+/// The weight precision `--half` asks for.
+fn precision(half: bool) -> stdgen::nn::diffusion::vae::WeightPrecision {
+    match half {
+        true => stdgen::nn::diffusion::vae::WeightPrecision::F16,
+        false => stdgen::nn::diffusion::vae::WeightPrecision::F32,
+    }
+}
+
 fn clip(
     model: PathBuf,
     image: PathBuf,
@@ -821,6 +837,7 @@ fn clip(
     preprocess: String,
     trace: Option<PathBuf>,
     device: Option<String>,
+    half: bool,
 ) -> Result<()> {
     use stdgen::nn::diffusion::clip::{write_embeds, write_trace, Preprocess};
     let pre = match preprocess.as_str() {
@@ -836,11 +853,12 @@ fn clip(
     let (pixels, shape) = stdgen::nn::diffusion::latents::read_image(&image, 1)?;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let enc = stdgen::nn::diffusion::ClipVision::load(&gpu, &model)?;
+    let enc = stdgen::nn::diffusion::ClipVision::load_with(&gpu, &model, precision(half))?;
     eprintln!(
-        "loaded {} in {:.2} s",
+        "loaded {} in {:.2} s ({} bytes of weights on the device)",
         model.display(),
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        enc.weight_bytes()
     );
     let t1 = Instant::now();
     let mut tr = stdgen::nn::trace::Trace::default();
@@ -949,7 +967,8 @@ fn main() -> ExitCode {
             decode,
             out,
             device,
-        } => vae(model, encode, decode, out, device),
+            half,
+        } => vae(model, encode, decode, out, device, half),
         Command::Clip {
             model,
             image,
@@ -957,7 +976,8 @@ fn main() -> ExitCode {
             preprocess,
             trace,
             device,
-        } => clip(model, image, out, preprocess, trace, device),
+            half,
+        } => clip(model, image, out, preprocess, trace, device, half),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
