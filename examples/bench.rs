@@ -18,7 +18,7 @@ use std::time::Instant;
 #[allow(dead_code)]
 #[path = "../tests/support/quality.rs"]
 mod quality;
-use stdgen::gpu::{Budget, DeviceChoice, Gpu, GpuOptions, Tensor};
+use stdgen::gpu::{Budget, DType, DeviceChoice, Gpu, GpuOptions, Tensor};
 use stdgen::kernels::attention::{record_attention_kernel, AttnOffsets};
 use stdgen::kernels::cpu::attention::AttnShape;
 use stdgen::kernels::matmul::{record_matmul_kernel, MatmulLayout, Residual};
@@ -274,15 +274,26 @@ fn bench_nn(device: Option<String>) -> Result<()> {
         ("decoder in", rows(65536), 240, 64),
         ("decoder hidden", rows(65536), 64, 64),
     ] {
+        // f16 weight storage (f32 sums) at one transformer shape, beside the f32 weights.
+        let dtypes: &[DType] = match name {
+            "transformer mlp up" => &[DType::F32, DType::F16],
+            _ => &[DType::F32],
+        };
         for kernel in [KernelFamily::Tiled, KernelFamily::Broadcast] {
             if !kernel.available(&gpu) {
                 continue;
             }
-            let (s, gflops) = bench_matmul(&gpu, kernel, m, k, n, 2)?;
-            println!(
-                "matmul {name:<20} {m}x{k}x{n} {:<9}: {s:.3} s, {gflops:.2} GFLOP/s",
-                format!("{kernel:?}").to_lowercase()
-            );
+            for &dtype in dtypes {
+                let (s, gflops) = bench_matmul(&gpu, kernel, dtype, m, k, n, 2)?;
+                let weights = match dtype {
+                    DType::F32 => "",
+                    DType::F16 => " f16 w",
+                };
+                println!(
+                    "matmul {name:<20} {m}x{k}x{n} {:<9}{weights}: {s:.3} s, {gflops:.2} GFLOP/s",
+                    format!("{kernel:?}").to_lowercase()
+                );
+            }
         }
     }
     let s = AttnShape {
@@ -372,12 +383,13 @@ fn bench_extract(device: Option<String>) -> Result<()> {
     Ok(())
 }
 
-/// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on uninitialised data with
-/// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch). Returns the
-/// seconds per matmul and GFLOP/s (2 m n k flops each).
+/// Times `iters` dispatches of an `[m, k] x [n, k]ᵀ` matmul (bias, no activation) on zeroed data with
+/// GPU timestamps, after one warm-up submission (lavapipe compiles at the first dispatch), with the weights
+/// stored as `dtype`. Returns the seconds per matmul and GFLOP/s (2 m n k flops each).
 fn bench_matmul(
     gpu: &Gpu,
     kernel: KernelFamily,
+    dtype: DType,
     m: usize,
     k: usize,
     n: usize,
@@ -385,7 +397,12 @@ fn bench_matmul(
 ) -> Result<(f64, f64)> {
     let budget = Budget::new(u64::MAX);
     let x = Tensor::new(gpu, &budget, "bench matmul x", &[m, k])?;
-    let w = Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?;
+    let w = match dtype {
+        DType::F32 => Tensor::new(gpu, &budget, "bench matmul w", &[n, k])?,
+        DType::F16 => {
+            Tensor::from_slice_f16(gpu, &budget, "bench matmul w", &[n, k], &vec![0.0; n * k])?
+        }
+    };
     let b = Tensor::new(gpu, &budget, "bench matmul bias", &[n])?;
     let y = Tensor::new(gpu, &budget, "bench matmul y", &[m, n])?;
     // Zeros rather than whatever the allocator left: denormal or NaN garbage can change the timing.
