@@ -215,6 +215,7 @@ fn vae_cli_half_stores_f16_weights_within_the_bound() {
             lat.to_str().unwrap(),
         ]);
         let (z, shape) = read_latents(&lat).unwrap();
+        assert_eq!(shape, [1, 4, h / 8, w / 8]);
         let dir = PathBuf::from(model());
         let half = Vae::load_with(gpu, &dir, WeightPrecision::F16).unwrap();
         let full = Vae::load(gpu, &dir).unwrap();
@@ -240,6 +241,13 @@ fn vae_cli_half_stores_f16_weights_within_the_bound() {
         ]);
         let img = image::open(&dec).unwrap().to_rgb8();
         assert_eq!((img.width() as usize, img.height() as usize), (w, h));
+        let want = half.decode(&z, shape, None).unwrap();
+        for (p, px) in img.pixels().enumerate() {
+            for c in 0..3 {
+                let v = ((want[c * h * w + p] / 2.0 + 0.5).clamp(0.0, 1.0) * 255.0).round() as u8;
+                assert_eq!(px[c], v, "--half decode: pixel {p} channel {c}");
+            }
+        }
         let _ = std::fs::remove_file(&lat);
         let _ = std::fs::remove_file(&dec);
     });
