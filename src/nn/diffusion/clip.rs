@@ -10,7 +10,9 @@
 //! (no bias). Every LayerNorm uses `layer_norm_eps`.
 //!
 //! Weights come from the component folder (`config.json` + `model.safetensors`, the original keys); every key
-//! and shape is checked against the layout the config implies before anything is uploaded.
+//! and shape is checked against the layout the config implies before anything is uploaded. They are stored
+//! as f32, or with [`ClipVision::load_with`] and [`WeightPrecision::F16`] the patch conv and Linear weights
+//! as f16 (half the device memory, sums still f32; ~5e-4 relative from the f32 result on the golden cases).
 
 use crate::error::{Error, Result};
 use crate::gpu::{Budget, Gpu, Tensor};

@@ -18,7 +18,9 @@
 //!
 //! Weights come from a diffusers component folder (`config.json` + `diffusion_pytorch_model.safetensors`,
 //! the original keys); every key and shape is checked against the layout the config implies before
-//! anything is uploaded.
+//! anything is uploaded. They are stored as f32, or with [`Vae::load_with`] and [`WeightPrecision::F16`]
+//! the conv weights as f16 (half the device memory, sums still f32; ~1e-3 relative from the f32 result on
+//! the golden case).
 
 use crate::error::{Error, Result};
 use crate::gpu::{Budget, Gpu, Recorder, Tensor};
