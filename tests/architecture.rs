@@ -808,13 +808,19 @@ fn every_kernel_has_one_name_everywhere() {
             kernels.push((k.clone(), k));
         }
     }
-    // Generated variants: `name: "<base>_broadcast..."` in the permutation list.
+    // Generated variants: `name: "<base>"` (a template's f32 variant keeps the kernel's name),
+    // `"<base>_f16"` (f16 weights) or `"<base>_broadcast..."` in the permutation list.
     let variants = std::fs::read_to_string(root.join("src/kernels/variants.rs")).unwrap();
     for l in variants.lines() {
         if let Some(rest) = l.trim().strip_prefix("name: \"") {
             let name: String = rest.chars().take_while(|&c| c != '"').collect();
-            let base = name.split("_broadcast").next().unwrap_or(&name).to_string();
-            assert_ne!(base, name, "variant {name} is not named <kernel>_broadcast");
+            let base = name.split("_broadcast").next().unwrap_or(&name);
+            let base = base.strip_suffix("_f16").unwrap_or(base).to_string();
+            let plain = root.join(format!("shaders/templates/{name}.wgsl")).exists();
+            assert!(
+                base != name || plain,
+                "variant {name} is not named <kernel>_broadcast or <kernel>_f16, nor after its template"
+            );
             kernels.push((name, base));
         }
     }

@@ -273,7 +273,10 @@ fn conv2d_f16_weights_match_cpu_reference_on_odd_shapes() {
                 &out,
             )
             .unwrap();
-            rec.submit().unwrap();
+            let t = rec.submit().unwrap();
+            // The f16 weight picks the kernel variant.
+            let ran: Vec<&str> = t.kernels.iter().map(|k| k.0).collect();
+            assert_eq!(ran, ["conv2d_f16.main"], "{s:?}");
             let what = format!("conv2d f16 {s:?} bias {with_bias} residual {with_res}");
             let got = read(&out, &what);
             let reference = |w: &[f32]| {

@@ -125,6 +125,15 @@ fn run_matmul(
     // The declared operations reach the timings, for the benchmarks' GFLOP/s.
     let flops: u64 = t.flops.iter().map(|f| f.1).sum();
     assert_eq!(flops, 2 * (m * n * k) as u64, "{kernel:?} {m}x{k}x{n}");
+    // The weight's element type picks the kernel variant: matmul_f16, matmul_broadcast_f16 and
+    // matmul_broadcast_narrow_f16 read f16 weights, the others f32.
+    let names: Vec<&str> = t.kernels.iter().map(|k| k.0).collect();
+    let f16 = w.dtype() == stdgen::gpu::DType::F16;
+    assert!(
+        names.len() == 1 && names[0].ends_with("_f16.main") == f16,
+        "{kernel:?} {m}x{k}x{n} with {:?} weights ran {names:?}",
+        w.dtype()
+    );
 }
 
 /// NMSE bound for matmul: f32 sums of k terms of ~unit products have relative rounding ~sqrt(k)*6e-8,
