@@ -10,7 +10,9 @@
 //! (no bias). Every LayerNorm uses `layer_norm_eps`.
 //!
 //! Weights come from the component folder (`config.json` + `model.safetensors`, the original keys); every key
-//! and shape is checked against the layout the config implies before anything is uploaded.
+//! and shape is checked against the layout the config implies before anything is uploaded. They are stored
+//! as f32, or with [`ClipVision::load_with`] and [`WeightPrecision::F16`] the patch conv and Linear weights
+//! as f16 (half the device memory, sums still f32; ~5e-4 relative from the f32 result on the golden cases).
 
 use crate::error::{Error, Result};
 use crate::gpu::{Budget, Gpu, Recorder, Tensor};
@@ -20,6 +22,7 @@ use crate::kernels::conv2d::{conv2d, Conv2dShape};
 use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
+pub use crate::nn::device::WeightPrecision;
 use crate::nn::device::{DevLinear, DevNorm, Run};
 use crate::nn::load::{Linear, Norm};
 use crate::nn::trace::Trace;
@@ -362,6 +365,7 @@ impl ClipLayer {
         d: usize,
         m: usize,
         eps: f32,
+        precision: WeightPrecision,
     ) -> Result<ClipLayer> {
         let k = key;
         let n = |s: &str| format!("{label} {s}");
@@ -383,12 +387,13 @@ impl ClipLayer {
                 &n("layer_norm1"),
                 &r.norm(&format!("{k}.layer_norm1"), eps)?,
             )?,
-            qkv: DevLinear::upload(gpu, b, &n("qkv"), &qkv)?,
-            out: DevLinear::upload(
+            qkv: DevLinear::upload_with(gpu, b, &n("qkv"), &qkv, precision)?,
+            out: DevLinear::upload_with(
                 gpu,
                 b,
                 &n("out_proj"),
                 &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
+                precision,
             )?,
             ln2: DevNorm::upload(
                 gpu,
@@ -396,17 +401,19 @@ impl ClipLayer {
                 &n("layer_norm2"),
                 &r.norm(&format!("{k}.layer_norm2"), eps)?,
             )?,
-            fc1: DevLinear::upload(
+            fc1: DevLinear::upload_with(
                 gpu,
                 b,
                 &n("fc1"),
                 &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
+                precision,
             )?,
-            fc2: DevLinear::upload(
+            fc2: DevLinear::upload_with(
                 gpu,
                 b,
                 &n("fc2"),
                 &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
+                precision,
             )?,
         })
     }
@@ -469,6 +476,7 @@ pub struct ClipVision {
     layers: Vec<ClipLayer>,
     post: DevNorm,
     proj: DevLinear,
+    weights: Arc<Budget>,
 }
 
 /// Reads tensors by key from the checked file, refusing non-finite values by name.
@@ -517,8 +525,14 @@ impl Reader<'_> {
 impl ClipVision {
     /// Loads an `image_encoder/` folder (`config.json`, `model.safetensors`): the config is parsed, every key
     /// and shape checked (missing, unexpected and mis-shaped tensors are named), then the weights uploaded
-    /// (q, k and v packed into one `[3D, D]` projection).
+    /// as f32 (q, k and v packed into one `[3D, D]` projection).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipVision> {
+        ClipVision::load_with(gpu, dir, WeightPrecision::F32)
+    }
+
+    /// [`ClipVision::load`] with the patch convolution and every Linear weight (q|k|v, out, fc1, fc2, the
+    /// projection) stored in `precision`; biases, LayerNorms, the class and position embeddings stay f32.
+    pub fn load_with(gpu: &Gpu, dir: &Path, precision: WeightPrecision) -> Result<ClipVision> {
         component_dir(dir, "image encoder")?;
         let cfg = ClipConfig::from_dir(dir)?;
         let file = open_checked(dir, "image encoder", cfg.expected_layout(), &[])?;
@@ -534,7 +548,9 @@ impl ClipVision {
             Tensor::from_slice(gpu, &b, name, shape, data)
         };
         let e = "vision_model.embeddings";
-        let patch_w = up(
+        let patch_w = precision.upload(
+            gpu,
+            &b,
             "clip patch w",
             &[d, cfg.num_channels, p, p],
             &r.vec(&format!("{e}.patch_embedding.weight"))?,
@@ -557,17 +573,20 @@ impl ClipVision {
             "clip post_layernorm",
             &r.norm("vision_model.post_layernorm", eps)?,
         )?;
-        let proj = DevLinear::upload(
+        let proj = DevLinear::upload_with(
             gpu,
             &b,
             "clip visual_projection",
             &r.linear("visual_projection", cfg.projection_dim, d, false)?,
+            precision,
         )?;
         let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
         for i in 0..cfg.num_hidden_layers {
             let k = format!("vision_model.encoder.layers.{i}");
             let label = format!("clip layer {i}");
-            layers.push(ClipLayer::upload(gpu, &b, &r, &k, &label, d, m, eps)?);
+            layers.push(ClipLayer::upload(
+                gpu, &b, &r, &k, &label, d, m, eps, precision,
+            )?);
         }
         Ok(ClipVision {
             gpu: gpu.clone(),
@@ -579,7 +598,13 @@ impl ClipVision {
             layers,
             post,
             proj,
+            weights: b,
         })
+    }
+
+    /// Device memory the weights occupy, in bytes.
+    pub fn weight_bytes(&self) -> u64 {
+        self.weights.used()
     }
 
     /// The configuration.

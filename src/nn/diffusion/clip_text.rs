@@ -18,6 +18,7 @@ use super::clip::{
 };
 use super::tokenizer::Tokenizer;
 use crate::error::{Error, Result};
+use crate::nn::device::WeightPrecision;
 use crate::gpu::{Budget, Gpu, Tensor};
 use crate::kernels::cpu::attention::AttnMask;
 use crate::kernels::Act;
@@ -146,7 +147,17 @@ impl ClipText {
         for i in 0..cfg.num_hidden_layers {
             let k = format!("text_model.encoder.layers.{i}");
             let label = format!("clip_text layer {i}");
-            layers.push(ClipLayer::upload(gpu, &b, &r, &k, &label, d, m, eps)?);
+            layers.push(ClipLayer::upload(
+                gpu,
+                &b,
+                &r,
+                &k,
+                &label,
+                d,
+                m,
+                eps,
+                WeightPrecision::F32,
+            )?);
         }
         Ok(ClipText {
             gpu: gpu.clone(),
