@@ -126,6 +126,14 @@
 // layers). The last stage: a job's last report before it is done is this stage at fraction 1.
 #define STDGEN_STAGE_EXTRACT 4
 
+// Generations from a picture: the canonicalization diffusion, before the network (the fraction counts
+// denoising steps; the callback may cancel between steps).
+#define STDGEN_STAGE_CANONICALIZE 5
+
+// Generations from a picture: the multi-view diffusion, after canonicalization (the fraction counts
+// denoising steps).
+#define STDGEN_STAGE_MULTIVIEW 6
+
 // Device types (`stdgen_device_info.device_type`; the values of `VkPhysicalDeviceType`). `stdgen devices`
 // prints the same names.
 #define STDGEN_DEVICE_TYPE_OTHER 0
@@ -156,6 +164,12 @@
 
 // See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 #define STDGEN_IMAGE_SIZE_V2 32
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_DIFFUSION_DESC_SIZE_V2 24
+
+// See `STDGEN_CONTEXT_DESC_SIZE_V2`.
+#define STDGEN_PICTURE_DESC_SIZE_V2 40
 
 // See `STDGEN_CONTEXT_DESC_SIZE_V2`.
 #define STDGEN_LAYER_VIEW_SIZE_V2 96
@@ -245,6 +259,24 @@
 // 2 IEEE half floats per vertex.
 #define STDGEN_UV_F16X2 1
 
+// `stdgen_diffusion_desc.kind`: the multi-view pipeline (A-pose image -> six views).
+#define STDGEN_DIFFUSION_MULTIVIEW 1
+
+// `stdgen_diffusion_desc.kind`: the canonicalization pipeline (any pose -> A-pose image).
+#define STDGEN_DIFFUSION_CANONICALIZE 2
+
+// `stdgen_result_picture_image` `which`: the A-pose image (index 0).
+#define STDGEN_PICTURE_APOSE 0
+
+// `stdgen_result_picture_image` `which`: the generated normal views (index 0..5, camera order).
+#define STDGEN_PICTURE_NORMAL 1
+
+// `stdgen_result_picture_image` `which`: the generated colour views (index 0..5, camera order).
+#define STDGEN_PICTURE_COLOR 2
+
+// `stdgen_diffusion_desc.flags`: float16 weight storage.
+#define STDGEN_DIFFUSION_HALF (1 << 0)
+
 // `stdgen_result_face_primitive`: the iris patch (its own material; move its UVs by
 // `stdgen_gaze_offset` to move the irises).
 #define STDGEN_FACE_PRIMITIVE_IRIS 1
@@ -331,6 +363,9 @@
 
 // A Vulkan device and everything created on it. Opaque; reference-counted inside (jobs keep theirs alive).
 typedef struct stdgen_context stdgen_context;
+
+// A loaded diffusion pipeline on a context's device. Opaque; shareable between threads.
+typedef struct stdgen_diffusion stdgen_diffusion;
 
 // A generation running on a thread stdgen owns. Opaque.
 typedef struct stdgen_job stdgen_job;
@@ -570,6 +605,63 @@ typedef struct {
     uint64_t indices_bytes;
 } stdgen_copy_sizes;
 
+// How to load a diffusion pipeline. Zero-initialise and set `struct_size = sizeof(stdgen_diffusion_desc)`.
+typedef struct {
+    // `sizeof(stdgen_diffusion_desc)`; at least `STDGEN_DIFFUSION_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_DIFFUSION_MULTIVIEW` or `STDGEN_DIFFUSION_CANONICALIZE`.
+    uint32_t kind;
+    // UTF-8 path of the pipeline folder (the StdGEN-multiview / StdGEN-canonicalize layout).
+    const char *path;
+    // `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 (half the device memory; the
+    // sums stay float32). 0: float32.
+    uint32_t flags;
+    // Zero.
+    uint32_t reserved;
+} stdgen_diffusion_desc;
+
+// One input view in host memory. Any size: views are composited on white and resized to the model's input
+// size the way the reference does. In an array of views every entry has the same `struct_size`, and the
+// entries are that many bytes apart.
+typedef struct {
+    // `sizeof(stdgen_image)`; at least `STDGEN_IMAGE_SIZE_V2`.
+    uint32_t struct_size;
+    // `STDGEN_PIXEL_*`.
+    uint32_t format;
+    // Top-left pixel first.
+    const uint8_t *pixels;
+    // Width in pixels.
+    uint32_t width;
+    // Height in pixels.
+    uint32_t height;
+    // Bytes between the starts of two rows (>= width * bytes per pixel).
+    uint32_t row_stride;
+    // Zero.
+    uint32_t reserved;
+} stdgen_image;
+
+// The settings of a generation from a picture. All-zero means the released settings.
+typedef struct {
+    // `sizeof(stdgen_picture_desc)`; at least `STDGEN_PICTURE_DESC_SIZE_V2`.
+    uint32_t struct_size;
+    // Denoising steps of both pipelines (0: the released 40; at most 1000).
+    uint32_t steps;
+    // Seed of the noise (the same seed gives the same character on the same device).
+    uint64_t seed;
+    // Canonicalization guidance (0: the released 5).
+    float canonicalize_guidance;
+    // Multi-view guidance (0: the released 3).
+    float multiview_guidance;
+    // Canonicalization image height and width (0: the released 1024 x 640; multiples of 64).
+    uint32_t canonicalize_height;
+    // See `canonicalize_height`.
+    uint32_t canonicalize_width;
+    // Multi-view image height and width (0: the released 1024 x 576; multiples of 64).
+    uint32_t multiview_height;
+    // See `multiview_height`.
+    uint32_t multiview_width;
+} stdgen_picture_desc;
+
 // The gaze contract of a result (`stdgen_result_gaze`).
 typedef struct {
     // Set by the caller to `sizeof(stdgen_gaze_view)` (at least `STDGEN_GAZE_VIEW_SIZE_V2`) before the
@@ -712,26 +804,6 @@ typedef struct {
     // Zero.
     uint32_t reserved;
 } stdgen_face_input;
-
-// One input view in host memory. Any size: views are composited on white and resized to the model's input
-// size the way the reference does. In an array of views every entry has the same `struct_size`, and the
-// entries are that many bytes apart.
-typedef struct {
-    // `sizeof(stdgen_image)`; at least `STDGEN_IMAGE_SIZE_V2`.
-    uint32_t struct_size;
-    // `STDGEN_PIXEL_*`.
-    uint32_t format;
-    // Top-left pixel first.
-    const uint8_t *pixels;
-    // Width in pixels.
-    uint32_t width;
-    // Height in pixels.
-    uint32_t height;
-    // Bytes between the starts of two rows (>= width * bytes per pixel).
-    uint32_t row_stride;
-    // Zero.
-    uint32_t reserved;
-} stdgen_image;
 
 // Three face layers from an external model (`stdgen_result_set_face_layers`), in StdGEN++'s frame order.
 // Each is an RGBA8 `stdgen_image` (straight alpha, sRGB) exactly `stdgen_face_input.width x height`.
@@ -1054,6 +1126,56 @@ STDGEN_API
 stdgen_status stdgen_result_layer_copy(const stdgen_result *result,
                                        uint32_t layer,
                                        const stdgen_copy_desc *desc);
+
+// Loads a diffusion pipeline (`desc.kind`) from its folder onto `ctx`'s device; every component checks
+// its keys and shapes. Writes `*out` only on success.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, IO, FORMAT, WEIGHT_MISMATCH, OUT_OF_MEMORY,
+// DEVICE_ERROR, INTERNAL.
+// Thread-safe. The pipeline may be shared between threads.
+STDGEN_API
+stdgen_status stdgen_diffusion_load(const stdgen_context *ctx,
+                                    const stdgen_diffusion_desc *desc,
+                                    stdgen_diffusion **out);
+
+// Releases a diffusion pipeline; NULL does nothing. Returns no status; the handle is invalid afterwards
+// (no other thread may be using it).
+STDGEN_API void stdgen_diffusion_destroy(stdgen_diffusion *pipeline);
+
+// Generates a layered character from one picture, blocking the calling thread: canonicalization with
+// `canonicalize` (NULL when the picture already is an A-pose front image), the six views with
+// `multiview`, then `model` (the S-LRM) as `stdgen_generate_from_images` does. `picture` is RGBA8
+// (alpha is the matte) or RGB8. `picture_desc` holds the sampler settings (all-zero: released), `desc`
+// the generation options; its progress callback reports `STDGEN_STAGE_CANONICALIZE` and
+// `STDGEN_STAGE_MULTIVIEW` after every denoising step (returning non-zero cancels between steps), then the
+// network and extraction stages. The A-pose image and the views stay in the result
+// (`stdgen_result_picture_image`). Writes `*out` only on success.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
+// DEVICE_LOST, CANCELLED, INTERNAL.
+// Thread-safe: contexts, models and pipelines may serve several threads at once.
+STDGEN_API
+stdgen_status stdgen_generate_from_picture(const stdgen_context *ctx,
+                                           const stdgen_model *model,
+                                           const stdgen_diffusion *canonicalize,
+                                           const stdgen_diffusion *multiview,
+                                           const stdgen_image *picture,
+                                           const stdgen_picture_desc *picture_desc,
+                                           const stdgen_generate_desc *desc,
+                                           stdgen_result **out);
+
+// A view of one of a picture generation's intermediate images (`which`: `STDGEN_PICTURE_APOSE` with
+// index 0, `STDGEN_PICTURE_NORMAL` / `STDGEN_PICTURE_COLOR` with index 0..5) as RGBA8 in `*out` (set
+// `out->struct_size` first). The pixels stay valid until the result is destroyed. A result not made by
+// `stdgen_generate_from_picture` has none: INVALID_ARGUMENT.
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT.
+// Thread-safe.
+STDGEN_API
+stdgen_status stdgen_result_picture_image(const stdgen_result *result,
+                                          uint32_t which,
+                                          uint32_t index,
+                                          stdgen_image *out);
 
 // Fills `*view` with the gaze contract of `result`. A result without eyes (no textures, no face chart,
 // closed or hidden eyes) is not an error: `available = 0` and `reason` says why.

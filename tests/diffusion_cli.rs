@@ -15,7 +15,10 @@ fn bin() -> Command {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("stdgen-diffusion-cli-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "stdgen-diffusion-cli-{}-{name}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -23,7 +26,10 @@ fn tmp(name: &str) -> PathBuf {
 
 fn run(c: &mut Command) -> (bool, String) {
     let o = c.output().unwrap();
-    (o.status.success(), String::from_utf8_lossy(&o.stderr).into_owned())
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
 fn write_st(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)]) {
@@ -81,7 +87,11 @@ fn picture(dir: &Path) -> PathBuf {
     for y in 0..h {
         for x in 0..w {
             let px = |c: usize| (img[(c * h + y) * w + x] * 255.0).round() as u8;
-            p.put_pixel(x as u32 + 13, y as u32 + 11, image::Rgba([px(0), px(1), px(2), 255]));
+            p.put_pixel(
+                x as u32 + 13,
+                y as u32 + 11,
+                image::Rgba([px(0), px(1), px(2), 255]),
+            );
         }
     }
     let path = dir.join("picture.png");
@@ -249,7 +259,10 @@ fn multiview_canonicalize_and_generate_from_a_picture() {
         .arg(&apose)
         .args(["--size", "100x64", "--out"])
         .arg(&out));
-    assert!(!ok && err.contains("100x64") && err.contains("multiple of 64"), "{err}");
+    assert!(
+        !ok && err.contains("100x64") && err.contains("multiple of 64"),
+        "{err}"
+    );
     let (ok, err) = run(bin()
         .args(["canonicalize", "--model"])
         .arg(golden_path("canon_tiny"))
@@ -310,7 +323,10 @@ fn multiview_canonicalize_and_generate_from_a_picture() {
         .arg("--out")
         .arg(&glb));
     assert!(ok, "{err}");
-    assert!(err.contains("canonicalize: step 2/2") && err.contains("multiview: step 2/2"), "{err}");
+    assert!(
+        err.contains("canonicalize: step 2/2") && err.contains("multiview: step 2/2"),
+        "{err}"
+    );
     assert_eq!(&std::fs::read(&glb).unwrap()[..4], b"glTF");
     assert!(stages.join("apose.png").is_file());
     assert!(stages.join("level0/color_5.png").is_file());

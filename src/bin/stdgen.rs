@@ -24,6 +24,8 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+// One value parsed once per run: the size of the biggest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     /// Generate a layered character and write it as GLB. Without --model the built-in analytic reference
     /// character is used.

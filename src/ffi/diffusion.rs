@@ -9,6 +9,7 @@ use super::{
     STDGEN_PIXEL_RGBA8, STDGEN_STATUS_INVALID_ARGUMENT,
 };
 use crate::extract::options::Stage;
+use crate::nn::diffusion::WeightPrecision;
 use crate::nn::diffusion::{canonicalize, multiview, CanonicalizePipeline, MultiviewPipeline};
 use crate::nn::image::{PixelFormat, PixelView};
 use crate::pipeline::picture::{self, PictureOptions, CANONICALIZE_SIZE, MULTIVIEW_SIZE};
@@ -38,8 +39,16 @@ pub struct stdgen_diffusion_desc {
     pub kind: u32,
     /// UTF-8 path of the pipeline folder (the StdGEN-multiview / StdGEN-canonicalize layout).
     pub path: *const c_char,
+    /// `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 (half the device memory; the
+    /// sums stay float32). 0: float32.
+    pub flags: u32,
+    /// Zero.
+    pub reserved: u32,
 }
-abi_struct!(stdgen_diffusion_desc, STDGEN_DIFFUSION_DESC_SIZE_V2, path: *const c_char);
+abi_struct!(stdgen_diffusion_desc, STDGEN_DIFFUSION_DESC_SIZE_V2, reserved: u32);
+
+/// `stdgen_diffusion_desc.flags`: float16 weight storage.
+pub const STDGEN_DIFFUSION_HALF: u32 = 1 << 0;
 
 /// A loaded diffusion pipeline on a context's device. Opaque; shareable between threads.
 pub struct stdgen_diffusion {
@@ -47,8 +56,8 @@ pub struct stdgen_diffusion {
 }
 
 enum Kind {
-    Multiview(MultiviewPipeline),
-    Canonicalize(CanonicalizePipeline),
+    Multiview(Box<MultiviewPipeline>),
+    Canonicalize(Box<CanonicalizePipeline>),
 }
 
 /// The settings of a generation from a picture. All-zero means the released settings.
@@ -130,11 +139,25 @@ pub unsafe extern "C" fn stdgen_diffusion_load(
         }
         // SAFETY: per the header.
         let path = unsafe { super::model::path_arg(d.path, "desc.path") }?;
+        if d.flags & !STDGEN_DIFFUSION_HALF != 0 {
+            return Err(Error::invalid(format!(
+                "desc.flags = {:#x} has bits other than STDGEN_DIFFUSION_HALF (1)",
+                d.flags
+            ))
+            .into());
+        }
+        let precision = if d.flags & STDGEN_DIFFUSION_HALF != 0 {
+            WeightPrecision::F16
+        } else {
+            WeightPrecision::F32
+        };
         let kind = match d.kind {
-            STDGEN_DIFFUSION_MULTIVIEW => Kind::Multiview(MultiviewPipeline::load(&ctx.gpu, &path)?),
-            STDGEN_DIFFUSION_CANONICALIZE => {
-                Kind::Canonicalize(CanonicalizePipeline::load(&ctx.gpu, &path)?)
+            STDGEN_DIFFUSION_MULTIVIEW => {
+                Kind::Multiview(Box::new(MultiviewPipeline::load_with(&ctx.gpu, &path, precision)?))
             }
+            STDGEN_DIFFUSION_CANONICALIZE => Kind::Canonicalize(Box::new(
+                CanonicalizePipeline::load_with(&ctx.gpu, &path, precision)?,
+            )),
             k => {
                 return Err(Error::invalid(format!(
                     "desc.kind = {k} is not STDGEN_DIFFUSION_MULTIVIEW (1) or STDGEN_DIFFUSION_CANONICALIZE (2)"
@@ -143,7 +166,9 @@ pub unsafe extern "C" fn stdgen_diffusion_load(
             }
         };
         // SAFETY: out is non-null.
-        unsafe { *out = Arc::into_raw(Arc::new(stdgen_diffusion { kind })) as *mut stdgen_diffusion };
+        unsafe {
+            *out = Arc::into_raw(Arc::new(stdgen_diffusion { kind })) as *mut stdgen_diffusion
+        };
         Ok(())
     })
 }
@@ -183,7 +208,11 @@ fn picture_options(d: &stdgen_picture_desc) -> Result<PictureOptions, Failure> {
         canonicalize: c,
         multiview: m,
         seed: d.seed,
-        canonicalize_size: size(d.canonicalize_height, d.canonicalize_width, CANONICALIZE_SIZE),
+        canonicalize_size: size(
+            d.canonicalize_height,
+            d.canonicalize_width,
+            CANONICALIZE_SIZE,
+        ),
         multiview_size: size(d.multiview_height, d.multiview_width, MULTIVIEW_SIZE),
     })
 }
@@ -232,7 +261,7 @@ pub unsafe extern "C" fn stdgen_generate_from_picture(
         } else {
             // SAFETY: non-NULL, from stdgen_diffusion_load per the header.
             match &unsafe { handle(canonicalize, "canonicalize") }?.kind {
-                Kind::Canonicalize(p) => Some(p),
+                Kind::Canonicalize(p) => Some(&**p),
                 Kind::Multiview(_) => {
                     return Err(Error::invalid(
                         "canonicalize is a multi-view pipeline (load it with STDGEN_DIFFUSION_CANONICALIZE)",

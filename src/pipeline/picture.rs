@@ -141,7 +141,12 @@ pub fn multiview_input(rgb: &[f32], [h0, w0]: [usize; 2], [h, w]: [usize; 2]) ->
 
 /// Level 0's colour views (`rows` `[2 * views, 3, H, W]`, normal views first) as the S-LRM's input views
 /// `[views, 3, size, size]` in [0, 1].
-pub fn slrm_views(images: &[f32], views: usize, [h, w]: [usize; 2], size: usize) -> Result<Vec<f32>> {
+pub fn slrm_views(
+    images: &[f32],
+    views: usize,
+    [h, w]: [usize; 2],
+    size: usize,
+) -> Result<Vec<f32>> {
     let per = 3 * h * w;
     if images.len() != 2 * views * per {
         return Err(Error::invalid(format!(
@@ -242,7 +247,11 @@ pub fn canonicalize_only(
     opts: &PictureOptions,
     progress: &mut dyn FnMut(usize, usize, usize) -> bool,
 ) -> Result<(Vec<f32>, [usize; 2])> {
-    check_size("canonicalization", opts.canonicalize_size, c.size_multiple())?;
+    check_size(
+        "canonicalization",
+        opts.canonicalize_size,
+        c.size_multiple(),
+    )?;
     let [h, w] = opts.canonicalize_size;
     let input = canonicalize_input(picture, opts.canonicalize_size)?;
     let mut draws = Draws::Seeded(GaussianNoise::new(opts.seed));

@@ -298,7 +298,8 @@ pub fn trace_diffusion(
             let text = text_context.ok_or_else(|| {
                 Error::invalid("canonicalization trace: no text context for the reference UNet")
             })?;
-            let pipe = crate::nn::diffusion::CanonicalizePipeline::with_text_context(gpu, model, text)?;
+            let pipe =
+                crate::nn::diffusion::CanonicalizePipeline::with_text_context(gpu, model, text)?;
             let (image, shape) = get("image")?;
             pipe.run(
                 &image,

@@ -5,6 +5,7 @@ use super::open_gpu;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use stdgen::gpu::Gpu;
+use stdgen::nn::diffusion::WeightPrecision;
 use stdgen::nn::diffusion::{multiview, CanonicalizePipeline, MultiviewPipeline, SamplerOptions};
 use stdgen::nn::image::{PixelFormat, PixelView};
 use stdgen::pipeline::picture;
@@ -23,9 +24,21 @@ pub struct Sampler {
     /// Seed of the noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Store the conv and Linear weights as float16 (half the device memory; sums stay f32).
+    #[arg(long)]
+    pub half: bool,
 }
 
 impl Sampler {
+    /// The weight storage `--half` asks for.
+    pub fn precision(&self) -> WeightPrecision {
+        if self.half {
+            WeightPrecision::F16
+        } else {
+            WeightPrecision::F32
+        }
+    }
+
     /// The options over `released`.
     pub fn over(&self, released: SamplerOptions) -> SamplerOptions {
         SamplerOptions {
@@ -68,10 +81,7 @@ fn view(px: &[u8], w: usize, h: usize) -> PixelView<'_> {
 fn steps_printer(what: &'static str) -> impl FnMut(usize, usize) -> bool {
     let t0 = Instant::now();
     move |d, t| {
-        eprintln!(
-            "{what}: step {d}/{t} ({:.1} s)",
-            t0.elapsed().as_secs_f64()
-        );
+        eprintln!("{what}: step {d}/{t} ({:.1} s)", t0.elapsed().as_secs_f64());
         true
     }
 }
@@ -131,8 +141,12 @@ pub fn canonicalize_text(gpu: &Gpu, dir: &Path) -> Result<Vec<f32>> {
 }
 
 /// Loads a canonicalization folder with its text context.
-pub fn load_canonicalize(gpu: &Gpu, dir: &Path) -> Result<CanonicalizePipeline> {
-    CanonicalizePipeline::load(gpu, dir)
+pub fn load_canonicalize(
+    gpu: &Gpu,
+    dir: &Path,
+    precision: WeightPrecision,
+) -> Result<CanonicalizePipeline> {
+    CanonicalizePipeline::load_with(gpu, dir, precision)
 }
 
 /// `stdgen multiview`.
@@ -159,7 +173,7 @@ pub fn multiview(
     let (px, w, h) = read_picture(&image)?;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let pipe = MultiviewPipeline::load(&gpu, &model)?;
+    let pipe = MultiviewPipeline::load_with(&gpu, &model, sampler.precision())?;
     picture::check_size("multi-view", size, pipe.size_multiple())?;
     eprintln!(
         "loaded {} in {:.1} s (UNet weights {:.1} MiB)",
@@ -212,7 +226,7 @@ pub fn canonicalize(
     let (px, w, h) = read_picture(&image)?;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let pipe = load_canonicalize(&gpu, &model)?;
+    let pipe = load_canonicalize(&gpu, &model, sampler.precision())?;
     picture::check_size("canonicalization", size, pipe.size_multiple())?;
     let input = picture::canonicalize_input(&view(&px, w, h), size)?;
     let mut draws = stdgen::nn::diffusion::Draws::Seeded(
@@ -306,14 +320,18 @@ pub fn picture_views(gpu: &Gpu, p: &PictureArgs, path: &Path, size: usize) -> Re
     // Canonicalization first, freed before the multi-view pipeline loads.
     let apose = match (&p.canonicalize_model, p.skip_canonicalize) {
         (Some(dir), false) => {
-            let c = load_canonicalize(gpu, dir)?;
-            picture::check_size("canonicalization", opts.canonicalize_size, c.size_multiple())?;
+            let c = load_canonicalize(gpu, dir, p.sampler.precision())?;
+            picture::check_size(
+                "canonicalization",
+                opts.canonicalize_size,
+                c.size_multiple(),
+            )?;
             let stages = picture::canonicalize_only(&c, &pv, &opts, &mut progress)?;
             Some(stages)
         }
         _ => None,
     };
-    let mv = MultiviewPipeline::load(gpu, mv_dir)?;
+    let mv = MultiviewPipeline::load_with(gpu, mv_dir, p.sampler.precision())?;
     let stages = picture::multiview_only(&mv, apose, &pv, &opts, &mut progress)?;
     if let Some(dir) = &p.stages_out {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;

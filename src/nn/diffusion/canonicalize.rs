@@ -21,6 +21,7 @@ use super::unet::{RefMode, UNet, UNetInput, UNetKind, UNetRole};
 use super::vae::Vae;
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
+use crate::nn::device::WeightPrecision;
 use crate::nn::trace::Trace;
 use std::path::Path;
 
@@ -56,7 +57,11 @@ pub struct CanonicalizePipeline {
 /// The reference UNet's context of a canonicalization folder: the text embeddings `[2, 77, D]` of `""` and
 /// [`PROMPT`] from its `text_encoder/` and `tokenizer/` (computed once; the text encoder is freed after).
 pub fn text_context(gpu: &Gpu, dir: &Path) -> Result<Vec<f32>> {
-    check_components(dir, "canonicalization pipeline", &["text_encoder", "tokenizer"])?;
+    check_components(
+        dir,
+        "canonicalization pipeline",
+        &["text_encoder", "tokenizer"],
+    )?;
     let tok = super::tokenizer::Tokenizer::load(&dir.join("tokenizer"))?;
     let enc = super::clip_text::ClipText::load(gpu, &dir.join("text_encoder"))?;
     enc.encode_prompts(&tok, &["", PROMPT])
@@ -66,8 +71,18 @@ impl CanonicalizePipeline {
     /// Loads a canonicalization folder (see [`CanonicalizePipeline::with_text_context`]), computing the
     /// reference UNet's text context with its `text_encoder/` and `tokenizer/` ([`text_context`]).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<CanonicalizePipeline> {
+        CanonicalizePipeline::load_with(gpu, dir, WeightPrecision::F32)
+    }
+
+    /// [`CanonicalizePipeline::load`] with the UNets', VAE's and image encoder's conv and Linear weights
+    /// stored in `precision` (the text encoder runs once, in f32).
+    pub fn load_with(
+        gpu: &Gpu,
+        dir: &Path,
+        precision: WeightPrecision,
+    ) -> Result<CanonicalizePipeline> {
         let text = text_context(gpu, dir)?;
-        CanonicalizePipeline::with_text_context(gpu, dir, text)
+        CanonicalizePipeline::with_text_context_in(gpu, dir, text, precision)
     }
 
     /// Loads a canonicalization folder (the layout of `StdGEN-canonicalize-1024`: `ref_unet/`, `unet/`,
@@ -78,6 +93,16 @@ impl CanonicalizePipeline {
         gpu: &Gpu,
         dir: &Path,
         text: Vec<f32>,
+    ) -> Result<CanonicalizePipeline> {
+        CanonicalizePipeline::with_text_context_in(gpu, dir, text, WeightPrecision::F32)
+    }
+
+    /// [`CanonicalizePipeline::with_text_context`] with the weights stored in `precision`.
+    pub fn with_text_context_in(
+        gpu: &Gpu,
+        dir: &Path,
+        text: Vec<f32>,
+        precision: WeightPrecision,
     ) -> Result<CanonicalizePipeline> {
         check_components(
             dir,
@@ -92,8 +117,9 @@ impl CanonicalizePipeline {
         )?;
         let scheduler =
             DdimConfig::from_file(&dir.join(SCHEDULER_DIR).join("scheduler_config.json"))?;
-        let reference = UNet::load(gpu, &dir.join("ref_unet"), UNetRole::Reference)?;
-        let unet = UNet::load(gpu, &dir.join("unet"), UNetRole::Full)?;
+        let reference =
+            UNet::load_with(gpu, &dir.join("ref_unet"), UNetRole::Reference, precision)?;
+        let unet = UNet::load_with(gpu, &dir.join("unet"), UNetRole::Full, precision)?;
         if unet.config().kind != UNetKind::Canonical {
             return Err(Error::invalid(format!(
                 "{}: the UNet is not a canonicalization UNet (num_views 1)",
@@ -115,8 +141,8 @@ impl CanonicalizePipeline {
                 text.len()
             )));
         }
-        let vae = Vae::load(gpu, &dir.join("vae"))?;
-        let clip = ClipVision::load(gpu, &dir.join("image_encoder"))?;
+        let vae = Vae::load_with(gpu, &dir.join("vae"), precision)?;
+        let clip = ClipVision::load_with(gpu, &dir.join("image_encoder"), precision)?;
         if clip.config().projection_dim != unet.config().cross_attention_dim {
             return Err(Error::invalid(format!(
                 "{}: the image embedding ({}) does not match the main UNet's cross_attention_dim ({})",

@@ -18,11 +18,11 @@ use super::clip::{
 };
 use super::tokenizer::Tokenizer;
 use crate::error::{Error, Result};
-use crate::nn::device::WeightPrecision;
 use crate::gpu::{Budget, Gpu, Tensor};
 use crate::kernels::cpu::attention::AttnMask;
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
+use crate::nn::device::WeightPrecision;
 use crate::nn::device::{DevNorm, Run};
 use crate::nn::trace::Trace;
 use std::path::Path;

@@ -32,4 +32,5 @@ pub use sampling::{Draws, SamplerOptions};
 pub use tokenizer::Tokenizer;
 pub use unet::{RefMode, UNet, UNetInput, UNetOutput, UNetRole};
 pub use unet_config::{UNetConfig, UNetKind};
+pub use vae::WeightPrecision;
 pub use vae::{Vae, VaeConfig};

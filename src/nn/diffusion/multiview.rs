@@ -25,6 +25,7 @@ use super::unet::{RefMode, UNet, UNetInput, UNetKind, UNetRole};
 use super::vae::Vae;
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
+use crate::nn::device::WeightPrecision;
 use crate::nn::trace::Trace;
 use crate::nn::weights::TensorFile;
 use serde_json::Value;
@@ -120,6 +121,16 @@ impl MultiviewPipeline {
     /// `vae/`, `image_encoder/`, `image_normalizer/`, `scheduler/`, `image_noising_scheduler/`; plus
     /// [`PROMPT_FILE`] when present). Every component checks its keys and shapes.
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<MultiviewPipeline> {
+        MultiviewPipeline::load_with(gpu, dir, WeightPrecision::F32)
+    }
+
+    /// [`MultiviewPipeline::load`] with the UNet's, VAE's and image encoder's conv and Linear weights
+    /// stored in `precision`.
+    pub fn load_with(
+        gpu: &Gpu,
+        dir: &Path,
+        precision: WeightPrecision,
+    ) -> Result<MultiviewPipeline> {
         check_components(
             dir,
             "multi-view pipeline",
@@ -135,15 +146,15 @@ impl MultiviewPipeline {
         let scheduler = DdimConfig::from_file(&dir.join("scheduler/scheduler_config.json"))?;
         let noising =
             noising_alphas_cumprod(&dir.join("image_noising_scheduler/scheduler_config.json"))?;
-        let unet = UNet::load(gpu, &dir.join("unet"), UNetRole::Full)?;
+        let unet = UNet::load_with(gpu, &dir.join("unet"), UNetRole::Full, precision)?;
         if unet.config().kind != UNetKind::Multiview {
             return Err(Error::invalid(format!(
                 "{}: the UNet is not a multi-view UNet (selfattn_block self_rowwise)",
                 dir.join("unet").display()
             )));
         }
-        let vae = Vae::load(gpu, &dir.join("vae"))?;
-        let clip = ClipVision::load(gpu, &dir.join("image_encoder"))?;
+        let vae = Vae::load_with(gpu, &dir.join("vae"), precision)?;
+        let clip = ClipVision::load_with(gpu, &dir.join("image_encoder"), precision)?;
         let p = clip.config().projection_dim;
         let norm_path = dir.join("image_normalizer").join(super::vae::WEIGHTS_FILE);
         let nf = TensorFile::open(&norm_path)?;

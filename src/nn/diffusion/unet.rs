@@ -41,7 +41,7 @@ use crate::kernels::unary::unary;
 use crate::kernels::upsample_nearest::upsample_nearest;
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
-use crate::nn::device::{DevLinear, DevNorm, Run};
+use crate::nn::device::{DevLinear, DevNorm, Run, WeightPrecision};
 pub use crate::nn::diffusion::unet_config::{UNetConfig, UNetKind};
 use crate::nn::diffusion::vae::{Conv, Norm};
 use crate::nn::load::{Linear, Norm as LnParams};
@@ -183,6 +183,8 @@ struct Loader<'f> {
     gpu: &'f Gpu,
     budget: &'f Arc<Budget>,
     file: &'f TensorFile,
+    /// Storage of the conv and Linear weights (biases and norms stay f32).
+    precision: WeightPrecision,
 }
 
 impl Loader<'_> {
@@ -202,9 +204,14 @@ impl Loader<'_> {
         Tensor::from_slice(self.gpu, self.budget, key, shape, &self.values(key)?)
     }
 
+    fn weight(&self, key: &str, shape: &[usize]) -> Result<Tensor> {
+        self.precision
+            .upload(self.gpu, self.budget, key, shape, &self.values(key)?)
+    }
+
     fn conv(&self, key: &str, cout: usize, cin: usize, k: usize) -> Result<Conv<Tensor>> {
         Ok(Conv {
-            w: self.tensor(&format!("{key}.weight"), &[cout, cin, k, k])?,
+            w: self.weight(&format!("{key}.weight"), &[cout, cin, k, k])?,
             b: self.tensor(&format!("{key}.bias"), &[cout])?,
             cin,
             cout,
@@ -252,7 +259,7 @@ impl Loader<'_> {
         }
         let name = keys.join("|");
         let l = Linear::from_parts(&name, w, &[out, inp], if bias { Some(b) } else { None })?;
-        DevLinear::upload(self.gpu, self.budget, &name, &l)
+        DevLinear::upload_with(self.gpu, self.budget, &name, &l, self.precision)
     }
 
     fn lin(&self, key: &str, bias: bool) -> Result<DevLinear> {
@@ -294,13 +301,7 @@ impl Loader<'_> {
         // proj_in/proj_out are Linear [C, C]; they run as 1x1 convs between NCHW and tokens.
         let proj = |p: &str| -> Result<Conv<Tensor>> {
             Ok(Conv {
-                w: Tensor::from_slice(
-                    self.gpu,
-                    self.budget,
-                    &format!("{key}.{p}.weight"),
-                    &[c, c, 1, 1],
-                    &self.values(&format!("{key}.{p}.weight"))?,
-                )?,
+                w: self.weight(&format!("{key}.{p}.weight"), &[c, c, 1, 1])?,
                 b: self.tensor(&format!("{key}.{p}.bias"), &[c])?,
                 cin: c,
                 cout: c,
@@ -397,6 +398,17 @@ impl UNet {
     /// the config is parsed, every key and shape of the weights checked against the layout it implies
     /// (missing, unexpected and mis-shaped tensors named in one error), then the weights are uploaded.
     pub fn load(gpu: &Gpu, dir: &Path, role: UNetRole) -> Result<UNet> {
+        UNet::load_with(gpu, dir, role, WeightPrecision::F32)
+    }
+
+    /// [`UNet::load`] with every conv and Linear weight stored in `precision` (biases and norms stay
+    /// f32; f16 halves the device memory, the sums stay f32).
+    pub fn load_with(
+        gpu: &Gpu,
+        dir: &Path,
+        role: UNetRole,
+        precision: WeightPrecision,
+    ) -> Result<UNet> {
         if !dir.is_dir() {
             return Err(Error::invalid(format!(
                 "UNet folder {} does not exist or is not a folder",
@@ -435,6 +447,7 @@ impl UNet {
             gpu,
             budget: &budget,
             file: &file,
+            precision,
         };
         let net = Self::load_net(&ld, &cfg, role)?;
         Ok(UNet {
