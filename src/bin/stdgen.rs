@@ -148,11 +148,22 @@ enum Command {
     },
     /// Convert a PyTorch checkpoint (.pth state_dict) to stdgen's safetensors weights, checking every tensor
     /// against the model layout. No Python needed.
+    ///
+    /// With --stage multiview|canonicalize: a released diffusers checkpoint folder (StdGEN-multiview-1024,
+    /// StdGEN-canonicalize-1024; safetensors or .bin per component) into a stdgen pipeline folder, every
+    /// component's keys and shapes checked (and each .bin record's CRC-32).
     Convert {
-        /// Input .pth checkpoint.
+        /// Input .pth checkpoint (or the pipeline's checkpoint folder with --stage).
         input: PathBuf,
-        /// Output .safetensors file.
+        /// Output .safetensors file (or a new folder with --stage).
         output: PathBuf,
+        /// slrm (default), multiview or canonicalize.
+        #[arg(long, default_value = "slrm")]
+        stage: String,
+        /// --stage multiview: the folder holding normal_embeds.pt and clr_embeds.pt (the StdGEN
+        /// repository's multiview/fixed_prompt_embeds_6view).
+        #[arg(long)]
+        prompt_embeds: Option<PathBuf>,
         /// JSON with the `meshslrm_kwargs` and `vit_config` objects of the model (default: released StdGEN).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -1063,10 +1074,15 @@ fn main() -> ExitCode {
         Command::Convert {
             input,
             output,
+            stage,
+            prompt_embeds,
             config,
             half,
             merge_lora,
-        } => convert(input, output, config, half, merge_lora),
+        } => match stage.as_str() {
+            "slrm" => convert(input, output, config, half, merge_lora),
+            other => diffusion_cli::convert(other, input, output, half, prompt_embeds),
+        },
         Command::Trace {
             model,
             stage,

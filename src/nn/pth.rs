@@ -866,10 +866,15 @@ fn parse_state_dict(data: &[u8]) -> Result<Vec<PthTensor>> {
             }
         }
     };
-    let Val::Dict(items, _) = result else {
-        return Err(Error::format(format!(
-            "the pickle holds {result:?}, not a state_dict"
-        )));
+    // `torch.save(tensor)` pickles the tensor itself: read it as one tensor named "".
+    let items: Vec<(Val, Val)> = match result {
+        Val::Dict(items, _) => items.iter().cloned().collect(),
+        t @ Val::Tensor(_) => vec![(Val::Str(Rc::from("")), t)],
+        other => {
+            return Err(Error::format(format!(
+                "the pickle holds {other:?}, not a state_dict or a tensor"
+            )))
+        }
     };
     let mut out = Vec::with_capacity(items.len());
     for (k, v) in items.iter() {
@@ -924,6 +929,21 @@ mod tests {
         p.push(b'.');
         let err = parse_state_dict(&p).unwrap_err();
         assert!(err.message().contains("deeper"), "{err}");
+    }
+
+    #[test]
+    fn a_bare_tensor_reads_as_one_tensor_named_empty() {
+        // torch.save(torch.zeros(2, 3)): protocol 2, _rebuild_tensor_v2 of a persistent FloatStorage.
+        let p = b"\x80\x02ctorch._utils\n_rebuild_tensor_v2\nq\x00((X\x07\x00\x00\x00storageq\x01\
+ctorch\nFloatStorage\nq\x02X\x01\x00\x00\x000q\x03X\x03\x00\x00\x00cpuq\x04K\x06tq\x05QK\x00K\x02K\x03\
+\x86q\x06K\x03K\x01\x86q\x07\x89ccollections\nOrderedDict\nq\x08)Rq\ttq\nRq\x0b.";
+        let t = parse_state_dict(p).unwrap();
+        assert_eq!(t.len(), 1);
+        assert_eq!(t[0].name, "");
+        assert_eq!(t[0].shape, [2, 3]);
+        assert_eq!(t[0].strides, [3, 1]);
+        assert_eq!(t[0].storage, "0");
+        assert_eq!(t[0].dtype, DType::F32);
     }
 
     #[test]

@@ -346,3 +346,46 @@ pub fn picture_views(gpu: &Gpu, p: &PictureArgs, path: &Path, size: usize) -> Re
     }
     picture::slrm_views(&stages.views, mv.views(), stages.views_size, size)
 }
+
+/// `stdgen convert --stage multiview|canonicalize`.
+pub fn convert(
+    stage: &str,
+    input: PathBuf,
+    output: PathBuf,
+    half: bool,
+    prompt_embeds: Option<PathBuf>,
+) -> Result<()> {
+    use stdgen::nn::diffusion::convert::{convert_pipeline, PipelineConvertOptions, PipelineStage};
+    let stage = match stage {
+        "multiview" => PipelineStage::Multiview,
+        "canonicalize" => PipelineStage::Canonicalize,
+        other => {
+            return Err(Error::invalid(format!(
+                "unknown --stage '{other}' (slrm, multiview or canonicalize)"
+            )))
+        }
+    };
+    let t0 = Instant::now();
+    let reports = convert_pipeline(
+        stage,
+        &input,
+        &output,
+        &PipelineConvertOptions {
+            half,
+            prompt_embeds,
+        },
+    )?;
+    for r in &reports {
+        eprintln!(
+            "{:<18} {:>6} tensors {:>12} parameters",
+            r.name, r.tensors, r.parameters
+        );
+    }
+    eprintln!(
+        "wrote {} ({}) in {:.1} s",
+        output.display(),
+        if half { "float16" } else { "float32" },
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

@@ -10,6 +10,7 @@
 pub mod canonicalize;
 pub mod clip;
 pub mod clip_text;
+pub mod convert;
 pub mod ddim;
 pub mod latents;
 pub mod multiview;
