@@ -332,3 +332,39 @@ fn unet_refusals_name_the_problem() {
         let _ = std::fs::remove_dir_all(&tmp);
     });
 }
+
+#[test]
+fn multiview_unet_with_float16_weights_stays_near_the_golden_output() {
+    use stdgen::nn::diffusion::WeightPrecision;
+    with_gpu(|gpu| {
+        let g = Golden::open("mv_tiny/case.safetensors");
+        let dir = dir("mv_tiny/unet");
+        let f32w = UNet::load(gpu, &dir, UNetRole::Full).unwrap();
+        let f16w = UNet::load_with(gpu, &dir, UNetRole::Full, WeightPrecision::F16).unwrap();
+        // Conv and Linear weights halve; biases and norms stay f32.
+        let ratio = f16w.weight_bytes() as f64 / f32w.weight_bytes() as f64;
+        println!(
+            "weights: f32 {} bytes, f16 {} bytes ({ratio:.3})",
+            f32w.weight_bytes(),
+            f16w.weight_bytes()
+        );
+        assert!((0.5..0.55).contains(&ratio), "f16/f32 weight bytes {ratio}");
+        let sample = g.f32("unet_conv_in_input");
+        let shape: [usize; 4] = g.shape("unet_conv_in_input").try_into().unwrap();
+        let context = cfg_context(&g.f32("pipe_prompt_embeds"), 6);
+        let labels = g.f32("pipe_level0_class_labels");
+        let input = UNetInput {
+            sample: &sample,
+            shape,
+            timestep: g.i64("unet_timestep")[0] as f32,
+            context: &context,
+            context_len: 77,
+            class_labels: Some(&labels),
+        };
+        let out = f16w.forward(&input, &RefMode::None, None).unwrap();
+        let e = rel_err("f16 unet_conv_out", &out.sample, &g.f32("unet_conv_out"));
+        println!("f16 weights: unet_conv_out rel {e:.2e}");
+        // f16 rounding of every weight (2^-11 relative) through the network; measured 7.3e-4 on lavapipe.
+        assert!(e < 5e-3 && e > 1e-6, "f16 weights: relative error {e:.3e}");
+    });
+}
