@@ -51,8 +51,35 @@ use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
 
-/// GPU time of a UNet forward is reported under this stage name.
+/// GPU time of a UNet forward is reported per block under stage names that start with this prefix:
+/// [`STAGE_EMBED`], [`STAGE_CONV_IN`], [`STAGE_DOWN`]`[i]`, [`STAGE_MID`], [`STAGE_POSE`], [`STAGE_UP`]`[i]`,
+/// [`STAGE_OUT`].
 pub const STAGE: &str = "unet";
+/// Stage of the time and class embeddings.
+pub const STAGE_EMBED: &str = "unet embed";
+/// Stage of `conv_in`.
+pub const STAGE_CONV_IN: &str = "unet conv_in";
+/// Stages of the down blocks, by index (the config allows up to 8 levels).
+pub const STAGE_DOWN: [&str; 8] = [
+    "unet down0",
+    "unet down1",
+    "unet down2",
+    "unet down3",
+    "unet down4",
+    "unet down5",
+    "unet down6",
+    "unet down7",
+];
+/// Stage of the mid block.
+pub const STAGE_MID: &str = "unet mid";
+/// Stage of the multi-view pose regressors and camera embedding.
+pub const STAGE_POSE: &str = "unet pose";
+/// Stages of the up blocks, by index (their skip concatenations and upsamplers included).
+pub const STAGE_UP: [&str; 8] = [
+    "unet up0", "unet up1", "unet up2", "unet up3", "unet up4", "unet up5", "unet up6", "unet up7",
+];
+/// Stage of `conv_norm_out` and `conv_out`.
+pub const STAGE_OUT: &str = "unet out";
 /// The weights file inside a diffusers component folder.
 pub const WEIGHTS_FILE: &str = "diffusion_pytorch_model.safetensors";
 /// Epsilon of the transformers' GroupNorm (diffusers `Transformer2DModel`).
@@ -61,6 +88,8 @@ const TRANSFORMER_GN_EPS: f32 = 1e-6;
 const LN_EPS: f32 = 1e-5;
 /// The golden runs trace the sub-blocks of this transformer (`unet_tr_*`, `ref_tr_*`).
 const TRACED_TRANSFORMER: &str = "down_blocks.1.attentions.0";
+/// Width of the multi-view pose regressors, hard-coded in the original class.
+const REGRESS_HIDDEN: usize = 1280;
 
 /// Whether a UNet is loaded to run the whole network or only as the canonicalization reference UNet
 /// (which stops after the last stored `LN1 x`, so its output convolutions and the last transformer's tail
@@ -178,24 +207,110 @@ struct Net {
     out: Option<(Norm<Tensor>, Conv<Tensor>)>,
 }
 
-/// Reads tensors by key from the (already checked) file and uploads them.
-struct Loader<'f> {
-    gpu: &'f Gpu,
-    budget: &'f Arc<Budget>,
-    file: &'f TensorFile,
+/// Where the [`Loader`] takes tensors from: the (already checked) weights file, or deterministic random
+/// values in the shapes a config implies ([`UNet::random`]).
+trait Source {
+    /// Names the source in errors.
+    fn shown(&self) -> &str;
+    /// The shape of tensor `key`.
+    fn shape(&self, key: &str) -> Result<Vec<usize>>;
+    /// The values of tensor `key`, row-major.
+    fn values(&self, key: &str) -> Result<Vec<f32>>;
 }
 
-impl Loader<'_> {
+impl Source for TensorFile {
+    fn shown(&self) -> &str {
+        self.path()
+    }
+
+    fn shape(&self, key: &str) -> Result<Vec<usize>> {
+        Ok(TensorFile::shape(self, key)?.to_vec())
+    }
+
     fn values(&self, key: &str) -> Result<Vec<f32>> {
-        let data = self.file.f32(key)?.into_owned();
+        let data = self.f32(key)?.into_owned();
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(Error::WeightMismatch(format!(
                 "{}: tensor {key} holds {} at index {i}",
-                self.file.path(),
+                self.path(),
                 data[i]
             )));
         }
         Ok(data)
+    }
+}
+
+/// Deterministic random weights in the layout of a config: matrices and kernels uniform in
+/// `±1/sqrt(fan_in)` (fan-in = every axis but the first), biases uniform in `±0.02`, norm scales 1.
+struct RandomSource {
+    layout: std::collections::HashMap<String, Vec<usize>>,
+    seed: u64,
+}
+
+impl RandomSource {
+    fn new(layout: Vec<(String, Vec<usize>)>, seed: u64) -> RandomSource {
+        RandomSource {
+            layout: layout.into_iter().collect(),
+            seed,
+        }
+    }
+}
+
+impl Source for RandomSource {
+    fn shown(&self) -> &str {
+        "random UNet weights"
+    }
+
+    fn shape(&self, key: &str) -> Result<Vec<usize>> {
+        self.layout.get(key).cloned().ok_or_else(|| {
+            Error::internal(format!(
+                "random UNet weights: {key} is not in the config's layout"
+            ))
+        })
+    }
+
+    fn values(&self, key: &str) -> Result<Vec<f32>> {
+        let shape = self.shape(key)?;
+        let numel: usize = shape.iter().product();
+        let is_norm_scale = shape.len() == 1 && key.contains("norm") && key.ends_with(".weight");
+        if is_norm_scale {
+            return Ok(vec![1.0; numel]);
+        }
+        let scale = if shape.len() == 1 {
+            0.02
+        } else {
+            1.0 / (shape[1..].iter().product::<usize>() as f32).sqrt()
+        };
+        // splitmix64 seeded by the seed and an FNV-1a hash of the key: each tensor is independent of the
+        // order in which the loader asks for it.
+        let mut state = key.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        }) ^ self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        Ok((0..numel)
+            .map(|_| {
+                state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+                let mut z = state;
+                z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+                z ^= z >> 31;
+                // 24 random bits -> [-1, 1).
+                let u = (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
+                u * scale
+            })
+            .collect())
+    }
+}
+
+/// Reads tensors by key from a [`Source`] and uploads them.
+struct Loader<'f> {
+    gpu: &'f Gpu,
+    budget: &'f Arc<Budget>,
+    src: &'f dyn Source,
+}
+
+impl Loader<'_> {
+    fn values(&self, key: &str) -> Result<Vec<f32>> {
+        self.src.values(key)
     }
 
     fn tensor(&self, key: &str, shape: &[usize]) -> Result<Tensor> {
@@ -236,11 +351,11 @@ impl Loader<'_> {
         let mut inp = 0;
         for k in keys {
             let wk = format!("{k}.weight");
-            let shape = self.file.shape(&wk)?.to_vec();
+            let shape = self.src.shape(&wk)?;
             let &[o, i] = shape.as_slice() else {
                 return Err(Error::WeightMismatch(format!(
                     "{}: {wk} is {shape:?}, not 2-D",
-                    self.file.path()
+                    self.src.shown()
                 )));
             };
             out += o;
@@ -390,6 +505,8 @@ struct Ctx<'a> {
     /// Index of the next reference tensor a [`RefMode::Read`] block takes.
     next_ref: usize,
     prefix: &'static str,
+    /// The stage the block being recorded reports its GPU time under.
+    stage: &'static str,
 }
 
 impl UNet {
@@ -404,12 +521,7 @@ impl UNet {
             )));
         }
         let cfg = UNetConfig::from_dir(dir)?;
-        if role == UNetRole::Reference && cfg.kind != UNetKind::Canonical {
-            return Err(Error::invalid(format!(
-                "{}: only a canonicalization UNet (num_views 1) can be the reference UNet",
-                dir.display()
-            )));
-        }
+        Self::check_role(&cfg, role, &dir.display().to_string())?;
         let path = dir.join(WEIGHTS_FILE);
         if !path.is_file() {
             return Err(Error::invalid(format!(
@@ -425,16 +537,45 @@ impl UNet {
                 .layout()
                 .get("elevation_regressor.linear_in.0.weight")
                 .and_then(|s| s.first().copied())
-                .unwrap_or(1280),
+                .unwrap_or(REGRESS_HIDDEN),
             UNetKind::Canonical => 0,
         };
         check_layout_lists(&cfg.expected_layout(regress_hidden), &have)
             .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
+        Self::build(gpu, cfg, role, &file)
+    }
+
+    /// A UNet of `cfg` in `role` with deterministic random weights from `seed` (see the loader's
+    /// `RandomSource`: uniform with a fan-in scale, f32), built by the same walk as [`UNet::load`]; the
+    /// pose regressors take the original's width of 1280. For benchmarks and tests of full-size shapes
+    /// without a checkpoint; the outputs mean nothing.
+    pub fn random(gpu: &Gpu, cfg: &UNetConfig, role: UNetRole, seed: u64) -> Result<UNet> {
+        Self::check_role(cfg, role, "random UNet")?;
+        let regress_hidden = match cfg.kind {
+            UNetKind::Multiview => REGRESS_HIDDEN,
+            UNetKind::Canonical => 0,
+        };
+        let src = RandomSource::new(cfg.expected_layout(regress_hidden), seed);
+        Self::build(gpu, cfg.clone(), role, &src)
+    }
+
+    /// Refuses a reference role for a multi-view config; `shown` names the UNet.
+    fn check_role(cfg: &UNetConfig, role: UNetRole, shown: &str) -> Result<()> {
+        if role == UNetRole::Reference && cfg.kind != UNetKind::Canonical {
+            return Err(Error::invalid(format!(
+                "{shown}: only a canonicalization UNet (num_views 1) can be the reference UNet"
+            )));
+        }
+        Ok(())
+    }
+
+    /// Uploads the network of `cfg` from `src`.
+    fn build(gpu: &Gpu, cfg: UNetConfig, role: UNetRole, src: &dyn Source) -> Result<UNet> {
         let budget = Budget::new(u64::MAX);
         let ld = Loader {
             gpu,
             budget: &budget,
-            file: &file,
+            src,
         };
         let net = Self::load_net(&ld, &cfg, role)?;
         Ok(UNet {
@@ -681,7 +822,8 @@ impl UNet {
         self.forward_timed(x, mode, trace, &mut ForwardStats::default())
     }
 
-    /// [`UNet::forward`], adding the GPU time per kernel to `stats` (stage [`STAGE`]).
+    /// [`UNet::forward`], adding the GPU time per kernel to `stats`, per block (the stages named at
+    /// [`STAGE`]).
     pub fn forward_timed(
         &self,
         x: &UNetInput<'_>,
@@ -720,6 +862,7 @@ impl UNet {
             stored: Vec::new(),
             next_ref: 0,
             prefix,
+            stage: STAGE_CONV_IN,
             b,
         };
         let b = ctx.b.clone();
@@ -754,14 +897,14 @@ impl UNet {
                 let ch = self.tensor(&b, "unet class hidden", &[n, td])?;
                 c1.record(&mut rec, l, Act::Silu, &ch)?;
                 c2.record(&mut rec, &ch, Act::None, &class_emb)?;
-                run.submit(STAGE, rec)?;
+                run.submit(STAGE_EMBED, rec)?;
                 run.trace(&format!("{prefix}_time_emb"), &[n, td], &emb)?;
                 run.trace(&format!("{prefix}_class_emb"), &[n, td], &class_emb)?;
                 let mut rec = gpu.record("unet emb sum");
                 add(&mut rec, &emb, &class_emb, &emb)?;
-                run.submit(STAGE, rec)?;
+                run.submit(STAGE_EMBED, rec)?;
             } else {
-                run.submit(STAGE, rec)?;
+                run.submit(STAGE_EMBED, rec)?;
                 run.trace(&format!("{prefix}_time_emb"), &[n, td], &emb)?;
             }
         }
@@ -773,17 +916,18 @@ impl UNet {
         {
             let mut rec = gpu.record("unet emb act");
             unary(&mut rec, &emb, Act::Silu, &emb_act)?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_EMBED, rec)?;
         }
         drop((t, t_emb, hidden, labels, class_emb));
 
         let mut sz = Size { n, h, w };
-        let mut hcur = Rc::new(self.conv(&b, &mut run, &sample, &self.net.conv_in, sz, 1)?);
+        let mut hcur = Rc::new(self.conv(&ctx, &mut run, &sample, &self.net.conv_in, sz, 1)?);
         run.trace(&format!("{prefix}_conv_in"), &hcur.shape.clone(), &hcur)?;
         drop(sample);
         // Every block writes a new tensor, so a skip is the hidden state itself, shared.
         let mut skips: Vec<Rc<Tensor>> = vec![hcur.clone()];
         for (i, level) in self.net.downs.iter().enumerate() {
+            ctx.stage = STAGE_DOWN.get(i).copied().unwrap_or(STAGE);
             let mut res = 0;
             for (j, r) in level.resnets.iter().enumerate() {
                 hcur = Rc::new(self.resnet(&ctx, &mut run, &hcur, r, &emb_act, sz)?);
@@ -799,7 +943,7 @@ impl UNet {
                 skips.push(hcur.clone());
             }
             if let Some(d) = &level.sampler {
-                hcur = Rc::new(self.conv(&b, &mut run, &hcur, d, sz, 2)?);
+                hcur = Rc::new(self.conv(&ctx, &mut run, &hcur, d, sz, 2)?);
                 sz.h = hcur.shape[2];
                 sz.w = hcur.shape[3];
                 run.trace(
@@ -811,6 +955,7 @@ impl UNet {
             }
             run.trace(&format!("{prefix}_down{i}_out"), &hcur.shape.clone(), &hcur)?;
         }
+        ctx.stage = STAGE_MID;
         let (r0, mt, r1) = &self.net.mid;
         hcur = Rc::new(self.resnet(&ctx, &mut run, &hcur, r0, &emb_act, sz)?);
         hcur = Rc::new(self.transformer_full(&mut ctx, &mut run, &hcur, mt, sz)?);
@@ -825,7 +970,7 @@ impl UNet {
                 let a = self.tensor(&b, "unet SiLU(emb up)", &[n, td])?;
                 let mut rec = gpu.record("unet emb up act");
                 unary(&mut rec, &emb_up, Act::Silu, &a)?;
-                run.submit(STAGE, rec)?;
+                run.submit(STAGE_POSE, rec)?;
                 Some(a)
             }
             None => None,
@@ -833,11 +978,12 @@ impl UNet {
         let emb_up = emb_up_act.as_ref().unwrap_or(&emb_act);
 
         for (i, level) in self.net.ups.iter().enumerate() {
+            ctx.stage = STAGE_UP.get(i).copied().unwrap_or(STAGE);
             for (j, r) in level.resnets.iter().enumerate() {
                 let skip = skips.pop().ok_or_else(|| {
                     Error::internal(format!("up block {i}: the skip stack is empty"))
                 })?;
-                let cat = self.concat_channels(&b, &mut run, &hcur, &skip, sz)?;
+                let cat = self.concat_channels(&ctx, &mut run, &hcur, &skip, sz)?;
                 drop(skip);
                 hcur = Rc::new(self.resnet(&ctx, &mut run, &cat, r, emb_up, sz)?);
                 if let Some(tr) = level.attns.get(j) {
@@ -862,10 +1008,10 @@ impl UNet {
                 )?;
                 let mut rec = gpu.record("unet upsample");
                 upsample_nearest(&mut rec, &hcur, &up)?;
-                run.submit(STAGE, rec)?;
+                run.submit(ctx.stage, rec)?;
                 sz.h *= 2;
                 sz.w *= 2;
-                hcur = Rc::new(self.conv(&b, &mut run, &up, u, sz, 1)?);
+                hcur = Rc::new(self.conv(&ctx, &mut run, &up, u, sz, 1)?);
             }
             run.trace(&format!("{prefix}_up{i}"), &hcur.shape.clone(), &hcur)?;
         }
@@ -888,7 +1034,7 @@ impl UNet {
                 false,
                 &g,
             )?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_OUT, rec)?;
         }
         run.trace(&format!("{prefix}_conv_norm_out"), &g.shape.clone(), &g)?;
         {
@@ -903,7 +1049,7 @@ impl UNet {
                 &conv_out.same(n, sz.h, sz.w),
                 &out,
             )?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_OUT, rec)?;
         }
         let sample = out.to_vec()?;
         if let Some(tr) = run.trace.as_deref_mut() {
@@ -923,7 +1069,7 @@ impl UNet {
     /// A 3x3 conv with padding 1 at `stride` (1 keeps the size; 2 is the Downsample2D of padding 1).
     fn conv(
         &self,
-        b: &Arc<Budget>,
+        ctx: &Ctx<'_>,
         run: &mut Run<'_>,
         x: &Tensor,
         c: &Conv<Tensor>,
@@ -934,24 +1080,24 @@ impl UNet {
         let (oh, ow) = s.out_size().ok_or_else(|| {
             Error::internal(format!("UNet conv {s:?}: input smaller than the kernel"))
         })?;
-        let out = self.tensor(b, "unet conv out", &[sz.n, c.cout, oh, ow])?;
+        let out = self.tensor(&ctx.b, "unet conv out", &[sz.n, c.cout, oh, ow])?;
         let mut rec = self.gpu.record("unet conv");
         conv2d(&mut rec, x, &c.w, Some(&c.b), None, &s, &out)?;
-        run.submit(STAGE, rec)?;
+        run.submit(ctx.stage, rec)?;
         Ok(out)
     }
 
     /// `cat([h, skip], dim=1)` of two NCHW tensors.
     fn concat_channels(
         &self,
-        b: &Arc<Budget>,
+        ctx: &Ctx<'_>,
         run: &mut Run<'_>,
         h: &Tensor,
         skip: &Tensor,
         sz: Size,
     ) -> Result<Tensor> {
         let (c1, c2, hw) = (h.shape[1], skip.shape[1], sz.hw());
-        let out = self.tensor(b, "unet cat", &[sz.n, c1 + c2, sz.h, sz.w])?;
+        let out = self.tensor(&ctx.b, "unet cat", &[sz.n, c1 + c2, sz.h, sz.w])?;
         let mut rec = self.gpu.record("unet cat");
         for (t, c, at) in [(h, c1, 0), (skip, c2, c1 * hw)] {
             let l = CopyLayout {
@@ -963,7 +1109,7 @@ impl UNet {
             };
             strided_copy(&mut rec, t, &out, &l)?;
         }
-        run.submit(STAGE, rec)?;
+        run.submit(ctx.stage, rec)?;
         Ok(out)
     }
 
@@ -1058,7 +1204,7 @@ impl UNet {
             &r.conv2.same(sz.n, sz.h, sz.w),
             &out,
         )?;
-        run.submit(STAGE, rec)?;
+        run.submit(ctx.stage, rec)?;
         Ok(out)
     }
 
@@ -1113,6 +1259,7 @@ impl UNet {
         let cfg = &self.cfg;
         let gpu = &self.gpu;
         let b = ctx.b.clone();
+        let stage = ctx.stage;
         let c = tr.proj_in.cout;
         let heads = tr.heads;
         let (n, hw) = (sz.n, sz.hw());
@@ -1150,7 +1297,7 @@ impl UNet {
                 &t,
             )?;
             tr.norm1.record(&mut rec, &t, None, &ln1)?;
-            run.submit(STAGE, rec)?;
+            run.submit(stage, rec)?;
         }
         if traced {
             run.trace(&name("input"), &x.shape.clone(), x)?;
@@ -1198,7 +1345,7 @@ impl UNet {
                         &att,
                         &CopyLayout::swap_middle(1, half, 2, hw * c),
                     )?;
-                    run.submit(STAGE, rec)?;
+                    run.submit(stage, rec)?;
                     "attn1_joint"
                 }
                 (UNetKind::Canonical, RefMode::Read(refs)) => {
@@ -1227,19 +1374,19 @@ impl UNet {
                     }
                     tail.attn1.kv.record(&mut rec, &kvin, Act::None, &kv2)?;
                     Self::attend(&mut rec, &q, &kv2, n, hw, 2 * hw, heads, c, &att)?;
-                    run.submit(STAGE, rec)?;
+                    run.submit(stage, rec)?;
                     "attn1_ref"
                 }
                 (UNetKind::Canonical, _) => {
                     tail.attn1.kv.record(&mut rec, &ln1, Act::None, &kv)?;
                     Self::attend(&mut rec, &q, &kv, n, hw, hw, heads, c, &att)?;
-                    run.submit(STAGE, rec)?;
+                    run.submit(stage, rec)?;
                     "attn1_self"
                 }
             };
             what
         };
-        self.out_residual(run, &tail.attn1.out, &att, &tmp, &t)?;
+        self.out_residual(run, stage, &tail.attn1.out, &att, &tmp, &t)?;
         if traced {
             run.trace(&name(attn1_name), &tok, &tmp)?;
         }
@@ -1285,11 +1432,11 @@ impl UNet {
                 &att,
                 &CopyLayout::swap_middle(groups, hh, v, ww * c),
             )?;
-            run.submit(STAGE, rec)?;
+            run.submit(stage, rec)?;
             if traced {
                 run.trace(&name("norm_mv"), &tok, &ln)?;
             }
-            self.out_residual(run, &mv.out, &att, &tmp, &t)?;
+            self.out_residual(run, stage, &mv.out, &att, &tmp, &t)?;
             if traced {
                 run.trace(&name("attn_mv_rowwise"), &tok, &tmp)?;
             }
@@ -1305,11 +1452,11 @@ impl UNet {
                 .kv
                 .record(&mut rec, &ctx.context, Act::None, &kvc)?;
             Self::attend(&mut rec, &q, &kvc, n, hw, l, heads, c, &att)?;
-            run.submit(STAGE, rec)?;
+            run.submit(stage, rec)?;
             if traced {
                 run.trace(&name("norm2"), &tok, &ln)?;
             }
-            self.out_residual(run, &tail.attn2.out, &att, &tmp, &t)?;
+            self.out_residual(run, stage, &tail.attn2.out, &att, &tmp, &t)?;
             if traced {
                 run.trace(&name("attn2_cross"), &tok, &tmp)?;
             }
@@ -1323,11 +1470,11 @@ impl UNet {
             tail.norm3.record(&mut rec, &t, None, &ln)?;
             tail.ff1.record(&mut rec, &ln, Act::None, &f1)?;
             geglu(&mut rec, &f1, &gg)?;
-            run.submit(STAGE, rec)?;
+            run.submit(stage, rec)?;
             if traced {
                 run.trace(&name("norm3"), &tok, &ln)?;
             }
-            self.out_residual(run, &tail.ff2, &gg, &tmp, &t)?;
+            self.out_residual(run, stage, &tail.ff2, &gg, &tmp, &t)?;
             if traced {
                 run.trace(&name("ff"), &tok, &tmp)?;
                 run.trace(&name("block_out"), &tok, &t)?;
@@ -1349,7 +1496,7 @@ impl UNet {
                 &from_tokens,
                 &out,
             )?;
-            run.submit(STAGE, rec)?;
+            run.submit(stage, rec)?;
         }
         if traced {
             run.trace(&name("out"), &out.shape.clone(), &out)?;
@@ -1364,6 +1511,7 @@ impl UNet {
     fn out_residual(
         &self,
         run: &mut Run<'_>,
+        stage: &'static str,
         lin: &DevLinear,
         x: &Tensor,
         tmp: &Tensor,
@@ -1372,7 +1520,7 @@ impl UNet {
         let mut rec = self.gpu.record("unet sub-block out");
         lin.record(&mut rec, x, Act::None, tmp)?;
         add(&mut rec, t, tmp, t)?;
-        run.submit(STAGE, rec)
+        run.submit(stage, rec)
     }
 
     /// The pose regressors and camera embedding between the mid and up blocks. Returns the pose
@@ -1419,7 +1567,7 @@ impl UNet {
                 &rin,
                 &CopyLayout::swap_middle(1, 2, half, c),
             )?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_POSE, rec)?;
         }
         run.trace("unet_regress_pool", &[n, c], &pool)?;
         run.trace("unet_regress_input", &[half, 2 * c], &rin)?;
@@ -1447,7 +1595,7 @@ impl UNet {
                 unary(&mut rec, &t, Act::Silu, &h)?;
             }
             r.lin_out.record(&mut rec, &h, Act::None, &out)?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_POSE, rec)?;
             run.trace(&format!("unet_{what}_pred_per_view"), &[half, 1], &out)?;
             preds.push(out.to_vec()?);
         }
@@ -1487,7 +1635,7 @@ impl UNet {
             };
             strided_copy(&mut rec, &pe, &emb_up, &l)?;
             add(&mut rec, &emb_up, emb, &emb_up)?;
-            run.submit(STAGE, rec)?;
+            run.submit(STAGE_POSE, rec)?;
         }
         run.trace("unet_pose_emb", &[objects, td], &pe)?;
         run.trace("unet_emb_up", &[n, td], &emb_up)?;
