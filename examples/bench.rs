@@ -8,6 +8,8 @@
 //! cargo run --release --example bench -- vae       # the diffusion VAE: tiny encode/decode, conv2d at full-size layers
 //! cargo run --release --example bench -- face      # CPU front render and face decomposition at 512² and 1024²
 //! cargo run --release --example bench -- clip      # the CLIP image encoder: tiny, and ViT-H/14 layers (random weights)
+//! cargo run --release --example bench -- unet [--rows N] [--side HxW] [--canon]
+//!                                                   # the full-size diffusion UNets per block (random weights), extrapolated
 //! ```
 //! `--device N|name` picks the device. Environment: `STDGEN_BENCH_SCALE=full` (nn at the released shapes),
 //! `STDGEN_BENCH_CONFIG`, `STDGEN_BENCH_WEIGHTS`, `STDGEN_BENCH_RUNS`, `STDGEN_BENCH_STOP=load`,
@@ -1104,14 +1106,581 @@ fn bench_clip(device: Option<String>) -> Result<()> {
     Ok(())
 }
 
+/// Which UNet forward the FLOP model walks.
+#[derive(Clone, Copy, PartialEq)]
+enum UNetRun {
+    /// The multi-view UNet (joint + row-wise + cross attention, pose).
+    Multiview,
+    /// The canonicalization reference UNet (plain self-attention, stops after the last `LN1 x`).
+    CanonRef,
+    /// The canonicalization main UNet (keys/values over `cat(LN1 x, reference)`).
+    CanonMain,
+}
+
+/// FLOPs the recorders declare ([`stdgen::gpu::Recorder::count_flops`]: conv2d, matmul, attention) per
+/// stage of one UNet forward of `n` rows at `h x w` with `ctx_len` context tokens, as (stage, attention,
+/// everything else), walked like `UNet::forward`. The bench checks it against the counted FLOPs at the
+/// measured size and uses it to extrapolate to sizes it cannot run.
+fn unet_flops(
+    cfg: &stdgen::nn::diffusion::UNetConfig,
+    what: UNetRun,
+    n: usize,
+    h: usize,
+    w: usize,
+    ctx_len: usize,
+) -> Vec<(&'static str, f64, f64)> {
+    use stdgen::nn::diffusion::unet::*;
+    let f = |x: usize| x as f64;
+    let boc = &cfg.block_out_channels;
+    let levels = boc.len();
+    let td = cfg.time_dim();
+    let (nf, cross, v) = (f(n), f(cfg.cross_attention_dim), f(cfg.num_views));
+    let conv = |cin: usize, cout: usize, k: usize, hw: usize| 2.0 * nf * f(cout * hw * cin * k * k);
+    let resnet = |cin: usize, cout: usize, hw: usize| {
+        conv(cin, cout, 3, hw)
+            + 2.0 * nf * f(td * cout)
+            + 2.0 * nf * f(cout * hw)
+            + if cin != cout {
+                conv(cin, cout, 1, hw)
+            } else {
+                0.0
+            }
+            + conv(cout, cout, 3, hw)
+    };
+    // (attention, other) of one transformer at `hh x ww` with `c` channels; `tail` false: the reference
+    // UNet's last one (proj_in only).
+    let transformer = |c: usize, hh: usize, ww: usize, tail: bool| -> (f64, f64) {
+        let hw = f(hh * ww);
+        let c = f(c);
+        let lin = |rows: f64, i: f64, o: f64| 2.0 * rows * i * o;
+        let mut other = conv(c as usize, c as usize, 1, hh * ww);
+        if !tail {
+            return (0.0, other);
+        }
+        let rows = nf * hw;
+        let mut attn = 0.0;
+        // attn1: q, k|v, out.
+        other += lin(rows, c, c) + lin(rows, c, c);
+        match what {
+            UNetRun::Multiview => {
+                other += lin(rows, c, 2.0 * c);
+                attn += 4.0 * (2.0 * hw) * (2.0 * hw) * c * (nf / 2.0);
+                // attn_mv, row-wise: (n / v) h batches of v w tokens.
+                other += 2.0 * lin(rows, c, c) + lin(rows, c, 2.0 * c);
+                attn += 4.0 * (v * f(ww)) * (v * f(ww)) * c * (nf / v) * f(hh);
+            }
+            UNetRun::CanonRef => {
+                other += lin(rows, c, 2.0 * c);
+                attn += 4.0 * hw * hw * c * nf;
+            }
+            UNetRun::CanonMain => {
+                other += lin(2.0 * rows, c, 2.0 * c);
+                attn += 4.0 * hw * (2.0 * hw) * c * nf;
+            }
+        }
+        // attn2 over the context, GEGLU, proj_out.
+        other += 2.0 * lin(rows, c, c) + lin(nf * f(ctx_len), cross, 2.0 * c);
+        attn += 4.0 * hw * f(ctx_len) * c * nf;
+        other += lin(rows, c, 8.0 * c) + lin(rows, 4.0 * c, c) + lin(rows, c, c);
+        (attn, other)
+    };
+    let mut st = Vec::new();
+    let mut emb = 2.0 * nf * f(boc[0] * td) + 2.0 * nf * f(td * td);
+    if what == UNetRun::Multiview {
+        emb += 2.0 * nf * f(cfg.class_input.unwrap_or(0) * td) + 2.0 * nf * f(td * td);
+    }
+    st.push((STAGE_EMBED, 0.0, emb));
+    st.push((STAGE_CONV_IN, 0.0, conv(cfg.in_channels, boc[0], 3, h * w)));
+    let (mut hh, mut ww) = (h, w);
+    let mut cin = boc[0];
+    for (i, &c) in boc.iter().enumerate() {
+        let (mut a, mut o) = (0.0, 0.0);
+        for j in 0..cfg.layers_per_block {
+            o += resnet(if j == 0 { cin } else { c }, c, hh * ww);
+            if cfg.down_attention[i] {
+                let t = transformer(c, hh, ww, true);
+                a += t.0;
+                o += t.1;
+            }
+        }
+        if i + 1 < levels {
+            hh /= 2;
+            ww /= 2;
+            o += conv(c, c, 3, hh * ww);
+        }
+        st.push((STAGE_DOWN[i], a, o));
+        cin = c;
+    }
+    let last = boc[levels - 1];
+    let t = transformer(last, hh, ww, true);
+    st.push((STAGE_MID, t.0, t.1 + 2.0 * resnet(last, last, hh * ww)));
+    if what == UNetRun::Multiview {
+        let half = nf / 2.0;
+        let rh = 1280.0;
+        let reg = 2.0 * half * f(2 * last) * rh
+            + f(cfg.num_regress_blocks) * 2.0 * (2.0 * half * rh * rh)
+            + 2.0 * half * rh;
+        let objects = half / v;
+        let cam =
+            2.0 * objects * f(cfg.camera_input.unwrap_or(0) * td) + 2.0 * objects * f(td * td);
+        st.push((
+            STAGE_POSE,
+            0.0,
+            2.0 * nf * f(last * hh * ww) + 2.0 * reg + cam,
+        ));
+    }
+    for (i, &stage) in STAGE_UP.iter().enumerate().take(levels) {
+        let (_, ins, out) = cfg.up_channels(i);
+        let (mut a, mut o) = (0.0, 0.0);
+        for (j, &ci) in ins.iter().enumerate() {
+            o += resnet(ci, out, hh * ww);
+            if cfg.up_attention[i] {
+                let tail = !(what == UNetRun::CanonRef && i + 1 == levels && j + 1 == ins.len());
+                let t = transformer(out, hh, ww, tail);
+                a += t.0;
+                o += t.1;
+            }
+        }
+        if i + 1 < levels {
+            hh *= 2;
+            ww *= 2;
+            o += conv(out, out, 3, hh * ww);
+        }
+        st.push((stage, a, o));
+    }
+    if what != UNetRun::CanonRef {
+        st.push((STAGE_OUT, 0.0, conv(boc[0], cfg.out_channels, 3, h * w)));
+    }
+    st
+}
+
+/// Device bytes of the weights per stage of `cfg`'s layout: (stage, f32 bytes, bytes with the conv and
+/// linear weights (tensors of 2+ axes) in f16).
+fn unet_weight_bytes(
+    cfg: &stdgen::nn::diffusion::UNetConfig,
+    reference: bool,
+) -> Vec<(&'static str, u64, u64)> {
+    use stdgen::nn::diffusion::unet::*;
+    let regress = if cfg.num_views > 1 { 1280 } else { 0 };
+    let mut out: Vec<(&'static str, u64, u64)> = Vec::new();
+    // The reference UNet stops after its last transformer's LN1: that transformer's tail is not loaded.
+    let levels = cfg.block_out_channels.len();
+    let last_tr = format!(
+        "up_blocks.{}.attentions.{}.",
+        levels - 1,
+        cfg.layers_per_block
+    );
+    let kept = ["norm.", "proj_in.", "transformer_blocks.0.norm1."];
+    for (key, shape) in cfg.expected_layout(regress) {
+        if reference {
+            if let Some(rest) = key.strip_prefix(&last_tr) {
+                if !kept.iter().any(|k| rest.starts_with(k)) {
+                    continue;
+                }
+            }
+        }
+        let idx = |p: &str| {
+            key.strip_prefix(p)
+                .and_then(|r| r.split('.').next())
+                .and_then(|i| i.parse::<usize>().ok())
+                .unwrap_or(0)
+        };
+        let stage = if key.starts_with("conv_in") {
+            STAGE_CONV_IN
+        } else if key.starts_with("time_embedding") || key.starts_with("class_embedding") {
+            if cfg.num_views == 1 && key.starts_with("class") {
+                continue; // not loaded: canonical UNets run without class labels
+            }
+            STAGE_EMBED
+        } else if key.starts_with("camera_embedding") && cfg.num_views == 1 {
+            continue; // canonical: unused at inference, not loaded
+        } else if key.starts_with("down_blocks.") {
+            STAGE_DOWN[idx("down_blocks.")]
+        } else if key.starts_with("mid_block") {
+            STAGE_MID
+        } else if key.starts_with("up_blocks.") {
+            STAGE_UP[idx("up_blocks.")]
+        } else if key.starts_with("conv_norm_out") || key.starts_with("conv_out") {
+            if reference {
+                continue;
+            }
+            STAGE_OUT
+        } else {
+            STAGE_POSE
+        };
+        let b32 = 4 * shape.iter().product::<usize>() as u64;
+        let b16 = if shape.len() >= 2 { b32 / 2 } else { b32 };
+        match out.iter_mut().find(|s| s.0 == stage) {
+            Some(s) => {
+                s.1 += b32;
+                s.2 += b16;
+            }
+            None => out.push((stage, b32, b16)),
+        }
+    }
+    out
+}
+
+/// The full-size config of the released multi-view UNet or the canonicalization UNets
+/// (stdgen_diffusion_full/README.md), from the tiny golden config's keys with the full sizes.
+fn full_unet_config(multiview: bool) -> Result<stdgen::nn::diffusion::UNetConfig> {
+    let rel = if multiview {
+        "tests/data/golden/mv_tiny/unet/config.json"
+    } else {
+        "tests/data/golden/canon_tiny/unet/config.json"
+    };
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(rel);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(path.display(), e))?;
+    let mut v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| Error::format(format!("{}: {e}", path.display())))?;
+    let o = v
+        .as_object_mut()
+        .ok_or_else(|| Error::format(format!("{}: not a JSON object", path.display())))?;
+    o.insert(
+        "block_out_channels".into(),
+        serde_json::json!([320, 640, 1280, 1280]),
+    );
+    o.insert(
+        "attention_head_dim".into(),
+        serde_json::json!([5, 10, 20, 20]),
+    );
+    o.insert("layers_per_block".into(), serde_json::json!(2));
+    o.insert("cross_attention_dim".into(), serde_json::json!(1024));
+    o.insert("norm_num_groups".into(), serde_json::json!(32));
+    if multiview {
+        o.insert("in_channels".into(), serde_json::json!(8));
+        o.insert(
+            "projection_class_embeddings_input_dim".into(),
+            serde_json::json!(2048),
+        );
+    } else {
+        o.insert("in_channels".into(), serde_json::json!(4));
+    }
+    stdgen::nn::diffusion::UNetConfig::from_json(&v.to_string(), "full-size UNet config")
+}
+
+/// One measured forward: per-stage GPU ns and counted FLOPs (attention kernels, all), the peak of the
+/// activations' device memory.
+struct UNetMeasure {
+    rows: usize,
+    h: usize,
+    w: usize,
+    stages: Vec<(&'static str, u64, u64, u64, u64)>,
+    peak_act: u64,
+    wall: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn unet_measure(
+    gpu: &Gpu,
+    unet: &stdgen::nn::diffusion::UNet,
+    mode: &stdgen::nn::diffusion::RefMode<'_>,
+    rows: usize,
+    h: usize,
+    w: usize,
+    ctx_len: usize,
+    reference_out: Option<&mut Vec<Tensor>>,
+) -> Result<UNetMeasure> {
+    use stdgen::nn::diffusion::unet::ForwardStats;
+    use stdgen::nn::diffusion::UNetInput;
+    let cfg = unet.config();
+    let sample: Vec<f32> = (0..rows * cfg.in_channels * h * w)
+        .map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0)
+        .collect();
+    let context: Vec<f32> = (0..rows * ctx_len * cfg.cross_attention_dim)
+        .map(|i| ((i * 104729) % 2001) as f32 / 2000.0 - 0.5)
+        .collect();
+    let labels: Vec<f32> = (0..rows * cfg.class_input.unwrap_or(0))
+        .map(|i| ((i * 31) % 17) as f32 / 17.0)
+        .collect();
+    let mut st = ForwardStats::default();
+    gpu.memory().reset_peak();
+    let before = gpu.memory().current();
+    let t = Instant::now();
+    let out = unet.forward_timed(
+        &UNetInput {
+            sample: &sample,
+            shape: [rows, cfg.in_channels, h, w],
+            timestep: 500.0,
+            context: &context,
+            context_len: ctx_len,
+            class_labels: (cfg.num_views > 1).then_some(labels.as_slice()),
+        },
+        mode,
+        None,
+        &mut st,
+    )?;
+    let wall = t.elapsed().as_secs_f64();
+    let peak_act = gpu.memory().peak().saturating_sub(before);
+    if out.sample.iter().chain(&out.pose).any(|v| !v.is_finite()) {
+        return Err(Error::internal("UNet bench: non-finite output"));
+    }
+    if let Some(r) = reference_out {
+        *r = out.reference;
+    }
+    let stages = st
+        .stages
+        .iter()
+        .map(|(s, t)| {
+            let attn_ns = t
+                .kernels
+                .iter()
+                .filter(|k| k.0.starts_with("attention"))
+                .map(|k| k.2)
+                .sum();
+            let attn_fl = t
+                .flops
+                .iter()
+                .filter(|k| k.0.starts_with("attention"))
+                .map(|k| k.1)
+                .sum();
+            let fl = t.flops.iter().map(|k| k.1).sum();
+            (*s, t.total_ns, attn_ns, fl, attn_fl)
+        })
+        .collect();
+    Ok(UNetMeasure {
+        rows,
+        h,
+        w,
+        stages,
+        peak_act,
+        wall,
+    })
+}
+
+/// Prints the per-stage table of `m` and returns the forward's time extrapolated to `rows x th x tw`
+/// (seconds): per stage, attention time scaled by the model's attention FLOPs ratio, everything else by
+/// the other FLOPs' ratio.
+#[allow(clippy::too_many_arguments)]
+fn unet_report(
+    cfg: &stdgen::nn::diffusion::UNetConfig,
+    what: UNetRun,
+    m: &UNetMeasure,
+    ctx_len: usize,
+    target: (usize, usize, usize),
+    weights: &[(&'static str, u64, u64)],
+) -> Result<f64> {
+    let model = unet_flops(cfg, what, m.rows, m.h, m.w, ctx_len);
+    let big = unet_flops(cfg, what, target.0, target.1, target.2, ctx_len);
+    println!(
+        "| stage | GPU s | GFLOP | GFLOP/s | attention s / GFLOP | weights f32 / f16 MiB | **extrapolated** s at {} x {}x{} |",
+        target.0, target.1, target.2
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let (mut total, mut total_big, mut total_fl) = (0.0, 0.0, 0.0);
+    let mut mismatch = Vec::new();
+    for &(stage, ns, attn_ns, fl, attn_fl) in &m.stages {
+        let Some(&(_, ma, mo)) = model.iter().find(|x| x.0 == stage) else {
+            return Err(Error::internal(format!(
+                "UNet bench: no FLOP model for stage {stage}"
+            )));
+        };
+        let &(_, ba, bo) = big
+            .iter()
+            .find(|x| x.0 == stage)
+            .unwrap_or(&(stage, 0.0, 0.0));
+        // The model must reproduce what the recorders counted, or the extrapolation means nothing: a
+        // mismatch is printed and fails the run after the table.
+        let counted = fl as f64;
+        let off = |a: f64, b: f64| (a - b).abs() > 1e-6 * b.max(1.0);
+        if off(ma + mo, counted) || off(ma, attn_fl as f64) {
+            mismatch.push(format!(
+                "{stage}: model {:.6e} (attention {ma:.6e}), counted {counted:.6e} (attention {attn_fl})",
+                ma + mo
+            ));
+        }
+        let s = ns as f64 * 1e-9;
+        let sa = attn_ns as f64 * 1e-9;
+        let so = s - sa;
+        let ext =
+            if ma > 0.0 { sa * ba / ma } else { 0.0 } + if mo > 0.0 { so * bo / mo } else { 0.0 };
+        let (w32, w16) = weights
+            .iter()
+            .find(|x| x.0 == stage)
+            .map(|x| (x.1, x.2))
+            .unwrap_or((0, 0));
+        println!(
+            "| {stage} | {s:.2} | {:.2} | {:.2} | {sa:.2} / {:.2} | {:.1} / {:.1} | {ext:.0} |",
+            counted * 1e-9,
+            if s > 0.0 { counted * 1e-9 / s } else { 0.0 },
+            ma * 1e-9,
+            mib(w32),
+            mib(w16)
+        );
+        total += s;
+        total_big += ext;
+        total_fl += counted;
+    }
+    let (w32, w16): (u64, u64) = weights.iter().fold((0, 0), |a, x| (a.0 + x.1, a.1 + x.2));
+    let big_fl: f64 = big.iter().map(|x| x.1 + x.2).sum();
+    println!(
+        "| **total** | {total:.2} ({:.2} wall) | {:.1} | {:.2} | | {:.1} / {:.1} | **{total_big:.0}** ({:.0} GFLOP) |",
+        m.wall,
+        total_fl * 1e-9,
+        total_fl * 1e-9 / total,
+        mib(w32),
+        mib(w16),
+        big_fl * 1e-9
+    );
+    let tokens = |r: usize, h: usize, w: usize| (r * h * w) as f64;
+    println!(
+        "peak activation memory of this forward: {:.1} MiB; **extrapolated** (x rows x tokens) to {} x {}x{}: {:.0} MiB",
+        mib(m.peak_act),
+        target.0,
+        target.1,
+        target.2,
+        mib(m.peak_act) * tokens(target.0, target.1, target.2) / tokens(m.rows, m.h, m.w)
+    );
+    if !mismatch.is_empty() {
+        return Err(Error::internal(format!(
+            "UNet bench: the FLOP model does not reproduce the counted FLOPs: {}",
+            mismatch.join("; ")
+        )));
+    }
+    println!("FLOP model = counted FLOPs in every stage (attention and total, within 1e-6)");
+    Ok(total_big)
+}
+
+/// The full-size diffusion UNets with random weights (`UNet::random`): one forward per measured size with
+/// GPU time, counted FLOPs and weights per block, peak activation memory, and the extrapolation (by a FLOP
+/// model checked against the counted FLOPs) to the released sizes and runs. `rows`/`side` pick the size
+/// (multi-view rows a multiple of 12: normal + colour x 6 views); by default one object (12 rows) at 16x8
+/// for the multi-view UNet, the released batch of 2 at 16x16 for canonicalization (`canon`).
+fn bench_unet(
+    device: Option<String>,
+    rows: Option<usize>,
+    side: Option<(usize, usize)>,
+    canon: bool,
+) -> Result<()> {
+    use stdgen::nn::diffusion::{RefMode, UNet, UNetRole};
+    let gpu = open_gpu(&device)?;
+    println!("device: {}", gpu.info().name);
+    let sizes: Vec<(usize, usize, usize)> = match (rows, side) {
+        (None, None) if canon => vec![(2, 16, 16)],
+        // ~10 minutes on lavapipe (2 vCPUs): the smallest multi-view batch (one object) at a small latent.
+        (None, None) => vec![(12, 16, 8)],
+        (r, s) => {
+            let (h, w) = s.unwrap_or((16, 8));
+            vec![(r.unwrap_or(if canon { 2 } else { 24 }), h, w)]
+        }
+    };
+    if !canon {
+        let cfg = full_unet_config(true)?;
+        let t = Instant::now();
+        let unet = UNet::random(&gpu, &cfg, UNetRole::Full, 1)?;
+        println!(
+            "multi-view UNet {:?}, heads {:?}, random f32 weights: {:.1} MiB on the device, built in {:.1} s",
+            cfg.block_out_channels,
+            cfg.heads,
+            mib(unet.weight_bytes()),
+            t.elapsed().as_secs_f64()
+        );
+        let weights = unet_weight_bytes(&cfg, false);
+        let target = (24, 128, 72);
+        for &(n, h, w) in &sizes {
+            let m = unet_measure(&gpu, &unet, &RefMode::None, n, h, w, 77, None)?;
+            println!(
+                "\n### multi-view UNet forward, {n} rows at {h}x{w} latents (context 77 tokens)\n"
+            );
+            let one = unet_report(&cfg, UNetRun::Multiview, &m, 77, target, &weights)?;
+            println!(
+                "released multi-view run (**extrapolated**: 40 DDIM steps x 3 levels of one {} x {}x{} forward): {:.0} s = {:.1} h",
+                target.0, target.1, target.2, 120.0 * one, 120.0 * one / 3600.0
+            );
+        }
+        let c = 320usize;
+        let ff = (24 * 128 * 72 * 8 * c * 4) as u64;
+        println!(
+            "largest single buffer at 24 x 128x72 (the top level's GEGLU projection [24*9216, 2560] f32): {:.0} MiB, \
+             this device binds at most {:.0} MiB",
+            mib(ff),
+            mib(gpu.max_binding_bytes())
+        );
+        return Ok(());
+    }
+    let cfg = full_unet_config(false)?;
+    let t = Instant::now();
+    let reference = UNet::random(&gpu, &cfg, UNetRole::Reference, 2)?;
+    let main = UNet::random(&gpu, &cfg, UNetRole::Full, 3)?;
+    println!(
+        "canonicalization UNets {:?}, random f32 weights: reference {:.1} MiB + main {:.1} MiB, built in {:.1} s",
+        cfg.block_out_channels,
+        mib(reference.weight_bytes()),
+        mib(main.weight_bytes()),
+        t.elapsed().as_secs_f64()
+    );
+    let target = (2, 128, 80);
+    for &(n, h, w) in &sizes {
+        let mut stored = Vec::new();
+        let mr = unet_measure(
+            &gpu,
+            &reference,
+            &RefMode::Write,
+            n,
+            h,
+            w,
+            77,
+            Some(&mut stored),
+        )?;
+        println!(
+            "\n### canonicalization reference UNet, {n} rows at {h}x{w} (context 77 tokens)\n"
+        );
+        let r = unet_report(
+            &cfg,
+            UNetRun::CanonRef,
+            &mr,
+            77,
+            target,
+            &unet_weight_bytes(&cfg, true),
+        )?;
+        let mm = unet_measure(&gpu, &main, &RefMode::Read(&stored), n, h, w, 1, None)?;
+        println!("\n### canonicalization main UNet, {n} rows at {h}x{w} (context 1 token, reference keys)\n");
+        let mt = unet_report(
+            &cfg,
+            UNetRun::CanonMain,
+            &mm,
+            1,
+            target,
+            &unet_weight_bytes(&cfg, false),
+        )?;
+        println!(
+            "released canonicalization (**extrapolated**: 40 steps x (reference + main) at {} x {}x{}): {:.0} s = {:.1} h",
+            target.0, target.1, target.2, 40.0 * (r + mt), 40.0 * (r + mt) / 3600.0
+        );
+    }
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut what = None;
     let mut device = None;
+    let (mut rows, mut side, mut canon) = (None, None, false);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--device" => device = it.next().cloned(),
+            "--rows" => match it.next().and_then(|v| v.parse::<usize>().ok()) {
+                Some(n) if n > 0 => rows = Some(n),
+                _ => {
+                    eprintln!("--rows needs a positive integer");
+                    return std::process::ExitCode::from(2);
+                }
+            },
+            "--side" => {
+                let hw = it.next().and_then(|v| {
+                    let (h, w) = v.split_once('x')?;
+                    Some((h.parse::<usize>().ok()?, w.parse::<usize>().ok()?))
+                });
+                match hw {
+                    Some((h, w)) if h > 0 && w > 0 => side = Some((h, w)),
+                    _ => {
+                        eprintln!("--side needs HxW (latent rows x columns), e.g. 32x16");
+                        return std::process::ExitCode::from(2);
+                    }
+                }
+            }
+            "--canon" => canon = true,
             w if what.is_none() => what = Some(w.to_string()),
             other => {
                 eprintln!("unexpected argument '{other}'");
@@ -1133,8 +1702,9 @@ fn main() -> std::process::ExitCode {
         Some("vae") => bench_vae(device),
         Some("face") => bench_face(),
         Some("clip") => bench_clip(device),
+        Some("unet") => bench_unet(device, rows, side, canon),
         other => Err(Error::invalid(format!(
-            "benchmark {other:?}: give one of extract, nn, model, mesh, vae, face, clip"
+            "benchmark {other:?}: give one of extract, nn, model, mesh, vae, face, clip, unet"
         ))),
     };
     match r {
