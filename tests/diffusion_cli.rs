@@ -32,51 +32,6 @@ fn run(c: &mut Command) -> (bool, String) {
     )
 }
 
-fn write_st(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)]) {
-    use safetensors::tensor::{Dtype, TensorView};
-    let views: Vec<(String, TensorView<'_>)> = tensors
-        .iter()
-        .map(|(n, s, d)| {
-            (
-                n.to_string(),
-                TensorView::new(Dtype::F32, s.clone(), bytemuck::cast_slice(d)).unwrap(),
-            )
-        })
-        .collect();
-    std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
-}
-
-fn copy_dir(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap();
-        let to = dst.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &to);
-        } else if !e.file_name().to_string_lossy().ends_with(".bin") {
-            std::fs::copy(e.path(), &to).unwrap();
-        }
-    }
-}
-
-/// mv_tiny plus the fixed prompt embeddings file the multi-view pipeline reads (the golden case's
-/// stand-ins, split into the normal and colour branches).
-fn multiview_model(dir: &Path) -> PathBuf {
-    let m = dir.join("mv");
-    copy_dir(Path::new(&golden_path("mv_tiny")), &m);
-    let g = Golden::open("mv_tiny/case.safetensors");
-    let p = g.f32("pipe_prompt_embeds");
-    let (n, c) = p.split_at(p.len() / 2);
-    write_st(
-        &m.join("prompt_embeds.safetensors"),
-        &[
-            ("normal_embeds", vec![6, 77, 24], n.to_vec()),
-            ("clr_embeds", vec![6, 77, 24], c.to_vec()),
-        ],
-    );
-    m
-}
-
 /// A picture of the golden canonicalization input with a transparent border (alpha as the matte).
 fn picture(dir: &Path) -> PathBuf {
     let g = Golden::open("canon_tiny/case.safetensors");
@@ -208,7 +163,7 @@ fn trace_stages_match_the_golden_runs() {
 #[test]
 fn multiview_canonicalize_and_generate_from_a_picture() {
     let d = tmp("picture");
-    let mv = multiview_model(&d);
+    let mv = support::diffusion::multiview_model(&d);
     let pic = picture(&d);
     // canonicalize: the A-pose PNG at the requested size.
     let apose = d.join("apose.png");
@@ -242,7 +197,7 @@ fn multiview_canonicalize_and_generate_from_a_picture() {
     }
     // Refusals, nothing written: no prompt embeddings, a size that is not a multiple of 64, 0 steps.
     let no_prompt = d.join("mv_no_prompt");
-    copy_dir(Path::new(&golden_path("mv_tiny")), &no_prompt);
+    support::diffusion::copy_tree(Path::new(&golden_path("mv_tiny")), &no_prompt, &|_| true);
     let out = d.join("refused");
     let (ok, err) = run(bin()
         .args(["multiview", "--model"])
@@ -284,19 +239,7 @@ fn multiview_canonicalize_and_generate_from_a_picture() {
     // generate --picture: canonicalize, multi-view, then the tiny S-LRM, into a GLB; --stages-out keeps
     // the A-pose image and the views.
     let slrm = d.join("tiny.safetensors");
-    let cfg = stdgen::nn::config::ModelConfig::from_config_file(
-        golden_path("slrm_tiny/config.json").as_ref(),
-    )
-    .unwrap();
-    stdgen::nn::convert::convert(
-        golden_path("slrm_tiny/weights.pth").as_ref(),
-        &slrm,
-        &stdgen::nn::convert::ConvertOptions {
-            config: Some(cfg),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    support::diffusion::tiny_slrm(&slrm);
     let glb = d.join("character.glb");
     let stages = d.join("stages");
     let (ok, err) = run(bin()

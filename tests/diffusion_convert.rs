@@ -21,22 +21,7 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A copy of a golden pipeline folder without the files `drop` names (relative paths).
 fn copy_without(src: &Path, dst: &Path, drop: &[&str]) {
-    fn walk(src: &Path, dst: &Path, rel: &Path, drop: &[&str]) {
-        std::fs::create_dir_all(dst).unwrap();
-        for e in std::fs::read_dir(src).unwrap() {
-            let e = e.unwrap();
-            let r = rel.join(e.file_name());
-            if drop.iter().any(|d| Path::new(d) == r) {
-                continue;
-            }
-            if e.file_type().unwrap().is_dir() {
-                walk(&e.path(), &dst.join(e.file_name()), &r, drop);
-            } else {
-                std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
-            }
-        }
-    }
-    walk(src, dst, Path::new(""), drop);
+    support::diffusion::copy_tree(src, dst, &|r| !drop.iter().any(|d| Path::new(d) == r));
 }
 
 fn tensors(path: &Path) -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
@@ -81,29 +66,7 @@ fn multiview_converts_from_bin_and_safetensors_and_loads() {
     let err = convert_pipeline(PipelineStage::Multiview, &src, &out, &opts(false)).unwrap_err();
     assert!(err.message().contains("prompt_embeds.safetensors"), "{err}");
     assert!(!out.exists());
-    let g = support::Golden::open("mv_tiny/case.safetensors");
-    let p = g.f32("pipe_prompt_embeds");
-    let (n, c) = p.split_at(p.len() / 2);
-    let views = [("normal_embeds", n.to_vec()), ("clr_embeds", c.to_vec())];
-    let tv: Vec<(String, safetensors::tensor::TensorView<'_>)> = views
-        .iter()
-        .map(|(k, v)| {
-            (
-                k.to_string(),
-                safetensors::tensor::TensorView::new(
-                    Dtype::F32,
-                    vec![6, 77, 24],
-                    bytemuck::cast_slice(v),
-                )
-                .unwrap(),
-            )
-        })
-        .collect();
-    std::fs::write(
-        src.join("prompt_embeds.safetensors"),
-        safetensors::serialize(tv, None).unwrap(),
-    )
-    .unwrap();
+    support::diffusion::write_prompt_embeds(&src);
     // float32 through the CLI: every tensor bit-identical to the golden safetensors.
     let r = Command::new(env!("CARGO_BIN_EXE_stdgen"))
         .args(["convert", "--stage", "multiview"])

@@ -13,33 +13,6 @@ use stdgen::ffi::*;
 use support::ffi::{context, message};
 use support::{golden_path, Golden};
 
-fn write_st(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)]) {
-    use safetensors::tensor::{Dtype, TensorView};
-    let views: Vec<(String, TensorView<'_>)> = tensors
-        .iter()
-        .map(|(n, s, d)| {
-            (
-                n.to_string(),
-                TensorView::new(Dtype::F32, s.clone(), bytemuck::cast_slice(d)).unwrap(),
-            )
-        })
-        .collect();
-    std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
-}
-
-fn copy_dir(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).unwrap();
-    for e in std::fs::read_dir(src).unwrap() {
-        let e = e.unwrap();
-        let to = dst.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &to);
-        } else if !e.file_name().to_string_lossy().ends_with(".bin") {
-            std::fs::copy(e.path(), &to).unwrap();
-        }
-    }
-}
-
 fn load(
     ctx: *mut stdgen_context,
     kind: u32,
@@ -142,32 +115,9 @@ fn a_character_from_one_picture_through_the_c_abi() {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     // mv_tiny with the prompt embeddings file; the tiny S-LRM converted from its checkpoint.
-    let mv_dir = d.join("mv");
-    copy_dir(Path::new(&golden_path("mv_tiny")), &mv_dir);
-    let g = Golden::open("mv_tiny/case.safetensors");
-    let p = g.f32("pipe_prompt_embeds");
-    let (n, c) = p.split_at(p.len() / 2);
-    write_st(
-        &mv_dir.join("prompt_embeds.safetensors"),
-        &[
-            ("normal_embeds", vec![6, 77, 24], n.to_vec()),
-            ("clr_embeds", vec![6, 77, 24], c.to_vec()),
-        ],
-    );
+    let mv_dir = support::diffusion::multiview_model(&d);
     let slrm = d.join("tiny.safetensors");
-    let cfg = stdgen::nn::config::ModelConfig::from_config_file(
-        golden_path("slrm_tiny/config.json").as_ref(),
-    )
-    .unwrap();
-    stdgen::nn::convert::convert(
-        golden_path("slrm_tiny/weights.pth").as_ref(),
-        &slrm,
-        &stdgen::nn::convert::ConvertOptions {
-            config: Some(cfg),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    support::diffusion::tiny_slrm(&slrm);
     let ctx = context();
     let sp = CString::new(slrm.to_str().unwrap()).unwrap();
     let md = stdgen_model_desc {

@@ -1,6 +1,7 @@
 //! Shared test helpers: reading golden safetensors files.
 #![allow(dead_code)]
 
+pub mod diffusion;
 pub mod ffi;
 pub mod gpu;
 pub mod meshcmp;
