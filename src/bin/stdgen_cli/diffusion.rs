@@ -110,7 +110,9 @@ pub fn trace(
     };
     let gpu = open_gpu(&device)?;
     let text = match stage {
-        DiffusionStage::Canonicalize => Some(canonicalize_text(&gpu, &model)?),
+        DiffusionStage::Canonicalize => Some(stdgen::nn::diffusion::canonicalize::text_context(
+            &gpu, &model,
+        )?),
         DiffusionStage::Multiview => None,
     };
     let t0 = Instant::now();
@@ -133,20 +135,6 @@ pub fn trace(
         t0.elapsed().as_secs_f64()
     );
     Ok(())
-}
-
-/// The reference UNet's text context of a canonicalization folder.
-pub fn canonicalize_text(gpu: &Gpu, dir: &Path) -> Result<Vec<f32>> {
-    stdgen::nn::diffusion::canonicalize::text_context(gpu, dir)
-}
-
-/// Loads a canonicalization folder with its text context.
-pub fn load_canonicalize(
-    gpu: &Gpu,
-    dir: &Path,
-    precision: WeightPrecision,
-) -> Result<CanonicalizePipeline> {
-    CanonicalizePipeline::load_with(gpu, dir, precision)
 }
 
 /// `stdgen multiview`.
@@ -226,7 +214,7 @@ pub fn canonicalize(
     let (px, w, h) = read_picture(&image)?;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let pipe = load_canonicalize(&gpu, &model, sampler.precision())?;
+    let pipe = CanonicalizePipeline::load_with(&gpu, &model, sampler.precision())?;
     picture::check_size("canonicalization", size, pipe.size_multiple())?;
     let input = picture::canonicalize_input(&view(&px, w, h), size)?;
     let mut draws = stdgen::nn::diffusion::Draws::Seeded(
@@ -320,7 +308,7 @@ pub fn picture_views(gpu: &Gpu, p: &PictureArgs, path: &Path, size: usize) -> Re
     // Canonicalization first, freed before the multi-view pipeline loads.
     let apose = match (&p.canonicalize_model, p.skip_canonicalize) {
         (Some(dir), false) => {
-            let c = load_canonicalize(gpu, dir, p.sampler.precision())?;
+            let c = CanonicalizePipeline::load_with(gpu, dir, p.sampler.precision())?;
             picture::check_size(
                 "canonicalization",
                 opts.canonicalize_size,

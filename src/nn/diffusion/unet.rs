@@ -43,7 +43,7 @@ use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
 use crate::nn::device::{DevLinear, DevNorm, Run, WeightPrecision};
 pub use crate::nn::diffusion::unet_config::{UNetConfig, UNetKind};
-use crate::nn::diffusion::vae::{Conv, Norm};
+use crate::nn::diffusion::vae::{record_resnet_out, Conv, Norm};
 use crate::nn::load::{Linear, Norm as LnParams};
 use crate::nn::trace::Trace;
 use crate::nn::weights::{check_layout_lists, TensorFile};
@@ -1199,28 +1199,14 @@ impl UNet {
             &MatmulLayout::dense(sz.n * cout, 1, sz.hw()),
         )?;
         self.resnet_norm(&mut rec, &h1, &r.norm2, &g2)?;
-        let residual = match (&r.shortcut, &sc) {
-            (Some(c), Some(t)) => {
-                conv2d(
-                    &mut rec,
-                    x,
-                    &c.w,
-                    Some(&c.b),
-                    None,
-                    &c.same(sz.n, sz.h, sz.w),
-                    t,
-                )?;
-                t
-            }
-            _ => x,
-        };
-        conv2d(
+        let shortcut = r.shortcut.as_ref().zip(sc.as_ref());
+        record_resnet_out(
             &mut rec,
+            x,
             &g2,
-            &r.conv2.w,
-            Some(&r.conv2.b),
-            Some(residual),
-            &r.conv2.same(sz.n, sz.h, sz.w),
+            &r.conv2,
+            shortcut,
+            [sz.n, sz.h, sz.w],
             &out,
         )?;
         run.submit(ctx.stage, rec)?;

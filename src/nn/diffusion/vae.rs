@@ -325,6 +325,36 @@ impl<T> Conv<T> {
     }
 }
 
+/// The end of a ResnetBlock2D, recorded into `rec`: `out = conv2(g2) + shortcut(x)`, where the shortcut is the
+/// 1x1 conv written to its tensor when the channels change (`shortcut`), else `x` itself; both convs keep
+/// the size of `[n, h, w]`. The VAE's and the UNet's resnets share it.
+pub(crate) fn record_resnet_out<'a>(
+    rec: &mut Recorder<'a>,
+    x: &'a Tensor,
+    g2: &'a Tensor,
+    conv2: &'a Conv<Tensor>,
+    shortcut: Option<(&'a Conv<Tensor>, &'a Tensor)>,
+    [n, h, w]: [usize; 3],
+    out: &'a Tensor,
+) -> Result<()> {
+    let residual = match shortcut {
+        Some((c, t)) => {
+            conv2d(rec, x, &c.w, Some(&c.b), None, &c.same(n, h, w), t)?;
+            t
+        }
+        None => x,
+    };
+    conv2d(
+        rec,
+        g2,
+        &conv2.w,
+        Some(&conv2.b),
+        Some(residual),
+        &conv2.same(n, h, w),
+        out,
+    )
+}
+
 /// A GroupNorm's affine parameters.
 pub(crate) struct Norm<T> {
     pub(crate) gamma: T,
@@ -773,28 +803,14 @@ impl Vae {
             &h1,
         )?;
         self.norm(&mut rec, &h1, &r.norm2, true, &g2)?;
-        let residual = match (&r.shortcut, &sc) {
-            (Some(c), Some(t)) => {
-                conv2d(
-                    &mut rec,
-                    x,
-                    &c.w,
-                    Some(&c.b),
-                    None,
-                    &c.same(sz.n, sz.h, sz.w),
-                    t,
-                )?;
-                t
-            }
-            _ => x,
-        };
-        conv2d(
+        let shortcut = r.shortcut.as_ref().zip(sc.as_ref());
+        record_resnet_out(
             &mut rec,
+            x,
             &g2,
-            &r.conv2.w,
-            Some(&r.conv2.b),
-            Some(residual),
-            &r.conv2.same(sz.n, sz.h, sz.w),
+            &r.conv2,
+            shortcut,
+            [sz.n, sz.h, sz.w],
             &out,
         )?;
         run.submit(stage, rec)?;
