@@ -277,6 +277,9 @@
 // `stdgen_diffusion_desc.flags`: float16 weight storage.
 #define STDGEN_DIFFUSION_HALF (1 << 0)
 
+// `stdgen_diffusion_desc.flags`: float32 weight storage, whatever the folder stores.
+#define STDGEN_DIFFUSION_FLOAT32 (1 << 1)
+
 // `stdgen_result_face_primitive`: the iris patch (its own material; move its UVs by
 // `stdgen_gaze_offset` to move the irises).
 #define STDGEN_FACE_PRIMITIVE_IRIS 1
@@ -613,8 +616,9 @@ typedef struct {
     uint32_t kind;
     // UTF-8 path of the pipeline folder (the StdGEN-multiview / StdGEN-canonicalize layout).
     const char *path;
-    // `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 (half the device memory; the
-    // sums stay float32). 0: float32.
+    // `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 on the device (half the
+    // device memory; the sums stay float32). `STDGEN_DIFFUSION_FLOAT32`: store them as float32. 0: as each
+    // component's file stores them (float16 for folders `stdgen convert` wrote at full size).
     uint32_t flags;
     // Zero.
     uint32_t reserved;

@@ -8,7 +8,11 @@ mod support;
 use safetensors::{Dtype, SafeTensors};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use stdgen::nn::diffusion::convert::{convert_pipeline, PipelineConvertOptions, PipelineStage};
+use stdgen::nn::diffusion::convert::{
+    convert_pipeline, ConvertPrecision, PipelineConvertOptions, PipelineStage,
+};
+use stdgen::nn::diffusion::unet_config::UNetConfig;
+use stdgen::nn::diffusion::{MultiviewPipeline, WeightPrecision};
 use support::golden_path;
 use support::gpu::with_gpu;
 
@@ -36,9 +40,9 @@ fn tensors(path: &Path) -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
     v
 }
 
-fn opts(half: bool) -> PipelineConvertOptions {
+fn opts(precision: ConvertPrecision) -> PipelineConvertOptions {
     PipelineConvertOptions {
-        half,
+        precision,
         prompt_embeds: None,
     }
 }
@@ -63,7 +67,13 @@ fn multiview_converts_from_bin_and_safetensors_and_loads() {
     .unwrap();
     // Without prompt embeddings: refused, nothing written.
     let out = d.join("out32");
-    let err = convert_pipeline(PipelineStage::Multiview, &src, &out, &opts(false)).unwrap_err();
+    let err = convert_pipeline(
+        PipelineStage::Multiview,
+        &src,
+        &out,
+        &opts(ConvertPrecision::Auto),
+    )
+    .unwrap_err();
     assert!(err.message().contains("prompt_embeds.safetensors"), "{err}");
     assert!(!out.exists());
     support::diffusion::write_prompt_embeds(&src);
@@ -96,7 +106,14 @@ fn multiview_converts_from_bin_and_safetensors_and_loads() {
     assert!(out.join("stdgen_pipeline.json").is_file());
     // float16: every UNet tensor is the rounded source.
     let out16 = d.join("out16");
-    convert_pipeline(PipelineStage::Multiview, &src, &out16, &opts(true)).unwrap();
+    let report = convert_pipeline(
+        PipelineStage::Multiview,
+        &src,
+        &out16,
+        &opts(ConvertPrecision::Float16),
+    )
+    .unwrap();
+    assert!(report.half);
     let got = tensors(&out16.join("unet/diffusion_pytorch_model.safetensors"));
     let want = tensors(Path::new(&golden_path(
         "mv_tiny/unet/diffusion_pytorch_model.safetensors",
@@ -113,12 +130,33 @@ fn multiview_converts_from_bin_and_safetensors_and_loads() {
             a.0
         );
     }
+    // On the device, the weights follow the folder by default: the float16 folder's conv and Linear
+    // weights stay float16 (half the bytes; biases and norms are f32 either way), and either folder
+    // gives the same bytes when the precision is forced.
     with_gpu(|gpu| {
-        let mv = stdgen::nn::diffusion::MultiviewPipeline::load(gpu, &out16).unwrap();
+        let f32_bytes = MultiviewPipeline::load(gpu, &out)
+            .unwrap()
+            .unet_weight_bytes();
+        let mv = MultiviewPipeline::load(gpu, &out16).unwrap();
         assert!(mv.has_prompts());
+        let stored = mv.unet_weight_bytes();
+        assert!(
+            stored * 100 > f32_bytes * 45 && stored * 100 < f32_bytes * 55,
+            "float16 folder: {stored} bytes on the device, float32 folder {f32_bytes}"
+        );
+        let widened = MultiviewPipeline::load_with(gpu, &out16, WeightPrecision::F32).unwrap();
+        assert_eq!(widened.unet_weight_bytes(), f32_bytes);
+        let halved = MultiviewPipeline::load_with(gpu, &out, WeightPrecision::F16).unwrap();
+        assert_eq!(halved.unet_weight_bytes(), stored);
     });
     // The output exists now: refused.
-    let err = convert_pipeline(PipelineStage::Multiview, &src, &out, &opts(false)).unwrap_err();
+    let err = convert_pipeline(
+        PipelineStage::Multiview,
+        &src,
+        &out,
+        &opts(ConvertPrecision::Auto),
+    )
+    .unwrap_err();
     assert!(err.message().contains("exists already"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -134,8 +172,15 @@ fn canonicalize_converts_the_released_layout_and_refusals_leave_nothing() {
         &["image_encoder/model.safetensors"],
     );
     let out = d.join("out");
-    let reports = convert_pipeline(PipelineStage::Canonicalize, &src, &out, &opts(true)).unwrap();
-    let names: Vec<&str> = reports.iter().map(|r| r.name.as_str()).collect();
+    let report = convert_pipeline(
+        PipelineStage::Canonicalize,
+        &src,
+        &out,
+        &opts(ConvertPrecision::Float16),
+    )
+    .unwrap();
+    assert!(report.half);
+    let names: Vec<&str> = report.components.iter().map(|r| r.name.as_str()).collect();
     assert_eq!(
         names,
         ["unet", "ref_unet", "vae", "image_encoder", "text_encoder"]
@@ -160,7 +205,13 @@ fn canonicalize_converts_the_released_layout_and_refusals_leave_nothing() {
     bytes[(start + size / 2) as usize] ^= 0x10;
     std::fs::write(&bin, &bytes).unwrap();
     let out2 = d.join("out2");
-    let err = convert_pipeline(PipelineStage::Canonicalize, &src, &out2, &opts(false)).unwrap_err();
+    let err = convert_pipeline(
+        PipelineStage::Canonicalize,
+        &src,
+        &out2,
+        &opts(ConvertPrecision::Auto),
+    )
+    .unwrap_err();
     assert!(err.to_string().to_lowercase().contains("crc"), "{err}");
     assert!(!out2.exists());
     let leftovers: Vec<_> = std::fs::read_dir(&d)
@@ -176,7 +227,13 @@ fn canonicalize_converts_the_released_layout_and_refusals_leave_nothing() {
     )
     .unwrap();
     std::fs::remove_dir_all(src.join("vae")).unwrap();
-    let err = convert_pipeline(PipelineStage::Canonicalize, &src, &out2, &opts(false)).unwrap_err();
+    let err = convert_pipeline(
+        PipelineStage::Canonicalize,
+        &src,
+        &out2,
+        &opts(ConvertPrecision::Auto),
+    )
+    .unwrap_err();
     assert!(err.message().contains("missing component vae"), "{err}");
     copy_without(
         Path::new(&golden_path("canon_tiny/vae")),
@@ -189,7 +246,13 @@ fn canonicalize_converts_the_released_layout_and_refusals_leave_nothing() {
         cfg.replace("\"cross_attention_dim\": 24", "\"cross_attention_dim\": 32"),
     )
     .unwrap();
-    let err = convert_pipeline(PipelineStage::Canonicalize, &src, &out2, &opts(false)).unwrap_err();
+    let err = convert_pipeline(
+        PipelineStage::Canonicalize,
+        &src,
+        &out2,
+        &opts(ConvertPrecision::Auto),
+    )
+    .unwrap_err();
     assert!(matches!(err, stdgen::Error::WeightMismatch(_)), "{err:?}");
     assert!(
         err.message().contains("mis-shaped") && err.message().contains("attn2.to_k"),
@@ -197,4 +260,41 @@ fn canonicalize_converts_the_released_layout_and_refusals_leave_nothing() {
     );
     assert!(!out2.exists());
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Parameters of the UNet layout `cfg` implies (the multi-view regressors at the original's width).
+fn unet_parameters(cfg: &UNetConfig) -> usize {
+    cfg.expected_layout(1280)
+        .iter()
+        .map(|(_, s)| s.iter().product::<usize>())
+        .sum()
+}
+
+/// The default storage of a conversion is float16 at the released sizes and float32 for the tiny test
+/// pipelines: the full-size configurations (stdgen_diffusion_full/layout.json, confirmed against the
+/// released file sizes) parse, imply exactly the released parameter counts, and cross the threshold.
+#[test]
+fn full_size_pipelines_convert_to_float16_by_default() {
+    let text = std::fs::read_to_string(golden_path("stdgen_diffusion_full/layout.json")).unwrap();
+    let layout: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for comp in ["multiview_unet", "canonicalize_unet"] {
+        let c = &layout["components"][comp];
+        // The layout records the constructor arguments; a checkpoint's config.json also names the class.
+        let mut config = c["config"].clone();
+        config["_class_name"] = "UNetMV2DConditionModel".into();
+        let cfg = UNetConfig::from_json(&config.to_string(), comp).unwrap();
+        let n = unet_parameters(&cfg);
+        assert_eq!(Some(n as u64), c["n_parameters"].as_u64(), "{comp}");
+        assert!(ConvertPrecision::Auto.half_for(n), "{comp}: {n} parameters");
+        assert!(!ConvertPrecision::Float32.half_for(n));
+    }
+    for case in ["mv_tiny/unet", "canon_tiny/unet"] {
+        let cfg = UNetConfig::from_dir(Path::new(&golden_path(case))).unwrap();
+        let n = unet_parameters(&cfg);
+        assert!(
+            !ConvertPrecision::Auto.half_for(n),
+            "{case}: {n} parameters"
+        );
+        assert!(ConvertPrecision::Float16.half_for(n));
+    }
 }

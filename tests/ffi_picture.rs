@@ -1,5 +1,5 @@
 //! A layered character from one picture through the C ABI on the tiny golden pipelines (lavapipe,
-//! validation on): `stdgen_diffusion_load` for both pipelines (f32 and `STDGEN_DIFFUSION_HALF`),
+//! validation on): `stdgen_diffusion_load` for both pipelines (`STDGEN_DIFFUSION_FLOAT32` and `_HALF`),
 //! `stdgen_generate_from_picture` (progress reports every denoising step of canonicalization, then of the
 //! multi-view pipeline, then the network and extraction; a non-zero return cancels between steps), the
 //! intermediate images through `stdgen_result_picture_image`, and the refusals (swapped pipelines, bad
@@ -134,7 +134,13 @@ fn a_character_from_one_picture_through_the_c_abi() {
         message()
     );
     let canon_dir = PathBuf::from(golden_path("canon_tiny"));
-    let canon = load(ctx, STDGEN_DIFFUSION_CANONICALIZE, &canon_dir, 0).unwrap();
+    let canon = load(
+        ctx,
+        STDGEN_DIFFUSION_CANONICALIZE,
+        &canon_dir,
+        STDGEN_DIFFUSION_FLOAT32,
+    )
+    .unwrap();
     let mv = load(
         ctx,
         STDGEN_DIFFUSION_MULTIVIEW,
@@ -273,10 +279,17 @@ fn a_character_from_one_picture_through_the_c_abi() {
         STDGEN_STATUS_INVALID_ARGUMENT
     );
     assert!(message().contains("desc.kind = 9"), "{}", message());
-    assert_eq!(
-        load(ctx, STDGEN_DIFFUSION_MULTIVIEW, &mv_dir, 4).unwrap_err(),
-        STDGEN_STATUS_INVALID_ARGUMENT
-    );
+    for flags in [4, STDGEN_DIFFUSION_HALF | STDGEN_DIFFUSION_FLOAT32] {
+        assert_eq!(
+            load(ctx, STDGEN_DIFFUSION_MULTIVIEW, &mv_dir, flags).unwrap_err(),
+            STDGEN_STATUS_INVALID_ARGUMENT
+        );
+        assert!(
+            message().contains(&format!("desc.flags = {flags:#x}")),
+            "{}",
+            message()
+        );
+    }
     assert!(
         load(ctx, STDGEN_DIFFUSION_MULTIVIEW, &canon_dir, 0).is_err(),
         "a canonicalization folder loaded as multi-view"

@@ -167,9 +167,12 @@ enum Command {
         /// JSON with the `meshslrm_kwargs` and `vit_config` objects of the model (default: released StdGEN).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Store float16 instead of float32.
-        #[arg(long)]
+        /// Store float16 (the default for full-size diffusion pipelines; the S-LRM's default is float32).
+        #[arg(long, conflicts_with = "float32")]
         half: bool,
+        /// --stage multiview|canonicalize: store float32 even for a full-size pipeline.
+        #[arg(long)]
+        float32: bool,
         /// Merge the LoRA adapter into the weights (W + B A / r) instead of keeping it separate.
         #[arg(long)]
         merge_lora: bool,
@@ -284,8 +287,12 @@ enum Command {
         #[arg(long)]
         device: Option<String>,
         /// Store the convolution and Linear weights as float16 (half the device memory; sums stay f32).
-        #[arg(long)]
+        /// Default: as the folder stores them.
+        #[arg(long, conflicts_with = "float32")]
         half: bool,
+        /// Store the convolution and Linear weights as float32, whatever the folder stores.
+        #[arg(long)]
+        float32: bool,
     },
     /// Encode a picture with a CLIP vision tower with projection (a diffusers pipeline's `image_encoder/`
     /// folder): prints the `image_embeds` shape and L2 norm, and writes them (safetensors tensor
@@ -312,8 +319,12 @@ enum Command {
         #[arg(long)]
         device: Option<String>,
         /// Store the convolution and Linear weights as float16 (half the device memory; sums stay f32).
-        #[arg(long)]
+        /// Default: as the folder stores them.
+        #[arg(long, conflicts_with = "float32")]
         half: bool,
+        /// Store the convolution and Linear weights as float32, whatever the folder stores.
+        #[arg(long)]
+        float32: bool,
     },
     /// Encode prompts with a CLIP text encoder (a pipeline folder holding `text_encoder/` and `tokenizer/`):
     /// prints the shape and L2 norm and writes `[n, 77, D]` (safetensors tensor `text_embeddings`).
@@ -767,12 +778,12 @@ fn vae(
     decode: Option<PathBuf>,
     out: PathBuf,
     device: Option<String>,
-    half: bool,
+    precision: stdgen::nn::diffusion::WeightPrecision,
 ) -> Result<()> {
     use stdgen::nn::diffusion::latents;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let vae = stdgen::nn::diffusion::Vae::load_with(&gpu, &model, precision(half))?;
+    let vae = stdgen::nn::diffusion::Vae::load_with(&gpu, &model, precision)?;
     let cfg = vae.config().clone();
     eprintln!(
         "loaded {} in {:.2} s ({} bytes of weights on the device)",
@@ -916,14 +927,6 @@ fn face(
     }
 }
 
-/// The weight precision `--half` asks for.
-fn precision(half: bool) -> stdgen::nn::diffusion::vae::WeightPrecision {
-    match half {
-        true => stdgen::nn::diffusion::vae::WeightPrecision::F16,
-        false => stdgen::nn::diffusion::vae::WeightPrecision::F32,
-    }
-}
-
 fn clip(
     model: PathBuf,
     image: PathBuf,
@@ -931,7 +934,7 @@ fn clip(
     preprocess: String,
     trace: Option<PathBuf>,
     device: Option<String>,
-    half: bool,
+    precision: stdgen::nn::diffusion::WeightPrecision,
 ) -> Result<()> {
     use stdgen::nn::diffusion::clip::{write_embeds, write_trace, Preprocess};
     let pre = match preprocess.as_str() {
@@ -947,7 +950,7 @@ fn clip(
     let (pixels, shape) = stdgen::nn::diffusion::latents::read_image(&image, 1)?;
     let gpu = open_gpu(&device)?;
     let t0 = Instant::now();
-    let enc = stdgen::nn::diffusion::ClipVision::load_with(&gpu, &model, precision(half))?;
+    let enc = stdgen::nn::diffusion::ClipVision::load_with(&gpu, &model, precision)?;
     eprintln!(
         "loaded {} in {:.2} s ({} bytes of weights on the device)",
         model.display(),
@@ -1078,10 +1081,20 @@ fn main() -> ExitCode {
             prompt_embeds,
             config,
             half,
+            float32,
             merge_lora,
         } => match stage.as_str() {
+            // The S-LRM is float32 unless --half: --float32 asks for what it does anyway.
             "slrm" => convert(input, output, config, half, merge_lora),
-            other => diffusion_cli::convert(other, input, output, half, prompt_embeds),
+            other => {
+                use stdgen::nn::diffusion::convert::ConvertPrecision;
+                let precision = match (half, float32) {
+                    (true, _) => ConvertPrecision::Float16,
+                    (false, true) => ConvertPrecision::Float32,
+                    (false, false) => ConvertPrecision::Auto,
+                };
+                diffusion_cli::convert(other, input, output, precision, prompt_embeds)
+            }
         },
         Command::Trace {
             model,
@@ -1132,7 +1145,15 @@ fn main() -> ExitCode {
             out,
             device,
             half,
-        } => vae(model, encode, decode, out, device, half),
+            float32,
+        } => vae(
+            model,
+            encode,
+            decode,
+            out,
+            device,
+            diffusion_cli::weight_precision(half, float32),
+        ),
         Command::Clip {
             model,
             image,
@@ -1141,7 +1162,16 @@ fn main() -> ExitCode {
             trace,
             device,
             half,
-        } => clip(model, image, out, preprocess, trace, device, half),
+            float32,
+        } => clip(
+            model,
+            image,
+            out,
+            preprocess,
+            trace,
+            device,
+            diffusion_cli::weight_precision(half, float32),
+        ),
         Command::TextEmbed(a) => text_embed(a),
     };
     match r {

@@ -39,8 +39,9 @@ pub struct stdgen_diffusion_desc {
     pub kind: u32,
     /// UTF-8 path of the pipeline folder (the StdGEN-multiview / StdGEN-canonicalize layout).
     pub path: *const c_char,
-    /// `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 (half the device memory; the
-    /// sums stay float32). 0: float32.
+    /// `STDGEN_DIFFUSION_HALF`: store the conv and Linear weights as float16 on the device (half the
+    /// device memory; the sums stay float32). `STDGEN_DIFFUSION_FLOAT32`: store them as float32. 0: as each
+    /// component's file stores them (float16 for folders `stdgen convert` wrote at full size).
     pub flags: u32,
     /// Zero.
     pub reserved: u32,
@@ -49,6 +50,8 @@ abi_struct!(stdgen_diffusion_desc, STDGEN_DIFFUSION_DESC_SIZE_V2, reserved: u32)
 
 /// `stdgen_diffusion_desc.flags`: float16 weight storage.
 pub const STDGEN_DIFFUSION_HALF: u32 = 1 << 0;
+/// `stdgen_diffusion_desc.flags`: float32 weight storage, whatever the folder stores.
+pub const STDGEN_DIFFUSION_FLOAT32: u32 = 1 << 1;
 
 /// A loaded diffusion pipeline on a context's device. Opaque; shareable between threads.
 pub struct stdgen_diffusion {
@@ -139,17 +142,16 @@ pub unsafe extern "C" fn stdgen_diffusion_load(
         }
         // SAFETY: per the header.
         let path = unsafe { super::model::path_arg(d.path, "desc.path") }?;
-        if d.flags & !STDGEN_DIFFUSION_HALF != 0 {
-            return Err(Error::invalid(format!(
-                "desc.flags = {:#x} has bits other than STDGEN_DIFFUSION_HALF (1)",
-                d.flags
-            ))
-            .into());
-        }
-        let precision = if d.flags & STDGEN_DIFFUSION_HALF != 0 {
-            WeightPrecision::F16
-        } else {
-            WeightPrecision::F32
+        let precision = match d.flags {
+            0 => WeightPrecision::Stored,
+            STDGEN_DIFFUSION_HALF => WeightPrecision::F16,
+            STDGEN_DIFFUSION_FLOAT32 => WeightPrecision::F32,
+            f => {
+                return Err(Error::invalid(format!(
+                    "desc.flags = {f:#x}: expected 0, STDGEN_DIFFUSION_HALF (1) or STDGEN_DIFFUSION_FLOAT32 (2)"
+                ))
+                .into())
+            }
         };
         let kind = match d.kind {
             STDGEN_DIFFUSION_MULTIVIEW => {

@@ -2,12 +2,13 @@
 //! forward pass threads through its stages (trace, progress, per-stage GPU time).
 
 use crate::error::{Error, Result};
-use crate::gpu::{Budget, Gpu, Recorder, Tensor, Timings};
+use crate::gpu::{Budget, DType, Gpu, Recorder, Tensor, Timings};
 use crate::kernels::layernorm::{layernorm, Modulation};
 use crate::kernels::matmul::record_matmul;
 use crate::kernels::Act;
 use crate::nn::load::{Linear, Norm};
 use crate::nn::trace::Trace;
+use crate::nn::weights::TensorFile;
 use std::sync::Arc;
 
 /// Uploads `data` as a tensor of `shape`.
@@ -25,8 +26,12 @@ pub(crate) fn upload(
 /// either way; every sum is f32 (the kernels widen f16 weights on load).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum WeightPrecision {
-    /// float32 weights, as the checkpoint's values (the default).
+    /// As the component's weights file stores them (the default): float16 where its conv and Linear
+    /// weights are all float16 (a folder converted with `--half`, or by default at full size), float32
+    /// otherwise (float32 or bfloat16 files; bfloat16's range does not fit float16).
     #[default]
+    Stored,
+    /// float32 weights, whatever the file stores (f16 files are widened exactly).
     F32,
     /// float16 weights (nearest-even rounding), half the device memory; a weight beyond the f16 range is
     /// refused with an error naming it.
@@ -34,19 +39,36 @@ pub enum WeightPrecision {
 }
 
 impl WeightPrecision {
-    /// Uploads a matmul/conv weight of `shape` in this precision.
-    pub(crate) fn upload(
-        self,
-        gpu: &Gpu,
-        b: &Arc<Budget>,
-        name: &str,
-        shape: &[usize],
-        data: &[f32],
-    ) -> Result<Tensor> {
+    /// The device storage this choice gives for the weights file `file`: [`WeightPrecision::Stored`]
+    /// looks at the dtypes of its tensors of rank 2 or more (the conv and Linear weights).
+    pub fn resolve(self, file: &TensorFile) -> DType {
         match self {
-            WeightPrecision::F32 => Tensor::from_slice(gpu, b, name, shape, data),
-            WeightPrecision::F16 => Tensor::from_slice_f16(gpu, b, name, shape, data),
+            WeightPrecision::F32 => DType::F32,
+            WeightPrecision::F16 => DType::F16,
+            WeightPrecision::Stored => {
+                let mut weights = file.dtypes().filter(|(_, rank)| *rank >= 2).peekable();
+                if weights.peek().is_some() && weights.all(|(d, _)| d == safetensors::Dtype::F16) {
+                    DType::F16
+                } else {
+                    DType::F32
+                }
+            }
         }
+    }
+}
+
+/// Uploads a matmul/conv weight of `shape` stored as `dtype` on the device.
+pub(crate) fn upload_weight(
+    dtype: DType,
+    gpu: &Gpu,
+    b: &Arc<Budget>,
+    name: &str,
+    shape: &[usize],
+    data: &[f32],
+) -> Result<Tensor> {
+    match dtype {
+        DType::F32 => Tensor::from_slice(gpu, b, name, shape, data),
+        DType::F16 => Tensor::from_slice_f16(gpu, b, name, shape, data),
     }
 }
 
@@ -60,19 +82,19 @@ pub(crate) struct DevLinear {
 
 impl DevLinear {
     pub(crate) fn upload(gpu: &Gpu, budget: &Arc<Budget>, name: &str, l: &Linear) -> Result<Self> {
-        DevLinear::upload_with(gpu, budget, name, l, WeightPrecision::F32)
+        DevLinear::upload_with(gpu, budget, name, l, DType::F32)
     }
 
-    /// [`DevLinear::upload`] with the weight matrix stored in `precision` (the bias stays f32).
+    /// [`DevLinear::upload`] with the weight matrix stored as `dtype` (the bias stays f32).
     pub(crate) fn upload_with(
         gpu: &Gpu,
         budget: &Arc<Budget>,
         name: &str,
         l: &Linear,
-        precision: WeightPrecision,
+        dtype: DType,
     ) -> Result<Self> {
         Ok(DevLinear {
-            w: precision.upload(gpu, budget, name, &[l.out, l.inp], &l.w)?,
+            w: upload_weight(dtype, gpu, budget, name, &[l.out, l.inp], &l.w)?,
             b: match &l.b {
                 Some(b) => Some(Tensor::from_slice(
                     gpu,

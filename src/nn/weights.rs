@@ -344,6 +344,14 @@ impl TensorFile {
             .collect()
     }
 
+    /// The stored dtype and rank of every tensor in the file.
+    pub fn dtypes(&self) -> impl Iterator<Item = (Dtype, usize)> + '_ {
+        self.metadata
+            .tensors()
+            .into_values()
+            .map(|v| (v.dtype, v.shape.len()))
+    }
+
     /// The shape of tensor `name`; a missing tensor is a named error.
     pub fn shape(&self, name: &str) -> Result<&[usize]> {
         let info = self.metadata.info(name).ok_or_else(|| {

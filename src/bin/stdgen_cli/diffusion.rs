@@ -24,19 +24,19 @@ pub struct Sampler {
     /// Seed of the noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Store the conv and Linear weights as float16 (half the device memory; sums stay f32).
-    #[arg(long)]
+    /// Store the conv and Linear weights as float16 on the device (half the device memory; sums stay
+    /// f32). Default: as the folder stores them (float16 for full-size conversions).
+    #[arg(long, conflicts_with = "float32")]
     pub half: bool,
+    /// Store the conv and Linear weights as float32 on the device, whatever the folder stores.
+    #[arg(long)]
+    pub float32: bool,
 }
 
 impl Sampler {
-    /// The weight storage `--half` asks for.
+    /// The weight storage `--half` / `--float32` ask for.
     pub fn precision(&self) -> WeightPrecision {
-        if self.half {
-            WeightPrecision::F16
-        } else {
-            WeightPrecision::F32
-        }
+        weight_precision(self.half, self.float32)
     }
 
     /// The options over `released`.
@@ -335,12 +335,21 @@ pub fn picture_views(gpu: &Gpu, p: &PictureArgs, path: &Path, size: usize) -> Re
     picture::slrm_views(&stages.views, mv.views(), stages.views_size, size)
 }
 
+/// The device storage `--half` (float16) or `--float32` asks for; neither: as the file stores them.
+pub fn weight_precision(half: bool, float32: bool) -> WeightPrecision {
+    match (half, float32) {
+        (true, _) => WeightPrecision::F16,
+        (false, true) => WeightPrecision::F32,
+        (false, false) => WeightPrecision::Stored,
+    }
+}
+
 /// `stdgen convert --stage multiview|canonicalize`.
 pub fn convert(
     stage: &str,
     input: PathBuf,
     output: PathBuf,
-    half: bool,
+    precision: stdgen::nn::diffusion::convert::ConvertPrecision,
     prompt_embeds: Option<PathBuf>,
 ) -> Result<()> {
     use stdgen::nn::diffusion::convert::{convert_pipeline, PipelineConvertOptions, PipelineStage};
@@ -354,16 +363,16 @@ pub fn convert(
         }
     };
     let t0 = Instant::now();
-    let reports = convert_pipeline(
+    let report = convert_pipeline(
         stage,
         &input,
         &output,
         &PipelineConvertOptions {
-            half,
+            precision,
             prompt_embeds,
         },
     )?;
-    for r in &reports {
+    for r in &report.components {
         eprintln!(
             "{:<18} {:>6} tensors {:>12} parameters",
             r.name, r.tensors, r.parameters
@@ -372,7 +381,7 @@ pub fn convert(
     eprintln!(
         "wrote {} ({}) in {:.1} s",
         output.display(),
-        if half { "float16" } else { "float32" },
+        if report.half { "float16" } else { "float32" },
         t0.elapsed().as_secs_f64()
     );
     Ok(())

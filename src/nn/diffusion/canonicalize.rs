@@ -71,7 +71,7 @@ impl CanonicalizePipeline {
     /// Loads a canonicalization folder (see [`CanonicalizePipeline::with_text_context`]), computing the
     /// reference UNet's text context with its `text_encoder/` and `tokenizer/` ([`text_context`]).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<CanonicalizePipeline> {
-        CanonicalizePipeline::load_with(gpu, dir, WeightPrecision::F32)
+        CanonicalizePipeline::load_with(gpu, dir, WeightPrecision::Stored)
     }
 
     /// [`CanonicalizePipeline::load`] with the UNets', VAE's and image encoder's conv and Linear weights
@@ -94,7 +94,7 @@ impl CanonicalizePipeline {
         dir: &Path,
         text: Vec<f32>,
     ) -> Result<CanonicalizePipeline> {
-        CanonicalizePipeline::with_text_context_in(gpu, dir, text, WeightPrecision::F32)
+        CanonicalizePipeline::with_text_context_in(gpu, dir, text, WeightPrecision::Stored)
     }
 
     /// [`CanonicalizePipeline::with_text_context`] with the weights stored in `precision`.

@@ -15,7 +15,7 @@
 //! as f16 (half the device memory, sums still f32; ~5e-4 relative from the f32 result on the golden cases).
 
 use crate::error::{Error, Result};
-use crate::gpu::{Budget, Gpu, Recorder, Tensor};
+use crate::gpu::{Budget, DType, Gpu, Recorder, Tensor};
 use crate::kernels::add::add;
 use crate::kernels::attention::{record_attention_masked, MAX_HEAD_DIM};
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
@@ -23,7 +23,7 @@ use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
 pub use crate::nn::device::WeightPrecision;
-use crate::nn::device::{DevLinear, DevNorm, Run};
+use crate::nn::device::{upload_weight, DevLinear, DevNorm, Run};
 use crate::nn::load::{Linear, Norm};
 use crate::nn::trace::Trace;
 use crate::nn::weights::{check_layout_lists, TensorFile};
@@ -365,7 +365,7 @@ impl ClipLayer {
         d: usize,
         m: usize,
         eps: f32,
-        precision: WeightPrecision,
+        dtype: DType,
     ) -> Result<ClipLayer> {
         let k = key;
         let n = |s: &str| format!("{label} {s}");
@@ -387,13 +387,13 @@ impl ClipLayer {
                 &n("layer_norm1"),
                 &r.norm(&format!("{k}.layer_norm1"), eps)?,
             )?,
-            qkv: DevLinear::upload_with(gpu, b, &n("qkv"), &qkv, precision)?,
+            qkv: DevLinear::upload_with(gpu, b, &n("qkv"), &qkv, dtype)?,
             out: DevLinear::upload_with(
                 gpu,
                 b,
                 &n("out_proj"),
                 &r.linear(&format!("{k}.self_attn.out_proj"), d, d, true)?,
-                precision,
+                dtype,
             )?,
             ln2: DevNorm::upload(
                 gpu,
@@ -406,14 +406,14 @@ impl ClipLayer {
                 b,
                 &n("fc1"),
                 &r.linear(&format!("{k}.mlp.fc1"), m, d, true)?,
-                precision,
+                dtype,
             )?,
             fc2: DevLinear::upload_with(
                 gpu,
                 b,
                 &n("fc2"),
                 &r.linear(&format!("{k}.mlp.fc2"), d, m, true)?,
-                precision,
+                dtype,
             )?,
         })
     }
@@ -525,9 +525,10 @@ impl Reader<'_> {
 impl ClipVision {
     /// Loads an `image_encoder/` folder (`config.json`, `model.safetensors`): the config is parsed, every key
     /// and shape checked (missing, unexpected and mis-shaped tensors are named), then the weights uploaded
-    /// as f32 (q, k and v packed into one `[3D, D]` projection).
+    /// as the file stores them ([`WeightPrecision::Stored`]; q, k and v packed into one `[3D, D]`
+    /// projection).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<ClipVision> {
-        ClipVision::load_with(gpu, dir, WeightPrecision::F32)
+        ClipVision::load_with(gpu, dir, WeightPrecision::Stored)
     }
 
     /// [`ClipVision::load`] with the patch convolution and every Linear weight (q|k|v, out, fc1, fc2, the
@@ -537,6 +538,7 @@ impl ClipVision {
         let cfg = ClipConfig::from_dir(dir)?;
         let file = open_checked(dir, "image encoder", cfg.expected_layout(), &[])?;
         let r = Reader { file: &file };
+        let dtype = precision.resolve(&file);
         let b = Budget::new(u64::MAX);
         let (d, m, p, eps) = (
             cfg.hidden_size,
@@ -548,7 +550,8 @@ impl ClipVision {
             Tensor::from_slice(gpu, &b, name, shape, data)
         };
         let e = "vision_model.embeddings";
-        let patch_w = precision.upload(
+        let patch_w = upload_weight(
+            dtype,
             gpu,
             &b,
             "clip patch w",
@@ -578,14 +581,14 @@ impl ClipVision {
             &b,
             "clip visual_projection",
             &r.linear("visual_projection", cfg.projection_dim, d, false)?,
-            precision,
+            dtype,
         )?;
         let mut layers = Vec::with_capacity(cfg.num_hidden_layers);
         for i in 0..cfg.num_hidden_layers {
             let k = format!("vision_model.encoder.layers.{i}");
             let label = format!("clip layer {i}");
             layers.push(ClipLayer::upload(
-                gpu, &b, &r, &k, &label, d, m, eps, precision,
+                gpu, &b, &r, &k, &label, d, m, eps, dtype,
             )?);
         }
         Ok(ClipVision {

@@ -18,11 +18,10 @@ use super::clip::{
 };
 use super::tokenizer::Tokenizer;
 use crate::error::{Error, Result};
-use crate::gpu::{Budget, Gpu, Tensor};
+use crate::gpu::{Budget, DType, Gpu, Tensor};
 use crate::kernels::cpu::attention::AttnMask;
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
-use crate::nn::device::WeightPrecision;
 use crate::nn::device::{DevNorm, Run};
 use crate::nn::trace::Trace;
 use std::path::Path;
@@ -156,7 +155,8 @@ impl ClipText {
                 d,
                 m,
                 eps,
-                WeightPrecision::F32,
+                // Run once per prompt and freed: f32 whatever the file stores.
+                DType::F32,
             )?);
         }
         Ok(ClipText {

@@ -1,7 +1,7 @@
 //! `stdgen convert --stage multiview|canonicalize`: a released diffusers checkpoint folder (safetensors or
 //! `torch.save` `.bin` per component) into a stdgen pipeline folder the loaders read directly: the same
 //! layout, each component's `config.json` checked and copied, its weights checked key by key and shape by
-//! shape against the layout its config implies and written as safetensors (float16 with `half`), the
+//! shape against the layout its config implies and written as safetensors (float16 for full-size pipelines, see [`ConvertPrecision`]), the
 //! scheduler configs parsed and copied, the tokenizer copied, and for the multi-view pipeline the fixed
 //! prompt embeddings (`normal_embeds.pt`, `clr_embeds.pt` of the StdGEN repository) as
 //! `prompt_embeds.safetensors`. `.bin` records are read to their end, so each record's CRC-32 is checked.
@@ -33,15 +33,52 @@ pub enum PipelineStage {
     Canonicalize,
 }
 
+/// How a pipeline conversion stores the weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ConvertPrecision {
+    /// float16 for full-size pipelines (UNet parameters at least [`FULL_SIZE_PARAMETERS`]: the released
+    /// multi-view UNet has 948 M, the canonicalization UNets 869 M + 867 M), so they fit consumer GPUs;
+    /// float32 for small ones (the tests' tiny pipelines), whose sizes don't matter.
+    #[default]
+    Auto,
+    /// float32 whatever the size (`--float32`).
+    Float32,
+    /// float16 whatever the size (`--half`).
+    Float16,
+}
+
+/// From this many UNet parameters on, [`ConvertPrecision::Auto`] stores float16.
+pub const FULL_SIZE_PARAMETERS: usize = 100_000_000;
+
+impl ConvertPrecision {
+    /// Whether a pipeline whose UNets hold `unet_parameters` is stored as float16.
+    pub fn half_for(self, unet_parameters: usize) -> bool {
+        match self {
+            ConvertPrecision::Auto => unet_parameters >= FULL_SIZE_PARAMETERS,
+            ConvertPrecision::Float32 => false,
+            ConvertPrecision::Float16 => true,
+        }
+    }
+}
+
 /// Options of a pipeline conversion.
 #[derive(Debug, Clone, Default)]
 pub struct PipelineConvertOptions {
-    /// Store every float tensor as float16.
-    pub half: bool,
+    /// The storage of every float tensor (the image normaliser's mean and std stay float32).
+    pub precision: ConvertPrecision,
     /// Multi-view: the folder holding `normal_embeds.pt` and `clr_embeds.pt` (the StdGEN repository's
     /// `multiview/fixed_prompt_embeds_6view`); without it the input's `prompt_embeds.safetensors` is used
     /// when present.
     pub prompt_embeds: Option<PathBuf>,
+}
+
+/// What a pipeline conversion wrote.
+#[derive(Debug, Clone)]
+pub struct PipelineReport {
+    /// Each component's tensors and parameters, in the order written.
+    pub components: Vec<ComponentReport>,
+    /// Whether the weights were stored as float16 (see [`ConvertPrecision`]).
+    pub half: bool,
 }
 
 /// What one component's conversion wrote.
@@ -129,7 +166,7 @@ impl Lazy<'_> {
         if self.half {
             if let Some(i) = v.iter().position(|x| x.abs() > 65504.0) {
                 return Err(Error::WeightMismatch(format!(
-                    "tensor {} holds {} at index {i}, beyond the float16 range (convert without --half)",
+                    "tensor {} holds {} at index {i}, beyond the float16 range (convert with --float32)",
                     self.name, v[i]
                 )));
             }
@@ -337,11 +374,13 @@ fn convert_into(
     input: &Path,
     out: &Path,
     opts: &PipelineConvertOptions,
-) -> Result<Vec<ComponentReport>> {
-    let half = opts.half;
+) -> Result<PipelineReport> {
     let dm = "diffusion_pytorch_model";
     let mut reports = Vec::new();
-    let vae = |out: &Path| -> Result<ComponentReport> {
+    let parameters = |l: &[(String, Vec<usize>)]| -> usize {
+        l.iter().map(|(_, s)| s.iter().product::<usize>()).sum()
+    };
+    let vae = |out: &Path, half: bool| -> Result<ComponentReport> {
         let cfg = VaeConfig::from_dir(&input.join("vae"))?;
         component(
             input,
@@ -354,7 +393,7 @@ fn convert_into(
             half,
         )
     };
-    let clip = |out: &Path| -> Result<(ComponentReport, ClipConfig)> {
+    let clip = |out: &Path, half: bool| -> Result<(ComponentReport, ClipConfig)> {
         let cfg = ClipConfig::from_dir(&input.join("image_encoder"))?;
         let r = component(
             input,
@@ -368,7 +407,7 @@ fn convert_into(
         )?;
         Ok((r, cfg))
     };
-    match stage {
+    let half = match stage {
         PipelineStage::Multiview => {
             for c in [
                 "unet",
@@ -392,6 +431,7 @@ fn convert_into(
                 )));
             }
             let want = unet_layout(&input.join("unet"))?;
+            let half = opts.precision.half_for(parameters(&want));
             reports.push(component(
                 input,
                 out,
@@ -402,8 +442,8 @@ fn convert_into(
                 &[],
                 half,
             )?);
-            reports.push(vae(out)?);
-            let (r, ccfg) = clip(out)?;
+            reports.push(vae(out, half)?);
+            let (r, ccfg) = clip(out, half)?;
             reports.push(r);
             let p = ccfg.projection_dim;
             reports.push(component(
@@ -432,6 +472,7 @@ fn convert_into(
                     )))
                 }
             }
+            half
         }
         PipelineStage::Canonicalize => {
             for c in [
@@ -450,6 +491,7 @@ fn convert_into(
                     )));
                 }
             }
+            let mut wants = Vec::new();
             for c in ["unet", "ref_unet"] {
                 let ucfg = UNetConfig::from_dir(&input.join(c))?;
                 if ucfg.kind != UNetKind::Canonical {
@@ -458,7 +500,12 @@ fn convert_into(
                         input.join(c).display()
                     )));
                 }
-                let want = unet_layout(&input.join(c))?;
+                wants.push((c, unet_layout(&input.join(c))?));
+            }
+            let half = opts
+                .precision
+                .half_for(wants.iter().map(|(_, w)| parameters(w)).sum());
+            for (c, want) in wants {
                 reports.push(component(
                     input,
                     out,
@@ -470,8 +517,8 @@ fn convert_into(
                     half,
                 )?);
             }
-            reports.push(vae(out)?);
-            reports.push(clip(out)?.0);
+            reports.push(vae(out, half)?);
+            reports.push(clip(out, half)?.0);
             let tcfg = ClipTextConfig::from_dir(&input.join("text_encoder"))?;
             reports.push(component(
                 input,
@@ -496,8 +543,9 @@ fn convert_into(
             // The tokenizer must load as the pipeline will load it.
             super::tokenizer::Tokenizer::load(&td)?;
             scheduler(input, out, super::canonicalize::SCHEDULER_DIR, false)?;
+            half
         }
-    }
+    };
     let manifest = serde_json::json!({
         "stdgen_pipeline": match stage {
             PipelineStage::Multiview => "multiview",
@@ -510,7 +558,10 @@ fn convert_into(
     });
     let mpath = out.join("stdgen_pipeline.json");
     std::fs::write(&mpath, manifest.to_string()).map_err(|e| Error::io(mpath.display(), e))?;
-    Ok(reports)
+    Ok(PipelineReport {
+        components: reports,
+        half,
+    })
 }
 
 /// Converts the checkpoint folder `input` of `stage` into a stdgen pipeline folder `output` (which must not
@@ -520,7 +571,7 @@ pub fn convert_pipeline(
     input: &Path,
     output: &Path,
     opts: &PipelineConvertOptions,
-) -> Result<Vec<ComponentReport>> {
+) -> Result<PipelineReport> {
     if !input.is_dir() {
         return Err(Error::invalid(format!(
             "checkpoint folder {} does not exist or is not a folder",

@@ -119,9 +119,10 @@ pub(crate) fn check_components(dir: &Path, what: &str, names: &[&str]) -> Result
 impl MultiviewPipeline {
     /// Loads a multi-view pipeline folder (the diffusers layout of `StdGEN-multiview-1024`: `unet/`,
     /// `vae/`, `image_encoder/`, `image_normalizer/`, `scheduler/`, `image_noising_scheduler/`; plus
-    /// [`PROMPT_FILE`] when present). Every component checks its keys and shapes.
+    /// [`PROMPT_FILE`] when present). Every component checks its keys and shapes; weights are stored on
+    /// the device as the folder stores them ([`WeightPrecision::Stored`]).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<MultiviewPipeline> {
-        MultiviewPipeline::load_with(gpu, dir, WeightPrecision::F32)
+        MultiviewPipeline::load_with(gpu, dir, WeightPrecision::Stored)
     }
 
     /// [`MultiviewPipeline::load`] with the UNet's, VAE's and image encoder's conv and Linear weights

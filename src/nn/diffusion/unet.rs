@@ -26,7 +26,7 @@
 //! No score matrix is ever materialised: every attention runs on the fused online-softmax kernel.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Budget, Gpu, Recorder, Tensor};
+use crate::gpu::{Budget, DType, Gpu, Recorder, Tensor};
 use crate::kernels::add::add;
 use crate::kernels::attention::record_attention;
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
@@ -41,7 +41,7 @@ use crate::kernels::unary::unary;
 use crate::kernels::upsample_nearest::upsample_nearest;
 use crate::kernels::Act;
 pub use crate::nn::device::ForwardStats;
-use crate::nn::device::{DevLinear, DevNorm, Run, WeightPrecision};
+use crate::nn::device::{upload_weight, DevLinear, DevNorm, Run, WeightPrecision};
 pub use crate::nn::diffusion::unet_config::{UNetConfig, UNetKind};
 use crate::nn::diffusion::vae::{record_resnet_out, Conv, Norm};
 use crate::nn::load::{Linear, Norm as LnParams};
@@ -307,7 +307,7 @@ struct Loader<'f> {
     budget: &'f Arc<Budget>,
     src: &'f dyn Source,
     /// Storage of the conv and Linear weights (biases and norms stay f32).
-    precision: WeightPrecision,
+    dtype: DType,
 }
 
 impl Loader<'_> {
@@ -320,8 +320,14 @@ impl Loader<'_> {
     }
 
     fn weight(&self, key: &str, shape: &[usize]) -> Result<Tensor> {
-        self.precision
-            .upload(self.gpu, self.budget, key, shape, &self.values(key)?)
+        upload_weight(
+            self.dtype,
+            self.gpu,
+            self.budget,
+            key,
+            shape,
+            &self.values(key)?,
+        )
     }
 
     fn conv(&self, key: &str, cout: usize, cin: usize, k: usize) -> Result<Conv<Tensor>> {
@@ -374,7 +380,7 @@ impl Loader<'_> {
         }
         let name = keys.join("|");
         let l = Linear::from_parts(&name, w, &[out, inp], if bias { Some(b) } else { None })?;
-        DevLinear::upload_with(self.gpu, self.budget, &name, &l, self.precision)
+        DevLinear::upload_with(self.gpu, self.budget, &name, &l, self.dtype)
     }
 
     fn lin(&self, key: &str, bias: bool) -> Result<DevLinear> {
@@ -513,9 +519,10 @@ struct Ctx<'a> {
 impl UNet {
     /// Loads a diffusers UNet folder (`config.json`, `diffusion_pytorch_model.safetensors`) in `role`:
     /// the config is parsed, every key and shape of the weights checked against the layout it implies
-    /// (missing, unexpected and mis-shaped tensors named in one error), then the weights are uploaded.
+    /// (missing, unexpected and mis-shaped tensors named in one error), then the weights are uploaded as
+    /// the file stores them ([`WeightPrecision::Stored`]).
     pub fn load(gpu: &Gpu, dir: &Path, role: UNetRole) -> Result<UNet> {
-        UNet::load_with(gpu, dir, role, WeightPrecision::F32)
+        UNet::load_with(gpu, dir, role, WeightPrecision::Stored)
     }
 
     /// [`UNet::load`] with every conv and Linear weight stored in `precision` (biases and norms stay
@@ -554,7 +561,7 @@ impl UNet {
         };
         check_layout_lists(&cfg.expected_layout(regress_hidden), &have)
             .map_err(|e| Error::WeightMismatch(format!("{}: {}", path.display(), e.message())))?;
-        Self::build(gpu, cfg, role, &file, precision)
+        Self::build(gpu, cfg, role, &file, precision.resolve(&file))
     }
 
     /// A UNet of `cfg` in `role` with deterministic random weights from `seed` (see the loader's
@@ -568,7 +575,7 @@ impl UNet {
             UNetKind::Canonical => 0,
         };
         let src = RandomSource::new(cfg.expected_layout(regress_hidden), seed);
-        Self::build(gpu, cfg.clone(), role, &src, WeightPrecision::F32)
+        Self::build(gpu, cfg.clone(), role, &src, DType::F32)
     }
 
     /// Refuses a reference role for a multi-view config; `shown` names the UNet.
@@ -587,14 +594,14 @@ impl UNet {
         cfg: UNetConfig,
         role: UNetRole,
         src: &dyn Source,
-        precision: WeightPrecision,
+        dtype: DType,
     ) -> Result<UNet> {
         let budget = Budget::new(u64::MAX);
         let ld = Loader {
             gpu,
             budget: &budget,
             src,
-            precision,
+            dtype,
         };
         let net = Self::load_net(&ld, &cfg, role)?;
         Ok(UNet {

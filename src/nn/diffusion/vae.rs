@@ -30,8 +30,8 @@ use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::group_norm::group_norm;
 use crate::kernels::upsample_nearest::upsample_nearest;
 pub use crate::nn::device::ForwardStats;
-use crate::nn::device::Run;
 pub use crate::nn::device::WeightPrecision;
+use crate::nn::device::{upload_weight, Run};
 use crate::nn::trace::Trace;
 use crate::nn::weights::{check_layout_lists, TensorFile};
 use serde_json::Value;
@@ -406,7 +406,8 @@ pub(crate) struct Layers<T> {
 }
 
 /// Makes a `T` from a tensor's name, shape and values.
-type Make<'m, T> = dyn Fn(&str, &[usize], &[f32]) -> Result<T> + 'm;
+/// Builds one tensor from its name, shape and values; the file is there to ask how it stores its tensors.
+type Make<'m, T> = dyn Fn(&TensorFile, &str, &[usize], &[f32]) -> Result<T> + 'm;
 
 /// Reads tensors from the file by key (the layout was checked before) and hands them to `make`.
 struct Loader<'f, T> {
@@ -424,7 +425,7 @@ impl<T> Loader<'_, T> {
                 data[i]
             )));
         }
-        (self.make)(key, shape, &data)
+        (self.make)(self.file, key, shape, &data)
     }
 
     fn conv(&self, key: &str, cout: usize, cin: usize, k: usize) -> Result<Conv<T>> {
@@ -476,8 +477,8 @@ impl<T> Loader<'_, T> {
             Some(Attention {
                 norm: self.norm(&format!("{a}.group_norm"), c)?,
                 qkv: Conv {
-                    w: (self.make)(&format!("{a} qkv"), &[3 * c, c, 1, 1], &qkv_w)?,
-                    b: (self.make)(&format!("{a} qkv bias"), &[3 * c], &qkv_b)?,
+                    w: (self.make)(self.file, &format!("{a} qkv"), &[3 * c, c, 1, 1], &qkv_w)?,
+                    b: (self.make)(self.file, &format!("{a} qkv bias"), &[3 * c], &qkv_b)?,
                     cin: c,
                     cout: 3 * c,
                     k: 1,
@@ -647,9 +648,9 @@ struct Size {
 impl Vae {
     /// Loads a diffusers VAE folder (`config.json`, `diffusion_pytorch_model.safetensors`): the config is
     /// parsed, every key and shape of the weights checked (missing, unexpected and mis-shaped tensors are
-    /// named), then the weights are uploaded as f32.
+    /// named), then the weights are uploaded as the file stores them ([`WeightPrecision::Stored`]).
     pub fn load(gpu: &Gpu, dir: &Path) -> Result<Vae> {
-        Vae::load_with(gpu, dir, WeightPrecision::F32)
+        Vae::load_with(gpu, dir, WeightPrecision::Stored)
     }
 
     /// [`Vae::load`] with the convolution weights (attention q/k/v and out projections included) stored in
@@ -675,9 +676,18 @@ impl Vae {
         let budget = Budget::new(u64::MAX);
         // Every tensor of more than one dimension is a conv weight `[cout, cin, k, k]`; the rest are biases
         // and norm parameters.
-        let make = |name: &str, shape: &[usize], data: &[f32]| match shape.len() {
+        let dtype = std::cell::OnceCell::new();
+        let make = |file: &TensorFile, name: &str, shape: &[usize], data: &[f32]| match shape.len()
+        {
             1 => Tensor::from_slice(gpu, &budget, name, shape, data),
-            _ => precision.upload(gpu, &budget, name, shape, data),
+            _ => upload_weight(
+                *dtype.get_or_init(|| precision.resolve(file)),
+                gpu,
+                &budget,
+                name,
+                shape,
+                data,
+            ),
         };
         let (cfg, net) = load_layers(dir, &make)?;
         Ok(Vae {

@@ -41,7 +41,7 @@ pub struct CpuVae {
 impl CpuVae {
     /// Loads a diffusers VAE folder with the checks of [`Vae::load`](super::vae::Vae::load).
     pub fn load(dir: &Path) -> Result<CpuVae> {
-        let make = |_: &str, _: &[usize], data: &[f32]| Ok(data.to_vec());
+        let make = |_: &_, _: &str, _: &[usize], data: &[f32]| Ok(data.to_vec());
         let (cfg, net) = load_layers(dir, &make)?;
         Ok(CpuVae { cfg, net })
     }
