@@ -22,7 +22,7 @@ use std::time::Instant;
 mod quality;
 use stdgen::gpu::{Budget, DType, DeviceChoice, Gpu, GpuOptions, Tensor};
 use stdgen::kernels::attention::{record_attention_kernel, AttnOffsets};
-use stdgen::kernels::cpu::attention::AttnShape;
+use stdgen::kernels::cpu::attention::{AttnMask, AttnShape};
 use stdgen::kernels::matmul::{record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::{Act, KernelFamily};
 use stdgen::pipeline::{self, GenerateOptions};
@@ -306,6 +306,7 @@ fn bench_nn(device: Option<String>) -> Result<()> {
         head_dim: 64,
         q_stride: 1024,
         kv_stride: 1024,
+        mask: AttnMask::None,
     };
     for family in [KernelFamily::Tiled, KernelFamily::Broadcast] {
         if !family.available(&gpu) {

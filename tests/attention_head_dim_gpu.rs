@@ -10,7 +10,7 @@ use stdgen::gpu::{Budget, Gpu, Tensor};
 use stdgen::kernels::attention::{
     broadcast_fits, record_attention_kernel, record_attention_strided, AttnOffsets, MAX_HEAD_DIM,
 };
-use stdgen::kernels::cpu::attention::{attention, AttnShape};
+use stdgen::kernels::cpu::attention::{attention, AttnMask, AttnShape};
 use stdgen::kernels::KernelFamily;
 use support::gpu::{with_gpu, Rng};
 
@@ -101,6 +101,7 @@ fn attention_wide_heads_match_cpu_reference() {
                 head_dim: dh,
                 q_stride: e,
                 kv_stride: e,
+                mask: AttnMask::None,
             };
             let o = AttnOffsets {
                 q_off: 0,
@@ -145,6 +146,7 @@ fn attention_wide_heads_read_packed_qkv_columns() {
             head_dim: dh,
             q_stride: 3 * e,
             kv_stride: 3 * e,
+            mask: AttnMask::None,
         };
         let t = Tensor::from_slice(gpu, &budget, "qkv", &[batch, l, 3 * e], &qkv).unwrap();
         let want = attention(&qkv, &qkv[e..], &qkv[2 * e..], &s);
@@ -181,6 +183,7 @@ fn attention_refuses_head_dim_past_the_limit() {
             head_dim: dh,
             q_stride: dh,
             kv_stride: dh,
+            mask: AttnMask::None,
         };
         let o = AttnOffsets {
             q_off: 0,

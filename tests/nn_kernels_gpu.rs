@@ -6,8 +6,8 @@ mod support;
 
 use stdgen::gpu::Tensor;
 use stdgen::gpu::{Budget, Gpu};
-use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel_masked, AttnOffsets};
-use stdgen::kernels::cpu::attention::{attention, attention_masked, AttnMask, AttnShape};
+use stdgen::kernels::attention::{broadcast_fits, record_attention_kernel, AttnOffsets};
+use stdgen::kernels::cpu::attention::{attention, AttnMask, AttnShape};
 use stdgen::kernels::cpu::matmul::{matmul, matmul_residual};
 use stdgen::kernels::matmul::{record_matmul, record_matmul_kernel, MatmulLayout, Residual};
 use stdgen::kernels::Act;
@@ -367,16 +367,12 @@ fn check_attention(
     [q, k, v]: [&Tensor; 3],
     s: &AttnShape,
     o: &AttnOffsets,
-    mask: AttnMask,
     want: &[f32],
     what: &str,
 ) -> (f64, f64) {
     let ot = guarded_output(gpu, budget, "out", &[s.batch, s.lq, s.heads * s.head_dim]);
     let mut rec = gpu.record("attention test");
-    record_attention_kernel_masked(
-        &mut rec, family, &q.buf, &k.buf, &v.buf, &ot.buf, s, o, mask,
-    )
-    .unwrap();
+    record_attention_kernel(&mut rec, family, &q.buf, &k.buf, &v.buf, &ot.buf, s, o).unwrap();
     rec.submit().unwrap();
     let got = read_guarded(&ot, what);
     let (nmse, maxabs) = errors(&got, want, what);
@@ -421,6 +417,7 @@ fn attention_matches_cpu_reference_on_odd_shapes() {
                 head_dim: dh,
                 q_stride: e,
                 kv_stride: e,
+                mask: AttnMask::None,
             };
             let what = format!("attention {s:?}");
             let qt = Tensor::from_slice(gpu, &budget, "q", &[batch, lq, e], &q).unwrap();
@@ -430,17 +427,8 @@ fn attention_matches_cpu_reference_on_odd_shapes() {
             let o = dense_offsets(0, 0, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                let (nmse, maxabs) = check_attention(
-                    gpu,
-                    &budget,
-                    family,
-                    [&qt, &kt, &vt],
-                    &s,
-                    &o,
-                    AttnMask::None,
-                    &want,
-                    &what,
-                );
+                let (nmse, maxabs) =
+                    check_attention(gpu, &budget, family, [&qt, &kt, &vt], &s, &o, &want, &what);
                 worst = (worst.0.max(nmse), worst.1.max(maxabs));
             }
         }
@@ -481,12 +469,21 @@ fn attention_causal_matches_cpu_reference_on_odd_shapes() {
                 head_dim: dh,
                 q_stride: e,
                 kv_stride: e,
+                mask: AttnMask::Causal,
             };
-            let want = attention_masked(&q, &k, &v, &s, AttnMask::Causal);
+            let want = attention(&q, &k, &v, &s);
             // The reference itself: query 0 sees only key 0 (its output is v row 0), the last query sees every
             // key (as without a mask), and any other row differs from the unmasked result by far more than
             // the bound below, so a kernel that ignored the flag fails.
-            let full = attention(&q, &k, &v, &s);
+            let full = attention(
+                &q,
+                &k,
+                &v,
+                &AttnShape {
+                    mask: AttnMask::None,
+                    ..s
+                },
+            );
             for b in 0..batch {
                 let first = b * l * e;
                 for c in 0..e {
@@ -513,17 +510,8 @@ fn attention_causal_matches_cpu_reference_on_odd_shapes() {
             let o = dense_offsets(0, 0, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                let (nmse, maxabs) = check_attention(
-                    gpu,
-                    &budget,
-                    family,
-                    [&qt, &kt, &vt],
-                    &s,
-                    &o,
-                    AttnMask::Causal,
-                    &want,
-                    &what,
-                );
+                let (nmse, maxabs) =
+                    check_attention(gpu, &budget, family, [&qt, &kt, &vt], &s, &o, &want, &what);
                 worst = (worst.0.max(nmse), worst.1.max(maxabs));
             }
         }
@@ -551,6 +539,7 @@ fn attention_reads_packed_qkv_columns() {
                 head_dim: dh,
                 q_stride: 3 * e,
                 kv_stride: 3 * e,
+                mask: AttnMask::None,
             };
             let what = format!("packed attention {s:?}");
             let t = Tensor::from_slice(gpu, &budget, "qkv", &[batch, l, 3 * e], &qkv).unwrap();
@@ -558,17 +547,7 @@ fn attention_reads_packed_qkv_columns() {
             let o = dense_offsets(e, 2 * e, e);
             for family in attn_families(gpu, &s, &o) {
                 let what = format!("{what} {family:?}");
-                check_attention(
-                    gpu,
-                    &budget,
-                    family,
-                    [&t, &t, &t],
-                    &s,
-                    &o,
-                    AttnMask::None,
-                    &want,
-                    &what,
-                );
+                check_attention(gpu, &budget, family, [&t, &t, &t], &s, &o, &want, &what);
             }
         }
     });
@@ -593,6 +572,7 @@ fn attention_strided_output_stays_in_its_columns() {
             head_dim: dh,
             q_stride: e,
             kv_stride: e,
+            mask: AttnMask::None,
         };
         let qb = gpu.buffer_from("q", &q).unwrap();
         let kb = gpu.buffer_from("k", &k).unwrap();
@@ -613,18 +593,7 @@ fn attention_strided_output_stays_in_its_columns() {
                 .buffer_from("out", &vec![GUARD; batch * lq * ostride + GUARDS])
                 .unwrap();
             let mut rec = gpu.record("attention strided test");
-            record_attention_kernel_masked(
-                &mut rec,
-                family,
-                &qb,
-                &kb,
-                &vb,
-                &ob,
-                &s,
-                &o,
-                AttnMask::None,
-            )
-            .unwrap();
+            record_attention_kernel(&mut rec, family, &qb, &kb, &vb, &ob, &s, &o).unwrap();
             rec.submit().unwrap();
             let got: Vec<f32> = ob.read(0, batch * lq * ostride + GUARDS).unwrap();
             let mut inside = Vec::new();

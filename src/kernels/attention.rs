@@ -1,12 +1,11 @@
 //! Fused multi-head attention on the GPU (`shaders/attention.wgsl`): `softmax(q kᵀ / sqrt(dh)) v` with an
 //! online softmax over key tiles, so memory stays O(tokens) at any sequence length. q, k and v are read as
 //! strided column slices (a packed `[L, 3E]` projection is bound once, three times, at element offsets).
-//! The `*_masked` entry points take an [`AttnMask`] (the causal mask of CLIP's text encoder); the others
-//! attend to every key.
+//! [`AttnShape::mask`] selects the causal mask of CLIP's text encoder, or none.
 
 use crate::gpu::Tensor;
 use crate::gpu::{Buffer, Recorder};
-use crate::kernels::cpu::attention::{AttnMask, AttnShape};
+use crate::kernels::cpu::attention::AttnShape;
 use crate::kernels::KernelFamily;
 use crate::{check_params, kernel_def, Error, Result};
 
@@ -53,7 +52,7 @@ pub struct AttentionParams {
     pub o_off: u32,
     /// Score scale, `1/sqrt(head_dim)`.
     pub scale: f32,
-    /// 1: causal mask (key j > query i gets no weight), 0: none ([`AttnMask::flag`]).
+    /// 1: causal mask (key j > query i gets no weight), 0: none ([`AttnMask::flag`](crate::kernels::cpu::attention::AttnMask::flag)).
     pub causal: u32,
 }
 check_params!(
@@ -127,26 +126,11 @@ pub fn record_attention_strided<'a>(
     s: &AttnShape,
     o: &AttnOffsets,
 ) -> Result<()> {
-    record_attention_strided_masked(rec, q, k, v, out, s, o, AttnMask::None)
-}
-
-/// [`record_attention_strided`] with a mask.
-#[allow(clippy::too_many_arguments)]
-pub fn record_attention_strided_masked<'a>(
-    rec: &mut Recorder<'a>,
-    q: &'a Buffer,
-    k: &'a Buffer,
-    v: &'a Buffer,
-    out: &'a Buffer,
-    s: &AttnShape,
-    o: &AttnOffsets,
-    mask: AttnMask,
-) -> Result<()> {
     let mut family = KernelFamily::for_device(rec.gpu());
     if family == KernelFamily::Broadcast && !broadcast_fits(s, o) {
         family = KernelFamily::Tiled;
     }
-    record_attention_kernel_masked(rec, family, q, k, v, out, s, o, mask)
+    record_attention_kernel(rec, family, q, k, v, out, s, o)
 }
 
 /// Whether the broadcast kernel (vec4 loads of q, k, v) can address this call: head_dim at most
@@ -166,7 +150,8 @@ pub fn broadcast_fits(s: &AttnShape, o: &AttnOffsets) -> bool {
         .all(|v| v % 4 == 0)
 }
 
-/// [`record_attention_strided`] with an explicit kernel family (tests and benchmarks compare them).
+/// [`record_attention_strided`] with an explicit kernel family (tests and benchmarks compare them); both
+/// families apply `s.mask` the same way.
 #[allow(clippy::too_many_arguments)]
 pub fn record_attention_kernel<'a>(
     rec: &mut Recorder<'a>,
@@ -178,23 +163,7 @@ pub fn record_attention_kernel<'a>(
     s: &AttnShape,
     o: &AttnOffsets,
 ) -> Result<()> {
-    record_attention_kernel_masked(rec, family, q, k, v, out, s, o, AttnMask::None)
-}
-
-/// [`record_attention_kernel`] with a mask (both families apply it the same way).
-#[allow(clippy::too_many_arguments)]
-pub fn record_attention_kernel_masked<'a>(
-    rec: &mut Recorder<'a>,
-    family: KernelFamily,
-    q: &'a Buffer,
-    k: &'a Buffer,
-    v: &'a Buffer,
-    out: &'a Buffer,
-    s: &AttnShape,
-    o: &AttnOffsets,
-    mask: AttnMask,
-) -> Result<()> {
-    let bad = |what: &str| Error::internal(format!("attention {s:?} {o:?} {mask:?}: {what}"));
+    let bad = |what: &str| Error::internal(format!("attention {s:?} {o:?}: {what}"));
     let e = s.heads * s.head_dim;
     if s.head_dim == 0 || s.head_dim > MAX_HEAD_DIM {
         return Err(bad(&format!("head_dim must be in 1..={MAX_HEAD_DIM}")));
@@ -236,7 +205,7 @@ pub fn record_attention_kernel_masked<'a>(
         v_off: u32_of("v_off", o.v_off)?,
         o_off: u32_of("o_off", o.o_off)?,
         scale: 1.0 / (s.head_dim as f32).sqrt(),
-        causal: mask.flag(),
+        causal: s.mask.flag(),
     };
     // Element indices are u32 in the kernel: the largest must fit (it does for every buffer < 16 GiB).
     for (what, _, need) in checks {
@@ -299,23 +268,6 @@ pub fn record_attention<'a>(
     v_off: usize,
     out: &'a Tensor,
 ) -> Result<()> {
-    record_attention_masked(rec, q, k, v, s, q_off, k_off, v_off, AttnMask::None, out)
-}
-
-/// [`record_attention`] with a mask.
-#[allow(clippy::too_many_arguments)]
-pub fn record_attention_masked<'a>(
-    rec: &mut Recorder<'a>,
-    q: &'a Tensor,
-    k: &'a Tensor,
-    v: &'a Tensor,
-    s: &AttnShape,
-    q_off: usize,
-    k_off: usize,
-    v_off: usize,
-    mask: AttnMask,
-    out: &'a Tensor,
-) -> Result<()> {
     let e = s.heads * s.head_dim;
     if out.numel() != s.batch * s.lq * e {
         return Err(Error::internal(format!(
@@ -330,5 +282,5 @@ pub fn record_attention_masked<'a>(
         o_off: 0,
         o_stride: e,
     };
-    record_attention_strided_masked(rec, &q.buf, &k.buf, &v.buf, &out.buf, s, &o, mask)
+    record_attention_strided(rec, &q.buf, &k.buf, &v.buf, &out.buf, s, &o)
 }

@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::gpu::{Budget, Gpu, Tensor};
 use crate::kernels::add::add;
 use crate::kernels::attention::record_attention;
-use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::layernorm::Modulation;
 use crate::kernels::patch_embed::patch_embed;
 use crate::kernels::pos_resize::pos_resize;
@@ -186,6 +186,7 @@ impl Encoder {
                 head_dim: d / heads,
                 q_stride: 3 * d,
                 kv_stride: 3 * d,
+                mask: AttnMask::None,
             };
             record_attention(&mut rec, &qkv, &qkv, &qkv, &shape, 0, d, 2 * d, &att)?;
             l.attn_out.record(&mut rec, &att, Act::None, &ao)?;

@@ -12,7 +12,7 @@
 use crate::error::{Error, Result};
 use crate::field::{FieldSample, GridSpec, TriplaneField, N_CLASSES, N_CUBE_WEIGHTS};
 use crate::kernels::cpu::add::add;
-use crate::kernels::cpu::attention::{attention, AttnShape};
+use crate::kernels::cpu::attention::{attention, AttnMask, AttnShape};
 use crate::kernels::cpu::conv_transpose::conv_transpose2x2;
 use crate::kernels::cpu::layernorm::{layernorm, Modulation};
 use crate::kernels::cpu::matmul::matmul;
@@ -273,6 +273,7 @@ impl CpuModel {
                 head_dim: d / heads,
                 q_stride: 3 * d,
                 kv_stride: 3 * d,
+                mask: AttnMask::None,
             };
             let a = attention(&qkv, &qkv[d..], &qkv[2 * d..], &shape);
             let a = l.attn_out.run(&a, rows, Act::None);
@@ -317,6 +318,7 @@ impl CpuModel {
                 head_dim: hd,
                 q_stride: e,
                 kv_stride: 2 * e,
+                mask: AttnMask::None,
             };
             let a = attention(&q, &kv, &kv[e..], &shape);
             let ca = b.attn.cross_out.run(&a, n_tok, Act::None);
@@ -333,6 +335,7 @@ impl CpuModel {
                 head_dim: hd,
                 q_stride: 3 * e,
                 kv_stride: 3 * e,
+                mask: AttnMask::None,
             };
             let a = attention(&qkv, &qkv[e..], &qkv[2 * e..], &shape);
             let sa = b.attn.self_out.run(&a, n_tok, Act::None);

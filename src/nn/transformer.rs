@@ -10,7 +10,7 @@ use crate::gpu::{Budget, Gpu, Tensor};
 use crate::kernels::add::add;
 use crate::kernels::attention::record_attention;
 use crate::kernels::conv_transpose::conv_transpose2x2;
-use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::Act;
 use crate::nn::cameras::N_VIEWS;
 use crate::nn::config::ModelConfig;
@@ -188,6 +188,7 @@ impl Transformer {
                 head_dim: hd,
                 q_stride: e,
                 kv_stride: 2 * e,
+                mask: AttnMask::None,
             };
             record_attention(&mut rec, &q, &kv, &kv, &shape, 0, 0, e, &a)?;
             at.cross_out.record(&mut rec, &a, Act::None, &ca)?;
@@ -202,6 +203,7 @@ impl Transformer {
                 head_dim: hd,
                 q_stride: 3 * e,
                 kv_stride: 3 * e,
+                mask: AttnMask::None,
             };
             record_attention(&mut rec, &sqkv, &sqkv, &sqkv, &shape, 0, e, 2 * e, &a)?;
             at.self_out.record(&mut rec, &a, Act::None, &sa)?;

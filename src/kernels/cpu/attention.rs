@@ -1,7 +1,7 @@
 //! CPU reference of `shaders/attention.wgsl`: multi-head scaled dot-product attention,
 //! `softmax(q kᵀ / sqrt(head_dim)) v` per (batch, head), reading q/k/v as strided column slices.
 //! Scores, softmax and the weighted sum are in f64, so GPU errors are measured against the true value.
-//! [`attention_masked`] adds the causal mask of CLIP's text encoder (query i sees keys 0..=i).
+//! [`AttnShape::mask`] adds the causal mask of CLIP's text encoder (query i sees keys 0..=i).
 
 /// Shapes and layout of one attention call. q of batch b, token i, head h, dim d is at
 /// `(b*lq + i)*q_stride + h*head_dim + d`; k and v likewise with `lk` and `kv_stride`. The caller passes
@@ -22,6 +22,8 @@ pub struct AttnShape {
     pub q_stride: usize,
     /// Elements between consecutive key (and value) rows.
     pub kv_stride: usize,
+    /// Which keys each query may attend to.
+    pub mask: AttnMask,
 }
 
 /// Which keys a query may attend to.
@@ -50,19 +52,10 @@ impl AttnMask {
     }
 }
 
-/// Attention output, contiguous `[batch, lq, heads*head_dim]`.
+/// Attention output, contiguous `[batch, lq, heads*head_dim]`. Keys masked by `s.mask` get probability
+/// exactly 0, as the kernels' `NEG` score gives.
 pub fn attention(q: &[f32], k: &[f32], v: &[f32], s: &AttnShape) -> Vec<f32> {
-    attention_masked(q, k, v, s, AttnMask::None)
-}
-
-/// [`attention`] with a mask: masked keys get probability exactly 0, as the kernels' `NEG` score gives.
-pub fn attention_masked(
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    s: &AttnShape,
-    mask: AttnMask,
-) -> Vec<f32> {
+    let mask = s.mask;
     let e = s.heads * s.head_dim;
     let scale = 1.0 / (s.head_dim as f64).sqrt();
     let mut out = vec![0.0f32; s.batch * s.lq * e];

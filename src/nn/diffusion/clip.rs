@@ -17,7 +17,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Budget, DType, Gpu, Recorder, Tensor};
 use crate::kernels::add::add;
-use crate::kernels::attention::{record_attention_masked, MAX_HEAD_DIM};
+use crate::kernels::attention::{record_attention, MAX_HEAD_DIM};
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
 use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::Act;
@@ -443,19 +443,9 @@ impl ClipLayer {
             head_dim: d / heads,
             q_stride: 3 * d,
             kv_stride: 3 * d,
-        };
-        record_attention_masked(
-            rec,
-            &s.qkv,
-            &s.qkv,
-            &s.qkv,
-            &shape,
-            0,
-            d,
-            2 * d,
             mask,
-            &s.att,
-        )?;
+        };
+        record_attention(rec, &s.qkv, &s.qkv, &s.qkv, &shape, 0, d, 2 * d, &s.att)?;
         self.out.record(rec, &s.att, Act::None, &s.ao)?;
         add(rec, x, &s.ao, x)?;
         self.ln2.record(rec, x, None, &s.ln)?;

@@ -30,7 +30,7 @@ use crate::gpu::{Budget, DType, Gpu, Recorder, Tensor};
 use crate::kernels::add::add;
 use crate::kernels::attention::record_attention;
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
-use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::cpu::strided_copy::CopyLayout;
 use crate::kernels::geglu::geglu;
 use crate::kernels::group_norm::group_norm;
@@ -1254,6 +1254,7 @@ impl UNet {
             head_dim: c / heads,
             q_stride: c,
             kv_stride: 2 * c,
+            mask: AttnMask::None,
         };
         record_attention(rec, q, kv, kv, &shape, 0, 0, c, out)
     }

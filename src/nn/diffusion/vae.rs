@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Budget, Gpu, Recorder, Tensor};
 use crate::kernels::attention::{record_attention, MAX_HEAD_DIM};
 use crate::kernels::conv2d::{conv2d, Conv2dShape};
-use crate::kernels::cpu::attention::AttnShape;
+use crate::kernels::cpu::attention::{AttnMask, AttnShape};
 use crate::kernels::group_norm::group_norm;
 use crate::kernels::upsample_nearest::upsample_nearest;
 pub use crate::nn::device::ForwardStats;
@@ -866,6 +866,7 @@ impl Vae {
             head_dim: c,
             q_stride: 3 * c,
             kv_stride: 3 * c,
+            mask: AttnMask::None,
         };
         record_attention(&mut rec, &qkv, &qkv, &qkv, &shape, 0, c, 2 * c, &att)?;
         let from_tokens = Conv2dShape {

@@ -4,7 +4,7 @@
 //! against each other.
 
 use crate::error::Result;
-use crate::kernels::cpu::attention::{attention, AttnShape};
+use crate::kernels::cpu::attention::{attention, AttnMask, AttnShape};
 use crate::kernels::cpu::conv2d::{conv2d, Conv2dShape};
 use crate::kernels::cpu::group_norm::group_norm;
 use crate::kernels::cpu::upsample_nearest::upsample_nearest;
@@ -108,6 +108,7 @@ impl CpuVae {
             head_dim: c,
             q_stride: 3 * c,
             kv_stride: 3 * c,
+            mask: AttnMask::None,
         };
         let att = attention(&qkv, &qkv[c..], &qkv[2 * c..], &shape);
         let from_tokens = Conv2dShape {
