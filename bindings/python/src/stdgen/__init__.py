@@ -23,6 +23,7 @@ deleted, and they are read-only.
 
 from __future__ import annotations
 
+import enum
 import os
 import threading
 import weakref
@@ -38,6 +39,9 @@ __all__ = [
     "StdgenError",
     "Context",
     "Model",
+    "DiffusionModel",
+    "Stage",
+    "PictureImages",
     "Job",
     "JobProgress",
     "Result",
@@ -110,6 +114,26 @@ def _new(ctype: str):
     s = ffi.new(ctype + " *")
     s.struct_size = ffi.sizeof(ctype)
     return s
+
+
+class Stage(enum.IntEnum):
+    """The progress stages (``STDGEN_STAGE_*``), in the order they run: what a progress callback's
+    ``stage`` and :attr:`JobProgress.stage` are (an ``int`` subclass, so ``stage == 4`` still holds;
+    ``stage.name`` is "EXTRACT", ...). A stage this module does not know comes as a plain ``int``."""
+
+    NETWORK = lib.STDGEN_STAGE_NETWORK
+    PROPOSAL = lib.STDGEN_STAGE_PROPOSAL
+    FIELD = lib.STDGEN_STAGE_FIELD
+    EXTRACT = lib.STDGEN_STAGE_EXTRACT
+    CANONICALIZE = lib.STDGEN_STAGE_CANONICALIZE
+    MULTIVIEW = lib.STDGEN_STAGE_MULTIVIEW
+
+
+def _stage(value: int):
+    try:
+        return Stage(int(value))
+    except ValueError:
+        return int(value)
 
 
 def version() -> tuple:
@@ -280,8 +304,8 @@ def _layers(layers) -> int:
 
 
 class _Progress:
-    """A Python progress callback as a C ``stdgen_progress_fn``: ``fn(stage, fraction)`` returning a true
-    value cancels. An exception in it cancels too, and is raised by the call (or ``take_result``) in place of
+    """A Python progress callback as a C ``stdgen_progress_fn``: ``fn(stage, fraction)`` (``stage`` a
+    :class:`Stage`) returning a true value cancels. An exception in it cancels too, and is raised by the call (or ``take_result``) in place of
     the CANCELLED error. Called on the job's thread for jobs (cffi takes the GIL for it)."""
 
     def __init__(self, fn):
@@ -293,7 +317,7 @@ class _Progress:
 
     def _call(self, _user, stage, fraction):
         try:
-            return 1 if self.fn(int(stage), float(fraction)) else 0
+            return 1 if self.fn(_stage(stage), float(fraction)) else 0
         except BaseException as e:  # noqa: BLE001 - must not unwind into C; re-raised by the caller
             self.error = e
             return 1
@@ -399,26 +423,74 @@ class Context(_Owner):
         )
         return Job(out[0], self, prog)
 
+    def load_diffusion(self, path, kind: str, half: bool = False) -> "DiffusionModel":
+        """Loads a diffusion pipeline folder (``stdgen convert --stage ...``'s output) onto this context's
+        device: see :class:`DiffusionModel`."""
+        return DiffusionModel(self, path, kind, half)
+
+    def generate_from_picture(self, model: "Model", multiview: "DiffusionModel", picture,
+                              canonicalize: Optional["DiffusionModel"] = None, steps=0,
+                              canonicalize_guidance=0.0, multiview_guidance=0.0, seed=0,
+                              canonicalize_size=None, multiview_size=None, grid=None, layers=None,
+                              dense=False, memory_budget=0, progress=None, texture_size=0,
+                              lods=0) -> "Result":
+        """Generates a layered character from one picture (a numpy uint8 array, H x W x 4 with alpha as
+        the matte, or H x W x 3), blocking this thread (the GIL is released): canonicalization to an
+        A-pose image with ``canonicalize`` (None when the picture already is an A-pose front image), six
+        normal and six colour views with ``multiview``, then ``model`` (the S-LRM) as
+        :meth:`generate_from_images` does. The result keeps the intermediate images
+        (:meth:`Result.picture_images`).
+
+        Sampler settings (0 or None: the released ones): ``steps`` denoising steps of both pipelines
+        (40; at most 1000), ``canonicalize_guidance`` (5), ``multiview_guidance`` (3), ``seed`` of the
+        noise (the same seed gives the same character on the same device), ``canonicalize_size`` and
+        ``multiview_size`` as (height, width), multiples of 64 (1024 x 640 and 1024 x 576).
+        ``progress(stage, fraction)`` reports :attr:`Stage.CANONICALIZE` and :attr:`Stage.MULTIVIEW` after
+        every denoising step, then the network and extraction stages; a true return cancels (between
+        steps) and the call raises ``STDGEN_STATUS_CANCELLED``. The other options as for
+        :meth:`generate_reference`."""
+        if not isinstance(multiview, DiffusionModel):
+            raise _invalid(f"multiview = {multiview!r} is not a stdgen.DiffusionModel")
+        if canonicalize is not None and not isinstance(canonicalize, DiffusionModel):
+            raise _invalid(f"canonicalize = {canonicalize!r} is not a stdgen.DiffusionModel or None")
+        image = _new("stdgen_image")
+        keep = _fill_image(image, picture, "picture")
+        pdesc = _picture_desc(steps, canonicalize_guidance, multiview_guidance, seed, canonicalize_size,
+                              multiview_size)
+        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress, texture_size, lods)
+        out = ffi.new("stdgen_result **")
+        canon = canonicalize._ptr if canonicalize is not None else ffi.NULL
+        status = lib.stdgen_generate_from_picture(self._ptr, model._ptr, canon, multiview._ptr, image, pdesc,
+                                                  desc, out)
+        del keep  # the pixels were read by the call
+        if prog is not None:
+            prog.raise_error()
+        _check(status, "stdgen_generate_from_picture")
+        return Result._adopt(out[0], self)
+
+
+def _fill_image(img, v, what: str):
+    """Points the ``stdgen_image`` ``img`` at the pixels of ``v`` (a uint8 (height, width, 3 or 4) array);
+    returns the contiguous array, which must outlive the call."""
+    a = np.ascontiguousarray(v)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise _invalid(
+            f"{what} must be a uint8 array of shape (height, width, 3 or 4), "
+            f"got dtype {a.dtype} shape {a.shape}"
+        )
+    img.struct_size = ffi.sizeof("stdgen_image")
+    img.format = lib.STDGEN_PIXEL_RGBA8 if a.shape[2] == 4 else lib.STDGEN_PIXEL_RGB8
+    img.pixels = ffi.cast("const uint8_t *", ffi.from_buffer(a))
+    img.height, img.width = a.shape[0], a.shape[1]
+    img.row_stride = a.shape[1] * a.shape[2]
+    return a
+
 
 def _images(views: Sequence):
     views = list(views)
     images = ffi.new("stdgen_image[]", max(len(views), 1))
-    keep = []
-    for i, v in enumerate(views):
-        a = np.ascontiguousarray(v)
-        if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
-            raise _invalid(
-                f"views[{i}] must be a uint8 array of shape (height, width, 3 or 4), "
-                f"got dtype {a.dtype} shape {a.shape}"
-            )
-        keep.append(a)
-        img = images[i]
-        img.struct_size = ffi.sizeof("stdgen_image")
-        img.format = lib.STDGEN_PIXEL_RGBA8 if a.shape[2] == 4 else lib.STDGEN_PIXEL_RGB8
-        img.pixels = ffi.cast("const uint8_t *", ffi.from_buffer(a))
-        img.height, img.width = a.shape[0], a.shape[1]
-        img.row_stride = a.shape[1] * a.shape[2]
     # The arrays must live until the call returns: keep them with the cdata.
+    keep = [_fill_image(images[i], v, f"views[{i}]") for i, v in enumerate(views)]
     return images, keep
 
 
@@ -439,13 +511,74 @@ class Model(_Owner):
         super().__init__(_Handle(out[0], _destroy(lib.stdgen_model_destroy), keep=(context._handle,)))
 
 
+_DIFFUSION_KINDS = {"multiview": lib.STDGEN_DIFFUSION_MULTIVIEW, "canonicalize": lib.STDGEN_DIFFUSION_CANONICALIZE}
+
+
+class DiffusionModel(_Owner):
+    """A diffusion pipeline loaded on a context's device (``stdgen_diffusion``): ``kind`` "multiview"
+    (A-pose image -> six normal and six colour views) or "canonicalize" (a picture in any pose -> an
+    A-pose image), from the pipeline folder ``stdgen convert --stage multiview|canonicalize`` writes;
+    every component's keys and shapes are checked. ``half=True`` stores the conv and Linear weights as
+    float16 (``STDGEN_DIFFUSION_HALF``: half the device memory; the sums stay float32). Keeps its Context
+    alive; may be shared between threads."""
+
+    _kind = "DiffusionModel"
+
+    def __init__(self, context: Context, path, kind: str, half: bool = False):
+        code = _choice("kind", kind, _DIFFUSION_KINDS)
+        if not isinstance(half, bool):
+            raise _invalid(f"half = {half!r} (expected True or False)")
+        desc = _new("stdgen_diffusion_desc")
+        desc.kind = code
+        cpath = ffi.new("char[]", os.fsencode(path))
+        desc.path = cpath
+        desc.flags = lib.STDGEN_DIFFUSION_HALF if half else 0
+        out = ffi.new("stdgen_diffusion **")
+        _check(lib.stdgen_diffusion_load(context._ptr, desc, out), "stdgen_diffusion_load")
+        self.context = context
+        self.kind = kind
+        self.half = half
+        super().__init__(_Handle(out[0], _destroy(lib.stdgen_diffusion_destroy), keep=(context._handle,)))
+
+
+def _size(name: str, size) -> tuple:
+    if size is None:
+        return (0, 0)
+    try:
+        h, w = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise _invalid(f"{name} must be (height, width), got {size!r}") from None
+    for v in (h, w):
+        if v < 0 or v > 0xFFFFFFFF:
+            raise _invalid(f"{name} = {size!r} is out of range (0 .. 2^32-1)")
+    return (h, w)
+
+
+def _picture_desc(steps, canonicalize_guidance, multiview_guidance, seed, canonicalize_size, multiview_size):
+    d = _new("stdgen_picture_desc")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0 or steps > 0xFFFFFFFF:
+        raise _invalid(f"steps = {steps!r} (expected 0 for the released count, or a step count)")
+    d.steps = steps
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0 or seed > 0xFFFFFFFFFFFFFFFF:
+        raise _invalid(f"seed = {seed!r} (expected an integer 0 .. 2^64-1)")
+    d.seed = seed
+    for name, g in (("canonicalize_guidance", canonicalize_guidance), ("multiview_guidance", multiview_guidance)):
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not np.isfinite(g):
+            raise _invalid(f"{name} = {g!r} (expected a finite number; 0 for the released one)")
+    d.canonicalize_guidance = canonicalize_guidance
+    d.multiview_guidance = multiview_guidance
+    d.canonicalize_height, d.canonicalize_width = _size("canonicalize_size", canonicalize_size)
+    d.multiview_height, d.multiview_width = _size("multiview_size", multiview_size)
+    return d
+
+
 _STATES = {1: "queued", 2: "running", 3: "done", 4: "failed", 5: "cancelled"}
 
 
 @dataclass(frozen=True)
 class JobProgress:
     """What ``stdgen_job_poll`` reports: ``state`` ("queued", "running", "done", "failed", "cancelled"),
-    ``stage`` (``STDGEN_STAGE_*``, 0 before the first report), ``fraction`` of it and the final
+    ``stage`` (a :class:`Stage`, 0 before the first report), ``fraction`` of it and the final
     ``status`` (0 unless failed or cancelled)."""
 
     state: str
@@ -478,7 +611,7 @@ class Job(_Owner):
         """The job's state now; never blocks on the work."""
         p = _new("stdgen_job_progress")
         _check(lib.stdgen_job_poll(self._ptr, p), "stdgen_job_poll")
-        return JobProgress(_STATES.get(p.state, f"unknown state {p.state}"), p.stage, p.fraction, p.status)
+        return JobProgress(_STATES.get(p.state, f"unknown state {p.state}"), _stage(p.stage), p.fraction, p.status)
 
     def wait(self, timeout_ms: Optional[int] = None) -> bool:
         """Blocks until the job has finished (True) or ``timeout_ms`` passed (False); None = no limit."""
@@ -634,6 +767,24 @@ def _layer_image(name: str, a):
     return img, (a, buf)
 
 
+_PICTURE_IMAGES = {"apose": lib.STDGEN_PICTURE_APOSE, "normal": lib.STDGEN_PICTURE_NORMAL,
+                   "color": lib.STDGEN_PICTURE_COLOR}
+# The generated views of the multi-view pipeline (the StdGEN cameras: azimuth 0, 45, 90, 180, 270, 315).
+_PICTURE_VIEWS = 6
+
+
+@dataclass(frozen=True)
+class PictureImages:
+    """The intermediate images of a generation from a picture (:meth:`Result.picture_images`), each a new
+    (height, width, 4) uint8 RGBA array (opaque): ``apose`` (the canonicalized A-pose image; without a
+    canonicalization pipeline, the picture composited on white at its own size), ``normals`` and ``colors`` (six views each, camera
+    order: azimuth 0 = front, 45, 90, 180, 270, 315)."""
+
+    apose: np.ndarray
+    normals: list
+    colors: list
+
+
 class Result(_Owner):
     """A generated layered character (``stdgen_result``). Keeps its Context alive."""
 
@@ -707,6 +858,34 @@ class Result(_Owner):
         desc = _new("stdgen_face_layers_desc")
         desc.brow_lash, desc.base_skin, desc.iris = (img for img, _ in images)
         _check(lib.stdgen_result_set_face_layers(self._ptr, desc), "stdgen_result_set_face_layers")
+
+    def picture_image(self, which: str, index: int = 0) -> np.ndarray:
+        """One intermediate image of a generation from a picture (``stdgen_result_picture_image``), copied
+        out as a new (height, width, 4) uint8 RGBA array: ``which`` "apose" (index 0), "normal" or
+        "color" (index 0..5, camera order). A result not made by :meth:`Context.generate_from_picture`
+        has none (``STDGEN_STATUS_INVALID_ARGUMENT``)."""
+        code = _choice("which", which, _PICTURE_IMAGES)
+        if not isinstance(index, int) or isinstance(index, bool) or index < 0 or index > 0xFFFFFFFF:
+            raise _invalid(f"picture image index {index!r} is not a non-negative integer")
+        view = _new("stdgen_image")
+        _check(lib.stdgen_result_picture_image(self._ptr, code, index, view), "stdgen_result_picture_image")
+        if view.format != lib.STDGEN_PIXEL_RGBA8 or view.row_stride < 4 * view.width:
+            raise StdgenError(lib.STDGEN_STATUS_INTERNAL,
+                              f"picture image format {view.format}, row stride {view.row_stride} for width {view.width}")
+        h, w, stride = view.height, view.width, view.row_stride
+        if h == 0 or w == 0:
+            return np.zeros((h, w, 4), dtype=np.uint8)
+        rows = np.frombuffer(ffi.buffer(view.pixels, stride * h), dtype=np.uint8).reshape(h, stride)
+        return rows[:, : 4 * w].reshape(h, w, 4).copy()
+
+    def picture_images(self) -> "PictureImages":
+        """All intermediate images of a generation from a picture, copied out: the A-pose image and the six
+        normal and six colour views (see :meth:`picture_image`)."""
+        return PictureImages(
+            apose=self.picture_image("apose"),
+            normals=[self.picture_image("normal", i) for i in range(_PICTURE_VIEWS)],
+            colors=[self.picture_image("color", i) for i in range(_PICTURE_VIEWS)],
+        )
 
     def save_glb(self, path) -> None:
         """Writes the result as GLB (one named node/mesh per non-empty layer); atomic."""
