@@ -64,7 +64,7 @@ check_csharp() {
     step_done "csharp: build"
     step "csharp: mono tests/Test.exe"
     (cd "$cs" && LD_LIBRARY_PATH="$(dirname "$lib")${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" \
-        mono Test.exe layout.txt "$cs")
+        mono Test.exe layout.txt "$cs" "$(dirname "$lib")" "$repo")
     step_done "csharp: test"
 }
 

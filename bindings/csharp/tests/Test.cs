@@ -1,11 +1,14 @@
 // Console test of the C# bindings against the real libstdgen.so (mono, lavapipe, STDGEN_VALIDATION=1).
-//   Test.exe <layout.txt from tests/layout.c> <scratch dir>
+//   Test.exe <layout.txt from tests/layout.c> <scratch dir> <folder of libstdgen.so and the stdgen CLI> <repository root>
 // Prints one PASS line and exits 0, or prints FAIL lines and exits 1.
 using System;
 using System.Collections.Generic;
+using System.Diagnostics;
 using System.IO;
 using System.Reflection;
 using System.Runtime.InteropServices;
+using System.Text;
+using System.Text.RegularExpressions;
 using System.Threading;
 using Stdgen;
 
@@ -88,7 +91,7 @@ static class Test
                 seen.Add(key + ".size");
             }
         }
-        Check(structs == 17, "C# declares " + structs + " structs, expected 17");
+        Check(structs == 19, "C# declares " + structs + " structs, expected 19");
         foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
         {
             if (!f.Name.EndsWith("_SIZE_V2") && f.Name != "STDGEN_ABI_VERSION") continue;
@@ -121,7 +124,7 @@ static class Test
         return true;
     }
 
-    static void Run(string scratch)
+    static void Run(string scratch, string libDir, string repo)
     {
         Check(Native.stdgen_abi_version() == Native.STDGEN_ABI_VERSION, "ABI " + Native.stdgen_abi_version());
         Native.Check(Native.stdgen_set_log_callback(logFn, IntPtr.Zero, 3));
@@ -287,6 +290,7 @@ static class Test
             throwing.Progress = delegate(uint stage, float fraction) { throw new InvalidOperationException("from the callback"); };
             Throws(delegate { ctx.GenerateReference(throwing); }, "STDGEN_STATUS_CANCELLED", "from the callback", "a throwing progress callback");
             Console.WriteLine("job finished after " + polls + " polls");
+            Picture(ctx, scratch, libDir, repo);
         }
         Native.Check(Native.stdgen_set_log_callback(null, IntPtr.Zero, 1));
         lock (logged)
@@ -299,6 +303,213 @@ static class Test
                 Check(usingDevice != null && usingDevice.Contains("with validation"), "validation is off: " + usingDevice);
             Check(logged.Count == 0, logged.Count + " error/warning messages logged (validation messages fail the test)");
         }
+    }
+
+    // One float32 tensor of a safetensors file (8-byte header length, JSON header, raw little-endian data).
+    static float[] ReadTensor(string path, string name, out int[] shape)
+    {
+        byte[] all = File.ReadAllBytes(path);
+        long n = BitConverter.ToInt64(all, 0);
+        string header = Encoding.UTF8.GetString(all, 8, (int)n);
+        Match m = Regex.Match(header, "\"" + Regex.Escape(name) + "\"\\s*:\\s*\\{([^}]*)\\}");
+        if (!m.Success) throw new InvalidDataException(path + ": no tensor " + name);
+        string t = m.Groups[1].Value;
+        if (!Regex.IsMatch(t, "\"dtype\"\\s*:\\s*\"F32\"")) throw new InvalidDataException(path + ": " + name + " is not F32");
+        string[] dims = Regex.Match(t, "\"shape\"\\s*:\\s*\\[([^\\]]*)\\]").Groups[1].Value.Split(',');
+        shape = Array.ConvertAll(dims, d => int.Parse(d.Trim()));
+        Match o = Regex.Match(t, "\"data_offsets\"\\s*:\\s*\\[\\s*(\\d+)\\s*,\\s*(\\d+)\\s*\\]");
+        long start = long.Parse(o.Groups[1].Value), end = long.Parse(o.Groups[2].Value);
+        float[] data = new float[(end - start) / 4];
+        Buffer.BlockCopy(all, (int)(8 + n + start), data, 0, (int)(end - start));
+        return data;
+    }
+
+    // Float32 tensors as a safetensors file.
+    static void WriteTensors(string path, string[] names, int[][] shapes, float[][] data)
+    {
+        StringBuilder h = new StringBuilder("{");
+        long offset = 0;
+        for (int i = 0; i < names.Length; i++)
+        {
+            long bytes = 4L * data[i].Length;
+            h.Append((i > 0 ? "," : "") + "\"" + names[i] + "\":{\"dtype\":\"F32\",\"shape\":[" +
+                     string.Join(",", Array.ConvertAll(shapes[i], d => d.ToString())) + "],\"data_offsets\":[" + offset + "," + (offset + bytes) + "]}");
+            offset += bytes;
+        }
+        h.Append("}");
+        while (h.Length % 8 != 0) h.Append(' ');
+        byte[] header = Encoding.UTF8.GetBytes(h.ToString());
+        using (BinaryWriter w = new BinaryWriter(File.Create(path)))
+        {
+            w.Write((long)header.Length);
+            w.Write(header);
+            foreach (float[] d in data)
+            {
+                byte[] b = new byte[4 * d.Length];
+                Buffer.BlockCopy(d, 0, b, 0, b.Length);
+                w.Write(b);
+            }
+        }
+    }
+
+    static void CopyTree(string src, string dst, string skipExtension)
+    {
+        Directory.CreateDirectory(dst);
+        foreach (string f in Directory.GetFiles(src))
+            if (Path.GetExtension(f) != skipExtension) File.Copy(f, Path.Combine(dst, Path.GetFileName(f)));
+        foreach (string d in Directory.GetDirectories(src)) CopyTree(d, Path.Combine(dst, Path.GetFileName(d)), skipExtension);
+    }
+
+    // Runs the stdgen CLI; false (and a FAIL line with its stderr) when it fails.
+    static bool Cli(string exe, params string[] args)
+    {
+        ProcessStartInfo si = new ProcessStartInfo(exe, string.Join(" ", Array.ConvertAll(args, a => "\"" + a + "\"")));
+        si.UseShellExecute = false;
+        si.RedirectStandardError = true;
+        si.RedirectStandardOutput = true;
+        using (Process p = Process.Start(si))
+        {
+            string err = p.StandardError.ReadToEnd();
+            p.StandardOutput.ReadToEnd();
+            p.WaitForExit();
+            Check(p.ExitCode == 0, "stdgen " + string.Join(" ", args) + ": exit " + p.ExitCode + ": " + err);
+            return p.ExitCode == 0;
+        }
+    }
+
+    static void CheckImage(ImageData a, int w, int h, string what)
+    {
+        Check(a.Width == w && a.Height == h && a.Format == PixelFormat.Rgba8 && a.Pixels.Length == 4 * w * h,
+              what + ": " + a.Width + "x" + a.Height + " " + a.Format + ", " + a.Pixels.Length + " bytes");
+        bool opaque = true;
+        byte lo = 255, hi = 0;
+        for (int i = 0; i + 3 < a.Pixels.Length; i += 4)
+        {
+            opaque &= a.Pixels[i + 3] == 255;
+            for (int c = 0; c < 3; c++) { lo = Math.Min(lo, a.Pixels[i + c]); hi = Math.Max(hi, a.Pixels[i + c]); }
+        }
+        Check(opaque, what + ": not opaque");
+        Check(lo != hi, what + ": constant (" + lo + ")");
+    }
+
+    // A character from one picture on the repository's tiny golden pipelines (random weights), converted here
+    // by the stdgen CLI beside the library: one denoising step each at 64 x 64 (a tiny multi-view UNet forward
+    // is ~10 s on lavapipe), one run cancelled from its callback, and the refusals.
+    static void Picture(Context ctx, string scratch, string libDir, string repo)
+    {
+        DateTime started = DateTime.UtcNow;
+        string golden = Path.Combine(repo, Path.Combine("tests", Path.Combine("data", "golden")));
+        string cli = Path.Combine(libDir, "stdgen");
+        string dir = Path.Combine(scratch, "picture");
+        if (Directory.Exists(dir)) Directory.Delete(dir, true);
+        // mv_tiny lacks stdgen's prompt embeddings file: written from the golden case's prompt stand-ins (the
+        // normal branch's six rows, then the colour branch's), as tests/support/diffusion.rs does.
+        string mvSrc = Path.Combine(dir, "mv_src");
+        CopyTree(Path.Combine(golden, "mv_tiny"), mvSrc, ".bin");
+        int[] ps;
+        float[] prompts = ReadTensor(Path.Combine(golden, Path.Combine("mv_tiny", "case.safetensors")), "pipe_prompt_embeds", out ps);
+        int half = prompts.Length / 2;
+        float[] normal = new float[half], colour = new float[half];
+        Array.Copy(prompts, 0, normal, 0, half);
+        Array.Copy(prompts, half, colour, 0, half);
+        int[] branch = { ps[0] / 2, ps[1], ps[2] };
+        WriteTensors(Path.Combine(mvSrc, "prompt_embeds.safetensors"), new[] { "normal_embeds", "clr_embeds" }, new[] { branch, branch }, new[] { normal, colour });
+        string mvDir = Path.Combine(dir, "mv"), canonDir = Path.Combine(dir, "canon"), slrm = Path.Combine(dir, "slrm.safetensors");
+        string slrmGolden = Path.Combine(golden, "slrm_tiny");
+        if (!Cli(cli, "convert", "--stage", "multiview", mvSrc, mvDir)) return;
+        if (!Cli(cli, "convert", "--stage", "canonicalize", Path.Combine(golden, "canon_tiny"), canonDir)) return;
+        if (!Cli(cli, "convert", "--config", Path.Combine(slrmGolden, "config.json"), Path.Combine(slrmGolden, "weights.pth"), slrm)) return;
+
+        // The golden canonicalization input (3 x 128 x 64 floats) on a transparent border: 80 x 150 RGBA.
+        int[] shape;
+        float[] img = ReadTensor(Path.Combine(golden, Path.Combine("canon_tiny", "case.safetensors")), "image", out shape);
+        const int pw = 80, ph = 150;
+        byte[] px = new byte[4 * pw * ph];
+        for (int y = 0; y < 128; y++)
+            for (int x = 0; x < 64; x++)
+            {
+                int o = 4 * ((y + 9) * pw + x + 8);
+                for (int c = 0; c < 3; c++) px[o + c] = (byte)Math.Round(img[(c * 128 + y) * 64 + x] * 255.0);
+                px[o + 3] = 255;
+            }
+        ImageData picture = new ImageData(pw, ph, PixelFormat.Rgba8, px);
+        PictureOptions po = new PictureOptions();
+        po.Steps = 1;
+        po.Seed = 11;
+        po.CanonicalizeHeight = po.CanonicalizeWidth = po.MultiviewHeight = po.MultiviewWidth = 64;
+        GenerateOptions go = GenerateOptions.Grid(16, 16, 24);
+        go.Layers = Native.STDGEN_LAYER_BODY;
+
+        using (Model model = ctx.LoadModel(slrm))
+        using (DiffusionModel canon = new DiffusionModel(ctx, canonDir, DiffusionKind.Canonicalize))
+        using (DiffusionModel mv = ctx.LoadDiffusion(mvDir, DiffusionKind.Multiview, true))
+        {
+            Check(canon.Kind == DiffusionKind.Canonicalize && !canon.Half && mv.Kind == DiffusionKind.Multiview && mv.Half, "DiffusionModel kind/half");
+            List<Stage> stages = new List<Stage>();
+            List<float> fractions = new List<float>();
+            GenerateOptions watched = go;
+            watched.Progress = delegate(uint stage, float fraction) { stages.Add((Stage)stage); fractions.Add(fraction); return false; };
+            PictureImages images;
+            using (Result r = ctx.GenerateFromPicture(model, mv, picture, canon, po, watched))
+            {
+                string seen = string.Join(",", stages.ConvertAll(x => x.ToString()).ToArray());
+                // One canonicalization step, one multi-view step, then the network and extraction.
+                Check(stages.Count > 3 && stages[0] == Stage.Canonicalize && fractions[0] == 1 && stages[1] == Stage.Multiview && fractions[1] == 1, "picture progress " + seen);
+                Check(stages.Contains(Stage.Network) && stages[stages.Count - 1] == Stage.Extract && fractions[fractions.Count - 1] == 1, "picture progress ends " + seen);
+                for (int i = 3; i < stages.Count; i++) Check(stages[i] >= stages[i - 1] && stages[i] <= Stage.Extract, "picture progress out of order: " + seen);
+                Check(r.LayerCount == 1 && r.Layer(0).Name == "body", "picture result: " + r.LayerCount + " layers");
+                images = r.PictureImages();
+                Check(images.Normals.Length == 6 && images.Colors.Length == 6, "picture images: " + images.Normals.Length + " normal, " + images.Colors.Length + " colour views");
+                CheckImage(images.APose, 64, 64, "A-pose image");
+                for (int i = 0; i < 6; i++)
+                {
+                    CheckImage(images.Normals[i], 64, 64, "normal view " + i);
+                    CheckImage(images.Colors[i], 64, 64, "colour view " + i);
+                }
+                ImageData again = r.PictureImage(PictureImageKind.Color, 5);
+                Check(Convert.ToBase64String(again.Pixels) == Convert.ToBase64String(images.Colors[5].Pixels), "PictureImage(Color, 5) differs from PictureImages().Colors[5]");
+                Check(Convert.ToBase64String(images.Normals[0].Pixels) != Convert.ToBase64String(images.Colors[0].Pixels), "normal view 0 equals colour view 0");
+                Throws(delegate { r.PictureImage(PictureImageKind.Color, 6); }, "STDGEN_STATUS_INVALID_ARGUMENT", "index = 6", "PictureImage(Color, 6)");
+                Throws(delegate { r.PictureImage(PictureImageKind.APose, 1); }, "STDGEN_STATUS_INVALID_ARGUMENT", "index = 1", "PictureImage(APose, 1)");
+                Throws(delegate { r.PictureImage(PictureImageKind.Normal, -1); }, "STDGEN_STATUS_INVALID_ARGUMENT", "-1", "PictureImage(Normal, -1)");
+            }
+            // Copied out: the images outlive their result.
+            CheckImage(images.Colors[0], 64, 64, "colour view 0 after Dispose");
+            using (Result reference = ctx.GenerateReference(go))
+                Throws(delegate { reference.PictureImage(PictureImageKind.APose); }, "STDGEN_STATUS_INVALID_ARGUMENT", "not generated from a picture", "PictureImage of a reference result");
+
+            // Cancelled from the callback after the first canonicalization step: no multi-view step runs.
+            List<Stage> cancelled = new List<Stage>();
+            GenerateOptions stop = go;
+            stop.Progress = delegate(uint stage, float fraction) { cancelled.Add((Stage)stage); return true; };
+            PictureOptions two = po;
+            two.Steps = 2;
+            Throws(delegate { ctx.GenerateFromPicture(model, mv, picture, canon, two, stop); }, "STDGEN_STATUS_CANCELLED", "", "a picture run its callback cancels");
+            Check(cancelled.Count == 1 && cancelled[0] == Stage.Canonicalize, "cancelled run reported " + string.Join(",", cancelled.ConvertAll(x => x.ToString()).ToArray()));
+
+            // Bad input: the library's message names the value.
+            string inv = "STDGEN_STATUS_INVALID_ARGUMENT";
+            Throws(delegate { new DiffusionModel(ctx, canonDir, DiffusionKind.Multiview); }, inv, "multi-view pipeline folder " + canonDir + ": missing component", "a canonicalization folder as multi-view");
+            Throws(delegate { ctx.LoadDiffusion(mvDir, DiffusionKind.Canonicalize); }, inv, "canonicalization pipeline folder " + mvDir + ": missing component", "a multi-view folder as canonicalization");
+            string missing = Path.Combine(scratch, "no-such-pipeline");
+            Throws(delegate { ctx.LoadDiffusion(missing, DiffusionKind.Multiview); }, inv, missing, "a missing pipeline folder");
+            Throws(delegate { ctx.LoadDiffusion(mvDir, (DiffusionKind)9); }, inv, "desc.kind = 9", "diffusion kind 9");
+            List<Stage> none = new List<Stage>();
+            GenerateOptions quiet = go;
+            quiet.Progress = delegate(uint stage, float fraction) { none.Add((Stage)stage); return false; };
+            Throws(delegate { ctx.GenerateFromPicture(model, mv, new ImageData(0, 0, PixelFormat.Rgba8, new byte[0]), canon, po, quiet); }, inv, "zero size (0x0)", "a picture of size 0");
+            Throws(delegate { ctx.GenerateFromPicture(model, mv, new ImageData(7, 0, PixelFormat.Rgb8, new byte[0]), null, po, quiet); }, inv, "7x0", "a picture of size 7x0");
+            Throws(delegate { new ImageData(80, 150, PixelFormat.Rgba8, new byte[10]); }, inv, "10 bytes", "ImageData with too few bytes");
+            Throws(delegate { ctx.GenerateFromPicture(model, canon, picture, mv, po, quiet); }, inv, "multiview is a canonicalization pipeline", "swapped pipelines");
+            PictureOptions absurd = po;
+            absurd.Steps = 5000;
+            Throws(delegate { ctx.GenerateFromPicture(model, mv, picture, canon, absurd, quiet); }, inv, "steps is 5000", "5000 steps");
+            PictureOptions odd = po;
+            odd.MultiviewHeight = 100;
+            Throws(delegate { ctx.GenerateFromPicture(model, mv, picture, canon, odd, quiet); }, inv, "100x64", "a multi-view height of 100");
+            Check(none.Count == 0, "refused picture runs reported progress");
+        }
+        Console.WriteLine("picture: conversions, loads, one generation, one cancelled run and refusals in " + (DateTime.UtcNow - started).TotalSeconds.ToString("F1") + " s");
     }
 
     // A textured character (ABI 2.1 fields): every layer's texture indices point at RGBA8 views of the asked size.
@@ -331,15 +542,15 @@ static class Test
 
     static int Main(string[] args)
     {
-        if (args.Length != 2)
+        if (args.Length != 4)
         {
-            Console.WriteLine("FAIL: usage: Test.exe <layout.txt> <scratch dir>");
+            Console.WriteLine("FAIL: usage: Test.exe <layout.txt> <scratch dir> <library folder> <repository root>");
             return 2;
         }
         try
         {
             CheckLayout(args[0]);
-            Run(args[1]);
+            Run(args[1], args[2], args[3]);
             Textures();
         }
         catch (Exception e)
@@ -351,7 +562,7 @@ static class Test
             Console.WriteLine("FAIL: " + failures + " of " + checks + " checks failed");
             return 1;
         }
-        Console.WriteLine("PASS: C# bindings: " + checks + " checks (struct layouts, job, copy-out, errors, GLB)");
+        Console.WriteLine("PASS: C# bindings: " + checks + " checks (struct layouts, job, copy-out, errors, GLB, picture)");
         return 0;
     }
 }

@@ -57,6 +57,16 @@ int main(void) {
     F(stdgen_image, struct_size); F(stdgen_image, format); F(stdgen_image, pixels); F(stdgen_image, width);
     F(stdgen_image, height); F(stdgen_image, row_stride); F(stdgen_image, reserved);
 
+    S(stdgen_diffusion_desc);
+    F(stdgen_diffusion_desc, struct_size); F(stdgen_diffusion_desc, kind); F(stdgen_diffusion_desc, path);
+    F(stdgen_diffusion_desc, flags); F(stdgen_diffusion_desc, reserved);
+
+    S(stdgen_picture_desc);
+    F(stdgen_picture_desc, struct_size); F(stdgen_picture_desc, steps); F(stdgen_picture_desc, seed);
+    F(stdgen_picture_desc, canonicalize_guidance); F(stdgen_picture_desc, multiview_guidance);
+    F(stdgen_picture_desc, canonicalize_height); F(stdgen_picture_desc, canonicalize_width);
+    F(stdgen_picture_desc, multiview_height); F(stdgen_picture_desc, multiview_width);
+
     S(stdgen_job_progress);
     F(stdgen_job_progress, struct_size); F(stdgen_job_progress, state); F(stdgen_job_progress, stage);
     F(stdgen_job_progress, fraction); F(stdgen_job_progress, status); F(stdgen_job_progress, reserved);
@@ -116,12 +126,14 @@ int main(void) {
            "STDGEN_JOB_PROGRESS_SIZE_V2 %d\nSTDGEN_COPY_DESC_SIZE_V2 %d\nSTDGEN_COPY_SIZES_SIZE_V2 %d\n"
            "STDGEN_TEXTURE_VIEW_SIZE_V2 %d\nSTDGEN_FACE_INPUT_SIZE_V2 %d\nSTDGEN_FACE_LAYERS_DESC_SIZE_V2 %d\n"
            "STDGEN_LOD_VIEW_SIZE_V2 %d\nSTDGEN_VULKAN_DEVICE_SIZE_V2 %d\nSTDGEN_VK_LAYER_BUFFER_SIZE_V2 %d\n"
-           "STDGEN_VK_IMAGE_SIZE_V2 %d\nSTDGEN_ABI_VERSION %d\n",
+           "STDGEN_VK_IMAGE_SIZE_V2 %d\nSTDGEN_DIFFUSION_DESC_SIZE_V2 %d\nSTDGEN_PICTURE_DESC_SIZE_V2 %d\n"
+           "STDGEN_ABI_VERSION %d\n",
            STDGEN_CONTEXT_DESC_SIZE_V2, STDGEN_DEVICE_INFO_SIZE_V2, STDGEN_GENERATE_DESC_SIZE_V2,
            STDGEN_MODEL_DESC_SIZE_V2, STDGEN_IMAGE_SIZE_V2, STDGEN_LAYER_VIEW_SIZE_V2,
            STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_COPY_DESC_SIZE_V2, STDGEN_COPY_SIZES_SIZE_V2,
            STDGEN_TEXTURE_VIEW_SIZE_V2, STDGEN_FACE_INPUT_SIZE_V2, STDGEN_FACE_LAYERS_DESC_SIZE_V2,
            STDGEN_LOD_VIEW_SIZE_V2, STDGEN_VULKAN_DEVICE_SIZE_V2, STDGEN_VK_LAYER_BUFFER_SIZE_V2,
-           STDGEN_VK_IMAGE_SIZE_V2, STDGEN_ABI_VERSION);
+           STDGEN_VK_IMAGE_SIZE_V2, STDGEN_DIFFUSION_DESC_SIZE_V2, STDGEN_PICTURE_DESC_SIZE_V2,
+           STDGEN_ABI_VERSION);
     return 0;
 }

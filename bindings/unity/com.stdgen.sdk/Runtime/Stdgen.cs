@@ -1,5 +1,6 @@
 // C# bindings of stdgen's C library (libstdgen.so, ABI 2): P/Invoke declarations of include/stdgen.h,
-// SafeHandles for its four handles, and a small managed layer on top (Context, Model, Job, Result).
+// SafeHandles for its five handles, and a small managed layer on top (Context, Model, DiffusionModel,
+// Job, Result).
 //
 // The one source of these bindings: bindings/unity/com.stdgen.sdk/Runtime/Stdgen.cs is a copy that
 // bindings/sync-unity.sh writes and bindings/run.sh checks. Kept to the C# subset Mono's mcs compiles
@@ -29,6 +30,8 @@ namespace Stdgen
         public const uint STDGEN_JOB_PROGRESS_SIZE_V2 = 24;
         public const uint STDGEN_COPY_DESC_SIZE_V2 = 168;
         public const uint STDGEN_COPY_SIZES_SIZE_V2 = 72;
+        public const uint STDGEN_DIFFUSION_DESC_SIZE_V2 = 24;
+        public const uint STDGEN_PICTURE_DESC_SIZE_V2 = 40;
 
         public const uint STDGEN_CONTEXT_VALIDATION = 1;
         public const uint STDGEN_GENERATE_DENSE = 1;
@@ -60,12 +63,25 @@ namespace Stdgen
         public const uint STDGEN_WAIT_FOREVER = 0xFFFFFFFF;
         public const uint STDGEN_PIXEL_RGBA8 = 1;
         public const uint STDGEN_PIXEL_RGB8 = 2;
+        public const uint STDGEN_DIFFUSION_MULTIVIEW = 1;
+        public const uint STDGEN_DIFFUSION_CANONICALIZE = 2;
+        public const uint STDGEN_DIFFUSION_HALF = 1;
+        public const uint STDGEN_PICTURE_APOSE = 0;
+        public const uint STDGEN_PICTURE_NORMAL = 1;
+        public const uint STDGEN_PICTURE_COLOR = 2;
+        public const uint STDGEN_STAGE_NETWORK = 1;
+        public const uint STDGEN_STAGE_PROPOSAL = 2;
+        public const uint STDGEN_STAGE_FIELD = 3;
+        public const uint STDGEN_STAGE_EXTRACT = 4;
+        public const uint STDGEN_STAGE_CANONICALIZE = 5;
+        public const uint STDGEN_STAGE_MULTIVIEW = 6;
 
         public const uint STDGEN_STATUS_OK = 0;
         public const uint STDGEN_STATUS_INVALID_ARGUMENT = 100;
         public const uint STDGEN_STATUS_CANCELLED = 500;
         public const uint STDGEN_STATUS_TIMEOUT = 501;
         public const uint STDGEN_STATUS_NOT_READY = 502;
+        public const uint STDGEN_STATUS_INTERNAL = 900;
 
         [UnmanagedFunctionPointer(CallingConvention.Cdecl)]
         public delegate void LogFn(IntPtr userData, uint level, IntPtr message);
@@ -193,6 +209,35 @@ namespace Stdgen
             public uint height;
             public uint row_stride;
             public uint reserved;
+        }
+
+        /// <summary>How to load a diffusion pipeline (stdgen_diffusion_load).</summary>
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_diffusion_desc
+        {
+            public uint struct_size;
+            /// <summary>STDGEN_DIFFUSION_MULTIVIEW or STDGEN_DIFFUSION_CANONICALIZE.</summary>
+            public uint kind;
+            /// <summary>UTF-8, NUL-terminated (see Native.Utf8Alloc): the pipeline folder.</summary>
+            public IntPtr path;
+            /// <summary>STDGEN_DIFFUSION_HALF or 0.</summary>
+            public uint flags;
+            public uint reserved;
+        }
+
+        /// <summary>The sampler settings of a generation from a picture; zeros are the released ones.</summary>
+        [StructLayout(LayoutKind.Sequential)]
+        public struct stdgen_picture_desc
+        {
+            public uint struct_size;
+            public uint steps;
+            public ulong seed;
+            public float canonicalize_guidance;
+            public float multiview_guidance;
+            public uint canonicalize_height;
+            public uint canonicalize_width;
+            public uint multiview_height;
+            public uint multiview_width;
         }
 
         [StructLayout(LayoutKind.Sequential)]
@@ -357,6 +402,13 @@ namespace Stdgen
         [DllImport(Library)] public static extern uint stdgen_model_load(ContextHandle ctx, ref stdgen_model_desc desc, out ModelHandle model);
         [DllImport(Library)] public static extern void stdgen_model_destroy(IntPtr model);
 
+        [DllImport(Library)] public static extern uint stdgen_diffusion_load(ContextHandle ctx, ref stdgen_diffusion_desc desc, out DiffusionHandle pipeline);
+        [DllImport(Library)] public static extern void stdgen_diffusion_destroy(IntPtr pipeline);
+        /// <summary>`canonicalize` is a raw pointer because it may be NULL (a SafeHandle argument may not):
+        /// DiffusionModel's caller holds a reference on the handle for the call (Context.GenerateFromPicture).</summary>
+        [DllImport(Library)] public static extern uint stdgen_generate_from_picture(ContextHandle ctx, ModelHandle model, IntPtr canonicalize, DiffusionHandle multiview, ref stdgen_image picture, ref stdgen_picture_desc pictureDesc, ref stdgen_generate_desc desc, out ResultHandle result);
+        [DllImport(Library)] public static extern uint stdgen_result_picture_image(ResultHandle result, uint which, uint index, ref stdgen_image image);
+
         [DllImport(Library)] public static extern uint stdgen_job_submit_reference(ContextHandle ctx, ref stdgen_generate_desc desc, out JobHandle job);
         [DllImport(Library)] public static extern uint stdgen_job_submit_images(ContextHandle ctx, ModelHandle model, [In] stdgen_image[] views, uint viewCount, ref stdgen_generate_desc desc, out JobHandle job);
         [DllImport(Library)] public static extern uint stdgen_job_poll(JobHandle job, ref stdgen_job_progress progress);
@@ -435,7 +487,7 @@ namespace Stdgen
         }
     }
 
-    /// <summary>Base of the four handles: null is invalid, release calls the matching _destroy.</summary>
+    /// <summary>Base of the five handles: null is invalid, release calls the matching _destroy.</summary>
     public abstract class StdgenHandle : SafeHandle
     {
         protected StdgenHandle() : base(IntPtr.Zero, true) { }
@@ -450,6 +502,11 @@ namespace Stdgen
     public sealed class ModelHandle : StdgenHandle
     {
         protected override bool ReleaseHandle() { Native.stdgen_model_destroy(handle); return true; }
+    }
+
+    public sealed class DiffusionHandle : StdgenHandle
+    {
+        protected override bool ReleaseHandle() { Native.stdgen_diffusion_destroy(handle); return true; }
     }
 
     public sealed class ResultHandle : StdgenHandle
@@ -539,6 +596,87 @@ namespace Stdgen
         {
             if (Error != null) throw new StdgenException(Native.STDGEN_STATUS_CANCELLED, "the progress callback threw: " + Error);
         }
+    }
+
+    /// <summary>The progress stages (STDGEN_STAGE_*), numbered in the order they run: cast a
+    /// ProgressCallback's or JobProgress's `stage` to it for its name. Canonicalize and Multiview come first,
+    /// in generations from a picture (the fraction counts denoising steps).</summary>
+    public enum Stage : uint { Network = 1, Proposal = 2, Field = 3, Extract = 4, Canonicalize = 5, Multiview = 6 }
+
+    /// <summary>stdgen_image.format: bytes per pixel R, G, B, A (straight alpha) or R, G, B.</summary>
+    public enum PixelFormat : uint { Rgba8 = 1, Rgb8 = 2 }
+
+    /// <summary>An image in managed memory: rows top-left first, tightly packed (Width * bytes per pixel per
+    /// row). The input of GenerateFromPicture (e.g. Texture2D.GetRawTextureData of an RGBA32 texture, whose
+    /// rows run bottom-up: flip them first), and what Result.PictureImage copies out (RGBA8).</summary>
+    public sealed class ImageData
+    {
+        public readonly int Width;
+        public readonly int Height;
+        public readonly PixelFormat Format;
+        public readonly byte[] Pixels;
+
+        public ImageData(int width, int height, PixelFormat format, byte[] pixels)
+        {
+            if (format != PixelFormat.Rgba8 && format != PixelFormat.Rgb8) throw StdgenException.Invalid("image format " + (uint)format + " is not Rgba8 (1) or Rgb8 (2)");
+            if (width < 0 || height < 0) throw StdgenException.Invalid("image size " + width + "x" + height + " is negative");
+            if (pixels == null) throw StdgenException.Invalid("image pixels are null");
+            long need = (long)width * height * BytesPerPixel(format);
+            if (pixels.LongLength < need) throw StdgenException.Invalid("image pixels hold " + pixels.LongLength + " bytes, " + width + "x" + height + " " + format + " needs " + need);
+            Width = width; Height = height; Format = format; Pixels = pixels;
+        }
+
+        public static int BytesPerPixel(PixelFormat format) { return format == PixelFormat.Rgb8 ? 3 : 4; }
+
+        public int RowStride { get { return Width * BytesPerPixel(Format); } }
+    }
+
+    /// <summary>stdgen_diffusion_desc.kind: the multi-view pipeline (A-pose image -> six views) or the
+    /// canonicalization pipeline (any pose -> A-pose image).</summary>
+    public enum DiffusionKind : uint { Multiview = 1, Canonicalize = 2 }
+
+    /// <summary>stdgen_result_picture_image's `which`: the A-pose image (index 0), the normal or colour views
+    /// (index 0..5, camera order).</summary>
+    public enum PictureImageKind : uint { APose = 0, Normal = 1, Color = 2 }
+
+    /// <summary>The sampler settings of a generation from a picture (stdgen_picture_desc); zeros mean the
+    /// released ones.</summary>
+    public struct PictureOptions
+    {
+        /// <summary>Denoising steps of both pipelines (0: the released 40; at most 1000).</summary>
+        public uint Steps;
+        /// <summary>Seed of the noise (the same seed gives the same character on the same device).</summary>
+        public ulong Seed;
+        /// <summary>Canonicalization guidance (0: the released 5).</summary>
+        public float CanonicalizeGuidance;
+        /// <summary>Multi-view guidance (0: the released 3).</summary>
+        public float MultiviewGuidance;
+        /// <summary>Canonicalization image size (0 x 0: the released 1024 x 640; multiples of 64).</summary>
+        public uint CanonicalizeHeight, CanonicalizeWidth;
+        /// <summary>Multi-view image size (0 x 0: the released 1024 x 576; multiples of 64).</summary>
+        public uint MultiviewHeight, MultiviewWidth;
+
+        internal Native.stdgen_picture_desc ToNative()
+        {
+            Native.stdgen_picture_desc d = new Native.stdgen_picture_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_picture_desc));
+            d.steps = Steps;
+            d.seed = Seed;
+            d.canonicalize_guidance = CanonicalizeGuidance;
+            d.multiview_guidance = MultiviewGuidance;
+            d.canonicalize_height = CanonicalizeHeight; d.canonicalize_width = CanonicalizeWidth;
+            d.multiview_height = MultiviewHeight; d.multiview_width = MultiviewWidth;
+            return d;
+        }
+    }
+
+    /// <summary>The intermediate images of a generation from a picture, copied out (RGBA8, opaque): the A-pose
+    /// image and the six normal and six colour views in camera order (azimuth 0 = front, 45, 90, 180, 270, 315).</summary>
+    public sealed class PictureImages
+    {
+        public ImageData APose;
+        public ImageData[] Normals;
+        public ImageData[] Colors;
     }
 
     /// <summary>What to generate; zeros mean the library's defaults (grid 256 x 256 x 384, body + cloth + hair).</summary>
@@ -648,6 +786,61 @@ namespace Stdgen
             return new Model(this, path, facePath);
         }
 
+        /// <summary>Loads a diffusion pipeline folder: see DiffusionModel.</summary>
+        public DiffusionModel LoadDiffusion(string path, DiffusionKind kind, bool half = false)
+        {
+            return new DiffusionModel(this, path, kind, half);
+        }
+
+        /// <summary>Generates a layered character from one picture, blocking this thread: canonicalization to
+        /// an A-pose image with `canonicalize` (null when the picture already is an A-pose front image), six
+        /// normal and six colour views with `multiview`, then `model` (the S-LRM). The picture is RGBA8 (alpha
+        /// is the matte) or RGB8, any size. The progress callback of `options` reports Stage.Canonicalize and
+        /// Stage.Multiview after every denoising step (returning true cancels between steps: a
+        /// StdgenException with STDGEN_STATUS_CANCELLED), then the network and extraction stages. The result
+        /// keeps the intermediate images (Result.PictureImages).</summary>
+        public Result GenerateFromPicture(Model model, DiffusionModel multiview, ImageData picture, DiffusionModel canonicalize, PictureOptions pictureOptions, GenerateOptions options)
+        {
+            if (model == null) throw StdgenException.Invalid("model is null");
+            if (multiview == null) throw StdgenException.Invalid("multiview pipeline is null");
+            if (picture == null) throw StdgenException.Invalid("picture is null");
+            Native.stdgen_picture_desc pd = pictureOptions.ToNative();
+            Native.stdgen_image image = new Native.stdgen_image();
+            image.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_image));
+            image.format = (uint)picture.Format;
+            image.width = (uint)picture.Width;
+            image.height = (uint)picture.Height;
+            image.row_stride = (uint)picture.RowStride;
+            ProgressThunk thunk;
+            Native.stdgen_generate_desc d = options.ToNative(out thunk);
+            GCHandle pin = GCHandle.Alloc(picture.Pixels, GCHandleType.Pinned);
+            bool canonRef = false;
+            uint status;
+            ResultHandle r;
+            try
+            {
+                image.pixels = pin.AddrOfPinnedObject();
+                IntPtr canon = IntPtr.Zero;
+                if (canonicalize != null)
+                {
+                    // Kept alive (not released by another thread's Dispose) for the call, as the marshaller
+                    // does for the SafeHandle arguments.
+                    canonicalize.Handle.DangerousAddRef(ref canonRef);
+                    canon = canonicalize.Handle.DangerousGetHandle();
+                }
+                status = Native.stdgen_generate_from_picture(Handle, model.Handle, canon, multiview.Handle, ref image, ref pd, ref d, out r);
+            }
+            finally
+            {
+                if (canonRef) canonicalize.Handle.DangerousRelease();
+                pin.Free();
+                if (thunk != null) thunk.Free();
+            }
+            if (thunk != null) thunk.ThrowIfFailed();
+            Native.Check(status);
+            return new Result(r, this);
+        }
+
         public void Dispose() { Handle.Dispose(); }
     }
 
@@ -680,12 +873,50 @@ namespace Stdgen
         public void Dispose() { Handle.Dispose(); }
     }
 
+    /// <summary>A diffusion pipeline loaded on a context's device (stdgen_diffusion_load): the folder that
+    /// `stdgen convert --stage multiview|canonicalize` writes, every component's keys and shapes checked.
+    /// `half` stores the conv and Linear weights as float16 (STDGEN_DIFFUSION_HALF: half the device memory;
+    /// the sums stay float32). May be shared between threads.</summary>
+    public sealed class DiffusionModel : IDisposable
+    {
+        public readonly DiffusionHandle Handle;
+        public readonly Context Context;
+        public readonly DiffusionKind Kind;
+        public readonly bool Half;
+
+        public DiffusionModel(Context context, string path, DiffusionKind kind, bool half = false)
+        {
+            if (context == null) throw StdgenException.Invalid("context is null");
+            if (path == null) throw StdgenException.Invalid("diffusion pipeline path is null");
+            Context = context;
+            Kind = kind;
+            Half = half;
+            Native.stdgen_diffusion_desc d = new Native.stdgen_diffusion_desc();
+            d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_diffusion_desc));
+            d.kind = (uint)kind;
+            d.flags = half ? Native.STDGEN_DIFFUSION_HALF : 0;
+            d.path = Native.Utf8Alloc(path);
+            try
+            {
+                DiffusionHandle h;
+                Native.Check(Native.stdgen_diffusion_load(context.Handle, ref d, out h));
+                Handle = h;
+            }
+            finally
+            {
+                Marshal.FreeHGlobal(d.path);
+            }
+        }
+
+        public void Dispose() { Handle.Dispose(); }
+    }
+
     public enum JobState : uint { Queued = 1, Running = 2, Done = 3, Failed = 4, Cancelled = 5 }
 
     public struct JobProgress
     {
         public JobState State;
-        /// <summary>STDGEN_STAGE_* (1 network, 2 proposal, 3 field, 4 extraction; 0 before the first report).</summary>
+        /// <summary>STDGEN_STAGE_* (cast to Stage for its name: 1 network, 2 proposal, 3 field, 4 extraction; 0 before the first report).</summary>
         public uint Stage;
         public float Fraction;
         /// <summary>The final status when failed or cancelled, else 0.</summary>
@@ -923,6 +1154,42 @@ namespace Stdgen
             b.size = (ulong)a.Length * (ulong)elementSize;
             return b;
         }
+
+        /// <summary>One intermediate image of a generation from a picture (stdgen_result_picture_image),
+        /// copied out as RGBA8: `which` APose (index 0), Normal or Color (index 0..5, camera order). A result
+        /// not made by GenerateFromPicture has none (STDGEN_STATUS_INVALID_ARGUMENT).</summary>
+        public ImageData PictureImage(PictureImageKind which, int index = 0)
+        {
+            if (index < 0) throw StdgenException.Invalid("picture image index " + index + " is negative");
+            Native.stdgen_image v = new Native.stdgen_image();
+            v.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_image));
+            Native.Check(Native.stdgen_result_picture_image(Handle, (uint)which, (uint)index, ref v));
+            if (v.format != Native.STDGEN_PIXEL_RGBA8 || v.row_stride < 4 * v.width)
+                throw new StdgenException(Native.STDGEN_STATUS_INTERNAL, "picture image format " + v.format + ", row stride " + v.row_stride + " for width " + v.width);
+            int w = (int)v.width, h = (int)v.height, row = 4 * w;
+            byte[] px = new byte[row * h];
+            for (int y = 0; y < h; y++) Marshal.Copy(new IntPtr(v.pixels.ToInt64() + (long)y * v.row_stride), px, y * row, row);
+            return new ImageData(w, h, PixelFormat.Rgba8, px);
+        }
+
+        /// <summary>All intermediate images of a generation from a picture, copied out: the A-pose image
+        /// and the six normal and six colour views.</summary>
+        public PictureImages PictureImages()
+        {
+            PictureImages p = new PictureImages();
+            p.APose = PictureImage(PictureImageKind.APose, 0);
+            p.Normals = new ImageData[PictureViews];
+            p.Colors = new ImageData[PictureViews];
+            for (int i = 0; i < PictureViews; i++)
+            {
+                p.Normals[i] = PictureImage(PictureImageKind.Normal, i);
+                p.Colors[i] = PictureImage(PictureImageKind.Color, i);
+            }
+            return p;
+        }
+
+        /// <summary>The generated views of the multi-view pipeline (the StdGEN cameras).</summary>
+        public const int PictureViews = 6;
 
         /// <summary>Writes the result as GLB (one named mesh per non-empty layer); atomic.</summary>
         public void SaveGlb(string path)
