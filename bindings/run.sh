@@ -3,7 +3,9 @@
 #   python  a fresh venv under target/bindings/, `pip install bindings/python pytest` (cffi and numpy come
 #           as the package's dependencies, from PyPI), then the pytest suite (bindings/python/tests)
 #   csharp  mcs compiles bindings/csharp/Stdgen.cs and tests/Test.cs, gcc builds tests/layout.c (the C
-#           struct layouts), and mono runs the console test (layouts, a polled job, copy-out, errors, GLB)
+#           struct layouts), and mono runs the console test (layouts, a polled job, copy-out, errors, GLB,
+#           a generation from a picture)
+#   Both picture tests convert the tiny golden pipelines with the stdgen CLI beside libstdgen.so.
 #   unity   the Unity package's copy of Stdgen.cs is the same as bindings/csharp's, its .meta files pass
 #           tools/check-unity-meta.py, broken copies of the package are refused (self-test), and the
 #           sample type-checks with mcs against a stand-in for the UnityEngine members it uses

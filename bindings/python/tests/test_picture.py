@@ -198,6 +198,7 @@ def test_bad_input_raises_with_the_librarys_message(ctx, pipelines, picture, tin
     bad(lambda: generate(ctx, pipelines, picture, steps=-1), inv, "steps = -1")
     bad(lambda: generate(ctx, pipelines, picture, multiview_size=(128,)), inv, "multiview_size")
     bad(lambda: ctx.generate_from_picture(model, canon_dir, picture), inv, "multiview = ")
+    bad(lambda: ctx.generate_from_picture(mv, mv, picture), inv, "model = ")
     canon_closed = ctx.load_diffusion(canon_dir, "canonicalize")
     canon_closed.close()
     with pytest.raises(ValueError, match="DiffusionModel is closed"):

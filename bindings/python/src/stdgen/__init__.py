@@ -19,6 +19,10 @@ names the offending value). Objects own their handles: ``close()`` releases one 
 it, and a forgotten one is released when it is garbage collected. Layer arrays are zero-copy views into
 the result's memory: they keep the result alive, so they stay valid after the :class:`Result` is closed or
 deleted, and they are read-only.
+
+A character from one picture: load the diffusion pipelines as :class:`DiffusionModel` objects and call
+:meth:`Context.generate_from_picture`; :meth:`Result.picture_images` copies out its intermediate images.
+Progress callbacks get their stage as a :class:`Stage`.
 """
 
 from __future__ import annotations
@@ -305,8 +309,8 @@ def _layers(layers) -> int:
 
 class _Progress:
     """A Python progress callback as a C ``stdgen_progress_fn``: ``fn(stage, fraction)`` (``stage`` a
-    :class:`Stage`) returning a true value cancels. An exception in it cancels too, and is raised by the call (or ``take_result``) in place of
-    the CANCELLED error. Called on the job's thread for jobs (cffi takes the GIL for it)."""
+    :class:`Stage`) returning a true value cancels. An exception in it cancels too, and is raised by the
+    call (or ``take_result``) in place of the CANCELLED error. Called on the job's thread for jobs (cffi takes the GIL for it)."""
 
     def __init__(self, fn):
         if not callable(fn):
@@ -449,6 +453,8 @@ class Context(_Owner):
         every denoising step, then the network and extraction stages; a true return cancels (between
         steps) and the call raises ``STDGEN_STATUS_CANCELLED``. The other options as for
         :meth:`generate_reference`."""
+        if not isinstance(model, Model):
+            raise _invalid(f"model = {model!r} is not a stdgen.Model")
         if not isinstance(multiview, DiffusionModel):
             raise _invalid(f"multiview = {multiview!r} is not a stdgen.DiffusionModel")
         if canonicalize is not None and not isinstance(canonicalize, DiffusionModel):
@@ -777,8 +783,8 @@ _PICTURE_VIEWS = 6
 class PictureImages:
     """The intermediate images of a generation from a picture (:meth:`Result.picture_images`), each a new
     (height, width, 4) uint8 RGBA array (opaque): ``apose`` (the canonicalized A-pose image; without a
-    canonicalization pipeline, the picture composited on white at its own size), ``normals`` and ``colors`` (six views each, camera
-    order: azimuth 0 = front, 45, 90, 180, 270, 315)."""
+    canonicalization pipeline, the picture composited on white at its own size), ``normals`` and
+    ``colors`` (six views each, camera order: azimuth 0 = front, 45, 90, 180, 270, 315)."""
 
     apose: np.ndarray
     normals: list
