@@ -103,6 +103,50 @@ static class Test
         foreach (string k in c.Keys) Check(seen.Contains(k), k + " (C) has no C# counterpart");
     }
 
+    /// <summary>Every integer constant of Native equals the header's #define of the same name (plain numbers,
+    /// `(1 << n)`, UINT32_MAX and ORs of earlier defines), so a flag added to the C ABI cannot be bound
+    /// with another value.</summary>
+    static void CheckConstants(string header)
+    {
+        Dictionary<string, long> defs = new Dictionary<string, long>();
+        Regex define = new Regex(@"^#define (STDGEN_\w+) (.+)$");
+        foreach (string line in File.ReadAllLines(header))
+        {
+            Match m = define.Match(line.Trim());
+            if (!m.Success) continue;
+            string e = m.Groups[2].Value.Trim();
+            long v = 0;
+            bool ok = true;
+            foreach (string part in e.Trim('(', ')').Split('|'))
+            {
+                string t = part.Trim().Trim('(', ')').Trim();
+                Match shift = Regex.Match(t, @"^(\d+)u? << (\d+)$");
+                long x;
+                if (shift.Success) v |= long.Parse(shift.Groups[1].Value) << int.Parse(shift.Groups[2].Value);
+                else if (t == "UINT32_MAX") v |= 0xFFFFFFFFL;
+                else if (defs.TryGetValue(t, out x)) v |= x;
+                else if (long.TryParse(t.TrimEnd('u', 'U'), out x)) v |= x;
+                else ok = false;
+            }
+            if (ok) defs[m.Groups[1].Value] = v;
+        }
+        Check(defs.Count > 80, "the header gave " + defs.Count + " integer defines");
+        int compared = 0;
+        foreach (FieldInfo f in typeof(Native).GetFields(BindingFlags.Public | BindingFlags.Static))
+        {
+            if (!f.IsLiteral || !f.Name.StartsWith("STDGEN_")) continue;
+            object cv = f.GetValue(null);
+            if (cv is float || cv is double) continue;
+            long hv;
+            Check(defs.TryGetValue(f.Name, out hv), f.Name + " is not an integer #define of the header");
+            Check(Convert.ToInt64(cv) == hv, f.Name + ": C# " + cv + ", header " + hv);
+            compared++;
+        }
+        Check(compared > 60, "compared " + compared + " constants with the header");
+        Check(defs.ContainsKey("STDGEN_DIFFUSION_FLOAT32") && defs["STDGEN_DIFFUSION_FLOAT32"] == Native.STDGEN_DIFFUSION_FLOAT32,
+            "STDGEN_DIFFUSION_FLOAT32 parsed from the header");
+    }
+
     static float[] Floats(IntPtr p, int n)
     {
         float[] a = new float[n];
@@ -442,9 +486,14 @@ static class Test
 
         using (Model model = ctx.LoadModel(slrm))
         using (DiffusionModel canon = new DiffusionModel(ctx, canonDir, DiffusionKind.Canonicalize))
-        using (DiffusionModel mv = ctx.LoadDiffusion(mvDir, DiffusionKind.Multiview, true))
+        using (DiffusionModel mv = ctx.LoadDiffusion(mvDir, DiffusionKind.Multiview, WeightPrecision.Float16))
         {
-            Check(canon.Kind == DiffusionKind.Canonicalize && !canon.Half && mv.Kind == DiffusionKind.Multiview && mv.Half, "DiffusionModel kind/half");
+            Check(canon.Kind == DiffusionKind.Canonicalize && canon.Precision == WeightPrecision.Stored
+                && mv.Kind == DiffusionKind.Multiview && mv.Precision == WeightPrecision.Float16, "DiffusionModel kind/precision");
+            using (DiffusionModel wide = ctx.LoadDiffusion(mvDir, DiffusionKind.Multiview, WeightPrecision.Float32))
+                Check(wide.Precision == WeightPrecision.Float32, "DiffusionModel float32");
+            Throws(delegate { ctx.LoadDiffusion(mvDir, DiffusionKind.Multiview, (WeightPrecision)3).Dispose(); },
+                "STDGEN_STATUS_INVALID_ARGUMENT", "precision = 3", "LoadDiffusion precision 3");
             List<Stage> stages = new List<Stage>();
             List<float> fractions = new List<float>();
             GenerateOptions watched = go;
@@ -550,6 +599,7 @@ static class Test
         try
         {
             CheckLayout(args[0]);
+            CheckConstants(Path.Combine(args[3], "include", "stdgen.h"));
             Run(args[1], args[2], args[3]);
             Textures();
         }

@@ -79,7 +79,7 @@ def pipelines(ctx, tiny):
     canon_dir, mv_dir, slrm = tiny
     with ctx.load_model(slrm) as model, \
             stdgen.DiffusionModel(ctx, canon_dir, "canonicalize") as canon, \
-            ctx.load_diffusion(mv_dir, "multiview", half=True) as mv:
+            ctx.load_diffusion(mv_dir, "multiview", precision="float16") as mv:
         yield model, canon, mv
 
 
@@ -181,7 +181,9 @@ def test_bad_input_raises_with_the_librarys_message(ctx, pipelines, picture, tin
     missing = str(tmp_path / "no-such-pipeline")
     bad(lambda: ctx.load_diffusion(missing, "multiview"), inv, missing, "does not exist")
     bad(lambda: ctx.load_diffusion(mv_dir, "depth"), inv, "kind = 'depth'")
-    bad(lambda: ctx.load_diffusion(mv_dir, "multiview", half=1), inv, "half = 1")
+    bad(lambda: ctx.load_diffusion(mv_dir, "multiview", precision="half"), inv, "precision = 'half'")
+    with ctx.load_diffusion(mv_dir, "multiview", precision="float32") as wide:
+        assert wide.precision == "float32"
     # A picture of size 0, and one that is not an image.
     bad(lambda: generate(ctx, pipelines, np.zeros((0, 0, 4), np.uint8)), inv, "zero size (0x0)")
     bad(lambda: generate(ctx, pipelines, np.zeros((0, 7, 3), np.uint8), canonicalize=False), inv, "7x0")

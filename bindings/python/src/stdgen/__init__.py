@@ -427,10 +427,10 @@ class Context(_Owner):
         )
         return Job(out[0], self, prog)
 
-    def load_diffusion(self, path, kind: str, half: bool = False) -> "DiffusionModel":
+    def load_diffusion(self, path, kind: str, precision: str = "stored") -> "DiffusionModel":
         """Loads a diffusion pipeline folder (``stdgen convert --stage ...``'s output) onto this context's
         device: see :class:`DiffusionModel`."""
-        return DiffusionModel(self, path, kind, half)
+        return DiffusionModel(self, path, kind, precision)
 
     def generate_from_picture(self, model: "Model", multiview: "DiffusionModel", picture,
                               canonicalize: Optional["DiffusionModel"] = None, steps=0,
@@ -518,32 +518,34 @@ class Model(_Owner):
 
 
 _DIFFUSION_KINDS = {"multiview": lib.STDGEN_DIFFUSION_MULTIVIEW, "canonicalize": lib.STDGEN_DIFFUSION_CANONICALIZE}
+_PRECISIONS = {"stored": 0, "float16": lib.STDGEN_DIFFUSION_HALF, "float32": lib.STDGEN_DIFFUSION_FLOAT32}
 
 
 class DiffusionModel(_Owner):
     """A diffusion pipeline loaded on a context's device (``stdgen_diffusion``): ``kind`` "multiview"
     (A-pose image -> six normal and six colour views) or "canonicalize" (a picture in any pose -> an
     A-pose image), from the pipeline folder ``stdgen convert --stage multiview|canonicalize`` writes;
-    every component's keys and shapes are checked. ``half=True`` stores the conv and Linear weights as
-    float16 (``STDGEN_DIFFUSION_HALF``: half the device memory; the sums stay float32). Keeps its Context
+    every component's keys and shapes are checked. ``precision`` picks how the conv and Linear weights are
+    stored on the device: "stored" (as the folder stores them: float16 for full-size conversions),
+    "float16" (``STDGEN_DIFFUSION_HALF``: half the device memory) or "float32"
+    (``STDGEN_DIFFUSION_FLOAT32``); the sums are float32 either way. Keeps its Context
     alive; may be shared between threads."""
 
     _kind = "DiffusionModel"
 
-    def __init__(self, context: Context, path, kind: str, half: bool = False):
+    def __init__(self, context: Context, path, kind: str, precision: str = "stored"):
         code = _choice("kind", kind, _DIFFUSION_KINDS)
-        if not isinstance(half, bool):
-            raise _invalid(f"half = {half!r} (expected True or False)")
+        flags = _choice("precision", precision, _PRECISIONS)
         desc = _new("stdgen_diffusion_desc")
         desc.kind = code
         cpath = ffi.new("char[]", os.fsencode(path))
         desc.path = cpath
-        desc.flags = lib.STDGEN_DIFFUSION_HALF if half else 0
+        desc.flags = flags
         out = ffi.new("stdgen_diffusion **")
         _check(lib.stdgen_diffusion_load(context._ptr, desc, out), "stdgen_diffusion_load")
         self.context = context
         self.kind = kind
-        self.half = half
+        self.precision = precision
         super().__init__(_Handle(out[0], _destroy(lib.stdgen_diffusion_destroy), keep=(context._handle,)))
 
 

@@ -66,6 +66,7 @@ namespace Stdgen
         public const uint STDGEN_DIFFUSION_MULTIVIEW = 1;
         public const uint STDGEN_DIFFUSION_CANONICALIZE = 2;
         public const uint STDGEN_DIFFUSION_HALF = 1;
+        public const uint STDGEN_DIFFUSION_FLOAT32 = 2;
         public const uint STDGEN_PICTURE_APOSE = 0;
         public const uint STDGEN_PICTURE_NORMAL = 1;
         public const uint STDGEN_PICTURE_COLOR = 2;
@@ -220,7 +221,7 @@ namespace Stdgen
             public uint kind;
             /// <summary>UTF-8, NUL-terminated (see Native.Utf8Alloc): the pipeline folder.</summary>
             public IntPtr path;
-            /// <summary>STDGEN_DIFFUSION_HALF or 0.</summary>
+            /// <summary>0 (as the folder stores them), STDGEN_DIFFUSION_HALF or STDGEN_DIFFUSION_FLOAT32.</summary>
             public uint flags;
             public uint reserved;
         }
@@ -635,6 +636,15 @@ namespace Stdgen
     /// canonicalization pipeline (any pose -> A-pose image).</summary>
     public enum DiffusionKind : uint { Multiview = 1, Canonicalize = 2 }
 
+    /// <summary>How a diffusion pipeline's conv and Linear weights are stored on the device
+    /// (stdgen_diffusion_desc.flags): as the folder stores them, float16 or float32.</summary>
+    public enum WeightPrecision : uint
+    {
+        Stored = 0,
+        Float16 = Native.STDGEN_DIFFUSION_HALF,
+        Float32 = Native.STDGEN_DIFFUSION_FLOAT32,
+    }
+
     /// <summary>stdgen_result_picture_image's `which`: the A-pose image (index 0), the normal or colour views
     /// (index 0..5, camera order).</summary>
     public enum PictureImageKind : uint { APose = 0, Normal = 1, Color = 2 }
@@ -787,9 +797,10 @@ namespace Stdgen
         }
 
         /// <summary>Loads a diffusion pipeline folder: see DiffusionModel.</summary>
-        public DiffusionModel LoadDiffusion(string path, DiffusionKind kind, bool half = false)
+        public DiffusionModel LoadDiffusion(string path, DiffusionKind kind,
+            WeightPrecision precision = WeightPrecision.Stored)
         {
-            return new DiffusionModel(this, path, kind, half);
+            return new DiffusionModel(this, path, kind, precision);
         }
 
         /// <summary>Generates a layered character from one picture, blocking this thread: canonicalization to
@@ -875,26 +886,32 @@ namespace Stdgen
 
     /// <summary>A diffusion pipeline loaded on a context's device (stdgen_diffusion_load): the folder that
     /// `stdgen convert --stage multiview|canonicalize` writes, every component's keys and shapes checked.
-    /// `half` stores the conv and Linear weights as float16 (STDGEN_DIFFUSION_HALF: half the device memory;
-    /// the sums stay float32). May be shared between threads.</summary>
+    /// `precision` picks how the conv and Linear weights are stored on the device: as the folder stores them
+    /// (the default; float16 for full-size conversions), float16 (STDGEN_DIFFUSION_HALF: half the device
+    /// memory) or float32 (STDGEN_DIFFUSION_FLOAT32); the sums are float32 either way. May be shared between
+    /// threads.</summary>
     public sealed class DiffusionModel : IDisposable
     {
         public readonly DiffusionHandle Handle;
         public readonly Context Context;
         public readonly DiffusionKind Kind;
-        public readonly bool Half;
+        public readonly WeightPrecision Precision;
 
-        public DiffusionModel(Context context, string path, DiffusionKind kind, bool half = false)
+        public DiffusionModel(Context context, string path, DiffusionKind kind,
+            WeightPrecision precision = WeightPrecision.Stored)
         {
             if (context == null) throw StdgenException.Invalid("context is null");
             if (path == null) throw StdgenException.Invalid("diffusion pipeline path is null");
             Context = context;
             Kind = kind;
-            Half = half;
+            if (precision != WeightPrecision.Stored && precision != WeightPrecision.Float16
+                && precision != WeightPrecision.Float32)
+                throw StdgenException.Invalid("precision = " + (uint)precision + " is not a WeightPrecision");
+            Precision = precision;
             Native.stdgen_diffusion_desc d = new Native.stdgen_diffusion_desc();
             d.struct_size = (uint)Marshal.SizeOf(typeof(Native.stdgen_diffusion_desc));
             d.kind = (uint)kind;
-            d.flags = half ? Native.STDGEN_DIFFUSION_HALF : 0;
+            d.flags = (uint)precision;
             d.path = Native.Utf8Alloc(path);
             try
             {
