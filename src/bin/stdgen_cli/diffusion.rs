@@ -189,12 +189,13 @@ pub fn multiview(
         picture::write_level(&out, l, pipe.views(), size)?;
     }
     eprintln!(
-        "wrote {} level(s) of {} normal + {} colour views to {} in {:.1} s",
+        "wrote {} level(s) of {} normal + {} colour views to {} in {:.1} s (peak device memory {:.1} MiB)",
         out_levels.len(),
         pipe.views(),
         pipe.views(),
         out.display(),
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        gpu.memory().peak() as f64 / (1 << 20) as f64
     );
     Ok(())
 }
@@ -231,11 +232,12 @@ pub fn canonicalize(
     gpu.check_validation()?;
     picture::write_png(&out, &apose, size)?;
     eprintln!(
-        "wrote the A-pose image {}x{} to {} in {:.1} s",
+        "wrote the A-pose image {}x{} to {} in {:.1} s (peak device memory {:.1} MiB)",
         size[0],
         size[1],
         out.display(),
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        gpu.memory().peak() as f64 / (1 << 20) as f64
     );
     Ok(())
 }

@@ -15,13 +15,18 @@
 //!   `cat([n, n, c, c])` next to the image latents `[0, lat, 0, lat]` on channels, context
 //!   `[np, np, cp, cp]` (the fixed prompt embeddings), class labels `[0, e_n, 0, e_c]`; guidance
 //!   `cat(nu + g (nc - nu), cu + g (cc - cu))`; then the DDIM step with the configured eta.
+//! - The 24 rows are two independent halves: joint attention pairs normal row i with colour row i of the
+//!   same condition, row-wise attention stays within one group of six views, and each pose object is one
+//!   condition's twelve rows. So the UNet runs twice on 12 rows (`[normal uncond, colour uncond]`, then
+//!   `[normal cond, colour cond]`), with the same per-row sums as the 24-row call and half its activation
+//!   memory; a traced call runs the 24 rows at once, so its intermediates have the original's shapes.
 //! - The decoded images are `clamp(decode(latents) / 2 + 0.5, 0, 1)`.
 
 use super::clip::ClipVision;
 use super::ddim::{Ddim, DdimConfig, VarianceNoise};
 use super::preprocess::clip_preprocess_multiview;
 use super::sampling::{guide, repeat, report, to_unit, Draws, SamplerOptions};
-use super::unet::{RefMode, UNet, UNetInput, UNetKind, UNetRole};
+use super::unet::{RefMode, UNet, UNetInput, UNetKind, UNetOutput, UNetRole};
 use super::vae::Vae;
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
@@ -383,7 +388,7 @@ impl MultiviewPipeline {
                     sample.extend_from_slice(&image_latents[r * lat_row..(r + 1) * lat_row]);
                 }
                 let first = li == 0 && k == 0;
-                let unet_out = self.unet.forward(
+                let unet_out = self.unet_cfg(
                     &UNetInput {
                         sample: &sample,
                         shape: [2 * rows, 2 * lc, lh, lw],
@@ -392,7 +397,6 @@ impl MultiviewPipeline {
                         context_len: tokens,
                         class_labels: Some(&class_cfg),
                     },
-                    &RefMode::None,
                     if first { trace.as_deref_mut() } else { None },
                 )?;
                 let e = &unet_out.sample;
@@ -464,5 +468,57 @@ impl MultiviewPipeline {
             });
         }
         Ok(out)
+    }
+
+    /// The UNet on the 24 classifier-free-guidance rows `input` (groups of `num_views` rows: normal
+    /// uncond, normal cond, colour uncond, colour cond), as two independent 12-row calls (see the module
+    /// docs) whose outputs are put back in the 24-row order; with `trace`, one 24-row call.
+    fn unet_cfg(&self, input: &UNetInput<'_>, trace: Option<&mut Trace>) -> Result<UNetOutput> {
+        if trace.is_some() {
+            return self.unet.forward(input, &RefMode::None, trace);
+        }
+        let v = self.unet.config().num_views;
+        let [n, c, h, w] = input.shape;
+        let out_rows = self.unet.config().out_channels * h * w;
+        if n != 4 * v {
+            return Err(Error::internal(format!(
+                "the guidance batch has {n} rows, expected 4 x {v} views"
+            )));
+        }
+        // Rows of groups `a` and `b` of a per-row array of `len` values per row.
+        let pick = |x: &[f32], len: usize, a: usize, b: usize| {
+            [
+                &x[a * v * len..(a + 1) * v * len],
+                &x[b * v * len..(b + 1) * v * len],
+            ]
+            .concat()
+        };
+        let class_len = input.class_labels.map_or(0, |l| l.len() / n.max(1));
+        let context_len = input.context.len() / n.max(1);
+        let mut halves = Vec::with_capacity(2);
+        // Uncond: groups 0 and 2; cond: groups 1 and 3.
+        for (a, b) in [(0, 2), (1, 3)] {
+            let sample = pick(input.sample, c * h * w, a, b);
+            let context = pick(input.context, context_len, a, b);
+            let class = input.class_labels.map(|l| pick(l, class_len, a, b));
+            halves.push(self.unet.forward(
+                &UNetInput {
+                    sample: &sample,
+                    shape: [2 * v, c, h, w],
+                    class_labels: class.as_deref(),
+                    context: &context,
+                    ..*input
+                },
+                &RefMode::None,
+                None,
+            )?);
+        }
+        let q = v * out_rows;
+        let (u, co) = (&halves[0].sample, &halves[1].sample);
+        Ok(UNetOutput {
+            sample: [&u[..q], &co[..q], &u[q..], &co[q..]].concat(),
+            pose: [&halves[0].pose[..], &halves[1].pose[..]].concat(),
+            reference: Vec::new(),
+        })
     }
 }
