@@ -157,6 +157,34 @@ def test_a_character_from_one_picture_with_its_intermediate_images(ctx, pipeline
             "not generated from a picture")
 
 
+def test_a_job_from_one_picture_copies_it_and_keeps_the_images(ctx, pipelines, picture):
+    model, canon, mv = pipelines
+    calls = []
+    pixels = picture.copy()
+    job = ctx.submit_picture(model, mv, pixels, canonicalize=canon, steps=1, seed=11, canonicalize_size=SIZE,
+                             multiview_size=SIZE, grid=GRID, layers=["body"],
+                             progress=lambda s, f: calls.append((s, f)))
+    pixels[:] = 0  # copied at submit: overwriting it changes nothing
+    with job:
+        assert job.wait()
+        p = job.poll()
+        assert p.state == "done" and p.status == 0, p
+        with job.take_result() as result:
+            images = result.picture_images()
+    assert calls[:2] == [(stdgen.Stage.CANONICALIZE, 1.0), (stdgen.Stage.MULTIVIEW, 1.0)], calls[:4]
+    assert_image(images.apose, SIZE + (4,), "job apose")
+    assert_image(images.colors[5], SIZE + (4,), "job colour view 5")
+    # Refused at submit, nothing started: the pipelines swapped.
+    bad(lambda: ctx.submit_picture(model, canon, picture, canonicalize=mv, steps=1), "STDGEN_STATUS_INVALID_ARGUMENT",
+        "multiview is a canonicalization pipeline")
+    # Cancelled before its first step ends: CANCELLED from take_result.
+    with ctx.submit_picture(model, mv, picture, canonicalize=canon, steps=3, canonicalize_size=SIZE,
+                            multiview_size=SIZE, grid=GRID, layers=["body"]) as job:
+        job.cancel()
+        assert job.wait()
+        bad(job.take_result, "STDGEN_STATUS_CANCELLED")
+
+
 def test_cancel_from_the_progress_callback(ctx, pipelines, picture):
     calls = []
 

@@ -453,26 +453,52 @@ class Context(_Owner):
         every denoising step, then the network and extraction stages; a true return cancels (between
         steps) and the call raises ``STDGEN_STATUS_CANCELLED``. The other options as for
         :meth:`generate_reference`."""
-        if not isinstance(model, Model):
-            raise _invalid(f"model = {model!r} is not a stdgen.Model")
-        if not isinstance(multiview, DiffusionModel):
-            raise _invalid(f"multiview = {multiview!r} is not a stdgen.DiffusionModel")
-        if canonicalize is not None and not isinstance(canonicalize, DiffusionModel):
-            raise _invalid(f"canonicalize = {canonicalize!r} is not a stdgen.DiffusionModel or None")
-        image = _new("stdgen_image")
-        keep = _fill_image(image, picture, "picture")
-        pdesc = _picture_desc(steps, canonicalize_guidance, multiview_guidance, seed, canonicalize_size,
-                              multiview_size)
-        desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress, texture_size, lods)
+        args, prog = _picture_args(model, multiview, picture, canonicalize, steps, canonicalize_guidance,
+                                   multiview_guidance, seed, canonicalize_size, multiview_size, grid, layers,
+                                   dense, memory_budget, progress, texture_size, lods)
         out = ffi.new("stdgen_result **")
-        canon = canonicalize._ptr if canonicalize is not None else ffi.NULL
-        status = lib.stdgen_generate_from_picture(self._ptr, model._ptr, canon, multiview._ptr, image, pdesc,
-                                                  desc, out)
-        del keep  # the pixels were read by the call
+        status = lib.stdgen_generate_from_picture(self._ptr, *args[:-1], out)
+        del args  # the pixels were read by the call
         if prog is not None:
             prog.raise_error()
         _check(status, "stdgen_generate_from_picture")
         return Result._adopt(out[0], self)
+
+    def submit_picture(self, model: "Model", multiview: "DiffusionModel", picture,
+                       canonicalize: Optional["DiffusionModel"] = None, steps=0, canonicalize_guidance=0.0,
+                       multiview_guidance=0.0, seed=0, canonicalize_size=None, multiview_size=None, grid=None,
+                       layers=None, dense=False, memory_budget=0, progress=None, texture_size=0,
+                       lods=0) -> "Job":
+        """Starts :meth:`generate_from_picture` as a :class:`Job` and returns at once: every argument is
+        checked now and the picture is copied. :meth:`Job.poll` reports the denoising steps as
+        :attr:`Stage.CANONICALIZE` and :attr:`Stage.MULTIVIEW`, :meth:`Job.cancel` stops between steps,
+        and the result of :meth:`Job.take_result` keeps the intermediate images."""
+        args, prog = _picture_args(model, multiview, picture, canonicalize, steps, canonicalize_guidance,
+                                   multiview_guidance, seed, canonicalize_size, multiview_size, grid, layers,
+                                   dense, memory_budget, progress, texture_size, lods)
+        out = ffi.new("stdgen_job **")
+        _check(lib.stdgen_job_submit_picture(self._ptr, *args[:-1], out), "stdgen_job_submit_picture")
+        return Job(out[0], self, prog)
+
+
+def _picture_args(model, multiview, picture, canonicalize, steps, canonicalize_guidance, multiview_guidance,
+                  seed, canonicalize_size, multiview_size, grid, layers, dense, memory_budget, progress,
+                  texture_size, lods):
+    """The checked arguments of ``stdgen_generate_from_picture`` after the context and before the out
+    pointer, then the picture's pixels (keep them until the call returns), and the progress wrapper."""
+    if not isinstance(model, Model):
+        raise _invalid(f"model = {model!r} is not a stdgen.Model")
+    if not isinstance(multiview, DiffusionModel):
+        raise _invalid(f"multiview = {multiview!r} is not a stdgen.DiffusionModel")
+    if canonicalize is not None and not isinstance(canonicalize, DiffusionModel):
+        raise _invalid(f"canonicalize = {canonicalize!r} is not a stdgen.DiffusionModel or None")
+    image = _new("stdgen_image")
+    keep = _fill_image(image, picture, "picture")
+    pdesc = _picture_desc(steps, canonicalize_guidance, multiview_guidance, seed, canonicalize_size,
+                          multiview_size)
+    desc, prog = _generate_desc(grid, layers, dense, memory_budget, progress, texture_size, lods)
+    canon = canonicalize._ptr if canonicalize is not None else ffi.NULL
+    return (model._ptr, canon, multiview._ptr, image, pdesc, desc, keep), prog
 
 
 def _fill_image(img, v, what: str):
