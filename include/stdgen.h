@@ -1153,7 +1153,8 @@ STDGEN_API void stdgen_diffusion_destroy(stdgen_diffusion *pipeline);
 // the generation options; its progress callback reports `STDGEN_STAGE_CANONICALIZE` and
 // `STDGEN_STAGE_MULTIVIEW` after every denoising step (returning non-zero cancels between steps), then the
 // network and extraction stages. The A-pose image and the views stay in the result
-// (`stdgen_result_picture_image`). Writes `*out` only on success.
+// (`stdgen_result_picture_image`). Writes `*out` only on success. `stdgen_job_submit_picture` runs the
+// same on a thread of stdgen's.
 //
 // Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
 // DEVICE_LOST, CANCELLED, INTERNAL.
@@ -1167,6 +1168,26 @@ stdgen_status stdgen_generate_from_picture(const stdgen_context *ctx,
                                            const stdgen_picture_desc *picture_desc,
                                            const stdgen_generate_desc *desc,
                                            stdgen_result **out);
+
+// Starts `stdgen_generate_from_picture(ctx, model, canonicalize, multiview, picture, picture_desc, desc)`
+// as a job and returns at once with `*job`. Every argument is checked now (its errors are returned here,
+// nothing is started) and the picture is copied (the caller's pixels may be freed on return); the
+// progress callback, if any, is called on the job's thread and may cancel too. `stdgen_job_poll` reports
+// the denoising steps as `STDGEN_STAGE_CANONICALIZE` and `STDGEN_STAGE_MULTIVIEW`, and
+// `stdgen_job_cancel` stops the job between steps. The job holds its own references to `ctx`, `model`
+// and the pipelines; its result keeps the intermediate images (`stdgen_result_picture_image`).
+//
+// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, INTERNAL.
+// Thread-safe: several jobs may run at once on one context, model and pipeline.
+STDGEN_API
+stdgen_status stdgen_job_submit_picture(const stdgen_context *ctx,
+                                        const stdgen_model *model,
+                                        const stdgen_diffusion *canonicalize,
+                                        const stdgen_diffusion *multiview,
+                                        const stdgen_image *picture,
+                                        const stdgen_picture_desc *picture_desc,
+                                        const stdgen_generate_desc *desc,
+                                        stdgen_job **job);
 
 // A view of one of a picture generation's intermediate images (`which`: `STDGEN_PICTURE_APOSE` with
 // index 0, `STDGEN_PICTURE_NORMAL` / `STDGEN_PICTURE_COLOR` with index 0..5) as RGBA8 in `*out` (set

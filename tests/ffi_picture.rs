@@ -1,7 +1,8 @@
 //! A layered character from one picture through the C ABI on the tiny golden pipelines (lavapipe,
 //! validation on): `stdgen_diffusion_load` for both pipelines (`STDGEN_DIFFUSION_FLOAT32` and `_HALF`),
 //! `stdgen_generate_from_picture` (progress reports every denoising step of canonicalization, then of the
-//! multi-view pipeline, then the network and extraction; a non-zero return cancels between steps), the
+//! multi-view pipeline, then the network and extraction; a non-zero return cancels between steps) and its
+//! job form `stdgen_job_submit_picture` (checked at submit, picture copied, cancel between steps), the
 //! intermediate images through `stdgen_result_picture_image`, and the refusals (swapped pipelines, bad
 //! kinds and flags, absurd step counts and sizes, out-of-range image indices), with nothing written.
 
@@ -65,6 +66,22 @@ fn picture_desc(steps: u32) -> stdgen_picture_desc {
     }
 }
 
+/// The generation settings of every test here (a 16x16x24 grid, the body only), reporting to `seen`.
+fn generate_desc(seen: &mut Seen) -> stdgen_generate_desc {
+    // SAFETY: all-zero is a valid generate descriptor (defaults).
+    let zero: stdgen_generate_desc = unsafe { std::mem::zeroed() };
+    stdgen_generate_desc {
+        struct_size: std::mem::size_of::<stdgen_generate_desc>() as u32,
+        grid_x: 16,
+        grid_y: 16,
+        grid_z: 24,
+        layers: STDGEN_LAYER_BODY,
+        progress: Some(on_progress),
+        progress_user_data: seen as *mut Seen as *mut c_void,
+        ..zero
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn generate(
     ctx: *mut stdgen_context,
@@ -75,18 +92,7 @@ fn generate(
     pd: &stdgen_picture_desc,
     seen: &mut Seen,
 ) -> Result<*mut stdgen_result, u32> {
-    // SAFETY: all-zero is a valid generate descriptor (defaults).
-    let zero: stdgen_generate_desc = unsafe { std::mem::zeroed() };
-    let d = stdgen_generate_desc {
-        struct_size: std::mem::size_of::<stdgen_generate_desc>() as u32,
-        grid_x: 16,
-        grid_y: 16,
-        grid_z: 24,
-        layers: STDGEN_LAYER_BODY,
-        progress: Some(on_progress),
-        progress_user_data: seen as *mut Seen as *mut c_void,
-        ..zero
-    };
+    let d = generate_desc(seen);
     let mut out = std::ptr::null_mut();
     // SAFETY: live handles, valid descriptors, image and out pointer.
     let st = unsafe { stdgen_generate_from_picture(ctx, model, canon, mv, pic, pd, &d, &mut out) };
@@ -252,6 +258,94 @@ fn a_character_from_one_picture_through_the_c_abi() {
     assert_eq!(seen.reports[0], (STDGEN_STAGE_MULTIVIEW, 1.0));
     // SAFETY: as above.
     unsafe { stdgen_result_destroy(r) };
+
+    // The same as a job: submit returns at once with every argument checked and the picture copied (the
+    // caller's pixels are freed right after); the callback runs on the job's thread, poll ends at DONE,
+    // and the result keeps the intermediate images.
+    let mut on_job = Seen {
+        reports: Vec::new(),
+        stop_at: 0,
+    };
+    let gd = generate_desc(&mut on_job);
+    let copy = px.clone();
+    let pic_copy = stdgen_image {
+        pixels: copy.as_ptr(),
+        ..pic
+    };
+    let mut job = std::ptr::null_mut();
+    // SAFETY: live handles, valid descriptors and out pointer.
+    let st = unsafe {
+        stdgen_job_submit_picture(
+            ctx,
+            model,
+            canon,
+            mv,
+            &pic_copy,
+            &picture_desc(1),
+            &gd,
+            &mut job,
+        )
+    };
+    assert_eq!(st, 0, "{}", message());
+    drop(copy);
+    // SAFETY: live job.
+    assert_eq!(unsafe { stdgen_job_wait(job, STDGEN_WAIT_FOREVER) }, 0);
+    // SAFETY: zeroed progress with its size set; live job.
+    let mut jp: stdgen_job_progress = unsafe { std::mem::zeroed() };
+    jp.struct_size = std::mem::size_of::<stdgen_job_progress>() as u32;
+    // SAFETY: as above.
+    assert_eq!(unsafe { stdgen_job_poll(job, &mut jp) }, 0);
+    assert_eq!(jp.state, STDGEN_JOB_DONE, "{}", message());
+    let mut r = std::ptr::null_mut();
+    // SAFETY: a done job, writable out pointer.
+    assert_eq!(unsafe { stdgen_job_take_result(job, &mut r) }, 0);
+    // SAFETY: from stdgen_job_submit_picture, destroyed once.
+    unsafe { stdgen_job_destroy(job) };
+    assert_eq!(
+        &on_job.reports[..2],
+        &[
+            (STDGEN_STAGE_CANONICALIZE, 1.0),
+            (STDGEN_STAGE_MULTIVIEW, 1.0)
+        ]
+    );
+    assert_eq!(on_job.reports.last(), Some(&(STDGEN_STAGE_EXTRACT, 1.0)));
+    assert_eq!(image_of(r, STDGEN_PICTURE_APOSE, 0).unwrap().width, 64);
+    assert_eq!(image_of(r, STDGEN_PICTURE_COLOR, 5).unwrap().height, 128);
+    // SAFETY: from stdgen_job_take_result, destroyed once.
+    unsafe { stdgen_result_destroy(r) };
+    // A refusal at submit starts nothing; a cancelled job ends CANCELLED without a result.
+    let mut job = std::ptr::null_mut();
+    // SAFETY: live handles (swapped), valid descriptors.
+    let st = unsafe {
+        stdgen_job_submit_picture(ctx, model, mv, canon, &pic, &picture_desc(1), &gd, &mut job)
+    };
+    assert_eq!(st, STDGEN_STATUS_INVALID_ARGUMENT);
+    assert!(job.is_null());
+    assert!(message().contains("multiview is a canonicalization pipeline"));
+    let mut quiet = Seen {
+        reports: Vec::new(),
+        stop_at: 0,
+    };
+    let gd = generate_desc(&mut quiet);
+    // SAFETY: live handles, valid descriptors and out pointer.
+    let st = unsafe {
+        stdgen_job_submit_picture(ctx, model, canon, mv, &pic, &picture_desc(3), &gd, &mut job)
+    };
+    assert_eq!(st, 0, "{}", message());
+    // SAFETY: live job; a done or cancelled job, writable out pointer.
+    unsafe {
+        stdgen_job_cancel(job);
+        assert_eq!(stdgen_job_wait(job, STDGEN_WAIT_FOREVER), 0);
+        let mut r = std::ptr::null_mut();
+        assert_eq!(stdgen_job_take_result(job, &mut r), STDGEN_STATUS_CANCELLED);
+        assert!(r.is_null());
+        stdgen_job_destroy(job);
+    }
+    assert!(
+        quiet.reports.len() < 3,
+        "the cancelled job ran on: {:?}",
+        quiet.reports
+    );
 
     // Refusals: swapped pipelines, absurd steps and sizes, bad kinds and flags.
     let mut none = Seen {

@@ -2,11 +2,12 @@
 //! generate a layered character from one picture (canonicalization -> six views -> S-LRM), with progress
 //! and cancel per denoising step and the intermediate images kept in the result.
 
+use super::job::{stdgen_job, submit};
 use super::{
-    abi_struct, boundary, generate_options, handle, null, read_desc, release, stdgen_context,
-    stdgen_generate_desc, stdgen_image, stdgen_model, stdgen_result, stdgen_status, Failure,
-    HostProgress, STDGEN_DIFFUSION_DESC_SIZE_V2, STDGEN_PICTURE_DESC_SIZE_V2, STDGEN_PIXEL_RGB8,
-    STDGEN_PIXEL_RGBA8, STDGEN_STATUS_INVALID_ARGUMENT,
+    abi_struct, boundary, generate_options, handle, null, read_desc, release, share,
+    stdgen_context, stdgen_generate_desc, stdgen_image, stdgen_model, stdgen_result, stdgen_status,
+    Failure, HostProgress, STDGEN_DIFFUSION_DESC_SIZE_V2, STDGEN_PICTURE_DESC_SIZE_V2,
+    STDGEN_PIXEL_RGB8, STDGEN_PIXEL_RGBA8, STDGEN_STATUS_INVALID_ARGUMENT,
 };
 use crate::extract::options::Stage;
 use crate::nn::diffusion::WeightPrecision;
@@ -219,68 +220,64 @@ fn picture_options(d: &stdgen_picture_desc) -> Result<PictureOptions, Failure> {
     })
 }
 
-/// Generates a layered character from one picture, blocking the calling thread: canonicalization with
-/// `canonicalize` (NULL when the picture already is an A-pose front image), the six views with
-/// `multiview`, then `model` (the S-LRM) as `stdgen_generate_from_images` does. `picture` is RGBA8
-/// (alpha is the matte) or RGB8. `picture_desc` holds the sampler settings (all-zero: released), `desc`
-/// the generation options; its progress callback reports `STDGEN_STAGE_CANONICALIZE` and
-/// `STDGEN_STAGE_MULTIVIEW` after every denoising step (returning non-zero cancels between steps), then the
-/// network and extraction stages. The A-pose image and the views stay in the result
-/// (`stdgen_result_picture_image`). Writes `*out` only on success.
-///
-/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
-/// DEVICE_LOST, CANCELLED, INTERNAL.
-/// Thread-safe: contexts, models and pipelines may serve several threads at once.
-#[no_mangle]
-#[allow(clippy::too_many_arguments)]
-pub unsafe extern "C" fn stdgen_generate_from_picture(
-    ctx: *const stdgen_context,
-    model: *const stdgen_model,
-    canonicalize: *const stdgen_diffusion,
-    multiview: *const stdgen_diffusion,
-    picture: *const stdgen_image,
-    picture_desc: *const stdgen_picture_desc,
-    desc: *const stdgen_generate_desc,
-    out: *mut *mut stdgen_result,
-) -> stdgen_status {
-    boundary(|| {
+/// A generation from a picture with every argument checked and the picture copied: run now
+/// (`stdgen_generate_from_picture`) or on a job's thread (`stdgen_job_submit_picture`). Holds its own
+/// references to the context, the model and the pipelines.
+struct PictureRun {
+    ctx: Arc<stdgen_context>,
+    model: Arc<stdgen_model>,
+    canonicalize: Option<Arc<stdgen_diffusion>>,
+    multiview: Arc<stdgen_diffusion>,
+    pixels: Vec<u8>,
+    width: usize,
+    height: usize,
+    format: PixelFormat,
+    opts: crate::pipeline::GenerateOptions,
+    popts: PictureOptions,
+    host: HostProgress,
+}
+
+impl PictureRun {
+    /// Checks the arguments of `stdgen_generate_from_picture` (all but `out`) and copies the picture.
+    ///
+    /// # Safety
+    /// The pointers as the header states for `stdgen_generate_from_picture`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn prepare(
+        ctx: *const stdgen_context,
+        model: *const stdgen_model,
+        canonicalize: *const stdgen_diffusion,
+        multiview: *const stdgen_diffusion,
+        picture: *const stdgen_image,
+        picture_desc: *const stdgen_picture_desc,
+        desc: *const stdgen_generate_desc,
+    ) -> Result<PictureRun, Failure> {
         // SAFETY: per the header.
-        let ctx = unsafe { handle(ctx, "ctx") }?;
+        unsafe { handle(ctx, "ctx") }?;
         // SAFETY: per the header.
-        let model = &unsafe { handle(model, "model") }?.model;
+        unsafe { handle(model, "model") }?;
         // SAFETY: per the header.
-        let mv = match &unsafe { handle(multiview, "multiview") }?.kind {
-            Kind::Multiview(p) => p,
-            Kind::Canonicalize(_) => {
-                return Err(Error::invalid(
-                    "multiview is a canonicalization pipeline (load it with STDGEN_DIFFUSION_MULTIVIEW)",
-                )
-                .into())
-            }
-        };
-        let canon = if canonicalize.is_null() {
-            None
-        } else {
+        if let Kind::Canonicalize(_) = &unsafe { handle(multiview, "multiview") }?.kind {
+            return Err(Error::invalid(
+                "multiview is a canonicalization pipeline (load it with STDGEN_DIFFUSION_MULTIVIEW)",
+            )
+            .into());
+        }
+        if !canonicalize.is_null() {
             // SAFETY: non-NULL, from stdgen_diffusion_load per the header.
-            match &unsafe { handle(canonicalize, "canonicalize") }?.kind {
-                Kind::Canonicalize(p) => Some(&**p),
-                Kind::Multiview(_) => {
-                    return Err(Error::invalid(
-                        "canonicalize is a multi-view pipeline (load it with STDGEN_DIFFUSION_CANONICALIZE)",
-                    )
-                    .into())
-                }
+            if let Kind::Multiview(_) = &unsafe { handle(canonicalize, "canonicalize") }?.kind {
+                return Err(Error::invalid(
+                    "canonicalize is a multi-view pipeline (load it with STDGEN_DIFFUSION_CANONICALIZE)",
+                )
+                .into());
             }
-        };
+        }
         // SAFETY: per the header.
         let p = unsafe { read_desc(picture, "picture") }?;
         // SAFETY: per the header.
         let pd = unsafe { read_desc(picture_desc, "picture_desc") }?;
         // SAFETY: per the header.
         let d = unsafe { read_desc(desc, "desc") }?;
-        if out.is_null() {
-            return Err(null("out"));
-        }
         let format = match p.format {
             STDGEN_PIXEL_RGBA8 => PixelFormat::Rgba8,
             STDGEN_PIXEL_RGB8 => PixelFormat::Rgb8,
@@ -306,26 +303,168 @@ pub unsafe extern "C" fn stdgen_generate_from_picture(
         };
         view.validate()
             .map_err(|e| Error::invalid(format!("picture: {}", e.message())))?;
+        // The rows without their padding.
+        let row = view.width * format.bytes_per_pixel();
+        let pixels = (0..view.height)
+            .flat_map(|y| &data[y * view.stride..y * view.stride + row])
+            .copied()
+            .collect();
         let opts = generate_options(&d)?;
         let popts = picture_options(&pd)?;
-        let host = HostProgress::new(&d);
-        let stages = picture::picture_to_views(canon, mv, &view, &popts, &mut |s, done, total| {
-            let stage = if s == 0 {
-                Stage::Canonicalize
-            } else {
-                Stage::Multiview
-            };
-            host.report(stage, done as f32 / total.max(1) as f32)
-        })?;
+        // SAFETY: live handles, checked above.
+        let (ctx, model, multiview) = unsafe { (share(ctx), share(model), share(multiview)) };
+        // SAFETY: as above.
+        let canonicalize = (!canonicalize.is_null()).then(|| unsafe { share(canonicalize) });
+        Ok(PictureRun {
+            ctx,
+            model,
+            canonicalize,
+            multiview,
+            pixels,
+            width: view.width,
+            height: view.height,
+            format,
+            opts,
+            popts,
+            host: HostProgress::new(&d),
+        })
+    }
+
+    /// Runs the generation; `report(stage, fraction)` sees every progress point and returning false
+    /// cancels (the caller's callback is called too).
+    fn run(&self, report: &mut dyn FnMut(Stage, f32) -> bool) -> Result<stdgen_result, Failure> {
+        let (Kind::Multiview(mv), canon) = (
+            &self.multiview.kind,
+            self.canonicalize.as_ref().map(|c| &c.kind),
+        ) else {
+            return Err(Error::internal("multiview is not a multi-view pipeline").into());
+        };
+        let canon = match canon {
+            None => None,
+            Some(Kind::Canonicalize(c)) => Some(&**c),
+            Some(Kind::Multiview(_)) => {
+                return Err(Error::internal("canonicalize is a multi-view pipeline").into())
+            }
+        };
+        let host = &self.host;
+        let mut report = |s: Stage, f: f32| report(s, f) && host.report(s, f);
+        let view = PixelView {
+            data: &self.pixels,
+            width: self.width,
+            height: self.height,
+            stride: self.width * self.format.bytes_per_pixel(),
+            format: self.format,
+        };
+        let stages =
+            picture::picture_to_views(canon, mv, &view, &self.popts, &mut |s, done, total| {
+                let stage = if s == 0 {
+                    Stage::Canonicalize
+                } else {
+                    Stage::Multiview
+                };
+                report(stage, done as f32 / total.max(1) as f32)
+            })?;
+        let model = &self.model.model;
         let size = model.config().input_image_size;
         let views = picture::slrm_views(&stages.views, mv.views(), stages.views_size, size)?;
-        let c = pipeline::generate_from_views(&ctx.gpu, model, &views, &opts, &mut |s, f| {
-            host.report(s, f)
-        })?;
-        let images = PictureImages::new(&stages, mv.views());
+        let c =
+            pipeline::generate_from_views(&self.ctx.gpu, model, &views, &self.opts, &mut report)?;
+        Ok(stdgen_result::with_pictures(
+            c,
+            PictureImages::new(&stages, mv.views()),
+        ))
+    }
+}
+
+/// Generates a layered character from one picture, blocking the calling thread: canonicalization with
+/// `canonicalize` (NULL when the picture already is an A-pose front image), the six views with
+/// `multiview`, then `model` (the S-LRM) as `stdgen_generate_from_images` does. `picture` is RGBA8
+/// (alpha is the matte) or RGB8. `picture_desc` holds the sampler settings (all-zero: released), `desc`
+/// the generation options; its progress callback reports `STDGEN_STAGE_CANONICALIZE` and
+/// `STDGEN_STAGE_MULTIVIEW` after every denoising step (returning non-zero cancels between steps), then the
+/// network and extraction stages. The A-pose image and the views stay in the result
+/// (`stdgen_result_picture_image`). Writes `*out` only on success. `stdgen_job_submit_picture` runs the
+/// same on a thread of stdgen's.
+///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, DEVICE_ERROR,
+/// DEVICE_LOST, CANCELLED, INTERNAL.
+/// Thread-safe: contexts, models and pipelines may serve several threads at once.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn stdgen_generate_from_picture(
+    ctx: *const stdgen_context,
+    model: *const stdgen_model,
+    canonicalize: *const stdgen_diffusion,
+    multiview: *const stdgen_diffusion,
+    picture: *const stdgen_image,
+    picture_desc: *const stdgen_picture_desc,
+    desc: *const stdgen_generate_desc,
+    out: *mut *mut stdgen_result,
+) -> stdgen_status {
+    boundary(|| {
+        // SAFETY: per the header.
+        let run = unsafe {
+            PictureRun::prepare(
+                ctx,
+                model,
+                canonicalize,
+                multiview,
+                picture,
+                picture_desc,
+                desc,
+            )
+        }?;
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        let r = run.run(&mut |_, _| true)?;
         // SAFETY: out is non-null.
-        unsafe { *out = stdgen_result::new_handle_with_pictures(c, images) };
+        unsafe { *out = Arc::into_raw(Arc::new(r)) as *mut stdgen_result };
         Ok(())
+    })
+}
+
+/// Starts `stdgen_generate_from_picture(ctx, model, canonicalize, multiview, picture, picture_desc, desc)`
+/// as a job and returns at once with `*job`. Every argument is checked now (its errors are returned here,
+/// nothing is started) and the picture is copied (the caller's pixels may be freed on return); the
+/// progress callback, if any, is called on the job's thread and may cancel too. `stdgen_job_poll` reports
+/// the denoising steps as `STDGEN_STAGE_CANONICALIZE` and `STDGEN_STAGE_MULTIVIEW`, and
+/// `stdgen_job_cancel` stops the job between steps. The job holds its own references to `ctx`, `model`
+/// and the pipelines; its result keeps the intermediate images (`stdgen_result_picture_image`).
+///
+/// Statuses: OK, NULL_POINTER, STRUCT_SIZE, INVALID_ARGUMENT, OVER_BUDGET, OUT_OF_MEMORY, INTERNAL.
+/// Thread-safe: several jobs may run at once on one context, model and pipeline.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn stdgen_job_submit_picture(
+    ctx: *const stdgen_context,
+    model: *const stdgen_model,
+    canonicalize: *const stdgen_diffusion,
+    multiview: *const stdgen_diffusion,
+    picture: *const stdgen_image,
+    picture_desc: *const stdgen_picture_desc,
+    desc: *const stdgen_generate_desc,
+    job: *mut *mut stdgen_job,
+) -> stdgen_status {
+    boundary(|| {
+        // SAFETY: per the header.
+        let run = unsafe {
+            PictureRun::prepare(
+                ctx,
+                model,
+                canonicalize,
+                multiview,
+                picture,
+                picture_desc,
+                desc,
+            )
+        }?;
+        if job.is_null() {
+            return Err(null("job"));
+        }
+        submit(job, move |rep| {
+            run.run(&mut |s, f| rep.report(super::stage_code(s), f))
+        })
     })
 }
 

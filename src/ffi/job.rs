@@ -10,7 +10,7 @@ use super::{
     HostProgress, STDGEN_JOB_PROGRESS_SIZE_V2, STDGEN_STATUS_CANCELLED, STDGEN_STATUS_INTERNAL,
     STDGEN_STATUS_NOT_READY, STDGEN_STATUS_OK, STDGEN_STATUS_OUT_OF_MEMORY, STDGEN_STATUS_TIMEOUT,
 };
-use crate::pipeline::{self, Character};
+use crate::pipeline;
 use crate::Error;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -316,7 +316,7 @@ pub fn state_name(state: u32) -> &'static str {
 
 /// A generation running on a thread stdgen owns. Opaque.
 pub struct stdgen_job {
-    core: JobCore<Character>,
+    core: JobCore<stdgen_result>,
 }
 
 /// What `stdgen_job_poll` reports.
@@ -339,9 +339,10 @@ pub struct stdgen_job_progress {
 }
 abi_struct!(stdgen_job_progress, STDGEN_JOB_PROGRESS_SIZE_V2, reserved: u32);
 
-fn submit(
+/// Starts `work` on a job thread; `*out` gets the job.
+pub(crate) fn submit(
     out: *mut *mut stdgen_job,
-    work: impl FnOnce(&Reporter<'_, Character>) -> Result<Character, Failure> + Send + 'static,
+    work: impl FnOnce(&Reporter<'_, stdgen_result>) -> Result<stdgen_result, Failure> + Send + 'static,
 ) -> Result<(), Failure> {
     let core = JobCore::spawn(work)?;
     // SAFETY: the callers checked out is non-NULL.
@@ -377,7 +378,7 @@ pub unsafe extern "C" fn stdgen_job_submit_reference(
             let c = pipeline::generate_reference(&ctx.gpu, &opts, &mut |s, f| {
                 rep.report(super::stage_code(s), f) && host.report(s, f)
             })?;
-            Ok(c)
+            Ok(stdgen_result::new(c))
         })
     })
 }
@@ -425,7 +426,7 @@ pub unsafe extern "C" fn stdgen_job_submit_images(
                 &opts,
                 &mut |s, f| rep.report(super::stage_code(s), f) && host.report(s, f),
             )?;
-            Ok(c)
+            Ok(stdgen_result::new(c))
         })
     })
 }
@@ -526,9 +527,9 @@ pub unsafe extern "C" fn stdgen_job_take_result(
         if result.is_null() {
             return Err(null("result"));
         }
-        let c = j.core.take()?;
+        let r = j.core.take()?;
         // SAFETY: result is non-NULL.
-        unsafe { *result = stdgen_result::new_handle(c) };
+        unsafe { *result = Arc::into_raw(Arc::new(r)) as *mut stdgen_result };
         Ok(())
     })
 }

@@ -198,14 +198,14 @@ impl stdgen_result {
         Arc::into_raw(Arc::new(stdgen_result::new(character))) as *mut stdgen_result
     }
 
-    /// [`stdgen_result::new_handle`] for a generation from a picture, keeping its intermediate images.
-    pub(crate) fn new_handle_with_pictures(
+    /// The result of a generation from a picture, keeping its intermediate images.
+    pub(crate) fn with_pictures(
         character: Character,
         pictures: super::diffusion::PictureImages,
-    ) -> *mut stdgen_result {
+    ) -> stdgen_result {
         let mut r = stdgen_result::new(character);
         r.pictures = Some(pictures);
-        Arc::into_raw(Arc::new(r)) as *mut stdgen_result
+        r
     }
 
     /// Layer `index`, or an error naming it and the layer count.
