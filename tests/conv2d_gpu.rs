@@ -1,18 +1,42 @@
-//! The `conv2d` kernel (implicit GEMM) against its CPU reference over odd sizes, strides 1 and 2, 1x1 and
-//! 3x3 kernels, symmetric and asymmetric (Downsample2D) padding, bias / residual epilogues and the NCHW and
+//! The `conv2d` kernels (implicit GEMM), both families (tiled `conv2d`, broadcast `conv2d_broadcast` and
+//! its narrow twin), against their CPU reference over odd sizes, strides 1 and 2, 1x1 and 3x3 kernels,
+//! symmetric and asymmetric (Downsample2D) padding, bias / residual epilogues and the NCHW and
 //! channels-last layouts, on the GPU with validation on; plus the reference itself against a direct
 //! evaluation of PyTorch's Conv2d formula, and shape errors.
 
 mod support;
 
-use stdgen::kernels::conv2d::{conv2d, Conv2dShape};
+use stdgen::gpu::Gpu;
+use stdgen::kernels::conv2d::{conv2d, conv2d_kernel, Conv2dShape, BROADCAST_WIDE_MIN_COUT};
 use stdgen::kernels::cpu;
+use stdgen::kernels::KernelFamily;
 use support::gpu::{with_gpu, Rng};
 use support::ops::*;
 
+/// The families to test on `gpu`: tiled always, broadcast where the device can run it.
+fn families(gpu: &Gpu) -> Vec<KernelFamily> {
+    let all = [KernelFamily::Tiled, KernelFamily::Broadcast];
+    let can: Vec<KernelFamily> = all.into_iter().filter(|f| f.available(gpu)).collect();
+    if can.len() < all.len() {
+        println!("conv2d: this device cannot run the broadcast family; testing tiled only");
+    }
+    can
+}
+
+/// The kernel `family` must run for `cout` output channels and f16 (or f32) weights.
+fn expected_kernel(family: KernelFamily, cout: usize, f16: bool) -> String {
+    let base = match family {
+        KernelFamily::Tiled => "conv2d",
+        KernelFamily::Broadcast if cout >= BROADCAST_WIDE_MIN_COUT => "conv2d_broadcast",
+        KernelFamily::Broadcast => "conv2d_broadcast_narrow",
+    };
+    format!("{base}{}.main", if f16 { "_f16" } else { "" })
+}
+
 // f32 sums of K = cin*kh*kw products of values in [-1, 1] in k order against the f64 reference: the
 // rounding error grows like sqrt(K) * 2^-24 * |terms|; K <= 171 here, outputs are O(1..10).
-// Measured on lavapipe: worst nse 5.2e-14, worst max abs 7.2e-6 (K = 171, |out| up to ~15) over the table.
+// Measured on lavapipe, both families: worst nse 5.2e-14, worst max abs 8.1e-6 (K = 171, |out| up to ~15)
+// over the table.
 const BOUND: Bound = Bound {
     nse: 1e-12,
     max_abs: 2e-5,
@@ -87,41 +111,68 @@ fn conv2d_matches_cpu_reference_on_odd_shapes() {
                 true,
                 true,
             ),
+            // The broadcast tiles' edges: 64 pixels per workgroup (M = 65, 63, 198), 256 (wide, from 192
+            // channels) or 64 (narrow) channels (N = 257, 192, 191, 65, 4), K not a multiple of 8 (9, 45,
+            // 171) or below it (cin = 1, 1x1: K = 1; cin = 7, 1x1: K = 7), cin = 1, cout = 4.
+            (shape([1, 5, 5, 13, 257], 3, 1, [1; 4], nchw), true, true),
+            (shape([1, 19, 7, 9, 192], 3, 1, [1; 4], nchw), true, false),
+            (
+                shape([1, 5, 9, 7, 191], 3, 1, [1; 4], (true, true)),
+                true,
+                true,
+            ),
+            (shape([1, 1, 13, 5, 4], 3, 1, [1; 4], nchw), true, false),
+            (shape([1, 1, 9, 7, 65], 1, 1, [0; 4], nchw), false, true),
+            (
+                shape([2, 7, 9, 11, 4], 1, 1, [0; 4], (false, true)),
+                true,
+                false,
+            ),
+            (
+                shape([3, 8, 13, 11, 260], 3, 2, [0, 1, 0, 1], nchw),
+                true,
+                true,
+            ),
         ];
-        for (s, with_bias, with_res) in cases {
-            let (oh, ow) = s.out_size().unwrap();
-            let n_out = s.n * s.cout * oh * ow;
-            let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
-            let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
-            let bias = random(&mut rng, s.cout, -1.0, 1.0);
-            let res = random(&mut rng, n_out, -1.0, 1.0);
-            let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
-            let wt = input(gpu, &b, "conv w", &[s.cout, s.cin, s.kh, s.kw], &w);
-            let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
-            let rt = input(gpu, &b, "conv residual", &[n_out], &res);
-            let out = output(gpu, &b, "conv out", &[n_out]);
-            let mut rec = gpu.record("conv2d test");
-            conv2d(
-                &mut rec,
-                &xt,
-                &wt,
-                with_bias.then_some(&bt),
-                with_res.then_some(&rt),
-                &s,
-                &out,
-            )
-            .unwrap();
-            rec.submit().unwrap();
-            let what = format!("conv2d {s:?} bias {with_bias} residual {with_res}");
-            let got = read(&out, &what);
-            let want = cpu::conv2d::conv2d(
-                &x,
-                &w,
-                with_bias.then_some(&bias[..]),
-                with_res.then_some(&res[..]),
-                &s,
-            );
-            errs.push(compare(&what, &got, &want, BOUND));
+        for family in families(gpu) {
+            for &(s, with_bias, with_res) in &cases {
+                let (oh, ow) = s.out_size().unwrap();
+                let n_out = s.n * s.cout * oh * ow;
+                let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
+                let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
+                let bias = random(&mut rng, s.cout, -1.0, 1.0);
+                let res = random(&mut rng, n_out, -1.0, 1.0);
+                let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
+                let wt = input(gpu, &b, "conv w", &[s.cout, s.cin, s.kh, s.kw], &w);
+                let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
+                let rt = input(gpu, &b, "conv residual", &[n_out], &res);
+                let out = output(gpu, &b, "conv out", &[n_out]);
+                let mut rec = gpu.record("conv2d test");
+                conv2d_kernel(
+                    &mut rec,
+                    family,
+                    &xt,
+                    &wt,
+                    with_bias.then_some(&bt),
+                    with_res.then_some(&rt),
+                    &s,
+                    &out,
+                )
+                .unwrap();
+                let t = rec.submit().unwrap();
+                let ran: Vec<&str> = t.kernels.iter().map(|k| k.0).collect();
+                assert_eq!(ran, [expected_kernel(family, s.cout, false)], "{s:?}");
+                let what = format!("conv2d {family:?} {s:?} bias {with_bias} residual {with_res}");
+                let got = read(&out, &what);
+                let want = cpu::conv2d::conv2d(
+                    &x,
+                    &w,
+                    with_bias.then_some(&bias[..]),
+                    with_res.then_some(&res[..]),
+                    &s,
+                );
+                errs.push(compare(&what, &got, &want, BOUND));
+            }
         }
         report("conv2d", &errs);
     });
@@ -190,33 +241,40 @@ fn conv2d_refuses_shapes_that_do_not_agree() {
         let w = input(gpu, &b, "w", &[3, 2, 3, 3], &[0.0; 54]);
         let out = output(gpu, &b, "out", &[1, 3, 4, 4]);
         let out_bad = output(gpu, &b, "out", &[1, 3, 2, 2]);
+        let tiny = Conv2dShape::nchw(1, 2, 1, 1, 3, 3, 1, 0);
+        let x1 = input(gpu, &b, "x1", &[1, 2, 1, 1], &[0.0; 2]);
         let mut rec = gpu.record("conv2d shapes");
         let err = conv2d(&mut rec, &x, &w_bad, None, None, &s, &out).unwrap_err();
         assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
-        assert!(
-            err.message().contains("weight [3, 2, 1, 1]"),
-            "{}",
-            err.message()
-        );
-        let err = conv2d(&mut rec, &x, &w, None, None, &s, &out_bad).unwrap_err();
-        assert!(
-            err.message().contains("out [1, 3, 2, 2]"),
-            "{}",
-            err.message()
-        );
-        let tiny = Conv2dShape::nchw(1, 2, 1, 1, 3, 3, 1, 0);
-        let x1 = input(gpu, &b, "x1", &[1, 2, 1, 1], &[0.0; 2]);
-        let err = conv2d(&mut rec, &x1, &w, None, None, &tiny, &out).unwrap_err();
-        assert!(
-            err.message().contains("larger than the padded input"),
-            "{}",
-            err.message()
-        );
+        for family in families(gpu) {
+            let err =
+                conv2d_kernel(&mut rec, family, &x, &w_bad, None, None, &s, &out).unwrap_err();
+            assert!(matches!(err, stdgen::Error::Internal(_)), "{err:?}");
+            assert!(
+                err.message().contains("weight [3, 2, 1, 1]"),
+                "{}",
+                err.message()
+            );
+            let err =
+                conv2d_kernel(&mut rec, family, &x, &w, None, None, &s, &out_bad).unwrap_err();
+            assert!(
+                err.message().contains("out [1, 3, 2, 2]"),
+                "{}",
+                err.message()
+            );
+            let err =
+                conv2d_kernel(&mut rec, family, &x1, &w, None, None, &tiny, &out).unwrap_err();
+            assert!(
+                err.message().contains("larger than the padded input"),
+                "{}",
+                err.message()
+            );
+        }
     });
 }
 
-/// f16 weights (`Tensor::from_slice_f16`, kernel variant `conv2d_f16`): 3x3 stride 1 and 2 and 1x1, odd
-/// channel counts (3, 5, 17, 33), so weight rows of odd length start in the high half of a word. The
+/// f16 weights (`Tensor::from_slice_f16`, kernel variants `conv2d_f16`, `conv2d_broadcast[_narrow]_f16`): 3x3 stride 1 and 2 and 1x1, odd
+/// channel counts (3, 5, 17, 33, 257), so weight rows of odd length start in the high half of a word. The
 /// reference is the f32 one on the f16-rounded weights, within the f32 bound (weights widen exactly, sums
 /// stay f32); the unrounded weights must be measurably farther away.
 #[test]
@@ -242,65 +300,71 @@ fn conv2d_f16_weights_match_cpu_reference_on_odd_shapes() {
                 true,
             ),
             (shape([1, 1, 1, 1, 1], 1, 1, [0; 4], nchw), false, false),
+            // The wide broadcast tile (>= 192 channels) with f16 weights, K = 45 and rows of odd length.
+            (shape([1, 5, 9, 8, 257], 3, 1, [1; 4], nchw), true, true),
         ];
-        for (s, with_bias, with_res) in cases {
-            let (oh, ow) = s.out_size().unwrap();
-            let n_out = s.n * s.cout * oh * ow;
-            let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
-            let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
-            let bias = random(&mut rng, s.cout, -1.0, 1.0);
-            let res = random(&mut rng, n_out, -1.0, 1.0);
-            let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
-            let wt = stdgen::gpu::Tensor::from_slice_f16(
-                gpu,
-                &b,
-                "conv w f16",
-                &[s.cout, s.cin, s.kh, s.kw],
-                &w,
-            )
-            .unwrap();
-            let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
-            let rt = input(gpu, &b, "conv residual", &[n_out], &res);
-            let out = output(gpu, &b, "conv out", &[n_out]);
-            let mut rec = gpu.record("conv2d f16 test");
-            conv2d(
-                &mut rec,
-                &xt,
-                &wt,
-                with_bias.then_some(&bt),
-                with_res.then_some(&rt),
-                &s,
-                &out,
-            )
-            .unwrap();
-            let t = rec.submit().unwrap();
-            // The f16 weight picks the kernel variant.
-            let ran: Vec<&str> = t.kernels.iter().map(|k| k.0).collect();
-            assert_eq!(ran, ["conv2d_f16.main"], "{s:?}");
-            let what = format!("conv2d f16 {s:?} bias {with_bias} residual {with_res}");
-            let got = read(&out, &what);
-            let reference = |w: &[f32]| {
-                cpu::conv2d::conv2d(
-                    &x,
-                    w,
-                    with_bias.then_some(&bias[..]),
-                    with_res.then_some(&res[..]),
-                    &s,
+        for family in families(gpu) {
+            for &(s, with_bias, with_res) in &cases {
+                let (oh, ow) = s.out_size().unwrap();
+                let n_out = s.n * s.cout * oh * ow;
+                let x = random(&mut rng, s.n * s.cin * s.h * s.w, -1.0, 1.0);
+                let w = random(&mut rng, s.cout * s.cin * s.kh * s.kw, -1.0, 1.0);
+                let bias = random(&mut rng, s.cout, -1.0, 1.0);
+                let res = random(&mut rng, n_out, -1.0, 1.0);
+                let xt = input(gpu, &b, "conv x", &[s.n * s.cin * s.h * s.w], &x);
+                let wt = stdgen::gpu::Tensor::from_slice_f16(
+                    gpu,
+                    &b,
+                    "conv w f16",
+                    &[s.cout, s.cin, s.kh, s.kw],
+                    &w,
                 )
-            };
-            let want = reference(&cpu::matmul::f16_rounded(&w));
-            errs.push(compare(&what, &got, &want, BOUND));
-            if s.cin * s.kh * s.kw > 1 {
-                let far = compare(
-                    &what,
-                    &got,
-                    &reference(&w),
-                    Bound {
-                        nse: 1.0,
-                        max_abs: 1.0,
-                    },
-                );
-                nearest_unrounded = nearest_unrounded.min(far.0);
+                .unwrap();
+                let bt = input(gpu, &b, "conv bias", &[s.cout], &bias);
+                let rt = input(gpu, &b, "conv residual", &[n_out], &res);
+                let out = output(gpu, &b, "conv out", &[n_out]);
+                let mut rec = gpu.record("conv2d f16 test");
+                conv2d_kernel(
+                    &mut rec,
+                    family,
+                    &xt,
+                    &wt,
+                    with_bias.then_some(&bt),
+                    with_res.then_some(&rt),
+                    &s,
+                    &out,
+                )
+                .unwrap();
+                let t = rec.submit().unwrap();
+                // The f16 weight picks the kernel variant.
+                let ran: Vec<&str> = t.kernels.iter().map(|k| k.0).collect();
+                assert_eq!(ran, [expected_kernel(family, s.cout, true)], "{s:?}");
+                let what =
+                    format!("conv2d f16 {family:?} {s:?} bias {with_bias} residual {with_res}");
+                let got = read(&out, &what);
+                let reference = |w: &[f32]| {
+                    cpu::conv2d::conv2d(
+                        &x,
+                        w,
+                        with_bias.then_some(&bias[..]),
+                        with_res.then_some(&res[..]),
+                        &s,
+                    )
+                };
+                let want = reference(&cpu::matmul::f16_rounded(&w));
+                errs.push(compare(&what, &got, &want, BOUND));
+                if s.cin * s.kh * s.kw > 1 {
+                    let far = compare(
+                        &what,
+                        &got,
+                        &reference(&w),
+                        Bound {
+                            nse: 1.0,
+                            max_abs: 1.0,
+                        },
+                    );
+                    nearest_unrounded = nearest_unrounded.min(far.0);
+                }
             }
         }
         report("conv2d f16 weights", &errs);

@@ -1,12 +1,14 @@
 //! The kernels build.rs expands from templates (`shaders/templates/<template>.wgsl`) and their parameters: the
-//! broadcast family, whose subgroup lanes must be constant expressions, hence unrolled code, and one variant
-//! per weight element type (`W16`: f32 or f16 weights) of every matmul kernel and of conv2d.
+//! broadcast family (matmul, conv2d, attention), whose subgroup lanes must be constant expressions, hence
+//! unrolled code, and one variant per weight element type (`W16`: f32 or f16 weights) of every matmul and
+//! conv2d kernel.
 //!
 //! build.rs includes this file (`#[path]`) to expand the templates, and the host code takes its tile sizes
 //! from the same constants, so a kernel and the dispatch that covers it cannot drift. Plain constants and
 //! `const fn`s only: build.rs compiles the file on its own, without the crate or any dependency.
 
-/// A broadcast matmul kernel: `threads` threads compute `rows` rows x `threads * COLS_PER_THREAD` columns.
+/// A broadcast matmul kernel (or conv2d, an implicit GEMM: rows are output pixels, columns output channels):
+/// `threads` threads compute `rows` rows x `threads * COLS_PER_THREAD` columns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MatmulBroadcast {
     /// Kernel name (the generated module, and the Vulkan debug label `<name>.main`).
@@ -59,6 +61,38 @@ pub const MATMUL_BROADCAST_NARROW_F16: MatmulBroadcast = MatmulBroadcast {
     ..MATMUL_BROADCAST_NARROW
 };
 
+/// conv2d's implicit GEMM in the broadcast scheme, 64 pixels x 256 output channels, for layers of 192
+/// channels or more.
+pub const CONV2D_BROADCAST: MatmulBroadcast = MatmulBroadcast {
+    name: "conv2d_broadcast",
+    rows: 64,
+    threads: 64,
+    w16: 0,
+};
+
+/// 64 pixels x 64 output channels, for the narrower layers (the VAE's 128 channels, the tiny UNets' 32 and
+/// 64, conv_in / conv_out).
+pub const CONV2D_BROADCAST_NARROW: MatmulBroadcast = MatmulBroadcast {
+    name: "conv2d_broadcast_narrow",
+    rows: 64,
+    threads: 16,
+    w16: 0,
+};
+
+/// [`CONV2D_BROADCAST`] reading f16 weights.
+pub const CONV2D_BROADCAST_F16: MatmulBroadcast = MatmulBroadcast {
+    name: "conv2d_broadcast_f16",
+    w16: 1,
+    ..CONV2D_BROADCAST
+};
+
+/// [`CONV2D_BROADCAST_NARROW`] reading f16 weights.
+pub const CONV2D_BROADCAST_NARROW_F16: MatmulBroadcast = MatmulBroadcast {
+    name: "conv2d_broadcast_narrow_f16",
+    w16: 1,
+    ..CONV2D_BROADCAST_NARROW
+};
+
 /// A broadcast attention kernel: `threads` threads with `queries_per_thread` queries each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AttentionBroadcast {
@@ -91,6 +125,10 @@ const _: () = assert!(
         && MATMUL_BROADCAST_NARROW.threads % 8 == 0
         && MATMUL_BROADCAST_F16.threads % 8 == 0
         && MATMUL_BROADCAST_NARROW_F16.threads % 8 == 0
+        && CONV2D_BROADCAST.threads % 8 == 0
+        && CONV2D_BROADCAST_NARROW.threads % 8 == 0
+        && CONV2D_BROADCAST_F16.threads % 8 == 0
+        && CONV2D_BROADCAST_NARROW_F16.threads % 8 == 0
         && ATTENTION_BROADCAST.threads % 8 == 0
 );
 
@@ -105,7 +143,7 @@ pub struct Variant {
     pub params: &'static [(&'static str, u32)],
 }
 
-/// The template parameters of a broadcast matmul variant.
+/// The template parameters of a broadcast matmul or conv2d variant.
 const fn broadcast_params(v: MatmulBroadcast) -> [(&'static str, u32); 3] {
     [("ROWS", v.rows), ("THREADS", v.threads), ("W16", v.w16)]
 }
@@ -151,6 +189,26 @@ pub const VARIANTS: &[Variant] = &[
         name: MATMUL_BROADCAST_NARROW_F16.name,
         template: "matmul_broadcast",
         params: &broadcast_params(MATMUL_BROADCAST_NARROW_F16),
+    },
+    Variant {
+        name: CONV2D_BROADCAST.name,
+        template: "conv2d_broadcast",
+        params: &broadcast_params(CONV2D_BROADCAST),
+    },
+    Variant {
+        name: CONV2D_BROADCAST_NARROW.name,
+        template: "conv2d_broadcast",
+        params: &broadcast_params(CONV2D_BROADCAST_NARROW),
+    },
+    Variant {
+        name: CONV2D_BROADCAST_F16.name,
+        template: "conv2d_broadcast",
+        params: &broadcast_params(CONV2D_BROADCAST_F16),
+    },
+    Variant {
+        name: CONV2D_BROADCAST_NARROW_F16.name,
+        template: "conv2d_broadcast",
+        params: &broadcast_params(CONV2D_BROADCAST_NARROW_F16),
     },
     Variant {
         name: ATTENTION_BROADCAST.name,
