@@ -772,7 +772,7 @@ fn vae_conv_flops(cfg: &stdgen::nn::diffusion::VaeConfig, h: usize, w: usize) ->
 /// multi-view pipeline decodes), then the conv2d kernel at the full-size VAE's latent-level layer and an
 /// extrapolation of the full-size encode/decode from its rate (marked as such).
 fn bench_vae(device: Option<String>) -> Result<()> {
-    use stdgen::kernels::conv2d::{conv2d, Conv2dShape};
+    use stdgen::kernels::conv2d::{conv2d_kernel, Conv2dShape};
     use stdgen::nn::diffusion::vae::{ForwardStats, Vae, VaeConfig, STAGE_DECODE, STAGE_ENCODE};
     let gpu = open_gpu(&device)?;
     let runs: usize = std::env::var("STDGEN_BENCH_RUNS")
@@ -839,56 +839,63 @@ fn bench_vae(device: Option<String>) -> Result<()> {
         "full-size VAE config",
     )?;
     // The 512-channel 3x3 conv of the full-size mid block / first up block, on a quarter of the 128x72
-    // latent map to keep the run short on CPU drivers; the same GEMM through the tiled matmul in the same
-    // run shows what the implicit im2col gather costs.
+    // latent map to keep the run short on CPU drivers, through both kernel families; the same GEMM through
+    // the tiled matmul in the same run shows what the implicit im2col gather costs. Then the UNet's deepest
+    // convolution (1280 -> 1280 3x3 on the 8x8 map of one multi-view object's 12 rows at 64x64 latents).
     let (lh, lw) = (64usize, 36usize);
-    let s = Conv2dShape::nchw(1, 512, lh, lw, 512, 3, 1, 1);
     let b = Budget::new(u64::MAX);
-    let x = Tensor::new(&gpu, &b, "bench conv x", &[1, 512, lh, lw])?;
-    let wt = Tensor::new(&gpu, &b, "bench conv w", &[512, 512, 3, 3])?;
-    let bias = Tensor::new(&gpu, &b, "bench conv b", &[512])?;
-    let out = Tensor::new(&gpu, &b, "bench conv out", &[1, 512, lh, lw])?;
-    for t in [&x, &wt, &bias] {
-        let mut rec = gpu.record("bench conv clear");
-        rec.fill(&t.buf, 0);
-        rec.submit()?;
+    let families: Vec<KernelFamily> = [KernelFamily::Tiled, KernelFamily::Broadcast]
+        .into_iter()
+        .filter(|f| f.available(&gpu))
+        .collect();
+    let default_family = KernelFamily::for_device(&gpu);
+    let mut rate = 0.0;
+    for (n, c, ch, cw) in [(1usize, 512usize, lh, lw), (12, 1280, 8, 8)] {
+        let s = Conv2dShape::nchw(n, c, ch, cw, c, 3, 1, 1);
+        let x = Tensor::new(&gpu, &b, "bench conv x", &[n, c, ch, cw])?;
+        let wt = Tensor::new(&gpu, &b, "bench conv w", &[c, c, 3, 3])?;
+        let bias = Tensor::new(&gpu, &b, "bench conv b", &[c])?;
+        let out = Tensor::new(&gpu, &b, "bench conv out", &[n, c, ch, cw])?;
+        for t in [&x, &wt, &bias] {
+            let mut rec = gpu.record("bench conv clear");
+            rec.fill(&t.buf, 0);
+            rec.submit()?;
+        }
+        let flops = 2.0 * (n * c * c * 9 * ch * cw) as f64;
+        for &family in &families {
+            // Warm-up (lavapipe compiles a pipeline at its first dispatch) on one image's 8x8 map.
+            let warm = Conv2dShape::nchw(1, c, 8, 8, c, 3, 1, 1);
+            let xw = Tensor::new(&gpu, &b, "bench conv warm x", &[1, c, 8, 8])?;
+            let ow = Tensor::new(&gpu, &b, "bench conv warm out", &[1, c, 8, 8])?;
+            let mut rec = gpu.record("bench conv clear");
+            rec.fill(&xw.buf, 0);
+            rec.submit()?;
+            let mut rec = gpu.record("bench conv warm-up");
+            conv2d_kernel(&mut rec, family, &xw, &wt, Some(&bias), None, &warm, &ow)?;
+            rec.submit()?;
+            let mut rec = gpu.record("bench conv");
+            conv2d_kernel(&mut rec, family, &x, &wt, Some(&bias), None, &s, &out)?;
+            let t = Instant::now();
+            let tm = rec.submit()?;
+            let wall = t.elapsed().as_secs_f64();
+            let secs = if tm.total_ns > 0 {
+                tm.total_ns as f64 * 1e-9
+            } else {
+                wall
+            };
+            let kernel = tm.kernels.first().map_or("?", |k| k.0);
+            println!(
+                "conv2d {n} x {c}->{c} 3x3 at {ch}x{cw} ({family:?}, {kernel}): {:.1} GFLOP in {:.2} s = {:.2} GFLOP/s",
+                flops * 1e-9,
+                secs,
+                flops / secs * 1e-9
+            );
+            if c == 512 && family == default_family {
+                rate = flops / secs;
+            }
+        }
     }
-    // Warm-up (lavapipe compiles a pipeline at its first dispatch) on a small map of the same channels.
-    let xw = Tensor::new(&gpu, &b, "bench conv warm x", &[1, 512, 8, 8])?;
-    let ow = Tensor::new(&gpu, &b, "bench conv warm out", &[1, 512, 8, 8])?;
-    let mut rec = gpu.record("bench conv clear");
-    rec.fill(&xw.buf, 0);
-    rec.submit()?;
-    let mut rec = gpu.record("bench conv warm-up");
-    conv2d(
-        &mut rec,
-        &xw,
-        &wt,
-        Some(&bias),
-        None,
-        &Conv2dShape::nchw(1, 512, 8, 8, 512, 3, 1, 1),
-        &ow,
-    )?;
-    rec.submit()?;
-    let mut rec = gpu.record("bench conv");
-    conv2d(&mut rec, &x, &wt, Some(&bias), None, &s, &out)?;
-    let t = Instant::now();
-    let tm = rec.submit()?;
-    let wall = t.elapsed().as_secs_f64();
-    let secs = if tm.total_ns > 0 {
-        tm.total_ns as f64 * 1e-9
-    } else {
-        wall
-    };
     let flops = 2.0 * (512 * 512 * 9 * lh * lw) as f64;
-    let rate = flops / secs;
-    println!(
-        "conv2d 512->512 3x3 at {lh}x{lw}: {:.1} GFLOP in {:.2} s = {:.2} GFLOP/s",
-        flops * 1e-9,
-        secs,
-        rate * 1e-9
-    );
-    drop((x, out));
     let (m, k) = (lh * lw, 512 * 9);
     let xm = Tensor::new(&gpu, &b, "bench gemm x", &[m, k])?;
     let wm = Tensor::new(&gpu, &b, "bench gemm w", &[512, k])?;
@@ -938,7 +945,7 @@ fn bench_vae(device: Option<String>) -> Result<()> {
     let (ih, iw) = (1024, 576);
     let (enc, dec) = vae_conv_flops(&full, ih, iw);
     println!(
-        "full-size VAE at {ih}x{iw} (EXTRAPOLATED from the conv2d rate above; convolutions and attention only): \
+        "full-size VAE at {ih}x{iw} (EXTRAPOLATED from the {default_family:?} conv2d rate above; convolutions and attention only): \
          encode {:.0} GFLOP ~ {:.0} s, decode {:.0} GFLOP ~ {:.0} s per image",
         enc * 1e-9,
         enc / rate,

@@ -111,15 +111,22 @@ fn conv2d_matches_cpu_reference_on_odd_shapes() {
                 true,
                 true,
             ),
-            // The broadcast tiles' edges: 64 pixels per workgroup (M = 65, 63, 198), 256 (wide, from 192
-            // channels) or 64 (narrow) channels (N = 257, 192, 191, 65, 4), K not a multiple of 8 (9, 45,
-            // 171) or below it (cin = 1, 1x1: K = 1; cin = 7, 1x1: K = 7), cin = 1, cout = 4.
+            // The broadcast tiles' edges: 128 pixels per workgroup (M = 129, 127, 126, 256, 198, 65), 128
+            // (wide, from 96 channels) or 32 (narrow) channels (N = 257, 192, 129, 96, 95, 65, 33, 31, 4),
+            // K not a multiple of 8 (9, 18, 45, 54, 171) or below it (1x1: K = 1, 7), cin = 1, cout = 4.
             (shape([1, 5, 5, 13, 257], 3, 1, [1; 4], nchw), true, true),
             (shape([1, 19, 7, 9, 192], 3, 1, [1; 4], nchw), true, false),
+            (shape([1, 3, 43, 3, 96], 3, 1, [1; 4], nchw), true, true),
             (
-                shape([1, 5, 9, 7, 191], 3, 1, [1; 4], (true, true)),
+                shape([1, 5, 127, 1, 95], 3, 1, [1; 4], (true, true)),
                 true,
                 true,
+            ),
+            (shape([1, 6, 16, 16, 31], 3, 1, [1; 4], nchw), false, true),
+            (
+                shape([1, 2, 43, 3, 129], 3, 1, [1; 4], (true, false)),
+                true,
+                false,
             ),
             (shape([1, 1, 13, 5, 4], 3, 1, [1; 4], nchw), true, false),
             (shape([1, 1, 9, 7, 65], 1, 1, [0; 4], nchw), false, true),
@@ -129,7 +136,7 @@ fn conv2d_matches_cpu_reference_on_odd_shapes() {
                 false,
             ),
             (
-                shape([3, 8, 13, 11, 260], 3, 2, [0, 1, 0, 1], nchw),
+                shape([3, 8, 13, 11, 33], 3, 2, [0, 1, 0, 1], nchw),
                 true,
                 true,
             ),
@@ -300,7 +307,7 @@ fn conv2d_f16_weights_match_cpu_reference_on_odd_shapes() {
                 true,
             ),
             (shape([1, 1, 1, 1, 1], 1, 1, [0; 4], nchw), false, false),
-            // The wide broadcast tile (>= 192 channels) with f16 weights, K = 45 and rows of odd length.
+            // The wide broadcast tile (>= 96 channels) with f16 weights, K = 45 and rows of odd length.
             (shape([1, 5, 9, 8, 257], 3, 1, [1; 4], nchw), true, true),
         ];
         for family in families(gpu) {

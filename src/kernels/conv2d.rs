@@ -7,8 +7,8 @@
 //! [`KernelFamily::Tiled`] runs `shaders/templates/conv2d.wgsl` (64x64 tiles staged through workgroup memory,
 //! like `matmul.wgsl`); [`KernelFamily::Broadcast`] runs `shaders/templates/conv2d_broadcast.wgsl` (the
 //! scheme of `matmul_broadcast.wgsl`, rows = output pixels, columns = output channels) in two widths from
-//! [`variants`](crate::kernels::variants): [`CONV2D_BROADCAST`] (64 pixels x 256 channels) from
-//! [`BROADCAST_WIDE_MIN_COUT`] output channels on, [`CONV2D_BROADCAST_NARROW`] (64 x 64) below.
+//! [`variants`](crate::kernels::variants): [`CONV2D_BROADCAST`] (128 pixels x 128 channels) from
+//! [`BROADCAST_WIDE_MIN_COUT`] (96) output channels on, [`CONV2D_BROADCAST_NARROW`] (128 x 32) below.
 //! Both compute every output as f32 sums in the same k order `(ci, ky, kx)`.
 //! The weight may be f32 or f16 ([`Tensor::dtype`]): every kernel has an `_f16` variant that widens it to
 //! f32 on load.
@@ -151,7 +151,7 @@ const _: () = {
 };
 
 /// From this many output channels on, the wide broadcast tile leaves at most a quarter of its channels
-/// idle; below (the VAE's 128-channel layers, conv_in / conv_out) the narrow one runs.
+/// idle; below (the tiny UNets' 32 and 64 channels, conv_out's 4) the narrow one runs.
 pub const BROADCAST_WIDE_MIN_COUT: usize = 3 * CONV2D_BROADCAST.cols() as usize / 4;
 
 /// The entry point for `cout` output channels and weights stored as `w`, and the output pixels and

@@ -61,21 +61,24 @@ pub const MATMUL_BROADCAST_NARROW_F16: MatmulBroadcast = MatmulBroadcast {
     ..MATMUL_BROADCAST_NARROW
 };
 
-/// conv2d's implicit GEMM in the broadcast scheme, 64 pixels x 256 output channels, for layers of 192
-/// channels or more.
+/// conv2d's implicit GEMM in the broadcast scheme, 128 pixels x 128 output channels, for layers of 96
+/// channels or more. Measured on lavapipe (BENCHMARKS.md, 2026-12-22) against 64x256, 32x256 and 64x128
+/// tiles: as fast or faster at 1280 and 512 channels, and 1.5x faster at 320, where 256-wide tiles leave
+/// 3/8 of their channels idle.
 pub const CONV2D_BROADCAST: MatmulBroadcast = MatmulBroadcast {
     name: "conv2d_broadcast",
-    rows: 64,
-    threads: 64,
+    rows: 128,
+    threads: 32,
     w16: 0,
 };
 
-/// 64 pixels x 64 output channels, for the narrower layers (the VAE's 128 channels, the tiny UNets' 32 and
-/// 64, conv_in / conv_out).
+/// 128 pixels x 32 output channels, for the narrower layers (the tiny UNets' 32 and 64 channels, conv_out's
+/// 4 or 8). Measured against 64x64, 32x64, 64x32 and 128x64 tiles: as fast at 64 channels, 2x the 64-wide
+/// tiles at 4.
 pub const CONV2D_BROADCAST_NARROW: MatmulBroadcast = MatmulBroadcast {
     name: "conv2d_broadcast_narrow",
-    rows: 64,
-    threads: 16,
+    rows: 128,
+    threads: 8,
     w16: 0,
 };
 
