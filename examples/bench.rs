@@ -5,7 +5,7 @@
 //! cargo run --release --example bench -- nn        # matmul and attention kernels, both families
 //! cargo run --release --example bench -- model     # the S-LRM forward pass + decoder and extraction
 //! cargo run --release --example bench -- mesh      # clean-up, simplification, UV atlas and texture bake of the reference character
-//! cargo run --release --example bench -- vae       # the diffusion VAE: tiny encode/decode, conv2d at full-size layers
+//! cargo run --release --example bench -- vae       # the diffusion VAE: tiny encode/decode, conv2d (both families) at full-size VAE and UNet layers
 //! cargo run --release --example bench -- face      # CPU front render and face decomposition at 512² and 1024²
 //! cargo run --release --example bench -- clip      # the CLIP image encoder: tiny, and ViT-H/14 layers (random weights)
 //! cargo run --release --example bench -- unet [--rows N] [--side HxW] [--canon]
@@ -769,8 +769,9 @@ fn vae_conv_flops(cfg: &stdgen::nn::diffusion::VaeConfig, h: usize, w: usize) ->
 }
 
 /// The diffusion VAE: encode and decode with the tiny golden VAE (the condition image, and the 12 views the
-/// multi-view pipeline decodes), then the conv2d kernel at the full-size VAE's latent-level layer and an
-/// extrapolation of the full-size encode/decode from its rate (marked as such).
+/// multi-view pipeline decodes), then the conv2d kernels (both families) at the full-size VAE's latent-level
+/// layer and the UNet's deepest one, and an extrapolation of the full-size encode/decode from the device
+/// family's rate (marked as such).
 fn bench_vae(device: Option<String>) -> Result<()> {
     use stdgen::kernels::conv2d::{conv2d_kernel, Conv2dShape};
     use stdgen::nn::diffusion::vae::{ForwardStats, Vae, VaeConfig, STAGE_DECODE, STAGE_ENCODE};
