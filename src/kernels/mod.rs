@@ -77,13 +77,14 @@ const _: () = {
     assert!(shaders::brick_samples::structs::Sample == n);
 };
 
-/// Which family of the matmul and attention kernels runs. Both compute the same sums in the same order
-/// per output; they differ in how they move data.
+/// Which family of the matmul, conv2d and attention kernels runs. Both compute the same sums in the same
+/// order per output; they differ in how they move data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KernelFamily {
-    /// `matmul.wgsl`, `attention.wgsl`: tiles staged through workgroup memory, for GPUs.
+    /// `matmul.wgsl`, `conv2d.wgsl`, `attention.wgsl`: tiles staged through workgroup memory, for GPUs.
     Tiled,
-    /// `matmul_broadcast`, `matmul_broadcast_narrow`, `attention_broadcast` (expanded by build.rs from
+    /// `matmul_broadcast`, `matmul_broadcast_narrow`, `conv2d_broadcast`, `conv2d_broadcast_narrow`,
+    /// `attention_broadcast` (expanded by build.rs from
     /// `shaders/templates/` with the parameters in [`variants`]): operands shared through `subgroupBroadcast`,
     /// for CPU Vulkan drivers (lavapipe, SwiftShader), where per-lane loads are scalar loops and workgroup
     /// memory buys nothing.
