@@ -34,8 +34,8 @@ fn expected_kernel(family: KernelFamily, cout: usize, f16: bool) -> String {
 }
 
 // f32 sums of K = cin*kh*kw products of values in [-1, 1] in k order against the f64 reference: the
-// rounding error grows like sqrt(K) * 2^-24 * |terms|; K <= 171 here, outputs are O(1..10).
-// Measured on lavapipe, both families: worst nse 5.2e-14, worst max abs 8.1e-6 (K = 171, |out| up to ~15)
+// rounding error grows like sqrt(K) * 2^-24 * |terms|; K <= 588 here, outputs are O(1..10).
+// Measured on lavapipe, both families: worst nse 1.8e-13, worst max abs 1.1e-5 (K = 588, |out| up to ~25)
 // over the table.
 const BOUND: Bound = Bound {
     nse: 1e-12,
@@ -137,6 +137,14 @@ fn conv2d_matches_cpu_reference_on_odd_shapes() {
             ),
             (
                 shape([3, 8, 13, 11, 33], 3, 2, [0, 1, 0, 1], nchw),
+                true,
+                true,
+            ),
+            // Kernels wider than the 8 k a broadcast step covers (CLIP's 14x14 / stride 14 patch embedding:
+            // K = 588) and smaller than 3 (2x2 / stride 2, K = 12).
+            (shape([2, 3, 28, 42, 5], 14, 14, [0; 4], nchw), false, false),
+            (
+                shape([1, 3, 9, 7, 97], 2, 2, [0, 1, 0, 1], nchw),
                 true,
                 true,
             ),
