@@ -1,7 +1,7 @@
-//! CPU reference of `shaders/templates/conv2d.wgsl`: 2-D convolution (PyTorch `Conv2d` semantics,
-//! cross-correlation) with any kernel size, one stride, asymmetric zero padding, optional bias and residual,
-//! and NCHW or channels-last (`[n, h*w, c]` token) layouts. Sums in f64 in the kernel's k order
-//! `(ci, ky, kx)`, so it is a reference to measure the GPU's f32 sums against. The `conv2d_f16` variant's
+//! CPU reference of `shaders/templates/conv2d.wgsl` and `conv2d_broadcast.wgsl`: 2-D convolution (PyTorch
+//! `Conv2d` semantics, cross-correlation) with any kernel size, one stride, asymmetric zero padding, optional
+//! bias and residual, and NCHW or channels-last (`[n, h*w, c]` token) layouts. Sums in f64 in the kernels' k
+//! order `(ci, ky, kx)`, so it is a reference to measure the GPU's f32 sums against. The `_f16` variants'
 //! reference is this one on [`f16_rounded`](super::matmul::f16_rounded) weights.
 
 /// Geometry and layouts of one convolution.
