@@ -224,8 +224,8 @@ pub struct PictureOptions {
 
 /// What the front end produced before the S-LRM.
 pub struct PictureStages {
-    /// The A-pose image `[3, h, w]` in [0, 1] (the canonicalization output, or the picture itself when
-    /// canonicalization was skipped, at the multi-view size).
+    /// The A-pose image `[3, h, w]` in [0, 1]: the canonicalization output at the canonicalization size,
+    /// or, when canonicalization was skipped, the picture itself composited on white at its own size.
     pub apose: Vec<f32>,
     /// Its size (height, width).
     pub apose_size: [usize; 2],

@@ -527,6 +527,31 @@ static class Test
             using (Result reference = ctx.GenerateReference(go))
                 Throws(delegate { reference.PictureImage(PictureImageKind.APose); }, "STDGEN_STATUS_INVALID_ARGUMENT", "not generated from a picture", "PictureImage of a reference result");
 
+            // The same as a job, polled like a game loop would: the picture is copied at submit (overwriting
+            // it afterwards changes nothing), the poll sees a diffusion stage, the result keeps the images.
+            byte[] copy = (byte[])picture.Pixels.Clone();
+            ImageData moving = new ImageData(picture.Width, picture.Height, picture.Format, copy);
+            List<Stage> jobStages = new List<Stage>();
+            GenerateOptions onJob = go;
+            onJob.Progress = delegate(uint stage, float fraction) { lock (jobStages) jobStages.Add((Stage)stage); return false; };
+            using (Job job = ctx.SubmitPicture(model, mv, moving, canon, po, onJob))
+            {
+                Array.Clear(copy, 0, copy.Length);
+                Check(job.Wait(), "picture job did not finish");
+                JobProgress jp = job.Poll();
+                Check(jp.State == JobState.Done && jp.Status == 0, "picture job ended " + jp.State + " status " + jp.Status);
+                using (Result r = job.TakeResult())
+                {
+                    CheckImage(r.PictureImage(PictureImageKind.APose, 0), 64, 64, "job A-pose image");
+                    CheckImage(r.PictureImage(PictureImageKind.Normal, 5), 64, 64, "job normal view 5");
+                }
+            }
+            lock (jobStages)
+                Check(jobStages.Count > 3 && jobStages[0] == Stage.Canonicalize && jobStages[1] == Stage.Multiview,
+                    "picture job progress " + string.Join(",", jobStages.ConvertAll(x => x.ToString()).ToArray()));
+            Throws(delegate { ctx.SubmitPicture(model, canon, picture, mv, po, go); }, "STDGEN_STATUS_INVALID_ARGUMENT",
+                "multiview is a canonicalization pipeline", "SubmitPicture with swapped pipelines");
+
             // Cancelled from the callback after the first canonicalization step: no multi-view step runs.
             List<Stage> cancelled = new List<Stage>();
             GenerateOptions stop = go;

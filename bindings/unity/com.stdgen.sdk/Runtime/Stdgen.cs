@@ -411,6 +411,7 @@ namespace Stdgen
         [DllImport(Library)] public static extern uint stdgen_result_picture_image(ResultHandle result, uint which, uint index, ref stdgen_image image);
 
         [DllImport(Library)] public static extern uint stdgen_job_submit_reference(ContextHandle ctx, ref stdgen_generate_desc desc, out JobHandle job);
+        [DllImport(Library)] public static extern uint stdgen_job_submit_picture(ContextHandle ctx, ModelHandle model, IntPtr canonicalize, DiffusionHandle multiview, ref stdgen_image picture, ref stdgen_picture_desc pictureDesc, ref stdgen_generate_desc desc, out JobHandle job);
         [DllImport(Library)] public static extern uint stdgen_job_submit_images(ContextHandle ctx, ModelHandle model, [In] stdgen_image[] views, uint viewCount, ref stdgen_generate_desc desc, out JobHandle job);
         [DllImport(Library)] public static extern uint stdgen_job_poll(JobHandle job, ref stdgen_job_progress progress);
         [DllImport(Library)] public static extern uint stdgen_job_wait(JobHandle job, uint timeoutMs);
@@ -812,6 +813,63 @@ namespace Stdgen
         /// keeps the intermediate images (Result.PictureImages).</summary>
         public Result GenerateFromPicture(Model model, DiffusionModel multiview, ImageData picture, DiffusionModel canonicalize, PictureOptions pictureOptions, GenerateOptions options)
         {
+            ProgressThunk thunk;
+            Native.stdgen_generate_desc d = options.ToNative(out thunk);
+            ResultHandle r = null;
+            uint status;
+            try
+            {
+                status = CallWithPicture(model, multiview, picture, canonicalize, pictureOptions, ref d,
+                    delegate(IntPtr canon, ref Native.stdgen_image image, ref Native.stdgen_picture_desc pd, ref Native.stdgen_generate_desc gd)
+                    {
+                        return Native.stdgen_generate_from_picture(Handle, model.Handle, canon, multiview.Handle, ref image, ref pd, ref gd, out r);
+                    });
+            }
+            finally
+            {
+                if (thunk != null) thunk.Free();
+            }
+            if (thunk != null) thunk.ThrowIfFailed();
+            Native.Check(status);
+            return new Result(r, this);
+        }
+
+        /// <summary>Starts GenerateFromPicture on a thread of stdgen's and returns at once: every argument is
+        /// checked now and the picture is copied. Job.Poll reports the denoising steps as Stage.Canonicalize
+        /// and Stage.Multiview, Job.Cancel stops between steps, and the result of Job.TakeResult keeps the
+        /// intermediate images.</summary>
+        public Job SubmitPicture(Model model, DiffusionModel multiview, ImageData picture, DiffusionModel canonicalize, PictureOptions pictureOptions, GenerateOptions options)
+        {
+            ProgressThunk thunk;
+            Native.stdgen_generate_desc d = options.ToNative(out thunk);
+            JobHandle j = null;
+            uint status = STDGEN_FAILED;
+            try
+            {
+                status = CallWithPicture(model, multiview, picture, canonicalize, pictureOptions, ref d,
+                    delegate(IntPtr canon, ref Native.stdgen_image image, ref Native.stdgen_picture_desc pd, ref Native.stdgen_generate_desc gd)
+                    {
+                        return Native.stdgen_job_submit_picture(Handle, model.Handle, canon, multiview.Handle, ref image, ref pd, ref gd, out j);
+                    });
+            }
+            finally
+            {
+                if (status != Native.STDGEN_STATUS_OK && thunk != null) thunk.Free();
+            }
+            Native.Check(status);
+            // The job's handle frees the callback's GCHandle once the job's thread is gone.
+            if (thunk != null) j.progress = thunk.Self;
+            return new Job(j, this, thunk);
+        }
+
+        const uint STDGEN_FAILED = 0xFFFFFFFF;
+
+        delegate uint PictureCall(IntPtr canonicalize, ref Native.stdgen_image image, ref Native.stdgen_picture_desc pictureDesc, ref Native.stdgen_generate_desc desc);
+
+        /// <summary>Checks the picture arguments and runs `call` with the picture pinned, its native
+        /// descriptors, and canonicalize's handle (or NULL) held for the call.</summary>
+        static uint CallWithPicture(Model model, DiffusionModel multiview, ImageData picture, DiffusionModel canonicalize, PictureOptions pictureOptions, ref Native.stdgen_generate_desc d, PictureCall call)
+        {
             if (model == null) throw StdgenException.Invalid("model is null");
             if (multiview == null) throw StdgenException.Invalid("multiview pipeline is null");
             if (picture == null) throw StdgenException.Invalid("picture is null");
@@ -822,12 +880,8 @@ namespace Stdgen
             image.width = (uint)picture.Width;
             image.height = (uint)picture.Height;
             image.row_stride = (uint)picture.RowStride;
-            ProgressThunk thunk;
-            Native.stdgen_generate_desc d = options.ToNative(out thunk);
             GCHandle pin = GCHandle.Alloc(picture.Pixels, GCHandleType.Pinned);
             bool canonRef = false;
-            uint status;
-            ResultHandle r;
             try
             {
                 image.pixels = pin.AddrOfPinnedObject();
@@ -839,17 +893,13 @@ namespace Stdgen
                     canonicalize.Handle.DangerousAddRef(ref canonRef);
                     canon = canonicalize.Handle.DangerousGetHandle();
                 }
-                status = Native.stdgen_generate_from_picture(Handle, model.Handle, canon, multiview.Handle, ref image, ref pd, ref d, out r);
+                return call(canon, ref image, ref pd, ref d);
             }
             finally
             {
                 if (canonRef) canonicalize.Handle.DangerousRelease();
                 pin.Free();
-                if (thunk != null) thunk.Free();
             }
-            if (thunk != null) thunk.ThrowIfFailed();
-            Native.Check(status);
-            return new Result(r, this);
         }
 
         public void Dispose() { Handle.Dispose(); }
