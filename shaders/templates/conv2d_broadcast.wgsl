@@ -20,25 +20,7 @@
 // lane must be a constant expression, hence the unrolled steps and pixels. W16 ${W16} picks the weight element
 // type (0: f32, 1: f16 widened to f32 on load, shared/weight_f16.wgsl).
 
-struct Params {
-    n: u32,
-    cin: u32,
-    h: u32,
-    w: u32,
-    cout: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    stride: u32,
-    pad_top: u32,
-    pad_left: u32,
-    // bit 0: add bias; bit 1: add res; bit 2: x channels-last; bit 3: out and res channels-last.
-    flags: u32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
-}
+#include "shared/conv2d_params.wgsl"
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 #if W16
@@ -50,7 +32,6 @@ struct Params {
 @group(0) @binding(3) var<storage, read> res: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
 
-var<immediate> params: Params;
 
 const ROWS: u32 = ${ROWS}u;
 const COLS: u32 = ${4*THREADS}u;
