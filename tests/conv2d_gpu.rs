@@ -25,12 +25,16 @@ fn families(gpu: &Gpu) -> Vec<KernelFamily> {
 
 /// The kernel `family` must run for `cout` output channels and f16 (or f32) weights.
 fn expected_kernel(family: KernelFamily, cout: usize, f16: bool) -> String {
-    let base = match family {
-        KernelFamily::Tiled => "conv2d",
-        KernelFamily::Broadcast if cout >= BROADCAST_WIDE_MIN_COUT => "conv2d_broadcast",
-        KernelFamily::Broadcast => "conv2d_broadcast_narrow",
+    let wide = cout >= BROADCAST_WIDE_MIN_COUT;
+    let name = match (family, f16) {
+        (KernelFamily::Tiled, false) => "conv2d",
+        (KernelFamily::Tiled, true) => "conv2d_f16",
+        (KernelFamily::Broadcast, false) if wide => "conv2d_broadcast",
+        (KernelFamily::Broadcast, true) if wide => "conv2d_broadcast_f16",
+        (KernelFamily::Broadcast, false) => "conv2d_broadcast_narrow",
+        (KernelFamily::Broadcast, true) => "conv2d_broadcast_narrow_f16",
     };
-    format!("{base}{}.main", if f16 { "_f16" } else { "" })
+    format!("{name}.main")
 }
 
 // f32 sums of K = cin*kh*kw products of values in [-1, 1] in k order against the f64 reference: the
