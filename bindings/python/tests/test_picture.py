@@ -174,6 +174,9 @@ def test_a_job_from_one_picture_copies_it_and_keeps_the_images(ctx, pipelines, p
     assert calls[:2] == [(stdgen.Stage.CANONICALIZE, 1.0), (stdgen.Stage.MULTIVIEW, 1.0)], calls[:4]
     assert_image(images.apose, SIZE + (4,), "job apose")
     assert_image(images.colors[5], SIZE + (4,), "job colour view 5")
+    # The job read its own copy: the blocking call on the unchanged picture gives the same views.
+    with generate(ctx, pipelines, picture) as sync:
+        np.testing.assert_array_equal(sync.picture_image("color", 5), images.colors[5])
     # Refused at submit, nothing started: the pipelines swapped.
     bad(lambda: ctx.submit_picture(model, canon, picture, canonicalize=mv, steps=1), "STDGEN_STATUS_INVALID_ARGUMENT",
         "multiview is a canonicalization pipeline")
